@@ -1,0 +1,17 @@
+// Documented caps on input sizes (README "Limits"). Each is checked with a clear error
+// before any allocation that depends on it.
+#pragma once
+
+#include <cstdint>
+#include <cstddef>
+
+namespace fitmat::limits {
+
+inline constexpr std::int64_t max_points_per_cloud = 50'000'000;  // vertices in one PLY
+inline constexpr std::size_t max_steps = 1024;                    // steps in one experiment
+inline constexpr int max_raster_axis = 4096;                      // beams along one raster axis
+inline constexpr std::int64_t max_beams_per_step = 1 << 22;       // beams in one step's raster
+inline constexpr int max_grid = 64;                               // N of an N x N grid
+inline constexpr int max_ply_header_bytes = 1 << 16;              // PLY header size
+
+} // namespace fitmat::limits

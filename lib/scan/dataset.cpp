@@ -1,0 +1,110 @@
+#include <fitmat/scan/dataset.h>
+#include <fitmat/core/error.h>
+
+#include <glm/mat4x4.hpp>
+#include <glm/trigonometric.hpp>
+#include <glm/gtc/matrix_inverse.hpp>
+
+#include <cmath>
+
+namespace fs = std::filesystem;
+
+namespace fitmat {
+
+double surface_tolerance(const Sensor &sensor) { return std::max(0.005, 5.0 * sensor.range_noise_m); }
+
+std::int32_t beam_index(const Sensor &s, double x, double y, double z) {
+    double az = glm::degrees(std::atan2(y, x));
+    double el = glm::degrees(std::atan2(z, std::hypot(x, y)));
+    long ia = std::lround((az - s.azimuth.min_deg) / s.azimuth.step_deg);
+    long ie = std::lround((el - s.elevation.min_deg) / s.elevation.step_deg);
+    if (ia < 0 || ia >= s.azimuth.count() || ie < 0 || ie >= s.elevation.count()) return -1;
+    return static_cast<std::int32_t>(ie * s.azimuth.count() + ia);
+}
+
+namespace {
+
+// Accumulates one step's returns, streaming: each vertex is transformed and kept or
+// dropped at once, so memory grows with the kept points only.
+class StepSink {
+public:
+    StepSink(const Experiment &e, const Step &step, StepPoints &out)
+        : sensor_(e.sensor), roi_(e.roi), out_(out), to_sample_(glm::affineInverse(step.sample_to_sensor)),
+          tol_(surface_tolerance(e.sensor)) {
+        // Points up to one ROI size beyond the ROI can still fall in a grid window
+        // (the window half-width is the grid spacing, at most the ROI size).
+        reach_lo_ = roi_.lo() - roi_.size;
+        reach_hi_ = roi_.hi() + roi_.size;
+    }
+
+    void operator()(std::span<const PlyVertex> chunk) {
+        out_.cloud_points += static_cast<std::int64_t>(chunk.size());
+        for (const auto &p : chunk) {
+            glm::dvec4 m = to_sample_ * glm::dvec4(p.x, p.y, p.z, 1.0);
+            if (std::abs(m.z) > tol_) continue;
+            if (m.x < reach_lo_.x || m.x > reach_hi_.x || m.y < reach_lo_.y || m.y > reach_hi_.y) continue;
+            SamplePoint sp{float(m.x), float(m.y), float(m.z), float(sensor_.power(p.intensity)),
+                           beam_index(sensor_, p.x, p.y, p.z)};
+            if (roi_.contains({m.x, m.y})) ++out_.roi_points;
+            out_.points.push_back(sp);
+        }
+    }
+
+private:
+    const Sensor &sensor_;
+    const Roi &roi_;
+    StepPoints &out_;
+    glm::dmat4 to_sample_;
+    double tol_;
+    glm::dvec2 reach_lo_, reach_hi_;
+};
+
+void check_points_in_roi(Dataset &d, const std::string &source) {
+    int empty = 0;
+    for (size_t i = 0; i < d.steps.size(); ++i)
+        if (d.steps[i].roi_points == 0) {
+            ++empty;
+            d.warnings.push_back(source + ": step " + std::to_string(i) + " (" + d.experiment.steps[i].cloud +
+                                 ") has no point in the ROI");
+        }
+    if (empty == static_cast<int>(d.steps.size()))
+        fail_input(source, "no step has any point in the ROI (check the ROI and the poses)");
+}
+
+} // namespace
+
+Dataset read_dataset(const fs::path &folder) {
+    Dataset d;
+    d.folder = folder;
+    if (!fs::is_directory(folder)) fail_input(folder, "not a dataset folder (no such directory)");
+    d.experiment = read_experiment(folder / "experiment.json");
+    d.steps.resize(d.experiment.steps.size());
+    for (size_t i = 0; i < d.steps.size(); ++i) {
+        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i]);
+        read_ply(folder / d.experiment.steps[i].cloud, std::ref(sink));
+    }
+    check_points_in_roi(d, (folder / "experiment.json").string());
+    return d;
+}
+
+Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVertex>> &clouds, const std::string &source) {
+    Dataset d;
+    d.experiment = std::move(experiment);
+    if (clouds.size() != d.experiment.steps.size())
+        fail_input(source, "has " + std::to_string(clouds.size()) + " clouds for " +
+                   std::to_string(d.experiment.steps.size()) + " steps");
+    d.steps.resize(clouds.size());
+    for (size_t i = 0; i < clouds.size(); ++i) {
+        for (size_t k = 0; k < clouds[i].size(); ++k) {
+            const auto &v = clouds[i][k];
+            if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z) || !std::isfinite(v.intensity))
+                fail_input(source, "step " + std::to_string(i) + " point " + std::to_string(k) + " is NaN or infinite");
+        }
+        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i]);
+        sink(clouds[i]);
+    }
+    check_points_in_roi(d, source);
+    return d;
+}
+
+} // namespace fitmat

@@ -1,0 +1,217 @@
+#include <fitmat/scan/experiment.h>
+#include <fitmat/core/error.h>
+#include <fitmat/core/limits.h>
+
+#include <nlohmann/json.hpp>
+#include <glm/trigonometric.hpp>
+#include <glm/matrix.hpp>
+
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace fitmat {
+
+int RasterAxis::count() const {
+    return static_cast<int>(std::floor((max_deg - min_deg) / step_deg + 1e-9)) + 1;
+}
+
+double Sensor::power(double d) const { return power_scale * std::pow(power_base, d); }
+double Sensor::digits(double p) const { return std::log(p / power_scale) / std::log(power_base); }
+
+glm::dvec3 Sensor::beam_direction(double az_deg, double el_deg) const {
+    double a = glm::radians(az_deg), e = glm::radians(el_deg);
+    return {std::cos(e) * std::cos(a), std::cos(e) * std::sin(a), std::sin(e)};
+}
+
+bool Roi::contains(glm::dvec2 uv) const {
+    auto l = lo(), h = hi();
+    return uv.x >= l.x && uv.x <= h.x && uv.y >= l.y && uv.y <= h.y;
+}
+
+void check_rigid(const glm::dmat4 &m, const fs::path &file, const std::string &where) {
+    constexpr double tol = 1e-4; // poses are recorded to ~6 digits
+    for (int c = 0; c < 4; ++c)
+        for (int r = 0; r < 4; ++r)
+            if (!std::isfinite(m[c][r])) fail_input(file, where + " has a non-finite entry");
+    if (std::abs(m[0][3]) > 1e-9 || std::abs(m[1][3]) > 1e-9 || std::abs(m[2][3]) > 1e-9 ||
+        std::abs(m[3][3] - 1) > 1e-9)
+        fail_input(file, where + " is not a rigid transform: last row must be [0, 0, 0, 1]");
+    glm::dmat3 r(m);
+    glm::dmat3 e = glm::transpose(r) * r;
+    for (int c = 0; c < 3; ++c)
+        for (int k = 0; k < 3; ++k)
+            if (std::abs(e[c][k] - (c == k ? 1.0 : 0.0)) > tol)
+                fail_input(file, where + " is not a rigid transform: its rotation is not orthonormal");
+    if (glm::determinant(r) < 0) fail_input(file, where + " is not a rigid transform: it is a reflection");
+}
+
+namespace {
+
+struct Reader {
+    const fs::path &file;
+
+    const json &need(const json &obj, const char *key, const std::string &path) const {
+        if (!obj.is_object()) fail_input(file, "'" + path + "' must be an object");
+        auto it = obj.find(key);
+        if (it == obj.end()) fail_input(file, "missing required key '" + path + (path.empty() ? "" : ".") + key + "'");
+        return *it;
+    }
+    double number(const json &v, const std::string &path) const {
+        if (!v.is_number()) fail_input(file, "'" + path + "' must be a number");
+        double d = v.get<double>();
+        if (!std::isfinite(d)) fail_input(file, "'" + path + "' must be finite");
+        return d;
+    }
+    double number(const json &obj, const char *key, const std::string &path) const {
+        return number(need(obj, key, path), path + "." + key);
+    }
+    double optional(const json &obj, const char *key, double fallback, const std::string &path) const {
+        auto it = obj.find(key);
+        return it == obj.end() ? fallback : number(*it, path + "." + key);
+    }
+    std::string string(const json &v, const std::string &path) const {
+        if (!v.is_string()) fail_input(file, "'" + path + "' must be a string");
+        return v.get<std::string>();
+    }
+    RasterAxis axis(const json &scan, const char *key) const {
+        std::string path = std::string("sensor.scan.") + key;
+        const json &a = need(scan, key, "sensor.scan");
+        RasterAxis r{number(a, "min", path), number(a, "max", path), number(a, "step", path)};
+        if (r.step_deg <= 0) fail_input(file, "'" + path + ".step' must be positive");
+        if (r.max_deg < r.min_deg) fail_input(file, "'" + path + "' has max below min");
+        if (r.count() > limits::max_raster_axis)
+            fail(ErrorKind::limit, file, "'" + path + "' has " + std::to_string(r.count()) +
+                 " beams, more than the cap of " + std::to_string(limits::max_raster_axis));
+        return r;
+    }
+    glm::dvec2 pair(const json &v, const std::string &path) const {
+        if (!v.is_array() || v.size() != 2) fail_input(file, "'" + path + "' must be an array of 2 numbers");
+        return {number(v[0], path + "[0]"), number(v[1], path + "[1]")};
+    }
+    glm::dmat4 matrix(const json &v, const std::string &path) const {
+        if (!v.is_array() || v.size() != 4) fail_input(file, "'" + path + "' must be a 4x4 array");
+        glm::dmat4 m(1.0);
+        for (int r = 0; r < 4; ++r) {
+            if (!v[r].is_array() || v[r].size() != 4) fail_input(file, "'" + path + "' must be a 4x4 array");
+            for (int c = 0; c < 4; ++c) m[c][r] = number(v[r][c], path);
+        }
+        return m;
+    }
+
+    std::string cloud_path(const json &v, const std::string &path) const {
+        std::string s = string(v, path);
+        fs::path p(s);
+        if (s.empty()) fail_input(file, "'" + path + "' is empty");
+        if (p.is_absolute()) fail_input(file, "'" + path + "' = \"" + s + "\" leaves the dataset folder (absolute path)");
+        int depth = 0;
+        for (const auto &part : p.lexically_normal()) {
+            if (part == "..") --depth; else if (part != ".") ++depth;
+            if (depth < 0) fail_input(file, "'" + path + "' = \"" + s + "\" leaves the dataset folder");
+        }
+        return s;
+    }
+
+    Experiment read(const json &root) const {
+        if (!root.is_object()) fail_input(file, "the top level must be a JSON object");
+        Experiment e;
+        std::string format = string(need(root, "format", ""), "format");
+        if (format != "fitmat-scan/1") fail_input(file, "unsupported format '" + format + "' (expected 'fitmat-scan/1')");
+        e.material = string(need(root, "material", ""), "material");
+
+        const json &s = need(root, "sensor", "");
+        e.sensor.wavelength_nm = optional(s, "wavelength_nm", 1064, "sensor");
+        const json &law = need(s, "power_from_digits", "sensor");
+        e.sensor.power_scale = number(law, "scale", "sensor.power_from_digits");
+        e.sensor.power_base = number(law, "base", "sensor.power_from_digits");
+        if (e.sensor.power_scale <= 0 || e.sensor.power_base <= 1)
+            fail_input(file, "'sensor.power_from_digits' needs scale > 0 and base > 1");
+        const json &scan = need(s, "scan", "sensor");
+        e.sensor.azimuth = axis(scan, "azimuth_deg");
+        e.sensor.elevation = axis(scan, "elevation_deg");
+        if (std::int64_t(e.sensor.azimuth.count()) * e.sensor.elevation.count() > limits::max_beams_per_step)
+            fail(ErrorKind::limit, file, "the scan raster has more than " + std::to_string(limits::max_beams_per_step) + " beams");
+        e.sensor.beam_divergence_mrad = optional(s, "beam_divergence_mrad", kDefaultBeamDivergenceMrad, "sensor");
+        e.sensor.range_noise_m = optional(s, "range_noise_m", kDefaultRangeNoiseM, "sensor");
+        e.sensor.max_digits = optional(s, "max_digits", kDefaultMaxDigits, "sensor");
+        e.sensor.radiometric_constant = optional(s, "radiometric_constant", kDefaultRadiometricConstant, "sensor");
+        if (e.sensor.beam_divergence_mrad < 0 || e.sensor.range_noise_m < 0 || e.sensor.max_digits <= 0 ||
+            e.sensor.radiometric_constant <= 0)
+            fail_input(file, "'sensor' has a negative divergence or noise, or a non-positive max_digits");
+
+        const json &roi = need(need(root, "sample", ""), "roi", "sample");
+        e.roi.center = pair(need(roi, "center_m", "sample.roi"), "sample.roi.center_m");
+        e.roi.size = pair(need(roi, "size_m", "sample.roi"), "sample.roi.size_m");
+        if (!(e.roi.size.x > 0) || !(e.roi.size.y > 0)) fail_input(file, "'sample.roi.size_m' has zero or negative size");
+
+        const json &steps = need(root, "steps", "");
+        if (!steps.is_array() || steps.empty()) fail_input(file, "'steps' must be a non-empty array");
+        if (steps.size() > limits::max_steps)
+            fail(ErrorKind::limit, file, "'steps' has " + std::to_string(steps.size()) + " entries, more than the cap of " +
+                 std::to_string(limits::max_steps));
+        for (size_t i = 0; i < steps.size(); ++i) {
+            std::string p = "steps[" + std::to_string(i) + "]";
+            const json &st = steps[i];
+            Step step;
+            step.angle_deg = number(st, "angle_deg", p);
+            step.time_s = optional(st, "time_s", 0.0, p);
+            step.cloud = cloud_path(need(st, "cloud", p), p + ".cloud");
+            step.sample_to_sensor = matrix(need(st, "sample_to_sensor", p), p + ".sample_to_sensor");
+            check_rigid(step.sample_to_sensor, file, "'" + p + ".sample_to_sensor'");
+            e.steps.push_back(std::move(step));
+        }
+        return e;
+    }
+};
+
+} // namespace
+
+Experiment parse_experiment(const std::string &text, const fs::path &file) {
+    json root = json::parse(text, nullptr, false);
+    if (root.is_discarded()) {
+        // Parse again with exceptions on, only to get the position of the error.
+        try { root = json::parse(text); } catch (const json::parse_error &e) {
+            fail_input(file, std::string("not valid JSON (") + e.what() + ")");
+        }
+        fail_input(file, "not valid JSON");
+    }
+    return Reader{file}.read(root);
+}
+
+Experiment read_experiment(const fs::path &file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) fail_input(file, "cannot open file");
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    if (in.bad()) fail_input(file, "cannot read file");
+    return parse_experiment(ss.str(), file);
+}
+
+std::string format_experiment(const Experiment &e) {
+    auto axis = [](const RasterAxis &a) { return json{{"min", a.min_deg}, {"max", a.max_deg}, {"step", a.step_deg}}; };
+    json steps = json::array();
+    for (const auto &s : e.steps) {
+        json m = json::array();
+        for (int r = 0; r < 4; ++r)
+            m.push_back({s.sample_to_sensor[0][r], s.sample_to_sensor[1][r], s.sample_to_sensor[2][r], s.sample_to_sensor[3][r]});
+        steps.push_back({{"angle_deg", s.angle_deg}, {"time_s", s.time_s}, {"cloud", s.cloud}, {"sample_to_sensor", m}});
+    }
+    json root = {
+        {"format", "fitmat-scan/1"},
+        {"material", e.material},
+        {"sensor", {{"wavelength_nm", e.sensor.wavelength_nm},
+                    {"power_from_digits", {{"scale", e.sensor.power_scale}, {"base", e.sensor.power_base}}},
+                    {"scan", {{"azimuth_deg", axis(e.sensor.azimuth)}, {"elevation_deg", axis(e.sensor.elevation)}}},
+                    {"beam_divergence_mrad", e.sensor.beam_divergence_mrad},
+                    {"range_noise_m", e.sensor.range_noise_m},
+                    {"max_digits", e.sensor.max_digits},
+                    {"radiometric_constant", e.sensor.radiometric_constant}}},
+        {"sample", {{"roi", {{"center_m", {e.roi.center.x, e.roi.center.y}}, {"size_m", {e.roi.size.x, e.roi.size.y}}}}}},
+        {"steps", steps}};
+    return root.dump(1) + "\n";
+}
+
+} // namespace fitmat

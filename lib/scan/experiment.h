@@ -1,0 +1,81 @@
+// experiment.json of a fitmat-scan/1 dataset (../shared/FORMAT.md): the sensor's
+// datasheet, the region of interest and the poses of every scan step.
+#pragma once
+
+#include <glm/mat4x4.hpp>
+#include <glm/vec2.hpp>
+#include <glm/vec3.hpp>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace fitmat {
+
+// An inclusive raster axis min..max by step, degrees.
+struct RasterAxis {
+    double min_deg = 0, max_deg = 0, step_deg = 1;
+    int count() const;                       // number of beams along the axis
+    double value(int i) const { return min_deg + i * step_deg; }
+};
+
+// Defaults used where experiment.json leaves a datasheet value out.
+inline constexpr double kDefaultBeamDivergenceMrad = 1.0;
+inline constexpr double kDefaultRangeNoiseM = 0.002;
+inline constexpr double kDefaultMaxDigits = 4095;
+// Received power of a Lambertian target of unit BSDF value at 1 m, normal incidence:
+// P = K f cos(theta) / R^2 with K in W m^2 sr (issue 3's radiometry). The value puts a
+// white paint (rho ~ 0.85) near 3.5 mW, where the paper's sensor reads ~1900 digits.
+inline constexpr double kDefaultRadiometricConstant = 0.0129;
+
+struct Sensor {
+    double wavelength_nm = 1064;
+    double power_scale = 1.0042e-6;  // W, paper eq. 1
+    double power_base = 1.00422;     // per digit, paper eq. 1
+    RasterAxis azimuth, elevation;
+    double beam_divergence_mrad = kDefaultBeamDivergenceMrad; // full angle
+    double range_noise_m = kDefaultRangeNoiseM;               // 1 sigma
+    double max_digits = kDefaultMaxDigits;
+    double radiometric_constant = kDefaultRadiometricConstant;   // optional key, W m^2 sr
+
+    // Received power in W for a raw reading d (paper eq. 1).
+    double power(double digits) const;
+    // The inverse of power(): the (continuous) reading for a power in W.
+    double digits(double power_w) const;
+    // Unit direction of a beam in the sensor frame S (FORMAT.md).
+    glm::dvec3 beam_direction(double azimuth_deg, double elevation_deg) const;
+};
+
+struct Roi {
+    glm::dvec2 center{0, 0};
+    glm::dvec2 size{0, 0};
+    glm::dvec2 lo() const { return center - 0.5 * size; }
+    glm::dvec2 hi() const { return center + 0.5 * size; }
+    bool contains(glm::dvec2 uv) const;
+};
+
+struct Step {
+    double angle_deg = 0;
+    double time_s = 0;
+    std::string cloud;               // relative to the dataset folder
+    glm::dmat4 sample_to_sensor{1};  // M -> S, rigid (glm is column-major)
+};
+
+struct Experiment {
+    std::string material;
+    Sensor sensor;
+    Roi roi;
+    std::vector<Step> steps;
+};
+
+// Reads and validates experiment.json. Throws fitmat::Error naming `file` on any problem.
+Experiment read_experiment(const std::filesystem::path &file);
+// Parses JSON text; `file` only names the source in messages.
+Experiment parse_experiment(const std::string &text, const std::filesystem::path &file);
+// Serialises to JSON text (the layout of FORMAT.md).
+std::string format_experiment(const Experiment &experiment);
+
+// Throws unless `m` is a rigid transform (orthonormal rotation, det +1, last row 0 0 0 1).
+void check_rigid(const glm::dmat4 &m, const std::filesystem::path &file, const std::string &where);
+
+} // namespace fitmat

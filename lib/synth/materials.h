@@ -1,0 +1,43 @@
+// The synthetic material library of `fitmat synth`: eleven samples shaped like the
+// paper's (section 4.1, Fig. 1). Each is written from reflection physics, independently
+// of the libbsdf forms the fitter uses:
+//   rough diffuse body     Oren & Nayar (1994) V-cavity model, sigma = facet slope spread, rad
+//   glossy interface       Trowbridge-Reitz (GGX) distribution, height-correlated Smith
+//                          masking-shadowing (Heitz 2014), Fresnel F0 (retro: k.h = 1)
+//   cellular walls         floor fraction lit and seen, 1 - aspect * tan(theta), for square
+//                          cells of depth/width `aspect` (monostatic: lit = seen)
+// and a spatial albedo texture at the scale of the grid cells.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace fitmat::synth {
+
+enum class Pattern { noise, brushed, weave, cells, fingers };
+
+struct Material {
+    std::string name, description;
+    double albedo = 0.5;          // diffuse reflectance of the body, 0..1
+    double sigma = 0.3;           // Oren-Nayar facet slope spread, rad
+    double f0 = 0;                // specular reflectance at normal incidence, 0..1
+    double alpha = 0.2;           // GGX roughness of the specular interface
+    double aspect = 0;            // cell depth / width for self-shadowing, 0 = flat
+    Pattern pattern = Pattern::noise;
+    double contrast = 0.03;       // relative albedo variation of the texture
+    double scale_m = 0.008;       // texture correlation length or period, m
+    bool mixture = false;         // true where a single BSDF family cannot describe it
+
+    // BSDF value in retro-reflection at incidence theta (rad), 1/sr, before texture.
+    double retro_bsdf(double theta) const;
+};
+
+const std::vector<Material> &library();
+// Throws fitmat::Error listing the names when `name` is unknown.
+const Material &find_material(const std::string &name);
+
+// Smooth seeded albedo multiplier (mean 1) of a material's pattern at (u, v) in m.
+double texture(const Material &m, std::uint64_t seed, double u, double v);
+
+} // namespace fitmat::synth

@@ -1,0 +1,61 @@
+// `fitmat synth`: realistic reference scans with known truth. A turntable sweep of a
+// material from synth::library() as a real LiDAR would record it (raster, beam divergence
+// by sub-rays, speckle, integer digits, a noisy detection threshold, saturation, range
+// noise, holder, clamps and wall), optionally with one or more hidden effects.
+#pragma once
+
+#include <fitmat/scan/experiment.h>
+#include <fitmat/scan/ply.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace fitmat::synth {
+
+// Effects that synth can hide in a scan; names and parameters are those of the diagnosis
+// issues. `--effect NAME=VALUE` sets the first (main) parameter, `NAME.PARAM=VALUE` any.
+struct EffectInfo {
+    std::string name;
+    std::vector<std::string> parameters;  // first is the main one
+    std::string meaning;
+};
+const std::vector<EffectInfo> &effects();
+
+struct Options {
+    std::string material = "white_paint";
+    std::map<std::string, std::map<std::string, double>> effects;  // effect -> parameter -> value
+    std::uint64_t seed = 1;
+    int steps = 90;                 // holder angles 0, 1, ... degrees
+    double range_m = 1.0;           // sensor to sample centre
+    bool horizontal_axis = false;   // turn the holder about +u instead of +v (a second scan)
+    int subrays = 16;               // beam footprint samples
+    double speckle = 0.05;          // relative 1-sigma of the multiplicative speckle
+    double threshold_digits = 1300; // detection threshold every LiDAR has
+    double threshold_noise_digits = 12;
+    bool noise = true;              // false: no speckle, range or threshold noise
+};
+
+// Parses "NAME=VALUE" or "NAME.PARAM=VALUE" into `opts.effects`; throws on unknown names.
+void add_effect(Options &opts, const std::string &spec);
+
+struct Scan {
+    Experiment experiment;
+    std::vector<std::vector<PlyVertex>> clouds;  // per step, sensor frame
+    nlohmann::json truth;                        // everything the generator knew
+};
+
+Scan synthesize(const Options &opts);
+
+// Writes the dataset to `folder` (experiment.json, steps/NNN.ply) and the truth to
+// `<folder>.truth.json` beside it, outside the dataset. Both appear atomically.
+void write_scan(const Scan &scan, const std::filesystem::path &folder);
+
+// The truth file of a dataset folder.
+std::filesystem::path truth_path(const std::filesystem::path &folder);
+
+} // namespace fitmat::synth
