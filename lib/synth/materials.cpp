@@ -74,7 +74,7 @@ const std::vector<Material> &library() {
     static const std::vector<Material> lib = {
         {"white_paint", "rough white paint: bright, rough diffuse", 0.85, 0.30, 0, 0.2, 0, Pattern::noise, 0.03, 0.010, false},
         {"black_paint", "black paint: dark rough diffuse, returns vanish near 50 deg", 0.095, 0.35, 0, 0.2, 0, Pattern::noise, 0.05, 0.010, false},
-        {"silica_black", "silica black coating: very rough, dark, strong back-scatter", 0.085, 0.70, 0, 0.2, 0, Pattern::noise, 0.06, 0.008, false},
+        {"silica_black", "silica black coating: very rough, dark, strong back-scatter", 0.10, 0.70, 0, 0.2, 0, Pattern::noise, 0.06, 0.008, false},
         {"kapton", "kapton film: amber body under a glossy polyimide surface", 0.22, 0.15, 0.07, 0.10, 0, Pattern::noise, 0.03, 0.012, true},
         {"kapton_netting", "kapton netting: open weave, dark, slightly glossy", 0.10, 0.40, 0.03, 0.18, 0, Pattern::weave, 0.20, 0.006, true},
         {"honeycomb", "honeycomb core: cell walls shadow the floor from 30 deg", 0.45, 0.30, 0, 0.2, 1.2, Pattern::cells, 0.12, 0.006, false},

@@ -22,7 +22,7 @@ struct Scene {
     double holder_depth = 0.004;
     std::vector<Box> clamps;
     double wall_x = 2.5;                  // background wall: the plane x = wall_x in S, m
-    double holder_albedo = 0.04, clamp_albedo = 0.30, wall_albedo = 0.50;
+    double holder_albedo = 0.25, clamp_albedo = 0.30, wall_albedo = 0.50;
 
     // A plate that extends past the ROI by half its size, clamps above and below it.
     static Scene around_roi(glm::dvec2 roi_center, glm::dvec2 roi_size);
