@@ -5,6 +5,7 @@ project(fitmat VERSION 0.1.0 LANGUAGES C CXX
 # Options ----------------------------------------------------------------------
 option(FITMAT_BUILD_TESTS   "Build the Catch2 test suite"                         ON)
 option(FITMAT_BUILD_TOOLS   "Build the fitmat command-line tool"                  ON)
+option(FITMAT_NATIVE          "Tune the CPU backend for this machine (-march=native)"  ON)
 option(FITMAT_WARNINGS_AS_ERRORS "Turn compiler warnings into errors (developer builds)" OFF)
 
 if(CMAKE_SOURCE_DIR STREQUAL CMAKE_BINARY_DIR)
@@ -28,6 +29,9 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs photo)
 find_package(OpenImageIO REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(CLI11 REQUIRED)
+find_package(Vulkan REQUIRED)
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+include(FitmatShaders)
 
 # Warnings live on an interface target, never in global flags.
 add_library(fitmat_warnings INTERFACE)

@@ -21,14 +21,40 @@ add_library(fitmat_core
   synth/materials.cpp
   synth/scene.cpp
   synth/synth.cpp
+  scan/turntable.cpp
+  model/bsdf.cpp
+  engine/layout.cpp
+  engine/engine.cpp
+  engine/cpu/cpu_engine.cpp
+  engine/vulkan/context.cpp
+  engine/vulkan/shaders.cpp
+  engine/vulkan/vulkan_engine.cpp
 )
+
+# The CPU kernels, compiled twice: threaded and vectorised, and the plain scalar
+# single-thread baseline that `fitmat bench` measures against.
+add_library(fitmat_kernel_simd OBJECT engine/cpu/cpu_kernels.cpp)
+target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1)
+target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math -fno-finite-math-only
+  $<$<BOOL:${FITMAT_NATIVE}>:-march=native>)
+target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
+add_library(fitmat_kernel_scalar OBJECT engine/cpu/cpu_kernels.cpp)
+target_compile_definitions(fitmat_kernel_scalar PRIVATE FITMAT_KERNEL_NS=scalar)
+target_compile_options(fitmat_kernel_scalar PRIVATE -O2 -fno-tree-vectorize)
+foreach(k fitmat_kernel_simd fitmat_kernel_scalar)
+  target_include_directories(${k} PRIVATE ${FITMAT_INCLUDE_ROOT} ${PROJECT_SOURCE_DIR}/shaders)
+  target_link_libraries(${k} PRIVATE nlohmann_json::nlohmann_json glm::glm fitmat_warnings)
+endforeach()
+target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET_OBJECTS:fitmat_kernel_scalar>)
+fitmat_embed_shaders(TARGET fitmat_core SOURCES trace.comp beams.comp grid.comp)
 add_library(fitmat::core ALIAS fitmat_core)
 set_target_properties(fitmat_core PROPERTIES OUTPUT_NAME fitmat_core EXPORT_NAME core)
 target_include_directories(fitmat_core PUBLIC
   $<BUILD_INTERFACE:${FITMAT_INCLUDE_ROOT}>
+  $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/shaders>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(fitmat_core
-  PUBLIC nlohmann_json::nlohmann_json glm::glm
+  PUBLIC nlohmann_json::nlohmann_json glm::glm Vulkan::Vulkan
   PRIVATE fitmat_warnings opencv_core opencv_imgproc opencv_imgcodecs OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX)
 
 install(TARGETS fitmat_core fitmat_warnings EXPORT fitmatTargets

@@ -6,7 +6,8 @@ add_executable(fitmat_tests
   unit/test_grids.cpp
   unit/test_metrics.cpp
   unit/test_synth.cpp
-  unit/test_cli.cpp)
+  unit/test_cli.cpp
+  unit/test_engine.cpp)
 add_dependencies(fitmat_tests fitmat)
 target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE

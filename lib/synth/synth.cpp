@@ -3,6 +3,7 @@
 #include <fitmat/synth/scene.h>
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
+#include <fitmat/scan/turntable.h>
 
 #include <glm/geometric.hpp>
 #include <glm/trigonometric.hpp>
@@ -63,21 +64,12 @@ namespace {
 
 constexpr double pi = std::numbers::pi;
 
-// M -> S for a holder angle: the FORMAT.md base pose (u -> -y, v -> +z, n -> -x, centre
-// `range` ahead) turned by `angle` about the vertical axis (or the horizontal one)
-// through the sample centre.
-glm::dmat4 turntable_pose(double angle_deg, double range, bool horizontal) {
-    glm::dmat4 base(glm::dvec4(0, -1, 0, 0), glm::dvec4(0, 0, 1, 0), glm::dvec4(-1, 0, 0, 0), glm::dvec4(0, 0, 0, 1));
-    glm::dvec3 axis = horizontal ? glm::dvec3(0, -1, 0) : glm::dvec3(0, 0, 1);
-    glm::dmat4 turn = glm::rotate(glm::dmat4(1), glm::radians(angle_deg), axis);
-    return glm::translate(glm::dmat4(1), glm::dvec3(range, 0, 0)) * turn * base;
-}
-
 struct Truth {
     const Material *material;
     double threshold, threshold_noise, ceiling, divergence_mrad, offset_deg = 0, tilt_deg = 0;
     double lobe_weight = 0, lobe_roughness = 0.15;
     double feature_contrast = 0, feature_u = 0, feature_v = 0, feature_w = 0;
+    bool texture = true;
 };
 
 double param(const Options &o, const char *effect, const char *p, double fallback) {
@@ -90,6 +82,7 @@ double param(const Options &o, const char *effect, const char *p, double fallbac
 Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
     Truth t;
     t.material = &find_material(o.material);
+    t.texture = o.texture;
     t.threshold = param(o, "detection_threshold", "threshold_digits", o.threshold_digits);
     t.threshold_noise = param(o, "detection_threshold", "noise_digits", o.threshold_noise_digits);
     t.ceiling = param(o, "saturation", "ceiling_digits", e.sensor.max_digits);
@@ -110,16 +103,8 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
 }
 
 Experiment make_experiment(const Options &o) {
-    Experiment e;
+    Experiment e = turntable_experiment(o.steps, o.range_m, o.horizontal_axis);
     e.material = o.material;
-    e.sensor.azimuth = {-4.0, 4.0, 0.2292};
-    e.sensor.elevation = {-4.0, 4.0, 0.2292};
-    e.roi = {{0, 0}, {0.08, 0.08}};
-    for (int k = 0; k < o.steps; ++k) {
-        char name[32];
-        std::snprintf(name, sizeof name, "steps/%03d.ply", k);
-        e.steps.push_back({double(k), 12.0 * k, name, turntable_pose(k, o.range_m, o.horizontal_axis)});
-    }
     return e;
 }
 
@@ -127,7 +112,7 @@ Experiment make_experiment(const Options &o) {
 // lobe (GGX, F0 = weight, height-correlated Smith) and the hidden sub-cell feature.
 double sample_bsdf(const Truth &t, std::uint64_t seed, glm::dvec2 uv, double theta) {
     const Material &m = *t.material;
-    double f = m.retro_bsdf(theta) * texture(m, seed, uv.x, uv.y);
+    double f = m.retro_bsdf(theta) * (t.texture ? texture(m, seed, uv.x, uv.y) : 1.0);
     if (t.lobe_weight > 0) {
         Material lobe;
         lobe.albedo = 0;
@@ -208,7 +193,7 @@ json truth_json(const Options &o, const Truth &t, const Experiment &e) {
             {"seed", o.seed},
             {"material", {{"name", m.name}, {"description", m.description}, {"albedo", m.albedo}, {"sigma_rad", m.sigma},
                           {"f0", m.f0}, {"alpha", m.alpha}, {"cell_aspect", m.aspect}, {"texture_contrast", m.contrast},
-                          {"texture_scale_m", m.scale_m}, {"mixture", m.mixture}}},
+                          {"texture_scale_m", m.scale_m}, {"texture", o.texture}, {"mixture", m.mixture}}},
             {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"threshold_digits", t.threshold},
                         {"threshold_noise_digits", t.threshold_noise}, {"ceiling_digits", std::min(t.ceiling, e.sensor.max_digits)},
                         {"divergence_mrad", t.divergence_mrad}, {"speckle", o.noise ? o.speckle : 0.0},

@@ -38,6 +38,7 @@ struct Options {
     double threshold_digits = 1300; // detection threshold every LiDAR has
     double threshold_noise_digits = 12;
     bool noise = true;              // false: no speckle, range or threshold noise
+    bool texture = true;            // false: a uniform sample, no spatial texture
 };
 
 // Parses "NAME=VALUE" or "NAME.PARAM=VALUE" into `opts.effects`; throws on unknown names.

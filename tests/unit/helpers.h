@@ -3,6 +3,7 @@
 
 #include <fitmat/scan/dataset.h>
 #include <fitmat/scan/experiment.h>
+#include <fitmat/scan/turntable.h>
 
 #include <glm/gtc/matrix_transform.hpp>
 
@@ -30,14 +31,6 @@ public:
 private:
     std::filesystem::path path_;
 };
-
-// FORMAT.md's example pose (sample 1 m ahead, facing the sensor) turned by `angle_deg`
-// about the vertical axis through the sample centre.
-inline glm::dmat4 turntable_pose(double angle_deg, double range = 1.0) {
-    glm::dmat4 base(glm::dvec4(0, -1, 0, 0), glm::dvec4(0, 0, 1, 0), glm::dvec4(-1, 0, 0, 0), glm::dvec4(0, 0, 0, 1));
-    return glm::translate(glm::dmat4(1), glm::dvec3(range, 0, 0)) *
-           glm::rotate(glm::dmat4(1), glm::radians(angle_deg), glm::dvec3(0, 0, 1)) * base;
-}
 
 // One-step experiment: ROI 8 cm square at the centre, a small raster.
 inline Experiment small_experiment(int steps = 1) {

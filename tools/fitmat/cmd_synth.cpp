@@ -33,6 +33,7 @@ Runner add_synth(CLI::App &app) {
     cmd->add_option("--subrays", o->subrays, "sub-rays per beam footprint")->capture_default_str();
     cmd->add_option("--threshold", o->threshold_digits, "detection threshold of the sensor, digits")->capture_default_str();
     cmd->add_flag("--no-noise", [o](std::int64_t) { o->noise = false; }, "no speckle, range or threshold noise");
+    cmd->add_flag("--no-texture", [o](std::int64_t) { o->texture = false; }, "a uniform sample without spatial texture");
     cmd->add_flag("--list", *list, "list materials and effects, then exit");
     return [cmd, o, out, fx, list]() {
         if (*list) {

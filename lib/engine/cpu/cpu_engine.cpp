@@ -1,0 +1,131 @@
+#include "cpu_kernels.h"
+
+#include <fitmat/core/error.h>
+
+#include <omp.h>
+
+#include <map>
+#include <memory>
+#include <mutex>
+#include <thread>
+
+namespace fitmat {
+
+namespace cpu {
+
+TracedLayout trace(const Layout &L) {
+    using namespace kernel;
+    TracedLayout T;
+    const int S = L.subrays;
+    const size_t n = size_t(L.beams()) * S;
+    T.geometry.assign(n, 0);
+    T.cos_theta.assign(n, 1);
+    T.sin2_theta.assign(n, 0);
+    T.cell.assign(n, FM_NO_CELL);
+    #pragma omp parallel for schedule(static)
+    for (int b = 0; b < L.beams(); ++b) {
+        const int st = L.step_of(b);
+        const glm::mat4 &m = L.sensor_to_sample[st];
+        const glm::vec3 origin(m[3]);
+        const glm::vec3 beam(L.raster[L.beam_raster[b]]);
+        for (int s = 0; s < S; ++s) {
+            glm::vec3 d = glm::mat3(m) * subray_direction(beam, L.pattern[s].x, L.pattern[s].y);
+            MeshHit h = no_hit();
+            for (const auto &tri : L.mesh.triangles) h = hit_triangle(tri, origin, d, h);
+            size_t i = size_t(b) * S + s;
+            if (h.t < 0 || h.surface != 0) continue;
+            // Received power per unit BSDF, W sr: K cos(theta) / R^2, shared by the sub-rays.
+            T.geometry[i] = L.law.radiometric_k * h.cos_theta / (h.t * h.t) / float(S);
+            T.cos_theta[i] = h.cos_theta;
+            T.sin2_theta[i] = h.sin2_theta;
+            T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.spec.n));
+        }
+    }
+    return T;
+}
+
+} // namespace cpu
+
+namespace {
+
+// Traces a layout once and keeps the result for the batches that follow.
+class TraceCache {
+public:
+    const cpu::TracedLayout &get(const Layout &L) {
+        std::lock_guard lock(mutex_);
+        if (id_ != L.id) {
+            traced_ = cpu::trace(L);
+            id_ = L.id;
+        }
+        return traced_;
+    }
+
+private:
+    std::mutex mutex_;
+    std::uint64_t id_ = 0;
+    cpu::TracedLayout traced_;
+};
+
+void check_batch(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) {
+    if (f && (f->cells != L.cells() || f->rows < 1 || f->values.size() != size_t(f->cells) * f->rows))
+        throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f ? f->cells : 0) +
+                    " cells for " + std::to_string(L.cells()) + ")");
+    (void)params;
+}
+
+class CpuEngine final : public Engine {
+public:
+    explicit CpuEngine(bool scalar) : scalar_(scalar) {}
+    std::string name() const override { return scalar_ ? "scalar" : "cpu"; }
+    std::string device() const override {
+        unsigned n = scalar_ ? 1u : static_cast<unsigned>(omp_get_max_threads());
+        return std::to_string(n) + (n == 1 ? " thread" : " threads") + (scalar_ ? ", scalar" : ", SIMD");
+    }
+    SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        check_batch(L, params, f);
+        SimGrids out;
+        if (scalar_) cpu::scalar::simulate(L, cache_.get(L), params, f, out);
+        else cpu::simd::simulate(L, cache_.get(L), params, f, out);
+        return out;
+    }
+    BeamReturns beams(const Layout &L, const ParamSet &p, const FactorTable *f) override {
+        check_batch(L, {&p, 1}, f);
+        BeamReturns out;
+        if (scalar_) cpu::scalar::beams(L, cache_.get(L), p, f, out);
+        else cpu::simd::beams(L, cache_.get(L), p, f, out);
+        return out;
+    }
+
+private:
+    bool scalar_;
+    TraceCache cache_;
+};
+
+} // namespace
+
+std::unique_ptr<Engine> make_cpu_engine() { return std::make_unique<CpuEngine>(false); }
+std::unique_ptr<Engine> make_scalar_engine() { return std::make_unique<CpuEngine>(true); }
+
+ParamSet base_params(std::uint32_t family, float value, float roughness, const Experiment &e, float threshold) {
+    ParamSet p{};
+    p.family = family;
+    p.value = value;
+    p.roughness = roughness;
+    p.lobe_family = kernel::FM_NO_LOBE;
+    p.threshold_digits = threshold;
+    p.threshold_sigma_digits = 0;
+    p.ceiling_digits = float(e.sensor.max_digits);
+    p.speckle_shift_digits = 0;
+    p.albedo_scale = 1;
+    return p;
+}
+
+Backend parse_backend(const std::string &name) {
+    if (name == "auto") return Backend::automatic;
+    if (name == "cpu") return Backend::cpu;
+    if (name == "vulkan") return Backend::vulkan;
+    if (name == "scalar") return Backend::scalar;
+    throw Error(ErrorKind::bad_input, "unknown backend '" + name + "' (auto, cpu, vulkan, scalar)");
+}
+
+} // namespace fitmat

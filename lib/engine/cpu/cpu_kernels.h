@@ -1,0 +1,25 @@
+// The CPU forward kernels, compiled twice from cpu_kernels.cpp: vectorised and threaded
+// (namespace simd) and plain single-thread scalar code (namespace scalar, the baseline).
+#pragma once
+
+#include <fitmat/engine/engine.h>
+
+namespace fitmat::cpu {
+
+struct TracedLayout {
+    std::vector<float> geometry, cos_theta, sin2_theta;  // per sub-ray, [beam * subrays + s]
+    std::vector<std::uint32_t> cell;
+};
+
+TracedLayout trace(const Layout &layout);
+
+namespace simd {
+void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
+void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out);
+} // namespace simd
+namespace scalar {
+void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
+void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out);
+} // namespace scalar
+
+} // namespace fitmat::cpu

@@ -1,0 +1,71 @@
+// The forward model's backends (issue 3): given a layout and a batch of parameter sets,
+// simulated intensity grids for all of them in one call.
+#pragma once
+
+#include <fitmat/engine/layout.h>
+
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace fitmat {
+
+using kernel::ParamSet;
+
+// Measured factors, already encoded (u8/u16/float) and decoded back to float:
+// values[cell * rows + row], row j standing for theta = (j + 0.5) * 90 / rows degrees.
+struct FactorTable {
+    int cells = 0, rows = 90;
+    std::vector<float> values;
+};
+
+// Simulated grids of a batch: [params][steps][cells]. Power in W, NaN where no return
+// is expected within reach; hits = expected returns in the window; missing = expected
+// share of the window's beams without a return.
+struct SimGrids {
+    int params = 0, steps = 0, cells = 0;
+    std::vector<float> power, hits, missing;
+    std::size_t at(int p, int step, int cell) const { return (std::size_t(p) * steps + step) * cells + cell; }
+};
+
+// Per-beam expected returns of one parameter set: for active beam b, power (W, times
+// the detection probability) and the probability.
+struct BeamReturns {
+    std::vector<float> power, prob;
+};
+
+enum class Backend { automatic, cpu, vulkan, scalar };
+
+class Engine {
+public:
+    virtual ~Engine() = default;
+    virtual std::string name() const = 0;     // "cpu", "vulkan", "scalar"
+    virtual std::string device() const = 0;   // what runs it, in words
+    // Simulates every parameter set. `factors` may be null (all factors 1).
+    virtual SimGrids simulate(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors) = 0;
+    virtual BeamReturns beams(const Layout &layout, const ParamSet &params, const FactorTable *factors) = 0;
+};
+
+std::unique_ptr<Engine> make_cpu_engine();
+std::unique_ptr<Engine> make_scalar_engine();   // single thread, no SIMD: the baseline
+// Throws fitmat::Error (device kind) naming how to install a driver when none is found.
+std::unique_ptr<Engine> make_vulkan_engine(int device_index = -1, bool validation = false);
+
+// `automatic` picks a hardware GPU when there is one; otherwise it times both backends
+// on a small batch of `layout` and keeps the faster. `why` says which and why.
+std::unique_ptr<Engine> make_engine(Backend backend, std::string *why = nullptr, int device_index = -1);
+Backend parse_backend(const std::string &name);
+
+// A parameter set with the datasheet sensor and no extra lobe.
+ParamSet base_params(std::uint32_t family, float value, float roughness, const Experiment &experiment,
+                     float threshold_digits = -1e30f);
+
+} // namespace fitmat
+
+namespace fitmat {
+// Messages of the Vulkan validation layers an engine has collected (empty for other
+// backends, or without validation).
+std::vector<std::string> vulkan_validation_messages(const Engine &engine);
+} // namespace fitmat

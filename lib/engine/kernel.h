@@ -1,0 +1,37 @@
+// The C++ view of the shaders' shared headers (shaders/fm/): the same structs and the
+// same arithmetic, compiled by the host compiler, with glm standing in for GLSL's
+// vector types. The CPU backend runs these; the Vulkan backend's results are tested
+// against it.
+#pragma once
+
+#include <glm/common.hpp>
+#include <glm/exponential.hpp>
+#include <glm/geometric.hpp>
+#include <glm/mat3x3.hpp>
+#include <glm/mat4x4.hpp>
+#include <glm/trigonometric.hpp>
+#include <glm/vec2.hpp>
+#include <glm/vec3.hpp>
+#include <glm/vec4.hpp>
+
+#include <bit>
+#include <cmath>
+#include <cstdint>
+
+namespace fitmat::kernel {
+using namespace glm;
+using uint = std::uint32_t;
+#include <fm/common.h>
+#include <fm/types.h>
+#include <fm/bsdf/bsdf.h>
+#include <fm/sensor.h>
+#include <fm/trace.h>
+
+static_assert(sizeof(ParamSet) == 48, "std430 ParamSet");
+static_assert(sizeof(SensorLaw) == 16, "std430 SensorLaw");
+static_assert(sizeof(SubrayHit) == 16, "std430 SubrayHit");
+static_assert(sizeof(Triangle) == 64, "std430 Triangle");
+static_assert(offsetof(Triangle, v_terms) == 48, "std430 Triangle");
+} // namespace fitmat::kernel
+
+#undef FM_INLINE

@@ -1,0 +1,149 @@
+#include <fitmat/engine/layout.h>
+#include <fitmat/core/error.h>
+#include <fitmat/grid/intensity_grid.h>
+
+#include <glm/gtc/matrix_inverse.hpp>
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/trigonometric.hpp>
+
+#include <atomic>
+#include <cmath>
+#include <random>
+
+namespace fitmat {
+
+void Mesh::add_quad(glm::dvec3 p0, glm::dvec3 du, glm::dvec3 dv, glm::dvec2 uv0, glm::dvec2 tu, glm::dvec2 tv, int surface) {
+    auto tri = [&](glm::dvec3 a, glm::dvec3 e1, glm::dvec3 e2, glm::dvec2 ta, glm::dvec2 t1, glm::dvec2 t2) {
+        kernel::Triangle t;
+        t.p0_u0 = glm::vec4(glm::vec3(a), float(ta.x));
+        t.e1_du = glm::vec4(glm::vec3(e1), float(t1.x));
+        t.e2_du = glm::vec4(glm::vec3(e2), float(t2.x));
+        t.v_terms = glm::vec4(float(ta.y), float(t1.y), float(t2.y), float(surface));
+        triangles.push_back(t);
+    };
+    // Winding so that e1 x e2 points along du x dv (the front normal).
+    tri(p0, du, du + dv, uv0, tu, tu + tv);
+    tri(p0, du + dv, dv, uv0, tu + tv, tv);
+}
+
+Mesh Mesh::plate(const Roi &roi, double margin) {
+    Mesh m;
+    glm::dvec2 lo = roi.lo() - margin, size = roi.size + 2 * margin;
+    // Texture coordinate (x - roi.lo) / roi.size: the ROI is [0, 1]^2.
+    glm::dvec2 uv0 = (lo - roi.lo()) / roi.size;
+    m.add_quad({lo.x, lo.y, 0}, {size.x, 0, 0}, {0, size.y, 0}, uv0, {size.x / roi.size.x, 0}, {0, size.y / roi.size.y});
+    return m;
+}
+
+int Layout::step_of(int beam) const {
+    auto it = std::upper_bound(step_begin.begin(), step_begin.end(), static_cast<std::uint32_t>(beam));
+    return static_cast<int>(it - step_begin.begin()) - 1;
+}
+
+glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
+    const glm::dmat4 &pose = e.steps[step].sample_to_sensor;
+    if (extra_deg == 0) return pose;
+    // Axis: from relative rotations R_k R_0^T of the steps, weighted by their angle.
+    glm::dmat3 r0(e.steps[0].sample_to_sensor);
+    glm::dvec3 axis(0);
+    for (size_t k = 1; k < e.steps.size(); ++k) {
+        glm::dmat3 rel = glm::dmat3(e.steps[k].sample_to_sensor) * glm::transpose(r0);
+        glm::dvec3 a(rel[1][2] - rel[2][1], rel[2][0] - rel[0][2], rel[0][1] - rel[1][0]); // 2 sin(angle) axis
+        double sign = (e.steps[k].angle_deg - e.steps[0].angle_deg) >= 0 ? 1 : -1;
+        axis += sign * a;
+    }
+    if (glm::length(axis) < 1e-12) {
+        // A single step, or no rotation: the sample's +v axis in S (FORMAT.md's turntable).
+        axis = glm::dvec3(pose[1]);
+    }
+    axis = glm::normalize(axis);
+    glm::dvec3 centre(pose[3]);
+    glm::dmat4 turn = glm::translate(glm::dmat4(1), centre) * glm::rotate(glm::dmat4(1), glm::radians(extra_deg), axis) *
+                      glm::translate(glm::dmat4(1), -centre);
+    return turn * pose;
+}
+
+namespace {
+
+std::vector<glm::vec4> subray_pattern(int n, double divergence_mrad, std::uint64_t seed) {
+    // A Gaussian beam whose 1/e^2 full angle is the divergence: sigma = divergence / 4.
+    // Fixed and seeded; a single sub-ray is the central ray.
+    std::mt19937_64 rng(seed);
+    std::normal_distribution<double> N(0, divergence_mrad * 1e-3 / 4);
+    std::vector<glm::vec4> p(n, glm::vec4(0));
+    if (n == 1) return p;
+    for (auto &q : p) q = glm::vec4(float(N(rng)), float(N(rng)), 0, 0);
+    return p;
+}
+
+std::atomic<std::uint64_t> next_layout_id{1};
+
+} // namespace
+
+Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &o) {
+    if (o.subrays < 1 || o.subrays > 1024) throw Error(ErrorKind::bad_input, "sub-rays per beam must be 1..1024");
+    Layout L;
+    L.id = next_layout_id++;
+    L.spec = spec;
+    L.steps = static_cast<int>(e.steps.size());
+    L.subrays = o.subrays;
+    L.law = {float(std::log(e.sensor.power_scale)), float(std::log(e.sensor.power_base)), float(e.sensor.radiometric_constant), 0};
+    L.mesh = Mesh::plate(e.roi, o.plate_margin_m);
+    double div = o.divergence_mrad >= 0 ? o.divergence_mrad : e.sensor.beam_divergence_mrad;
+    L.pattern = subray_pattern(o.subrays, div, o.seed);
+    const Sensor &s = e.sensor;
+    for (int ie = 0; ie < s.elevation.count(); ++ie)
+        for (int ia = 0; ia < s.azimuth.count(); ++ia)
+            L.raster.push_back(glm::vec4(glm::vec3(s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie))), 0));
+
+    const int C = spec.cells();
+    const glm::dvec2 lo = spec.roi.lo(), t = spec.spacing();
+    L.row_begin.assign(1, 0);
+    L.step_begin.assign(1, 0);
+    for (int k = 0; k < L.steps; ++k) {
+        glm::dmat4 pose = turned_pose(e, k, o.angle_offset_deg) * o.sample_correction;
+        glm::dmat4 to_sample = glm::affineInverse(pose);
+        L.sensor_to_sample.push_back(glm::mat4(to_sample));
+        glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
+        glm::dmat3 rot(to_sample);
+        std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>> rows(C);
+        for (size_t r = 0; r < L.raster.size(); ++r) {
+            glm::dvec3 d = rot * glm::dvec3(L.raster[r]);
+            kernel::MeshHit h = kernel::no_hit();
+            for (const auto &tri : L.mesh.triangles) h = kernel::hit_triangle(tri, glm::vec3(origin), glm::vec3(d), h);
+            if (h.t < 0 || h.surface != 0) continue;
+            glm::dvec3 p = origin + double(h.t) * d;
+            glm::dvec2 uv(p.x, p.y);
+            bool in_roi = spec.roi.contains(uv);
+            if (!in_roi && !o.all_beams) continue;
+            auto beam = static_cast<std::uint32_t>(L.beam_raster.size());
+            L.beam_raster.push_back(static_cast<std::uint32_t>(r));
+            L.beam_hit_uv.push_back(glm::vec2(uv));
+            if (!in_roi) continue;
+            int ju[2], iv[2];
+            int nu = GridSpec::window_indices(uv.x, lo.x, t.x, spec.n, ju);
+            int nv = GridSpec::window_indices(uv.y, lo.y, t.y, spec.n, iv);
+            for (int a = 0; a < nv; ++a)
+                for (int b = 0; b < nu; ++b) rows[iv[a] * spec.n + ju[b]].push_back({beam, uv});
+        }
+        L.step_begin.push_back(static_cast<std::uint32_t>(L.beam_raster.size()));
+        for (int c = 0; c < C; ++c) {
+            glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
+            bool coincident = false;
+            for (auto &[b, uv] : rows[c]) coincident |= glm::length(uv - centre) < kCoincidentDistance;
+            for (auto &[b, uv] : rows[c]) {
+                double d2 = glm::dot(uv - centre, uv - centre);
+                bool here = d2 < kCoincidentDistance * kCoincidentDistance;
+                if (coincident && !here) continue;
+                // eq. 3, scaled by t^4 so that weights stay within float range.
+                double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
+                L.row_beam.push_back(b);
+                L.row_weight.push_back(float(w));
+            }
+            L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
+        }
+    }
+    return L;
+}
+
+} // namespace fitmat

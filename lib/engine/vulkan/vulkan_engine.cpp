@@ -1,0 +1,175 @@
+#include <fitmat/engine/engine.h>
+#include <fitmat/engine/vulkan/context.h>
+#include <fitmat/engine/vulkan/shaders.h>
+#include <fitmat/core/error.h>
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <mutex>
+
+namespace fitmat {
+
+namespace {
+
+using vk::Buffer;
+
+struct TracePush { std::uint32_t total, subrays, triangles, grid_n; float k; };
+struct BeamsPush { std::uint32_t beams, subrays, use_factors, rows; kernel::SensorLaw law; };
+struct GridPush { std::uint32_t rows, beams; };
+
+// Device memory a batch chunk may take for its per-beam and per-cell outputs.
+constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
+
+std::uint32_t groups(std::size_t n) { return static_cast<std::uint32_t>((n + 63) / 64); }
+
+template <class T> std::unique_ptr<Buffer> upload(vk::Context &ctx, const std::vector<T> &v) {
+    auto b = std::make_unique<Buffer>(ctx, v.size() * sizeof(T));
+    b->write(v.data(), v.size() * sizeof(T));
+    return b;
+}
+
+class VulkanEngine final : public Engine {
+public:
+    VulkanEngine(int device_index, bool validation)
+        : ctx_(device_index, validation),
+          trace_(ctx_, vk::shader("trace"), 6, sizeof(TracePush)),
+          beams_(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush)),
+          grid_(ctx_, vk::shader("grid"), 5, sizeof(GridPush)) {}
+
+    std::string name() const override { return "vulkan"; }
+    std::string device() const override { return ctx_.info().name; }
+    std::vector<std::string> validation_messages() const { return ctx_.messages(); }
+
+    SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        std::lock_guard lock(mutex_);
+        prepare(L, f);
+        const int P = static_cast<int>(params.size()), rows = L.steps * L.cells();
+        SimGrids out;
+        out.params = P;
+        out.steps = L.steps;
+        out.cells = L.cells();
+        out.power.assign(std::size_t(P) * rows, NAN);
+        out.hits.assign(out.power.size(), 0.0f);
+        out.missing.assign(out.power.size(), NAN);
+        const std::size_t B = std::max(L.beams(), 1);
+        const int chunk = static_cast<int>(std::clamp<std::size_t>(kChunkBytes / (B * 8 + std::size_t(rows) * 16), 1,
+                                                                   std::min<std::size_t>(65535, ctx_.max_groups_y())));
+        for (int p0 = 0; p0 < P; p0 += chunk) {
+            const int n = std::min(chunk, P - p0);
+            run_chunk(L, params.subspan(p0, n), f != nullptr);
+            const float *g = static_cast<const float *>(grid_out_->data());
+            for (std::size_t i = 0; i < std::size_t(n) * rows; ++i) {
+                std::size_t at = std::size_t(p0) * rows + i;
+                out.power[at] = g[4 * i];
+                out.hits[at] = g[4 * i + 1];
+                out.missing[at] = g[4 * i + 2];
+            }
+        }
+        return out;
+    }
+
+    BeamReturns beams(const Layout &L, const ParamSet &p, const FactorTable *f) override {
+        std::lock_guard lock(mutex_);
+        prepare(L, f);
+        BeamReturns out;
+        out.power.resize(L.beams());
+        out.prob.resize(L.beams());
+        if (L.beams() == 0) return out;
+        run_chunk(L, {&p, 1}, f != nullptr);
+        const float *r = static_cast<const float *>(returns_->data());
+        for (int b = 0; b < L.beams(); ++b) {
+            out.power[b] = r[2 * b];
+            out.prob[b] = r[2 * b + 1];
+        }
+        return out;
+    }
+
+private:
+    void prepare(const Layout &L, const FactorTable *f) {
+        if (f && (f->cells != L.cells() || f->values.size() != std::size_t(f->cells) * f->rows))
+            throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid");
+        if (f) {
+            factors_ = upload(ctx_, f->values);
+            factor_rows_ = static_cast<std::uint32_t>(f->rows);
+        } else if (!factors_) {
+            factors_ = std::make_unique<Buffer>(ctx_, 16);
+        }
+        if (layout_id_ == L.id) return;
+        layout_id_ = 0;
+        tris_ = upload(ctx_, L.mesh.triangles);
+        poses_ = upload(ctx_, L.sensor_to_sample);
+        raster_ = upload(ctx_, L.raster);
+        pattern_ = upload(ctx_, L.pattern);
+        std::vector<std::uint32_t> info(std::size_t(L.beams()) * 2);
+        for (int b = 0; b < L.beams(); ++b) {
+            info[2 * b] = L.beam_raster[b];
+            info[2 * b + 1] = static_cast<std::uint32_t>(L.step_of(b));
+        }
+        beam_info_ = upload(ctx_, info);
+        row_begin_ = upload(ctx_, L.row_begin);
+        row_beam_ = upload(ctx_, L.row_beam);
+        row_weight_ = upload(ctx_, L.row_weight);
+        const std::size_t total = std::size_t(L.beams()) * L.subrays;
+        hits_ = std::make_unique<Buffer>(ctx_, total * sizeof(kernel::SubrayHit));
+        if (total > 0) {
+            TracePush push{static_cast<std::uint32_t>(total), static_cast<std::uint32_t>(L.subrays),
+                           static_cast<std::uint32_t>(L.mesh.triangles.size()), static_cast<std::uint32_t>(L.spec.n), L.law.radiometric_k};
+            Buffer *b[] = {tris_.get(), poses_.get(), raster_.get(), pattern_.get(), beam_info_.get(), hits_.get()};
+            VkCommandBuffer cmd = ctx_.begin();
+            trace_.reset_sets();
+            trace_.record(cmd, b, &push, groups(total), 1);
+            ctx_.submit_and_wait(cmd);
+        }
+        layout_id_ = L.id;
+    }
+
+    void ensure(std::unique_ptr<Buffer> &b, std::size_t bytes) {
+        if (!b || b->size() < bytes) {
+            b.reset();
+            b = std::make_unique<Buffer>(ctx_, bytes);
+        }
+    }
+
+    void run_chunk(const Layout &L, std::span<const ParamSet> params, bool use_factors) {
+        const std::size_t n = params.size(), B = std::size_t(L.beams()), rows = std::size_t(L.steps) * L.cells();
+        ensure(params_, n * sizeof(ParamSet));
+        params_->write(params.data(), n * sizeof(ParamSet));
+        ensure(returns_, std::max<std::size_t>(n * B, 1) * 8);
+        ensure(grid_out_, n * rows * 16);
+        VkCommandBuffer cmd = ctx_.begin();
+        beams_.reset_sets();
+        grid_.reset_sets();
+        if (B > 0) {
+            BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), use_factors ? 1u : 0u, factor_rows_, L.law};
+            Buffer *bb[] = {params_.get(), hits_.get(), factors_.get(), returns_.get()};
+            beams_.record(cmd, bb, &bp, groups(B), static_cast<std::uint32_t>(n));
+            ctx_.barrier(cmd);
+        }
+        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B)};
+        Buffer *gb[] = {returns_.get(), row_begin_.get(), row_beam_.get(), row_weight_.get(), grid_out_.get()};
+        grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>(n));
+        ctx_.submit_and_wait(cmd);
+    }
+
+    std::mutex mutex_;
+    vk::Context ctx_;
+    vk::Pipeline trace_, beams_, grid_;
+    std::uint64_t layout_id_ = 0;
+    std::uint32_t factor_rows_ = 90;
+    std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, row_beam_, row_weight_;
+    std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
+};
+
+} // namespace
+
+std::unique_ptr<Engine> make_vulkan_engine(int device_index, bool validation) {
+    return std::make_unique<VulkanEngine>(device_index, validation);
+}
+
+std::vector<std::string> vulkan_validation_messages(const Engine &engine) {
+    if (auto *v = dynamic_cast<const VulkanEngine *>(&engine)) return v->validation_messages();
+    return {};
+}
+
+} // namespace fitmat

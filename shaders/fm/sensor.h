@@ -1,0 +1,67 @@
+// The receiver: from the expected power of a beam to what the grids see of it.
+//   digits  d = (ln P - ln scale) / ln base            (paper eq. 1, inverted)
+//   saturation: d > ceiling is recorded as the ceiling (detection sees the true d)
+//   detection: with a hard threshold (sigma = 0) the return exists iff d >= threshold.
+//     With noise (threshold noise and speckle, sigma digits in all) the return exists
+//     with probability Phi((d - thr)/sigma), and the survivors' mean power is biased
+//     high: E[P s 1{det}] = P Phi((d - thr + shift)/sigma), shift = lambda sigma_s^2
+//     (a Gaussian tilt of the log-normal speckle, lambda = ln base).
+// Returns (expected power x probability, probability); the grids divide the weighted
+// sums of the two.
+#ifndef FM_SENSOR_H
+#define FM_SENSOR_H
+
+struct Return {
+    float power;   // W, times the detection probability
+    float prob;    // detection probability (expected returns)
+};
+
+FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, float power) {
+    Return r;
+    r.power = 0.0f;
+    r.prob = 0.0f;
+    if (!(power > 0.0f)) return r;
+    float d = (fm_log(power) - law.log_scale) / law.log_base;
+    // Detection sees the true reading; what is recorded saturates at the ceiling.
+    float seen = power;
+    if (d > ps.ceiling_digits) seen = exp(law.log_scale + ps.ceiling_digits * law.log_base);
+    if (ps.threshold_sigma_digits > 0.0f) {
+        r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
+        r.power = seen * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
+        // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
+        // flush denormals and CPUs that do not in agreement.
+        if (r.prob < 1e-12f) {
+            r.prob = 0.0f;
+            r.power = 0.0f;
+        }
+    } else if (d >= ps.threshold_digits) {
+        r.prob = 1.0f;
+        r.power = seen;
+    }
+    return r;
+}
+
+// The measured-factor texel pair of an incidence angle (../shared/MDL.md): v = theta/90,
+// texel centres at (j + 0.5)/H, bilinear between rows j0 and j1 with weight t on j1,
+// clamped at the edges.
+struct TexelPair {
+    uint j0;
+    uint j1;
+    float t;
+};
+
+FM_INLINE TexelPair texel_pair(float theta_deg, uint rows) {
+    float y = theta_deg / 90.0f * float(rows) - 0.5f;
+    float f = floor(y);
+    TexelPair p;
+    p.t = y - f;
+    int j = int(f);
+    int last = int(rows) - 1;
+    p.j0 = uint(clamp(j, 0, last));
+    p.j1 = uint(clamp(j + 1, 0, last));
+    if (j < 0) p.t = 0.0f;
+    if (j >= last) p.t = 0.0f;
+    return p;
+}
+
+#endif

@@ -1,0 +1,204 @@
+#include "helpers.h"
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/engine/vulkan/context.h>
+#include <fitmat/grid/intensity_grid.h>
+#include <fitmat/synth/materials.h>
+#include <fitmat/synth/synth.h>
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <random>
+
+using namespace fitmat;
+using namespace fitmat::test;
+using namespace fitmat::kernel;
+
+namespace {
+
+// One central beam onto the sample centre, one step at `angle` degrees.
+Experiment one_beam(double angle = 0) {
+    Experiment e = small_experiment(1);
+    e.sensor.azimuth = {0, 0, 1};
+    e.sensor.elevation = {0, 0, 1};
+    e.steps[0].sample_to_sensor = turntable_pose(angle);
+    return e;
+}
+
+SimOptions single_ray() {
+    SimOptions o;
+    o.subrays = 1;
+    return o;
+}
+
+bool vulkan_available() { return !vk::list_devices().empty(); }
+
+} // namespace
+
+TEST_CASE("Lambert at normal incidence gives K rho/pi / R^2") {
+    Experiment e = one_beam();
+    Layout L = make_layout(e, make_grid_spec(e.roi, 1), single_ray());
+    auto engine = make_cpu_engine();
+    for (uint family : {FM_DIFFUSE_CLASSIC, FM_DIFFUSE_FUJII}) {
+        ParamSet p = base_params(family, 0.6f, 0.0f, e);
+        SimGrids g = engine->simulate(L, {&p, 1}, nullptr);
+        double expected = e.sensor.radiometric_constant * 0.6 / M_PI / (1.0 * 1.0);
+        CHECK(g.power[0] == Approx(expected).epsilon(1e-6));
+        CHECK(g.hits[0] == Approx(1.0));
+    }
+}
+
+TEST_CASE("roughness 0 of both Oren-Nayar forms equals Lambert at every angle") {
+    for (float c = 0.05f; c <= 1.0f; c += 0.05f) {
+        CHECK(retro_diffuse_classic(0.7f, 0.0f, c, 1 - c * c) == Approx(0.7 / M_PI).epsilon(1e-6));
+        CHECK(retro_diffuse_fujii(0.7f, 0.0f, c, 1 - c * c) == Approx(0.7 / M_PI).epsilon(1e-6));
+    }
+    // ... and through the engine at 50 degrees: P = K rho/pi cos(theta) / R^2.
+    Experiment e = one_beam(50);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 1), single_ray());
+    ParamSet p = base_params(FM_DIFFUSE_CLASSIC, 0.7f, 0.0f, e);
+    SimGrids g = make_cpu_engine()->simulate(L, {&p, 1}, nullptr);
+    CHECK(g.power[0] == Approx(e.sensor.radiometric_constant * 0.7 / M_PI * std::cos(50 * M_PI / 180)).epsilon(1e-5));
+}
+
+TEST_CASE("GGX at its peak is tint / (4 pi alpha^2)") {
+    for (float a : {0.05f, 0.2f, 0.5f}) CHECK(retro_ggx_smith(0.9f, a, 1.0f, 0.0f) == Approx(0.9 / (4 * M_PI * a * a)).epsilon(1e-5));
+    // Beckmann shares the peak: D(0) = 1/(pi a^2), G1(0) = 1.
+    CHECK(retro_beckmann_smith(0.9f, 0.2f, 1.0f, 0.0f) == Approx(0.9 / (4 * M_PI * 0.04)).epsilon(1e-5));
+    // Simple glossy at normal incidence: (n + 1)/(8 pi), n = 2/r^2.
+    CHECK(retro_simple_glossy(1.0f, 0.5f, 1.0f, 0.0f) == Approx(9.0 / (8 * M_PI)).epsilon(1e-5));
+}
+
+TEST_CASE("grid values at +u and -u positions agree at step 0") {
+    Experiment e = turntable_experiment(1);
+    e.sensor.azimuth = {-4.0, 4.0, 0.25};  // a raster symmetric about the boresight
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8), single_ray());
+    ParamSet p = base_params(FM_GGX_SMITH, 0.8f, 0.3f, e);
+    SimGrids g = make_cpu_engine()->simulate(L, {&p, 1}, nullptr);
+    for (int i = 0; i < 8; ++i)
+        for (int j = 0; j < 4; ++j) CHECK(g.power[i * 8 + j] == Approx(g.power[i * 8 + 7 - j]).epsilon(1e-5));
+}
+
+TEST_CASE("the measured factor multiplies by the bilinear texel lookup") {
+    Experiment e = one_beam(30.25);  // theta = 30.25 deg: between rows 29 (29.5 deg) and 30 (30.5 deg)
+    Layout L = make_layout(e, make_grid_spec(e.roi, 1), single_ray());
+    FactorTable f{1, 90, std::vector<float>(90, 1.0f)};
+    f.values[29] = 2.0f;
+    f.values[30] = 4.0f;
+    ParamSet p = base_params(FM_DIFFUSE_FUJII, 0.5f, 0.2f, e);
+    auto engine = make_cpu_engine();
+    float plain = engine->simulate(L, {&p, 1}, nullptr).power[0];
+    float scaled = engine->simulate(L, {&p, 1}, &f).power[0];
+    CHECK(scaled / plain == Approx(2.0 * 0.25 + 4.0 * 0.75).epsilon(1e-4));
+}
+
+TEST_CASE("the detection threshold removes weak returns and the ceiling clips strong ones") {
+    Experiment e = one_beam();
+    Layout L = make_layout(e, make_grid_spec(e.roi, 1), single_ray());
+    auto engine = make_cpu_engine();
+    ParamSet p = base_params(FM_DIFFUSE_FUJII, 0.5f, 0.0f, e);
+    double d = e.sensor.digits(e.sensor.radiometric_constant * 0.5 / M_PI);
+    p.threshold_digits = float(d + 1);
+    CHECK(std::isnan(engine->simulate(L, {&p, 1}, nullptr).power[0]));
+    p.threshold_digits = float(d - 1);
+    p.ceiling_digits = float(d - 100);
+    CHECK(engine->simulate(L, {&p, 1}, nullptr).power[0] == Approx(e.sensor.power(d - 100)).epsilon(1e-4));
+}
+
+TEST_CASE("the scalar baseline and the cpu backend agree") {
+    Experiment e = turntable_experiment(20);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    std::vector<ParamSet> batch;
+    for (uint fam = 0; fam < 5; ++fam) batch.push_back(base_params(fam, 0.6f, 0.3f, e));
+    SimGrids a = make_cpu_engine()->simulate(L, batch, nullptr), b = make_scalar_engine()->simulate(L, batch, nullptr);
+    for (size_t i = 0; i < a.power.size(); ++i) {
+        if (std::isnan(b.power[i])) { CHECK(std::isnan(a.power[i])); continue; }
+        CHECK(a.power[i] == Approx(b.power[i]).epsilon(1e-5));
+    }
+}
+
+TEST_CASE("vulkan grids match the cpu reference for every family and encoding") {
+    if (!vulkan_available()) {
+        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    auto gpu = make_vulkan_engine(-1, true);
+    auto cpu = make_cpu_engine();
+    Experiment e = turntable_experiment(90);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    std::mt19937 rng(7);  // fixed seed: the same batch every run
+    std::uniform_real_distribution<float> U(0, 1);
+    std::vector<ParamSet> batch;
+    for (int k = 0; k < 40; ++k) {
+        ParamSet p = base_params(uint(k % 5), 0.05f + 0.9f * U(rng), 0.05f + 0.9f * U(rng), e, 1200.0f + 200 * U(rng));
+        if (k % 3 == 0) {
+            p.lobe_family = FM_GGX_SMITH;
+            p.lobe_weight = 0.3f * U(rng);
+            p.lobe_roughness = 0.05f + 0.3f * U(rng);
+        }
+        if (k % 4 == 1) {
+            p.threshold_sigma_digits = 15;
+            p.speckle_shift_digits = 0.5f;
+            p.ceiling_digits = 1700;
+        }
+        batch.push_back(p);
+    }
+    // Factor tables as each encoding leaves them: u8 (1/255 steps, at most 1), u16, float.
+    std::vector<FactorTable> tables(3, FactorTable{64, 90, std::vector<float>(64 * 90)});
+    for (size_t i = 0; i < tables[0].values.size(); ++i) {
+        float x = 0.5f + U(rng);
+        tables[0].values[i] = std::round(std::min(x, 1.0f) * 255) / 255;
+        tables[1].values[i] = std::round(std::min(x, 1.0f) * 65535) / 65535;
+        tables[2].values[i] = x;
+    }
+    const FactorTable *cases[] = {nullptr, &tables[0], &tables[1], &tables[2]};
+    for (const FactorTable *f : cases) {
+        SimGrids a = gpu->simulate(L, batch, f), b = cpu->simulate(L, batch, f);
+        REQUIRE(a.power.size() == b.power.size());
+        int compared = 0;
+        for (size_t i = 0; i < a.power.size(); ++i) {
+            if (std::isnan(b.power[i])) { CHECK(std::isnan(a.power[i])); continue; }
+            // Relative 1e-5 (issue 3). One exception, stated: under a noisy threshold a
+            // cell whose beams are partly lost weighs them by Phi((d - thr)/sigma), and
+            // d = ln(P/scale)/ln(base) turns a 1e-6 float difference in P into 2.4e-4
+            // digits, which Phi's tail (phi/Phi ~ 4 at -4 sigma) amplifies ~70-fold. There
+            // the bound is 1e-3.
+            const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
+            bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
+            double tol = transition ? 1e-3 : 1e-5;
+            CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
+            CHECK(a.hits[i] == Approx(b.hits[i]).margin(1e-4).epsilon(tol));
+            ++compared;
+        }
+        CHECK(compared > 1000);
+    }
+    auto messages = vulkan_validation_messages(*gpu);
+    INFO((messages.empty() ? std::string() : messages.front()));
+    CHECK(messages.empty());
+}
+
+TEST_CASE("simulated grids of a flat textureless material match noiseless synth scans") {
+    synth::Options o;
+    o.material = "white_paint";
+    o.noise = false;
+    o.texture = false;
+    synth::Scan s = synth::synthesize(o);
+    GridSet measured = compute_grids(make_dataset(s.experiment, s.clouds), 8);
+    // white_paint is an Oren-Nayar body with sigma in rad: the classic family's form.
+    const auto &m = synth::find_material("white_paint");
+    Layout L = make_layout(s.experiment, make_grid_spec(s.experiment.roi, 8));
+    ParamSet p = base_params(FM_DIFFUSE_CLASSIC, float(m.albedo), float(m.sigma), s.experiment, float(o.threshold_digits));
+    SimGrids g = make_cpu_engine()->simulate(L, {&p, 1}, nullptr);
+    int compared = 0;
+    for (int st = 0; st < measured.step_limit; ++st)
+        for (int c = 0; c < 64; ++c) {
+            double ref = measured.power[measured.at(st, c)];
+            if (std::isnan(ref)) continue;
+            // Synth rounds to whole digits (+-0.21 %) and places returns at the
+            // footprint's mean range; 0.5 % covers both.
+            CHECK(g.power[g.at(0, st, c)] == Approx(ref).epsilon(5e-3));
+            ++compared;
+        }
+    CHECK(compared > 80 * 64);
+}
