@@ -25,6 +25,8 @@ add_library(fitmat_core
   model/bsdf.cpp
   engine/layout.cpp
   engine/engine.cpp
+  engine/bench.cpp
+  fit/grid_search.cpp
   engine/cpu/cpu_engine.cpp
   engine/vulkan/context.cpp
   engine/vulkan/shaders.cpp
@@ -35,7 +37,7 @@ add_library(fitmat_core
 # single-thread baseline that `fitmat bench` measures against.
 add_library(fitmat_kernel_simd OBJECT engine/cpu/cpu_kernels.cpp)
 target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1)
-target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math -fno-finite-math-only
+target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math
   $<$<BOOL:${FITMAT_NATIVE}>:-march=native>)
 target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
 add_library(fitmat_kernel_scalar OBJECT engine/cpu/cpu_kernels.cpp)

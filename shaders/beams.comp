@@ -1,6 +1,9 @@
 // Expected return of every active beam for every parameter set of a batch: one
-// invocation per (beam, parameter set); a workgroup shares one parameter set, read once
-// into shared memory.
+// invocation per (beam, group of `per_invocation` parameter sets). The beam's sub-ray
+// hits are read once and reused for the whole group (per-lane storage reads are what a
+// CPU driver is slowest at). The family, the lobe, the noise model, the factor lookup
+// and the sub-ray count are specialisation constants: a CPU driver (lavapipe) runs every
+// branch it cannot prove uniform.
 #version 450
 #extension GL_GOOGLE_include_directive : require
 layout(local_size_x = 64) in;
@@ -11,42 +14,63 @@ layout(local_size_x = 64) in;
 #include "fm/sensor.h"
 #include "fm/trace.h"
 
-layout(std430, binding = 0) readonly buffer Params { ParamSet params[]; };
+layout(constant_id = 0) const uint FAMILY = 0u;
+layout(constant_id = 1) const uint LOBE_FAMILY = 0xffffffffu;
+layout(constant_id = 2) const bool NOISY = false;
+layout(constant_id = 3) const bool FACTORS = false;
+layout(constant_id = 4) const uint SUBRAYS = 8u;   // sub-rays per beam (the layout's)
+
+// A run of parameter sets of one variant, in a uniform buffer: a CPU driver then reads
+// them once per workgroup rather than once per lane. 1024 x 48 B, as the host packs it.
+layout(std140, binding = 0) uniform Params { ParamSet params[1024]; };
 layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
 layout(std430, binding = 2) readonly buffer Factors { float factors[]; };
-layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob)
+layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param][beam]
 
 layout(push_constant) uniform Push {
     uint beams;
     uint subrays;
-    uint use_factors;
+    uint param_offset;     // first parameter set of this dispatch in the batch
     uint rows;
     SensorLaw law;
+    uint param_count;      // parameter sets in this dispatch
+    uint per_invocation;   // parameter sets one invocation evaluates
 } pc;
 
-shared ParamSet sp;
-
 void main() {
-    uint p = gl_WorkGroupID.y;
-    if (gl_LocalInvocationIndex == 0u) sp = params[p];
-    barrier();
     uint b = gl_GlobalInvocationID.x;
     if (b >= pc.beams) return;
-    float sum = 0.0f;
-    bool lobe = sp.lobe_family != FM_NO_LOBE && sp.lobe_weight > 0.0f;
-    for (uint s = 0u; s < pc.subrays; ++s) {
-        SubrayHit h = hits[b * pc.subrays + s];
-        if (h.cell == FM_NO_CELL) continue;
-        float f = retro_bsdf(sp.family, sp.value, sp.roughness, h.cos_theta, h.sin2_theta);
-        if (lobe) f += retro_bsdf(sp.lobe_family, sp.lobe_weight, sp.lobe_roughness, h.cos_theta, h.sin2_theta);
-        f *= h.geometry;
-        if (pc.use_factors != 0u) {
+    float geom[SUBRAYS], cosv[SUBRAYS], sin2v[SUBRAYS], texel_t[SUBRAYS];
+    uint j0[SUBRAYS], j1[SUBRAYS];
+    for (uint s = 0u; s < SUBRAYS; ++s) {
+        SubrayHit h = hits[b * SUBRAYS + s];
+        bool hit = h.cell != FM_NO_CELL;
+        geom[s] = hit ? h.geometry : 0.0f;
+        cosv[s] = h.cos_theta;
+        sin2v[s] = h.sin2_theta;
+        j0[s] = 0u;
+        j1[s] = 0u;
+        texel_t[s] = 0.0f;
+        if (FACTORS && hit) {
             TexelPair tp = texel_pair(incidence_deg(h.cos_theta, h.sin2_theta), pc.rows);
-            uint base = h.cell * pc.rows;
-            f *= factors[base + tp.j0] * (1.0f - tp.t) + factors[base + tp.j1] * tp.t;
+            j0[s] = h.cell * pc.rows + tp.j0;
+            j1[s] = h.cell * pc.rows + tp.j1;
+            texel_t[s] = tp.t;
         }
-        sum += f;
     }
-    Return r = sensor_response(sp, pc.law, sum * sp.albedo_scale);
-    returns[p * pc.beams + b] = vec2(r.power, r.prob);
+    uint first = gl_WorkGroupID.y * pc.per_invocation;
+    uint last = min(first + pc.per_invocation, pc.param_count);
+    for (uint q = first; q < last; ++q) {
+        ParamSet sp = params[q];  // uniform across the workgroup
+        float sum = 0.0f;
+        for (uint s = 0u; s < SUBRAYS; ++s) {
+            float f = retro_bsdf(FAMILY, sp.value, sp.roughness, cosv[s], sin2v[s]);
+            if (LOBE_FAMILY != FM_NO_LOBE) f += retro_bsdf(LOBE_FAMILY, sp.lobe_weight, sp.lobe_roughness, cosv[s], sin2v[s]);
+            f *= geom[s];
+            if (FACTORS) f *= factors[j0[s]] * (1.0f - texel_t[s]) + factors[j1[s]] * texel_t[s];
+            sum += f;
+        }
+        Return r = NOISY ? sensor_noisy(sp, pc.law, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, sum * sp.albedo_scale);
+        returns[(q + pc.param_offset) * pc.beams + b] = vec2(r.power, r.prob);
+    }
 }

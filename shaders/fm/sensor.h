@@ -16,29 +16,49 @@ struct Return {
     float prob;    // detection probability (expected returns)
 };
 
-FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, float power) {
+// The reading of a power, digits (paper eq. 1 inverted).
+FM_INLINE float digits_of(SensorLaw law, float power) { return (fm_log(power) - law.log_scale) / law.log_base; }
+
+// Detection sees the true reading; what is recorded saturates at the ceiling.
+FM_INLINE float recorded_power(ParamSet ps, SensorLaw law, float power, float d) {
+    return d > ps.ceiling_digits ? exp(law.log_scale + ps.ceiling_digits * law.log_base) : power;
+}
+
+// A hard threshold: the return exists iff d >= threshold.
+FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, float power) {
     Return r;
     r.power = 0.0f;
     r.prob = 0.0f;
     if (!(power > 0.0f)) return r;
-    float d = (fm_log(power) - law.log_scale) / law.log_base;
-    // Detection sees the true reading; what is recorded saturates at the ceiling.
-    float seen = power;
-    if (d > ps.ceiling_digits) seen = exp(law.log_scale + ps.ceiling_digits * law.log_base);
-    if (ps.threshold_sigma_digits > 0.0f) {
-        r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
-        r.power = seen * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
-        // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
-        // flush denormals and CPUs that do not in agreement.
-        if (r.prob < 1e-12f) {
-            r.prob = 0.0f;
-            r.power = 0.0f;
-        }
-    } else if (d >= ps.threshold_digits) {
+    float d = digits_of(law, power);
+    if (d >= ps.threshold_digits) {
         r.prob = 1.0f;
-        r.power = seen;
+        r.power = recorded_power(ps, law, power, d);
     }
     return r;
+}
+
+// A noisy threshold (sigma > 0).
+FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, float power) {
+    Return r;
+    r.power = 0.0f;
+    r.prob = 0.0f;
+    if (!(power > 0.0f)) return r;
+    float d = digits_of(law, power);
+    r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
+    r.power = recorded_power(ps, law, power, d) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
+    // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
+    // flush denormals and CPUs that do not in agreement.
+    if (r.prob < 1e-12f) {
+        r.prob = 0.0f;
+        r.power = 0.0f;
+    }
+    return r;
+}
+
+FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, float power) {
+    if (ps.threshold_sigma_digits > 0.0f) return sensor_noisy(ps, law, power);
+    return sensor_hard(ps, law, power);
 }
 
 // The measured-factor texel pair of an incidence angle (../shared/MDL.md): v = theta/90,

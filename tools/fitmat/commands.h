@@ -16,6 +16,7 @@ using Runner = std::function<int()>;
 // Each adds its subcommand to `app` and returns what runs it once parsed.
 Runner add_synth(CLI::App &app);
 Runner add_grids(CLI::App &app);
+Runner add_bench(CLI::App &app);
 
 // Prints a library warning to stderr the one way every command does.
 void warn(const std::string &message);

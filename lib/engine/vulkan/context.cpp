@@ -146,6 +146,8 @@ void Context::init(int device_index, bool validation) {
     vkGetPhysicalDeviceProperties(physical_, &props);
     info_ = {props.deviceName, props.deviceType};
     std::copy(props.limits.maxComputeWorkGroupCount, props.limits.maxComputeWorkGroupCount + 3, max_groups_);
+    uniform_alignment_ = std::max<std::size_t>(16, props.limits.minUniformBufferOffsetAlignment);
+    max_uniform_range_ = props.limits.maxUniformBufferRange;
     vkGetPhysicalDeviceMemoryProperties(physical_, &memory_);
 
     std::uint32_t qn = 0;
@@ -248,7 +250,7 @@ void Context::add_message(std::string m) {
 Buffer::Buffer(Context &ctx, std::size_t bytes) : ctx_(ctx), bytes_(std::max<std::size_t>(bytes, 16)) {
     VkBufferCreateInfo bi{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
     bi.size = bytes_;
-    bi.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT;
+    bi.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT;
     bi.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
     check(vkCreateBuffer(ctx.device(), &bi, nullptr, &buffer_), "creating a buffer");
     VkMemoryRequirements req;
@@ -278,8 +280,10 @@ void Buffer::write(const void *src, std::size_t bytes, std::size_t offset) {
     if (bytes) std::memcpy(static_cast<char *>(mapped_) + offset, src, bytes);
 }
 
-Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes)
-    : ctx_(ctx), bindings_(bindings), push_bytes_(push_bytes) {
+Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes,
+                   std::span<const std::uint32_t> specialization, std::uint32_t uniform_mask)
+    : ctx_(ctx), bindings_(bindings), push_bytes_(push_bytes), uniform_mask_(uniform_mask) {
+    auto type = [&](int i) { return (uniform_mask >> i) & 1u ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER; };
     VkDevice dev = ctx.device();
     VkShaderModuleCreateInfo mi{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
     mi.codeSize = spirv.size_bytes();
@@ -287,7 +291,7 @@ Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindi
     check(vkCreateShaderModule(dev, &mi, nullptr, &module_), "creating a shader module");
     std::vector<VkDescriptorSetLayoutBinding> b(bindings);
     for (int i = 0; i < bindings; ++i)
-        b[i] = {std::uint32_t(i), VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, 1, VK_SHADER_STAGE_COMPUTE_BIT, nullptr};
+        b[i] = {std::uint32_t(i), type(i), 1, VK_SHADER_STAGE_COMPUTE_BIT, nullptr};
     VkDescriptorSetLayoutCreateInfo li{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_LAYOUT_CREATE_INFO};
     li.bindingCount = std::uint32_t(bindings);
     li.pBindings = b.data();
@@ -299,16 +303,21 @@ Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindi
     pli.pushConstantRangeCount = 1;
     pli.pPushConstantRanges = &pr;
     check(vkCreatePipelineLayout(dev, &pli, nullptr, &layout_), "creating a pipeline layout");
+    std::vector<VkSpecializationMapEntry> entries(specialization.size());
+    for (std::uint32_t i = 0; i < entries.size(); ++i) entries[i] = {i, i * 4u, 4u};
+    VkSpecializationInfo spec{std::uint32_t(entries.size()), entries.data(), specialization.size_bytes(), specialization.data()};
     VkComputePipelineCreateInfo ci{VK_STRUCTURE_TYPE_COMPUTE_PIPELINE_CREATE_INFO};
-    ci.stage = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO, nullptr, 0, VK_SHADER_STAGE_COMPUTE_BIT, module_, "main", nullptr};
+    ci.stage = {VK_STRUCTURE_TYPE_PIPELINE_SHADER_STAGE_CREATE_INFO, nullptr, 0, VK_SHADER_STAGE_COMPUTE_BIT, module_, "main",
+                specialization.empty() ? nullptr : &spec};
     ci.layout = layout_;
     check(vkCreateComputePipelines(dev, VK_NULL_HANDLE, 1, &ci, nullptr, &pipeline_), "creating a compute pipeline");
     constexpr std::uint32_t kSets = 64;
-    VkDescriptorPoolSize ps{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, std::uint32_t(bindings) * kSets};
+    VkDescriptorPoolSize ps[2] = {{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, std::uint32_t(bindings) * kSets},
+                                  {VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, std::uint32_t(bindings) * kSets}};
     VkDescriptorPoolCreateInfo dpi{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
     dpi.maxSets = kSets;
-    dpi.poolSizeCount = 1;
-    dpi.pPoolSizes = &ps;
+    dpi.poolSizeCount = 2;
+    dpi.pPoolSizes = ps;
     check(vkCreateDescriptorPool(dev, &dpi, nullptr, &pool_), "creating a descriptor pool");
     std::vector<VkDescriptorSetLayout> layouts(kSets, set_layout_);
     VkDescriptorSetAllocateInfo ai{VK_STRUCTURE_TYPE_DESCRIPTOR_SET_ALLOCATE_INFO};
@@ -328,7 +337,7 @@ Pipeline::~Pipeline() {
     if (module_) vkDestroyShaderModule(dev, module_, nullptr);
 }
 
-void Pipeline::record(VkCommandBuffer cmd, std::span<Buffer *const> buffers, const void *push, std::uint32_t gx, std::uint32_t gy) {
+void Pipeline::record(VkCommandBuffer cmd, std::span<const BufferView> buffers, const void *push, std::uint32_t gx, std::uint32_t gy) {
     if (static_cast<int>(buffers.size()) != bindings_) throw Error(ErrorKind::internal, "Vulkan pipeline: wrong buffer count");
     if (next_set_ >= sets_.size()) throw Error(ErrorKind::internal, "Vulkan pipeline: too many dispatches in one submission");
     if (gx > ctx_.max_groups_x() || gy > ctx_.max_groups_y())
@@ -338,8 +347,9 @@ void Pipeline::record(VkCommandBuffer cmd, std::span<Buffer *const> buffers, con
     std::vector<VkDescriptorBufferInfo> infos(bindings_);
     std::vector<VkWriteDescriptorSet> writes(bindings_);
     for (int i = 0; i < bindings_; ++i) {
-        infos[i] = {buffers[i]->handle(), 0, VK_WHOLE_SIZE};
-        writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, nullptr, set, std::uint32_t(i), 0, 1, VK_DESCRIPTOR_TYPE_STORAGE_BUFFER,
+        infos[i] = {buffers[i].buffer->handle(), buffers[i].offset, buffers[i].range};
+        VkDescriptorType t = (uniform_mask_ >> i) & 1u ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+        writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, nullptr, set, std::uint32_t(i), 0, 1, t,
                      nullptr, &infos[i], nullptr};
     }
     vkUpdateDescriptorSets(ctx_.device(), std::uint32_t(bindings_), writes.data(), 0, nullptr);

@@ -45,20 +45,32 @@ private:
     std::size_t bytes_ = 0;
 };
 
-// A compute pipeline with `bindings` storage buffers and push constants.
+// A buffer, or a range of one, bound to a descriptor.
+struct BufferView {
+    BufferView(Buffer *b) : buffer(b) {}
+    BufferView(Buffer *b, std::size_t off, std::size_t len) : buffer(b), offset(off), range(len) {}
+    Buffer *buffer;
+    std::size_t offset = 0, range = VK_WHOLE_SIZE;
+};
+
+// A compute pipeline with `bindings` buffers (storage buffers, except those whose bit is
+// set in `uniform_mask`: uniform buffers), push constants, and optional 32-bit
+// specialisation constants (constant_id 0, 1, ...).
 class Pipeline {
 public:
-    Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes);
+    Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes,
+             std::span<const std::uint32_t> specialization = {}, std::uint32_t uniform_mask = 0);
     ~Pipeline();
     Pipeline(const Pipeline &) = delete;
     Pipeline &operator=(const Pipeline &) = delete;
     // Records binding the buffers, pushing constants and a dispatch of groups x, y.
-    void record(VkCommandBuffer cmd, std::span<Buffer *const> buffers, const void *push, std::uint32_t gx, std::uint32_t gy);
+    void record(VkCommandBuffer cmd, std::span<const BufferView> buffers, const void *push, std::uint32_t gx, std::uint32_t gy);
 
 private:
     Context &ctx_;
     int bindings_;
     std::uint32_t push_bytes_;
+    std::uint32_t uniform_mask_;
     VkShaderModule module_ = VK_NULL_HANDLE;
     VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
     VkPipelineLayout layout_ = VK_NULL_HANDLE;
@@ -84,6 +96,8 @@ public:
     std::uint32_t memory_type(std::uint32_t bits, VkMemoryPropertyFlags flags) const;
     std::uint32_t max_groups_x() const { return max_groups_[0]; }
     std::uint32_t max_groups_y() const { return max_groups_[1]; }
+    std::size_t uniform_alignment() const { return uniform_alignment_; }
+    std::size_t max_uniform_range() const { return max_uniform_range_; }
 
     VkCommandBuffer begin();                 // a one-shot command buffer
     void barrier(VkCommandBuffer cmd);       // compute writes -> compute reads
@@ -105,6 +119,7 @@ private:
     VkFence fence_ = VK_NULL_HANDLE;
     VkPhysicalDeviceMemoryProperties memory_{};
     std::uint32_t max_groups_[3] = {65535, 65535, 65535};
+    std::size_t uniform_alignment_ = 256, max_uniform_range_ = 16384;
     DeviceInfo info_;
     mutable std::mutex messages_mutex_;
     std::vector<std::string> messages_;

@@ -4,6 +4,8 @@
 #include <fitmat/core/error.h>
 
 #include <algorithm>
+#include <map>
+#include <numeric>
 #include <cmath>
 #include <memory>
 #include <mutex>
@@ -15,8 +17,23 @@ namespace {
 using vk::Buffer;
 
 struct TracePush { std::uint32_t total, subrays, triangles, grid_n; float k; };
-struct BeamsPush { std::uint32_t beams, subrays, use_factors, rows; kernel::SensorLaw law; };
-struct GridPush { std::uint32_t rows, beams; };
+struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::SensorLaw law; std::uint32_t param_count, per_invocation; };
+
+// The specialisation of beams.comp a parameter set needs (constant_id 0..3).
+struct Variant {
+    std::uint32_t family, lobe, noisy, factors, subrays = 0;
+    auto operator<=>(const Variant &) const = default;
+};
+
+Variant variant_of(const ParamSet &p, bool factors) {
+    bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
+    return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
+}
+struct GridPush { std::uint32_t rows, beams, param_count, per_invocation; };
+
+// Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
+// 64 KiB uniform range; beams.comp declares the same size).
+constexpr std::size_t kUniformParams = 1024;
 
 // Device memory a batch chunk may take for its per-beam and per-cell outputs.
 constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
@@ -34,7 +51,9 @@ public:
     VulkanEngine(int device_index, bool validation)
         : ctx_(device_index, validation),
           trace_(ctx_, vk::shader("trace"), 6, sizeof(TracePush)),
-          beams_(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush)),
+          // A CPU driver is fastest when one invocation reuses its reads for many
+          // parameter sets; a GPU wants many invocations in flight.
+          per_invocation_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 256u : 4u),
           grid_(ctx_, vk::shader("grid"), 5, sizeof(GridPush)) {}
 
     std::string name() const override { return "vulkan"; }
@@ -57,14 +76,15 @@ public:
                                                                    std::min<std::size_t>(65535, ctx_.max_groups_y())));
         for (int p0 = 0; p0 < P; p0 += chunk) {
             const int n = std::min(chunk, P - p0);
-            run_chunk(L, params.subspan(p0, n), f != nullptr);
+            std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr);
             const float *g = static_cast<const float *>(grid_out_->data());
-            for (std::size_t i = 0; i < std::size_t(n) * rows; ++i) {
-                std::size_t at = std::size_t(p0) * rows + i;
-                out.power[at] = g[4 * i];
-                out.hits[at] = g[4 * i + 1];
-                out.missing[at] = g[4 * i + 2];
-            }
+            for (int k = 0; k < n; ++k)
+                for (int i = 0; i < rows; ++i) {
+                    std::size_t from = std::size_t(k) * rows + i, at = std::size_t(p0 + order[k]) * rows + i;
+                    out.power[at] = g[4 * from];
+                    out.hits[at] = g[4 * from + 1];
+                    out.missing[at] = g[4 * from + 2];
+                }
         }
         return out;
     }
@@ -115,7 +135,7 @@ private:
         if (total > 0) {
             TracePush push{static_cast<std::uint32_t>(total), static_cast<std::uint32_t>(L.subrays),
                            static_cast<std::uint32_t>(L.mesh.triangles.size()), static_cast<std::uint32_t>(L.spec.n), L.law.radiometric_k};
-            Buffer *b[] = {tris_.get(), poses_.get(), raster_.get(), pattern_.get(), beam_info_.get(), hits_.get()};
+            vk::BufferView b[] = {tris_.get(), poses_.get(), raster_.get(), pattern_.get(), beam_info_.get(), hits_.get()};
             VkCommandBuffer cmd = ctx_.begin();
             trace_.reset_sets();
             trace_.record(cmd, b, &push, groups(total), 1);
@@ -131,30 +151,72 @@ private:
         }
     }
 
-    void run_chunk(const Layout &L, std::span<const ParamSet> params, bool use_factors) {
+    vk::Pipeline &beams_pipeline(const Variant &v) {
+        auto &p = beams_[v];
+        if (!p) {
+            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays};
+            p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */);
+        }
+        return *p;
+    }
+
+    // Runs one chunk with its parameter sets grouped by shader variant; returns, for each
+    // position of the grouped order, the index of the parameter set in `params`.
+    std::vector<int> run_chunk(const Layout &L, std::span<const ParamSet> params, bool use_factors) {
         const std::size_t n = params.size(), B = std::size_t(L.beams()), rows = std::size_t(L.steps) * L.cells();
-        ensure(params_, n * sizeof(ParamSet));
-        params_->write(params.data(), n * sizeof(ParamSet));
+        std::vector<int> order(n);
+        std::iota(order.begin(), order.end(), 0);
+        std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+            return variant_of(params[a], use_factors) < variant_of(params[b], use_factors);
+        });
+        std::vector<ParamSet> sorted(n);
+        for (std::size_t k = 0; k < n; ++k) sorted[k] = params[order[k]];
+        // Parameter sets reach the shader as uniform buffers (a CPU driver reads them once
+        // per workgroup, not per lane): runs of one variant, at most kUniformParams each,
+        // packed at the device's uniform-offset alignment.
+        struct Run { std::size_t k0, count, offset; Variant v; };
+        std::vector<Run> runs;
+        std::size_t bytes = 0;
+        for (std::size_t k0 = 0; k0 < n;) {
+            Variant v = variant_of(sorted[k0], use_factors);
+            std::size_t k1 = k0 + 1;
+            while (k1 < n && k1 - k0 < kUniformParams && variant_of(sorted[k1], use_factors) == v) ++k1;
+            runs.push_back({k0, k1 - k0, bytes, v});
+            bytes += ((k1 - k0) * sizeof(ParamSet) + ctx_.uniform_alignment() - 1) / ctx_.uniform_alignment() * ctx_.uniform_alignment();
+            k0 = k1;
+        }
+        ensure(params_, bytes + kUniformParams * sizeof(ParamSet));  // every binding sees a full range
+        for (const Run &r : runs) params_->write(&sorted[r.k0], r.count * sizeof(ParamSet), r.offset);
         ensure(returns_, std::max<std::size_t>(n * B, 1) * 8);
         ensure(grid_out_, n * rows * 16);
         VkCommandBuffer cmd = ctx_.begin();
-        beams_.reset_sets();
+        for (auto &[v, p] : beams_) p->reset_sets();
         grid_.reset_sets();
         if (B > 0) {
-            BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), use_factors ? 1u : 0u, factor_rows_, L.law};
-            Buffer *bb[] = {params_.get(), hits_.get(), factors_.get(), returns_.get()};
-            beams_.record(cmd, bb, &bp, groups(B), static_cast<std::uint32_t>(n));
+            for (const Run &r : runs) {
+                const auto count = static_cast<std::uint32_t>(r.count);
+                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(ParamSet)}, hits_.get(), factors_.get(), returns_.get()};
+                BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), static_cast<std::uint32_t>(r.k0),
+                             factor_rows_, L.law, count, per_invocation_};
+                Variant v = r.v;
+                v.subrays = static_cast<std::uint32_t>(L.subrays);
+                beams_pipeline(v).record(cmd, bb, &bp, groups(B), (count + per_invocation_ - 1) / per_invocation_);
+            }
             ctx_.barrier(cmd);
         }
-        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B)};
-        Buffer *gb[] = {returns_.get(), row_begin_.get(), row_beam_.get(), row_weight_.get(), grid_out_.get()};
-        grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>(n));
+        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), per_invocation_};
+        vk::BufferView gb[] = {returns_.get(), row_begin_.get(), row_beam_.get(), row_weight_.get(), grid_out_.get()};
+        grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>((n + per_invocation_ - 1) / per_invocation_));
         ctx_.submit_and_wait(cmd);
+        return order;
     }
 
     std::mutex mutex_;
     vk::Context ctx_;
-    vk::Pipeline trace_, beams_, grid_;
+    vk::Pipeline trace_;
+    std::uint32_t per_invocation_;
+    vk::Pipeline grid_;
+    std::map<Variant, std::unique_ptr<vk::Pipeline>> beams_;
     std::uint64_t layout_id_ = 0;
     std::uint32_t factor_rows_ = 90;
     std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, row_beam_, row_weight_;

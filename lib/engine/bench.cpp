@@ -1,0 +1,143 @@
+#include <fitmat/engine/bench.h>
+#include <fitmat/engine/engine.h>
+#include <fitmat/fit/grid_search.h>
+#include <fitmat/scan/turntable.h>
+
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <thread>
+
+namespace fitmat {
+
+namespace {
+
+using clock_type = std::chrono::steady_clock;
+double since(clock_type::time_point t0) { return std::chrono::duration<double>(clock_type::now() - t0).count(); }
+
+std::string machine() {
+    std::ifstream f("/proc/cpuinfo");
+    std::string line, model = "unknown CPU";
+    while (std::getline(f, line))
+        if (line.rfind("model name", 0) == 0) {
+            model = line.substr(line.find(':') + 2);
+            break;
+        }
+    return model + ", " + std::to_string(std::thread::hardware_concurrency()) + " hardware threads";
+}
+
+std::vector<ParamSet> batch_of(int n, const Experiment &e) {
+    std::vector<ParamSet> b;
+    for (int i = 0; i < n; ++i)
+        b.push_back(base_params(kernel::FM_DIFFUSE_FUJII, 0.2f + 0.6f * float(i % 97) / 97, 0.1f + 0.8f * float(i % 89) / 89, e));
+    return b;
+}
+
+// Times simulate() for a batch: repeats until 0.3 s have passed (at least once).
+double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
+    int reps = 0;
+    auto t0 = clock_type::now();
+    do {
+        engine.simulate(L, batch, nullptr);
+        ++reps;
+    } while (since(t0) < 0.3);
+    return since(t0) / reps;
+}
+
+nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &e, const BenchOptions &o, double budget_s,
+                             const std::function<void(const std::string &)> &log) {
+    const double rays = double(L.beams()) * L.subrays;
+    nlohmann::json j = {{"device", engine.device()}};
+    auto one = batch_of(1, e);
+    auto t0 = clock_type::now();
+    engine.simulate(L, one, nullptr);  // traces and uploads the layout
+    j["first_call_s"] = since(t0);
+    j["per_call_s_at_p1"] = time_batch(engine, L, one);
+    nlohmann::json batches = nlohmann::json::object();
+    double best = 0, last_rate = 0;
+    for (int P : o.batches) {
+        if (last_rate > 0 && rays * P / last_rate > budget_s) {
+            if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": skipped (over the time budget)");
+            continue;
+        }
+        double t = time_batch(engine, L, batch_of(P, e));
+        double rate = rays * P / t;
+        last_rate = rate;
+        best = std::max(best, rate);
+        batches[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rate}};
+        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": " + std::to_string(rate / 1e6) + " M rays/s");
+    }
+    j["batches"] = batches;
+    j["best_rays_per_s"] = best;
+    return j;
+}
+
+} // namespace
+
+nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const std::string &)> &log) {
+    Experiment e = turntable_experiment(90);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 16));
+    nlohmann::json out = {{"machine", machine()},
+                          {"experiment", {{"steps", L.steps}, {"grid", 16}, {"beams", L.beams()}, {"subrays", L.subrays},
+                                          {"rays_per_parameter_set", double(L.beams()) * L.subrays}}},
+                          {"note", "one ray evaluation = one sub-ray, grid accumulation included; ratio_to_scalar divides by "
+                                   "the scalar baseline's rate at the same batch size, or at its largest measured one"}};
+    nlohmann::json backends = nlohmann::json::object();
+    if (log) log("scalar baseline (1 thread, no SIMD)");
+    auto scalar = make_scalar_engine();
+    backends["scalar"] = bench_backend(*scalar, L, e, o, o.scalar_budget_s, log);
+    std::vector<std::unique_ptr<Engine>> engines;
+    engines.push_back(make_cpu_engine());
+    if (o.vulkan) {
+        try {
+            engines.push_back(make_vulkan_engine(-1));
+        } catch (const std::exception &ex) {
+            backends["vulkan"] = {{"error", ex.what()}};
+        }
+    }
+    Engine *fastest = nullptr;
+    double fastest_rate = 0;
+    for (auto &eng : engines) {
+        if (log) log(eng->name() + " on " + eng->device());
+        nlohmann::json j = bench_backend(*eng, L, e, o, 1e9, log);
+        double best = j["best_rays_per_s"];
+        if (best > fastest_rate) { fastest_rate = best; fastest = eng.get(); }
+        backends[eng->name()] = j;
+    }
+    // Ratios to the scalar baseline, measured in this run.
+    const auto &sb = backends["scalar"]["batches"];
+    for (auto &[name, j] : backends.items()) {
+        if (!j.contains("batches")) continue;
+        double best_ratio = 0;
+        for (auto &[p, b] : j["batches"].items()) {
+            double base = 0;
+            if (sb.contains(p)) base = sb[p]["rays_per_s"];
+            else for (auto &[q, sbq] : sb.items()) base = sbq["rays_per_s"];  // the largest measured batch
+            b["ratio_to_scalar"] = base > 0 ? double(b["rays_per_s"]) / base : 0.0;
+            best_ratio = std::max(best_ratio, double(b["ratio_to_scalar"]));
+        }
+        j["best_ratio_to_scalar"] = best_ratio;
+    }
+    out["backends"] = backends;
+    if (o.grid_search && fastest) {
+        // A full 2 x 64 x 64 search against a reference simulated with known parameters.
+        SimGrids ref = fastest->simulate(L, batch_of(1, e), nullptr);
+        GridSet reference;
+        reference.spec = L.spec;
+        reference.angle_deg.assign(L.steps, 0);
+        reference.power = power_of(ref, 0);
+        reference.step_limit = L.steps;
+        GridSearchSpec spec;
+        spec.families = {kernel::FM_DIFFUSE_FUJII, kernel::FM_GGX_SMITH};
+        if (log) log("grid search 2 x 64 x 64 on " + fastest->name());
+        GridSearchResult r = grid_search(*fastest, L, reference, base_params(0, 0, 0, e), spec);
+        out["grid_search_s"] = r.seconds;
+        out["grid_search_backend"] = fastest->name();
+        out["grid_search_evaluations"] = r.evaluations;
+    }
+    return out;
+}
+
+} // namespace fitmat

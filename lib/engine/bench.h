@@ -1,0 +1,25 @@
+// `fitmat bench`: times the forward model on the standard experiment (90 steps,
+// 16 x 16 grid, the paper's raster, default sub-rays) for batches of 1 to 8192
+// parameter sets on every backend, against a single-thread scalar build of the same
+// C++ measured in the same run.
+#pragma once
+
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+namespace fitmat {
+
+struct BenchOptions {
+    std::vector<int> batches = {1, 64, 1024, 8192};
+    double scalar_budget_s = 20;   // the scalar baseline skips batches that would take longer
+    bool vulkan = true;
+    bool grid_search = true;
+};
+
+// Returns the JSON of issue 3: {"machine", "experiment", "backends": {"scalar", "cpu",
+// "vulkan": {"device", "batches": {...}, "best_rays_per_s", ...}}, "grid_search_s", ...}.
+nlohmann::json run_bench(const BenchOptions &options, const std::function<void(const std::string &)> &log = {});
+
+} // namespace fitmat

@@ -1,0 +1,41 @@
+// Grid search over the base parameters (paper section 4.3): every (family, value,
+// roughness) of a regular grid simulated as GPU batches and scored against the
+// reference by the paper's reward, 1 / mean RMSE.
+#pragma once
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/grid/intensity_grid.h>
+
+#include <cstdint>
+#include <functional>
+#include <vector>
+
+namespace fitmat {
+
+struct GridSearchSpec {
+    std::vector<std::uint32_t> families;   // base families to try
+    int values = 64, roughnesses = 64;     // grid points along each axis
+    double value_min = 1.0 / 64, value_max = 1.0;
+    double roughness_min = 0.0, roughness_max = 1.0;
+    int batch = 1024;                      // parameter sets per engine call
+};
+
+struct GridSearchResult {
+    // reward[f][i][j]: family f, value i, roughness j; 0 where nothing was simulated.
+    std::vector<std::vector<double>> reward;
+    std::vector<double> values, roughnesses;
+    std::uint32_t best_family = 0;
+    double best_value = 0, best_roughness = 0, best_reward = 0;
+    std::int64_t evaluations = 0;
+    double seconds = 0;
+};
+
+// The simulated power [steps * cells] of parameter set p of a batch, as doubles.
+std::vector<double> power_of(const SimGrids &grids, int p);
+
+// `base` carries the sensor settings; family, value and roughness are overwritten.
+// `progress` (optional) gets the share done, 0..1.
+GridSearchResult grid_search(Engine &engine, const Layout &layout, const GridSet &reference, const ParamSet &base,
+                             const GridSearchSpec &spec, const std::function<void(double)> &progress = {});
+
+} // namespace fitmat

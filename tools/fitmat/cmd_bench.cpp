@@ -1,0 +1,58 @@
+#include "commands.h"
+
+#include <fitmat/core/atomic_output.h>
+#include <fitmat/core/error.h>
+#include <fitmat/engine/bench.h>
+
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <memory>
+
+namespace fitmat::cli {
+
+namespace {
+void print_table(const nlohmann::json &j) {
+    std::printf("machine: %s\n", j["machine"].get<std::string>().c_str());
+    std::printf("%-8s %8s %14s %10s\n", "backend", "P", "M rays/s", "x scalar");
+    for (auto &[name, b] : j["backends"].items()) {
+        if (!b.contains("batches")) {
+            std::printf("%-8s unavailable: %s\n", name.c_str(), b.value("error", "").c_str());
+            continue;
+        }
+        for (auto &[p, r] : b["batches"].items())
+            std::printf("%-8s %8s %14.1f %10.1f\n", name.c_str(), p.c_str(), double(r["rays_per_s"]) / 1e6, double(r.value("ratio_to_scalar", 0.0)));
+        std::printf("%-8s first call %.3f s, per call at P=1 %.4f s (%s)\n", name.c_str(), double(b["first_call_s"]),
+                    double(b["per_call_s_at_p1"]), b["device"].get<std::string>().c_str());
+    }
+    if (j.contains("grid_search_s"))
+        std::printf("grid search 2 x 64 x 64 on %s: %.2f s\n", j["grid_search_backend"].get<std::string>().c_str(), double(j["grid_search_s"]));
+}
+} // namespace
+
+Runner add_bench(CLI::App &app) {
+    auto *cmd = app.add_subcommand("bench", "Time the forward model on the standard experiment (90 steps, 16 x 16 grid)");
+    auto json = std::make_shared<std::string>();
+    auto o = std::make_shared<BenchOptions>();
+    cmd->add_option("--json", *json, "write the results as JSON to FILE");
+    cmd->add_option("--scalar-budget", o->scalar_budget_s, "seconds the scalar baseline may take per batch size")->capture_default_str();
+    cmd->add_flag("--no-vulkan", [o](std::int64_t) { o->vulkan = false; }, "skip the Vulkan backend");
+    cmd->add_flag("--no-grid-search", [o](std::int64_t) { o->grid_search = false; }, "skip timing the 2 x 64 x 64 grid search");
+    cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
+                "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included.");
+    return [json, o]() {
+        nlohmann::json j = run_bench(*o, [](const std::string &s) { std::cerr << s << "\n"; });
+        print_table(j);
+        if (!json->empty()) {
+            AtomicOutput out(*json, false);
+            std::ofstream f(out.path());
+            f << j.dump(2) << "\n";
+            f.close();
+            if (!f) fail(ErrorKind::io, *json, "write failed");
+            out.commit();
+        }
+        return kExitOk;
+    };
+}
+
+} // namespace fitmat::cli
