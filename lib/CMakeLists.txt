@@ -65,3 +65,5 @@ install(TARGETS fitmat_core fitmat_warnings EXPORT fitmatTargets
 install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fitmat
   FILES_MATCHING PATTERN "*.h")
 install(FILES ${FITMAT_INCLUDE_ROOT}/fitmat_version.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+# The GLSL/C++ shared kernel headers that lib/engine/kernel.h includes.
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/shaders/fm DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
