@@ -19,6 +19,7 @@ layout(constant_id = 1) const uint LOBE_FAMILY = 0xffffffffu;
 layout(constant_id = 2) const bool NOISY = false;
 layout(constant_id = 3) const bool FACTORS = false;
 layout(constant_id = 4) const uint SUBRAYS = 8u;   // sub-rays per beam (the layout's)
+layout(constant_id = 5) const bool RAW = false;    // true: the expected power before the receiver
 
 // A run of parameter sets of one variant, in a uniform buffer: a CPU driver then reads
 // them once per workgroup rather than once per lane. 1024 x 48 B, as the host packs it.
@@ -62,6 +63,7 @@ void main() {
     uint last = min(first + pc.per_invocation, pc.param_count);
     for (uint q = first; q < last; ++q) {
         ParamSet sp = params[q];  // uniform across the workgroup
+        Limits lim = sensor_limits(sp, pc.law);
         float sum = 0.0f;
         for (uint s = 0u; s < SUBRAYS; ++s) {
             float f = retro_bsdf(FAMILY, sp.value, sp.roughness, cosv[s], sin2v[s]);
@@ -70,7 +72,12 @@ void main() {
             if (FACTORS) f *= factors[j0[s]] * (1.0f - texel_t[s]) + factors[j1[s]] * texel_t[s];
             sum += f;
         }
-        Return r = NOISY ? sensor_noisy(sp, pc.law, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, sum * sp.albedo_scale);
-        returns[(q + pc.param_offset) * pc.beams + b] = vec2(r.power, r.prob);
+        uint at = (q + pc.param_offset) * pc.beams + b;
+        if (RAW) {
+            returns[at] = vec2(sum * sp.albedo_scale, 1.0f);
+        } else {
+            Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(lim, sum * sp.albedo_scale);
+            returns[at] = vec2(r.power, r.prob);
+        }
     }
 }

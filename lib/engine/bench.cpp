@@ -28,10 +28,13 @@ std::string machine() {
     return model + ", " + std::to_string(std::thread::hardware_concurrency()) + " hardware threads";
 }
 
+// The grid search's mix: half diffuse (Fujii), half simple glossy, spread over values
+// and roughnesses.
 std::vector<ParamSet> batch_of(int n, const Experiment &e) {
     std::vector<ParamSet> b;
     for (int i = 0; i < n; ++i)
-        b.push_back(base_params(kernel::FM_DIFFUSE_FUJII, 0.2f + 0.6f * float(i % 97) / 97, 0.1f + 0.8f * float(i % 89) / 89, e));
+        b.push_back(base_params(i % 2 ? kernel::FM_SIMPLE_GLOSSY : kernel::FM_DIFFUSE_FUJII, 0.2f + 0.6f * float(i % 97) / 97,
+                                0.1f + 0.8f * float(i % 89) / 89, e, 1300));
     return b;
 }
 
@@ -130,7 +133,7 @@ nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const s
         reference.power = power_of(ref, 0);
         reference.step_limit = L.steps;
         GridSearchSpec spec;
-        spec.families = {kernel::FM_DIFFUSE_FUJII, kernel::FM_GGX_SMITH};
+        spec.families = {kernel::FM_DIFFUSE_FUJII, kernel::FM_SIMPLE_GLOSSY};
         if (log) log("grid search 2 x 64 x 64 on " + fastest->name());
         GridSearchResult r = grid_search(*fastest, L, reference, base_params(0, 0, 0, e), spec);
         out["grid_search_s"] = r.seconds;

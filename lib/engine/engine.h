@@ -46,7 +46,19 @@ public:
     // Simulates every parameter set. `factors` may be null (all factors 1).
     virtual SimGrids simulate(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors) = 0;
     virtual BeamReturns beams(const Layout &layout, const ParamSet &params, const FactorTable *factors) = 0;
+    // Expected power of every active beam before the receiver (no threshold, no
+    // ceiling), W: [params][beams].
+    virtual std::vector<float> beam_power(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors) = 0;
 };
+
+// Grids from beams' powers scaled by each of `scales`, through `sensor`'s receiver and
+// the layout's weight matrix: grids[v] for power scales[v] * beam_power[b]. The BSDF
+// value (tint) of every family is a pure factor, so a sweep over it needs the rays once.
+SimGrids grids_from_beam_power(const Layout &layout, std::span<const float> beam_power, std::span<const float> scales,
+                               const ParamSet &sensor);
+// The same into `out`, reusing its storage.
+void grids_from_beam_power(const Layout &layout, std::span<const float> beam_power, std::span<const float> scales,
+                           const ParamSet &sensor, SimGrids &out);
 
 std::unique_ptr<Engine> make_cpu_engine();
 std::unique_ptr<Engine> make_scalar_engine();   // single thread, no SIMD: the baseline

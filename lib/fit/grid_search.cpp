@@ -24,50 +24,52 @@ std::vector<double> axis(int n, double lo, double hi) {
 
 GridSearchResult grid_search(Engine &engine, const Layout &L, const GridSet &ref, const ParamSet &base, const GridSearchSpec &spec,
                              const std::function<void(double)> &progress) {
-    if (spec.families.empty() || spec.values < 1 || spec.roughnesses < 1 || spec.batch < 1)
+    if (spec.families.empty() || spec.values < 1 || spec.roughnesses < 1)
         throw Error(ErrorKind::bad_input, "grid search needs at least one family, value and roughness");
+    if (!(spec.value_min >= 0 && spec.value_max <= 1 && spec.value_min <= spec.value_max))
+        throw Error(ErrorKind::bad_input, "grid search: base values must lie in [0, 1]");
     if (ref.steps() != L.steps || ref.cells() != L.cells())
         throw Error(ErrorKind::bad_input, "grid search: reference grids do not match the simulation layout");
     auto t0 = std::chrono::steady_clock::now();
     GridSearchResult r;
     r.values = axis(spec.values, spec.value_min, spec.value_max);
     r.roughnesses = axis(spec.roughnesses, spec.roughness_min, spec.roughness_max);
-    const int per_family = spec.values * spec.roughnesses;
-    const std::int64_t total = std::int64_t(per_family) * spec.families.size();
-    r.reward.assign(spec.families.size(), std::vector<double>(per_family, 0.0));
-    std::vector<ParamSet> batch;
-    std::vector<std::pair<int, int>> where;  // (family index, cell of the reward map)
-    auto flush = [&]() {
-        if (batch.empty()) return;
-        SimGrids g = engine.simulate(L, batch, nullptr);
-        for (int p = 0; p < static_cast<int>(batch.size()); ++p) {
-            GridMetrics m = compare_power(ref.power, power_of(g, p), ref.cells(), ref.step_limit);
-            auto [f, k] = where[p];
-            r.reward[f][k] = m.reward;
-            if (m.reward > r.best_reward) {
-                r.best_reward = m.reward;
-                r.best_family = batch[p].family;
-                r.best_value = batch[p].value;
-                r.best_roughness = batch[p].roughness;
-            }
+    const std::int64_t total = std::int64_t(spec.values) * spec.roughnesses * spec.families.size();
+    r.reward.assign(spec.families.size(), std::vector<double>(std::size_t(spec.values) * spec.roughnesses, 0.0));
+    std::vector<float> scales(r.values.begin(), r.values.end());
+    const std::size_t B = L.beams();
+    SimGrids g;
+    for (std::size_t f = 0; f < spec.families.size(); ++f) {
+        std::vector<ParamSet> batch;
+        for (double rough : r.roughnesses) {
+            ParamSet p = base;
+            p.family = spec.families[f];
+            p.value = 1.0f;
+            p.roughness = float(rough);
+            batch.push_back(p);
         }
-        r.evaluations += static_cast<std::int64_t>(batch.size());
-        batch.clear();
-        where.clear();
-        if (progress) progress(double(r.evaluations) / double(total));
-    };
-    for (size_t f = 0; f < spec.families.size(); ++f)
-        for (int i = 0; i < spec.values; ++i)
-            for (int j = 0; j < spec.roughnesses; ++j) {
-                ParamSet p = base;
-                p.family = spec.families[f];
-                p.value = float(r.values[i]);
-                p.roughness = float(r.roughnesses[j]);
-                batch.push_back(p);
-                where.push_back({int(f), i * spec.roughnesses + j});
-                if (static_cast<int>(batch.size()) == spec.batch) flush();
+        std::vector<float> power = engine.beam_power(L, batch, nullptr);
+        for (int j = 0; j < spec.roughnesses; ++j) {
+            grids_from_beam_power(L, {power.data() + j * B, B}, scales, base, g);
+            const std::size_t n = std::size_t(g.steps) * g.cells;
+            #pragma omp parallel for schedule(static)
+            for (int i = 0; i < spec.values; ++i) {
+                std::span<const float> sim(&g.power[g.at(i, 0, 0)], n);
+                r.reward[f][std::size_t(i) * spec.roughnesses + j] = compare_power(ref.power, sim, ref.cells(), ref.step_limit).reward;
             }
-    flush();
+            for (int i = 0; i < spec.values; ++i) {
+                double reward = r.reward[f][std::size_t(i) * spec.roughnesses + j];
+                if (reward > r.best_reward) {
+                    r.best_reward = reward;
+                    r.best_family = spec.families[f];
+                    r.best_value = r.values[i];
+                    r.best_roughness = r.roughnesses[j];
+                }
+            }
+            r.evaluations += spec.values;
+            if (progress) progress(double(r.evaluations) / double(total));
+        }
+    }
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return r;
 }

@@ -1,6 +1,8 @@
 // Grid search over the base parameters (paper section 4.3): every (family, value,
-// roughness) of a regular grid simulated as GPU batches and scored against the
-// reference by the paper's reward, 1 / mean RMSE.
+// roughness) of a regular grid simulated and scored against the reference by the paper's
+// reward, 1 / mean RMSE. The BSDF value is a pure factor of every family (tint, clamped
+// to [0, 1]), so the rays are evaluated once per (family, roughness), as one engine batch
+// per family, and the value sweep runs through the receiver and the grid weights alone.
 #pragma once
 
 #include <fitmat/engine/engine.h>
@@ -17,7 +19,7 @@ struct GridSearchSpec {
     int values = 64, roughnesses = 64;     // grid points along each axis
     double value_min = 1.0 / 64, value_max = 1.0;
     double roughness_min = 0.0, roughness_max = 1.0;
-    int batch = 1024;                      // parameter sets per engine call
+
 };
 
 struct GridSearchResult {

@@ -5,7 +5,9 @@
 
 namespace fitmat {
 
-GridMetrics compare_power(std::span<const double> ref, std::span<const double> sim, int cells, int limit) {
+namespace {
+template <class T>
+GridMetrics compare(std::span<const double> ref, std::span<const T> sim, int cells, int limit) {
     if (ref.size() != sim.size() || cells <= 0 || ref.size() % cells != 0)
         throw Error(ErrorKind::bad_input, "compared grids differ in shape");
     GridMetrics m;
@@ -47,6 +49,14 @@ GridMetrics compare_power(std::span<const double> ref, std::span<const double> s
         m.reward = m.mean_rmse > 0 ? 1.0 / m.mean_rmse : std::numeric_limits<double>::infinity();
     }
     return m;
+}
+} // namespace
+
+GridMetrics compare_power(std::span<const double> ref, std::span<const double> sim, int cells, int limit) {
+    return compare<double>(ref, sim, cells, limit);
+}
+GridMetrics compare_power(std::span<const double> ref, std::span<const float> sim, int cells, int limit) {
+    return compare<float>(ref, sim, cells, limit);
 }
 
 GridMetrics compare_grids(const GridSet &ref, const GridSet &sim) {

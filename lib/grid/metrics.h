@@ -22,6 +22,7 @@ struct GridMetrics {
 // a simulated grid without a value there counts as zero power, as the paper's zero-valued
 // missing returns do.
 GridMetrics compare_power(std::span<const double> reference, std::span<const double> simulated, int cells, int step_limit);
+GridMetrics compare_power(std::span<const double> reference, std::span<const float> simulated, int cells, int step_limit);
 GridMetrics compare_grids(const GridSet &reference, const GridSet &simulated);
 
 } // namespace fitmat

@@ -19,34 +19,40 @@ struct Return {
 // The reading of a power, digits (paper eq. 1 inverted).
 FM_INLINE float digits_of(SensorLaw law, float power) { return (fm_log(power) - law.log_scale) / law.log_base; }
 
-// Detection sees the true reading; what is recorded saturates at the ceiling.
-FM_INLINE float recorded_power(ParamSet ps, SensorLaw law, float power, float d) {
-    return d > ps.ceiling_digits ? exp(law.log_scale + ps.ceiling_digits * law.log_base) : power;
+// The receiver's limits of a parameter set as powers, W: the threshold and the ceiling
+// (eq. 1 applied to their digits). Computed once per parameter set, they spare the
+// hard-threshold path a log per beam.
+struct Limits {
+    float threshold_power;
+    float ceiling_power;
+};
+
+FM_INLINE Limits sensor_limits(ParamSet ps, SensorLaw law) {
+    Limits l;
+    l.threshold_power = exp(law.log_scale + max(ps.threshold_digits, -80.0f / law.log_base) * law.log_base);
+    l.ceiling_power = exp(law.log_scale + min(ps.ceiling_digits, 80.0f / law.log_base) * law.log_base);
+    return l;
 }
 
-// A hard threshold: the return exists iff d >= threshold.
-FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, float power) {
+// A hard threshold: the return exists iff d >= threshold, i.e. power >= threshold power;
+// what is recorded saturates at the ceiling (detection sees the true reading).
+FM_INLINE Return sensor_hard(Limits l, float power) {
     Return r;
-    r.power = 0.0f;
-    r.prob = 0.0f;
-    if (!(power > 0.0f)) return r;
-    float d = digits_of(law, power);
-    if (d >= ps.threshold_digits) {
-        r.prob = 1.0f;
-        r.power = recorded_power(ps, law, power, d);
-    }
+    bool seen = power > 0.0f && power >= l.threshold_power;
+    r.prob = seen ? 1.0f : 0.0f;
+    r.power = seen ? min(power, l.ceiling_power) : 0.0f;
     return r;
 }
 
 // A noisy threshold (sigma > 0).
-FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, float power) {
+FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power) {
     Return r;
     r.power = 0.0f;
     r.prob = 0.0f;
     if (!(power > 0.0f)) return r;
     float d = digits_of(law, power);
     r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
-    r.power = recorded_power(ps, law, power, d) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
+    r.power = min(power, l.ceiling_power) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
     // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
     // flush denormals and CPUs that do not in agreement.
     if (r.prob < 1e-12f) {
@@ -56,9 +62,9 @@ FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, float power) {
     return r;
 }
 
-FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, float power) {
-    if (ps.threshold_sigma_digits > 0.0f) return sensor_noisy(ps, law, power);
-    return sensor_hard(ps, law, power);
+FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, Limits l, float power) {
+    if (ps.threshold_sigma_digits > 0.0f) return sensor_noisy(ps, law, l, power);
+    return sensor_hard(l, power);
 }
 
 // The measured-factor texel pair of an incidence angle (../shared/MDL.md): v = theta/90,

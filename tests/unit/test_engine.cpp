@@ -2,6 +2,8 @@
 
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/vulkan/context.h>
+#include <fitmat/fit/grid_search.h>
+#include <fitmat/grid/metrics.h>
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/synth.h>
@@ -201,4 +203,32 @@ TEST_CASE("simulated grids of a flat textureless material match noiseless synth 
             ++compared;
         }
     CHECK(compared > 80 * 64);
+}
+
+TEST_CASE("grid search finds the parameters a reference was simulated with") {
+    Experiment e = turntable_experiment(45);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    auto engine = make_cpu_engine();
+    // On-grid truth (value 44/63 of 0..1, roughness 25/63): the search must land on it.
+    ParamSet truth = base_params(FM_DIFFUSE_FUJII, float(44.0 / 63), float(25.0 / 63), e, 1300);
+    SimGrids s = engine->simulate(L, {&truth, 1}, nullptr);
+    GridSet ref;
+    ref.spec = L.spec;
+    ref.angle_deg.assign(L.steps, 0);
+    ref.power = power_of(s, 0);
+    ref.step_limit = L.steps;
+    GridSearchSpec spec;
+    spec.families = {FM_DIFFUSE_FUJII, FM_SIMPLE_GLOSSY};
+    spec.value_min = 0;
+    GridSearchResult r = grid_search(*engine, L, ref, truth, spec);
+    CHECK(r.evaluations == 2 * 64 * 64);
+    CHECK(r.best_family == FM_DIFFUSE_FUJII);
+    CHECK(r.best_value == Approx(44.0 / 63).margin(1e-6));
+    CHECK(r.best_roughness == Approx(25.0 / 63).margin(1e-6));
+    // The value sweep agrees with simulating each parameter set in full.
+    ParamSet other = truth;
+    other.value = float(r.values[20]);
+    other.roughness = float(r.roughnesses[10]);
+    double direct = compare_power(ref.power, power_of(engine->simulate(L, {&other, 1}, nullptr), 0), L.cells(), L.steps).reward;
+    CHECK(r.reward[0][20 * 64 + 10] == Approx(direct).epsilon(1e-4));
 }

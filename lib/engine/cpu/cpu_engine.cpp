@@ -96,12 +96,32 @@ public:
         return out;
     }
 
+    std::vector<float> beam_power(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        check_batch(L, params, f);
+        std::vector<float> out;
+        if (scalar_) cpu::scalar::raw_power(L, cache_.get(L), params, f, out);
+        else cpu::simd::raw_power(L, cache_.get(L), params, f, out);
+        return out;
+    }
+
 private:
     bool scalar_;
     TraceCache cache_;
 };
 
 } // namespace
+
+void grids_from_beam_power(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor,
+                           SimGrids &out) {
+    if (power.size() != std::size_t(L.beams())) throw Error(ErrorKind::bad_input, "beam powers do not match the layout");
+    cpu::simd::scaled_grids(L, power, scales, sensor, out);
+}
+
+SimGrids grids_from_beam_power(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor) {
+    SimGrids out;
+    grids_from_beam_power(L, power, scales, sensor, out);
+    return out;
+}
 
 std::unique_ptr<Engine> make_cpu_engine() { return std::make_unique<CpuEngine>(false); }
 std::unique_ptr<Engine> make_scalar_engine() { return std::make_unique<CpuEngine>(true); }

@@ -14,10 +14,14 @@ struct TracedLayout {
 TracedLayout trace(const Layout &layout);
 
 namespace simd {
+void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out);
+void scaled_grids(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor, SimGrids &out);
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
 void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out);
 } // namespace simd
 namespace scalar {
+void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out);
+void scaled_grids(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor, SimGrids &out);
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
 void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out);
 } // namespace scalar

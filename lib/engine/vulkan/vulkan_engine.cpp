@@ -21,7 +21,7 @@ struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::Sen
 
 // The specialisation of beams.comp a parameter set needs (constant_id 0..3).
 struct Variant {
-    std::uint32_t family, lobe, noisy, factors, subrays = 0;
+    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0;
     auto operator<=>(const Variant &) const = default;
 };
 
@@ -105,6 +105,23 @@ public:
         return out;
     }
 
+    std::vector<float> beam_power(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        std::lock_guard lock(mutex_);
+        prepare(L, f);
+        const std::size_t B = L.beams(), P = params.size();
+        std::vector<float> out(P * B, 0.0f);
+        if (B == 0) return out;
+        const std::size_t chunk = std::clamp<std::size_t>(kChunkBytes / (B * 8 + std::size_t(L.steps) * L.cells() * 16), 1, 65535);
+        for (std::size_t p0 = 0; p0 < P; p0 += chunk) {
+            const std::size_t n = std::min(chunk, P - p0);
+            std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr, true);
+            const float *r = static_cast<const float *>(returns_->data());
+            for (std::size_t k = 0; k < n; ++k)
+                for (std::size_t b = 0; b < B; ++b) out[(p0 + order[k]) * B + b] = r[2 * (k * B + b)];
+        }
+        return out;
+    }
+
 private:
     void prepare(const Layout &L, const FactorTable *f) {
         if (f && (f->cells != L.cells() || f->values.size() != std::size_t(f->cells) * f->rows))
@@ -154,7 +171,7 @@ private:
     vk::Pipeline &beams_pipeline(const Variant &v) {
         auto &p = beams_[v];
         if (!p) {
-            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays};
+            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */);
         }
         return *p;
@@ -162,7 +179,7 @@ private:
 
     // Runs one chunk with its parameter sets grouped by shader variant; returns, for each
     // position of the grouped order, the index of the parameter set in `params`.
-    std::vector<int> run_chunk(const Layout &L, std::span<const ParamSet> params, bool use_factors) {
+    std::vector<int> run_chunk(const Layout &L, std::span<const ParamSet> params, bool use_factors, bool raw = false) {
         const std::size_t n = params.size(), B = std::size_t(L.beams()), rows = std::size_t(L.steps) * L.cells();
         std::vector<int> order(n);
         std::iota(order.begin(), order.end(), 0);
@@ -200,13 +217,14 @@ private:
                              factor_rows_, L.law, count, per_invocation_};
                 Variant v = r.v;
                 v.subrays = static_cast<std::uint32_t>(L.subrays);
+                v.raw = raw ? 1u : 0u;
                 beams_pipeline(v).record(cmd, bb, &bp, groups(B), (count + per_invocation_ - 1) / per_invocation_);
             }
             ctx_.barrier(cmd);
         }
         GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), per_invocation_};
         vk::BufferView gb[] = {returns_.get(), row_begin_.get(), row_beam_.get(), row_weight_.get(), grid_out_.get()};
-        grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>((n + per_invocation_ - 1) / per_invocation_));
+        if (!raw) grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>((n + per_invocation_ - 1) / per_invocation_));
         ctx_.submit_and_wait(cmd);
         return order;
     }
