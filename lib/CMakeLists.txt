@@ -27,6 +27,11 @@ add_library(fitmat_core
   engine/engine.cpp
   engine/bench.cpp
   fit/grid_search.cpp
+  fit/factors.cpp
+  fit/optimize.cpp
+  fit/fit.cpp
+  export/identifier.cpp
+  export/mdl_writer.cpp
   engine/cpu/cpu_engine.cpp
   engine/vulkan/context.cpp
   engine/vulkan/shaders.cpp
@@ -57,7 +62,7 @@ target_include_directories(fitmat_core PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(fitmat_core
   PUBLIC nlohmann_json::nlohmann_json glm::glm Vulkan::Vulkan
-  PRIVATE fitmat_warnings opencv_core opencv_imgproc opencv_imgcodecs OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX)
+  PRIVATE NLopt::nlopt fitmat_warnings opencv_core opencv_imgproc opencv_imgcodecs opencv_photo OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX)
 
 install(TARGETS fitmat_core fitmat_warnings EXPORT fitmatTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}

@@ -2,6 +2,7 @@ add_executable(fitmat
   fitmat/main.cpp
   fitmat/cmd_synth.cpp
   fitmat/cmd_grids.cpp
-  fitmat/cmd_bench.cpp)
+  fitmat/cmd_bench.cpp
+  fitmat/cmd_fit.cpp)
 target_link_libraries(fitmat PRIVATE fitmat::core CLI11::CLI11 fitmat_warnings)
 install(TARGETS fitmat RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -55,7 +55,7 @@ GridSearchResult grid_search(Engine &engine, const Layout &L, const GridSet &ref
             #pragma omp parallel for schedule(static)
             for (int i = 0; i < spec.values; ++i) {
                 std::span<const float> sim(&g.power[g.at(i, 0, 0)], n);
-                r.reward[f][std::size_t(i) * spec.roughnesses + j] = compare_power(ref.power, sim, ref.cells(), ref.step_limit).reward;
+                r.reward[f][std::size_t(i) * spec.roughnesses + j] = material_reward(ref.power, sim, ref.cells(), ref.step_limit, spec.encoding);
             }
             for (int i = 0; i < spec.values; ++i) {
                 double reward = r.reward[f][std::size_t(i) * spec.roughnesses + j];

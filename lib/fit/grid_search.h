@@ -6,6 +6,7 @@
 #pragma once
 
 #include <fitmat/engine/engine.h>
+#include <fitmat/fit/factors.h>
 #include <fitmat/grid/intensity_grid.h>
 
 #include <cstdint>
@@ -19,6 +20,7 @@ struct GridSearchSpec {
     int values = 64, roughnesses = 64;     // grid points along each axis
     double value_min = 1.0 / 64, value_max = 1.0;
     double roughness_min = 0.0, roughness_max = 1.0;
+    Encoding encoding = Encoding::floating;  // rewards are of the material this encoding makes (material_reward)
 
 };
 

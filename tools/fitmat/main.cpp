@@ -21,6 +21,7 @@ int main(int argc, char **argv) {
     };
     add(add_synth);
     add(add_grids);
+    add(add_fit);
     add(add_bench);
     try {
         app.parse(argc, argv);

@@ -1,0 +1,45 @@
+// Measured factors (paper section 4.2): per grid position and degree, the reference
+// power divided by the simulated power of the base material, resampled by incidence
+// angle onto the texture rows that MDL's bilinear lookup reads (texel centres
+// (j + 0.5) * 90 / rows degrees, ../shared/MDL.md), holes inpainted with OpenCV's
+// Navier-Stokes method and the ends extrapolated linearly, as the paper does.
+#pragma once
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/grid/intensity_grid.h>
+
+#include <string>
+
+namespace fitmat {
+
+enum class Encoding { u8, u16, floating };
+Encoding parse_encoding(const std::string &name);   // "u8", "u16", "float"
+std::string encoding_name(Encoding e);
+
+struct Factors {
+    FactorTable table;              // float factors, before encoding
+    std::vector<char> from_data;    // per texel: 1 where the curve was measured there
+};
+
+// `simulated` holds parameter set `p` of a batch simulated with all factors 1.
+Factors compute_factors(const GridSet &reference, const SimGrids &simulated, int p = 0, int rows = 90);
+
+struct EncodingCost {
+    double clipped_share = 0;       // texels whose factor exceeded what the encoding holds
+    double max_quantization = 0;    // largest |encoded - factor|
+};
+
+// The factors as the encoding stores them, decoded back to float: u8 in 1/255 steps
+// clipped to [0, 1] (the paper's), u16 in 1/65535 steps clipped to [0, 1], float
+// clipped at 0 only (libbsdf clamps at 0, MDL.md).
+FactorTable encode(const FactorTable &factors, Encoding encoding, EncodingCost *cost = nullptr);
+
+// The paper's reward (1 / mean RMSE) of the material a base would become: at grid level,
+// each (step, position) is reproduced as encode(reference / base) * base, so u8 and u16
+// lose what clipping at 1 and quantisation lose, and the base that the encoding can
+// correct best wins (section 4.2: "individually parametrized base materials yielded
+// better results"). For float, which can correct any base, it is the base's own reward.
+double material_reward(std::span<const double> reference, std::span<const float> base, int cells, int step_limit,
+                       Encoding encoding);
+
+} // namespace fitmat

@@ -1,0 +1,45 @@
+// `fitmat fit`: the paper's pipeline end to end (sections 4.2-4.3). Grid search and
+// NLopt choose the base parameters, measured factors make the base reproduce the scan,
+// and the material is scored in the paper's terms after encoding.
+#pragma once
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/export/mdl_writer.h>
+#include <fitmat/fit/factors.h>
+#include <fitmat/fit/grid_search.h>
+#include <fitmat/fit/optimize.h>
+#include <fitmat/scan/dataset.h>
+
+#include <functional>
+#include <nlohmann/json.hpp>
+#include <string>
+
+namespace fitmat {
+
+struct FitOptions {
+    int grid = 16;
+    Encoding encoding = Encoding::u8;
+    std::string optimizer = "neldermead";
+    std::string glossy = "simple_glossy";   // the glossy base family
+    bool classic_diffuse = false;           // fit for MDL SDKs up to 2024.0
+    int values = 64, roughnesses = 64;      // grid search resolution per family
+    int starts = 3;                         // optimizer multi-start per family
+    double optimizer_share = 0.05;          // optimizer budget as a share of the grid search's evaluations
+    SimOptions simulation;
+};
+
+struct FitResult {
+    Material material;
+    nlohmann::json report;   // fit.json
+    GridSet reference;
+    GridSearchResult search;
+};
+
+// `progress(stage, share)` is called as the work goes on.
+FitResult fit_dataset(const Dataset &dataset, const FitOptions &options, Engine &engine,
+                      const std::function<void(const std::string &, double)> &progress = {});
+
+// Simulated grids of a material under an experiment, as GridSet-compatible power.
+SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &material);
+
+} // namespace fitmat

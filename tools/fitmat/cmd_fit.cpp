@@ -1,0 +1,54 @@
+#include "commands.h"
+
+#include <fitmat/core/error.h>
+#include <fitmat/fit/fit.h>
+#include <fitmat/model/bsdf.h>
+
+#include <cstdio>
+#include <iostream>
+#include <memory>
+
+namespace fitmat::cli {
+
+Runner add_fit(CLI::App &app) {
+    auto *cmd = app.add_subcommand("fit", "Fit base parameters and measured factors; write an MDL material folder");
+    struct Args { std::string dataset, out, encoding = "u8", backend = "auto", diffuse = "fujii"; FitOptions o; };
+    auto a = std::make_shared<Args>();
+    cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
+    cmd->add_option("--out", a->out, "material folder to write (replaced whole if it exists)")->required();
+    cmd->add_option("--grid", a->o.grid, "grid size N, 1..64")->capture_default_str();
+    cmd->add_option("--encoding", a->encoding, "factor textures: u8 (PNG, the paper's), u16 (PNG), float (EXR)")->capture_default_str();
+    cmd->add_option("--optimizer", a->o.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
+    cmd->add_option("--glossy", a->o.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
+    cmd->add_option("--diffuse-model", a->diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
+    cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
+    cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom = 0.5 deg), DIR/material.json and\n"
+                "DIR/fit.json (parameters, grid search and optimizer runs, in-sample metrics per encoding).\n"
+                "Not yet: held-out error, smoothing and report.html (issue 4 is open).");
+    return [a]() {
+        if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+        a->o.encoding = parse_encoding(a->encoding);
+        nlopt_algorithm(a->o.optimizer);
+        if (a->diffuse != "fujii" && a->diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
+        a->o.classic_diffuse = a->diffuse == "classic";
+        Dataset d = read_dataset(a->dataset);
+        for (const auto &w : d.warnings) warn(w);
+        std::string why;
+        auto engine = make_engine(parse_backend(a->backend), &why);
+        std::cerr << "fitmat: backend " << engine->name() << " (" << why << ")\n";
+        std::string last;
+        FitResult r = fit_dataset(d, a->o, *engine, [&](const std::string &stage, double x) {
+            if (stage != last) std::cerr << "fitmat: " << stage << "\n";
+            last = stage;
+            (void)x;
+        });
+        write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}});
+        const auto &m = r.report["metrics"]["in_sample"];
+        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W -> %s\n",
+                    r.material.name.c_str(), bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,
+                    r.report["base"]["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]), a->out.c_str());
+        return kExitOk;
+    };
+}
+
+} // namespace fitmat::cli
