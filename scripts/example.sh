@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the bundled example: install, build, write a synthetic kapton scan,
-# and compute its intensity grids (JSON and PNG figures) into out/.
+# compute its intensity grids (JSON and PNG figures), and fit it into an MDL material,
+# all into out/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/deps.sh
@@ -8,4 +9,5 @@ scripts/build.sh
 mkdir -p out
 build/tools/fitmat synth out/kapton --material kapton --seed 1
 build/tools/fitmat grids out/kapton --grid 16 --json out/kapton.grids.json --png out/kapton.grids
-echo "fitmat: grids in out/kapton.grids.json, figures in out/kapton.grids/"
+build/tools/fitmat fit out/kapton --out out/kapton.material --grid 16
+echo "fitmat: grids in out/kapton.grids.json, figures in out/kapton.grids/, material in out/kapton.material/"

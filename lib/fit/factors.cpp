@@ -112,7 +112,10 @@ FactorTable encode(const FactorTable &in, Encoding e, EncodingCost *cost) {
     double worst = 0;
     for (float &v : out.values) {
         float x = std::max(v, 0.0f);
-        if (e != Encoding::floating) {
+        if (e == Encoding::floating) {
+            if (x > kMaxFloatFactor) ++clipped;
+            x = std::min(x, kMaxFloatFactor);
+        } else {
             if (x > 1.0f) ++clipped;
             float levels = e == Encoding::u8 ? 255.0f : 65535.0f;
             x = std::round(std::min(x, 1.0f) * levels) / levels;
@@ -128,15 +131,16 @@ FactorTable encode(const FactorTable &in, Encoding e, EncodingCost *cost) {
 }
 
 double material_reward(std::span<const double> ref, std::span<const float> base, int cells, int limit, Encoding e) {
-    if (e == Encoding::floating) return compare_power(ref, base, cells, limit).reward;
     const float levels = e == Encoding::u8 ? 255.0f : 65535.0f;
+    const float cap = e == Encoding::floating ? kMaxFloatFactor : 1.0f;
     thread_local std::vector<float> material;
     material.resize(base.size());
     for (std::size_t i = 0; i < base.size(); ++i) {
         float b = base[i];
         double r = ref[i];
         if (!(b > 0) || !std::isfinite(r) || !std::isfinite(b)) { material[i] = b; continue; }
-        float q = std::round(std::min(float(r / b), 1.0f) * levels) / levels;
+        float q = std::min(float(r / b), cap);
+        if (e != Encoding::floating) q = std::round(q * levels) / levels;
         material[i] = q * b;
     }
     return compare_power(ref, std::span<const float>(material), cells, limit).reward;

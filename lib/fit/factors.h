@@ -29,16 +29,22 @@ struct EncodingCost {
     double max_quantization = 0;    // largest |encoded - factor|
 };
 
+// Largest float factor fitmat writes. MDL allows any factor >= 0, but a factor of 64
+// means the base explains under 2% of what the sample returns there: a base that needs
+// more is the wrong base, and the cap keeps the search from choosing one whose lobe
+// vanishes where the sample still reflects (factors of 1e30 and overflow).
+inline constexpr float kMaxFloatFactor = 64.0f;
+
 // The factors as the encoding stores them, decoded back to float: u8 in 1/255 steps
 // clipped to [0, 1] (the paper's), u16 in 1/65535 steps clipped to [0, 1], float
-// clipped at 0 only (libbsdf clamps at 0, MDL.md).
+// clipped to [0, kMaxFloatFactor] (libbsdf clamps at 0 only, MDL.md).
 FactorTable encode(const FactorTable &factors, Encoding encoding, EncodingCost *cost = nullptr);
 
 // The paper's reward (1 / mean RMSE) of the material a base would become: at grid level,
 // each (step, position) is reproduced as encode(reference / base) * base, so u8 and u16
 // lose what clipping at 1 and quantisation lose, and the base that the encoding can
 // correct best wins (section 4.2: "individually parametrized base materials yielded
-// better results"). For float, which can correct any base, it is the base's own reward.
+// better results"). Float clips at kMaxFloatFactor only.
 double material_reward(std::span<const double> reference, std::span<const float> base, int cells, int step_limit,
                        Encoding encoding);
 

@@ -18,7 +18,7 @@ namespace fitmat {
 
 struct FitOptions {
     int grid = 16;
-    Encoding encoding = Encoding::u8;
+    Encoding encoding = Encoding::floating;   // factors above 1 are allowed (MDL.md); fit.json reports u8 and u16 too
     std::string optimizer = "neldermead";
     std::string glossy = "simple_glossy";   // the glossy base family
     bool classic_diffuse = false;           // fit for MDL SDKs up to 2024.0

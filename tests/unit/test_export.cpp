@@ -115,6 +115,8 @@ TEST_CASE("encodings clip and quantise as stated") {
     CHECK(c8.max_quantization <= 0.5 / 255 + 1e-7);
     CHECK(fl.values[1] == 1.5f);
     CHECK(cf.clipped_share == 0);
+    FactorTable big{1, 2, {100.0f, 2.0f}};
+    CHECK(encode(big, Encoding::floating).values[0] == kMaxFloatFactor);
 }
 
 TEST_CASE("a fitted material loads back and reproduces its fitted grids within the encoding") {
@@ -127,6 +129,7 @@ TEST_CASE("a fitted material loads back and reproduces its fitted grids within t
     FitOptions fo;
     fo.grid = 4;
     fo.values = fo.roughnesses = 16;
+    fo.encoding = Encoding::u8;
     auto engine = make_cpu_engine();
     FitResult r = fit_dataset(d, fo, *engine);
     TempDir dir;

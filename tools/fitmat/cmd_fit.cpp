@@ -12,7 +12,7 @@ namespace fitmat::cli {
 
 Runner add_fit(CLI::App &app) {
     auto *cmd = app.add_subcommand("fit", "Fit base parameters and measured factors; write an MDL material folder");
-    struct Args { std::string dataset, out, encoding = "u8", backend = "auto", diffuse = "fujii"; FitOptions o; };
+    struct Args { std::string dataset, out, encoding = "float", backend = "auto", diffuse = "fujii"; FitOptions o; };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
     cmd->add_option("--out", a->out, "material folder to write (replaced whole if it exists)")->required();
