@@ -55,7 +55,9 @@ GridSearchResult grid_search(Engine &engine, const Layout &L, const GridSet &ref
             #pragma omp parallel for schedule(static)
             for (int i = 0; i < spec.values; ++i) {
                 std::span<const float> sim(&g.power[g.at(i, 0, 0)], n);
-                r.reward[f][std::size_t(i) * spec.roughnesses + j] = material_reward(ref.power, sim, ref.cells(), ref.step_limit, spec.encoding);
+                r.reward[f][std::size_t(i) * spec.roughnesses + j] =
+                    spec.encoding ? material_reward(ref.power, sim, ref.cells(), ref.step_limit, *spec.encoding)
+                                  : compare_power(ref.power, sim, ref.cells(), ref.step_limit).reward;
             }
             for (int i = 0; i < spec.values; ++i) {
                 double reward = r.reward[f][std::size_t(i) * spec.roughnesses + j];

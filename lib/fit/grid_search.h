@@ -11,6 +11,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <optional>
 #include <vector>
 
 namespace fitmat {
@@ -20,7 +21,9 @@ struct GridSearchSpec {
     int values = 64, roughnesses = 64;     // grid points along each axis
     double value_min = 1.0 / 64, value_max = 1.0;
     double roughness_min = 0.0, roughness_max = 1.0;
-    Encoding encoding = Encoding::floating;  // rewards are of the material this encoding makes (material_reward)
+    // Empty: the base's own reward. Set: the reward of the material this encoding makes
+    // of the base (material_reward), which is what a fit must maximise.
+    std::optional<Encoding> encoding;
 
 };
 
