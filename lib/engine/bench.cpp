@@ -126,12 +126,7 @@ nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const s
     out["backends"] = backends;
     if (o.grid_search && fastest) {
         // A full 2 x 64 x 64 search against a reference simulated with known parameters.
-        SimGrids ref = fastest->simulate(L, batch_of(1, e), nullptr);
-        GridSet reference;
-        reference.spec = L.spec;
-        reference.angle_deg.assign(L.steps, 0);
-        reference.power = power_of(ref, 0);
-        reference.step_limit = L.steps;
+        GridSet reference = simulated_reference(fastest->simulate(L, batch_of(1, e), nullptr), 0, L);
         GridSearchSpec spec;
         spec.families = {kernel::FM_DIFFUSE_FUJII, kernel::FM_SIMPLE_GLOSSY};
         if (log) log("grid search 2 x 64 x 64 on " + fastest->name());

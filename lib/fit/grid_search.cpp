@@ -14,6 +14,16 @@ std::vector<double> power_of(const SimGrids &g, int p) {
     return out;
 }
 
+GridSet simulated_reference(const SimGrids &g, int p, const Layout &L) {
+    GridSet r;
+    r.spec = L.spec;
+    r.angle_deg.assign(L.steps, 0);
+    r.time_s.assign(L.steps, 0);
+    r.power = power_of(g, p);
+    r.step_limit = L.steps;
+    return r;
+}
+
 namespace {
 std::vector<double> axis(int n, double lo, double hi) {
     std::vector<double> v(n);

@@ -39,6 +39,9 @@ struct GridSearchResult {
 
 // The simulated power [steps * cells] of parameter set p of a batch, as doubles.
 std::vector<double> power_of(const SimGrids &grids, int p);
+// Parameter set p of a batch as reference grids (power only, every step used): a
+// reference with known parameters, for benchmarks and tests.
+GridSet simulated_reference(const SimGrids &grids, int p, const Layout &layout);
 
 // `base` carries the sensor settings; family, value and roughness are overwritten.
 // `progress` (optional) gets the share done, 0..1.

@@ -211,12 +211,7 @@ TEST_CASE("grid search finds the parameters a reference was simulated with") {
     auto engine = make_cpu_engine();
     // On-grid truth (value 44/63 of 0..1, roughness 25/63): the search must land on it.
     ParamSet truth = base_params(FM_DIFFUSE_FUJII, float(44.0 / 63), float(25.0 / 63), e, 1300);
-    SimGrids s = engine->simulate(L, {&truth, 1}, nullptr);
-    GridSet ref;
-    ref.spec = L.spec;
-    ref.angle_deg.assign(L.steps, 0);
-    ref.power = power_of(s, 0);
-    ref.step_limit = L.steps;
+    GridSet ref = simulated_reference(engine->simulate(L, {&truth, 1}, nullptr), 0, L);
     GridSearchSpec spec;
     spec.families = {FM_DIFFUSE_FUJII, FM_SIMPLE_GLOSSY};
     spec.value_min = 0;
