@@ -82,11 +82,27 @@ std::atomic<std::uint64_t> next_layout_id{1};
 
 Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &o) {
     if (o.subrays < 1 || o.subrays > 1024) throw Error(ErrorKind::bad_input, "sub-rays per beam must be 1..1024");
+    if (o.range_samples < 1 || o.range_samples > 16) throw Error(ErrorKind::bad_input, "range samples per beam must be 1..16");
     Layout L;
     L.id = next_layout_id++;
     L.spec = spec;
     L.steps = static_cast<int>(e.steps.size());
     L.subrays = o.subrays;
+    L.range_samples = o.range_samples;
+    // Range offsets in units of sigma: the midpoint quantiles of K equal-probability bins
+    // of a standard normal (K = 1: none).
+    std::vector<double> offsets;
+    for (int k = 0; k < o.range_samples; ++k) {
+        double q = (k + 0.5) / o.range_samples;
+        // Acklam-free inverse via erf bisection: K is small, this runs once per layout.
+        double lo = -8, hi = 8;
+        for (int it = 0; it < 60; ++it) {
+            double mid = 0.5 * (lo + hi);
+            (0.5 * std::erfc(-mid / std::sqrt(2.0)) < q ? lo : hi) = mid;
+        }
+        offsets.push_back(o.range_samples == 1 ? 0.0 : 0.5 * (lo + hi));
+    }
+    const double sigma_r = e.sensor.range_noise_m;
     L.law = {float(std::log(e.sensor.power_scale)), float(std::log(e.sensor.power_base)), float(e.sensor.radiometric_constant), 0};
     L.mesh = Mesh::plate(e.roi, o.plate_margin_m);
     double div = o.divergence_mrad >= 0 ? o.divergence_mrad : e.sensor.beam_divergence_mrad;
@@ -114,17 +130,25 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
             if (h.t < 0 || h.surface != 0) continue;
             glm::dvec3 p = origin + double(h.t) * d;
             glm::dvec2 uv(p.x, p.y);
-            bool in_roi = spec.roi.contains(uv);
-            if (!in_roi && !o.all_beams) continue;
+            bool reaches = false;
+            for (double z : offsets) {
+                glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+                reaches |= spec.roi.contains({q.x, q.y});
+            }
+            if (!reaches && !o.all_beams) continue;
             auto beam = static_cast<std::uint32_t>(L.beam_raster.size());
             L.beam_raster.push_back(static_cast<std::uint32_t>(r));
             L.beam_hit_uv.push_back(glm::vec2(uv));
-            if (!in_roi) continue;
-            int ju[2], iv[2];
-            int nu = GridSpec::window_indices(uv.x, lo.x, t.x, spec.n, ju);
-            int nv = GridSpec::window_indices(uv.y, lo.y, t.y, spec.n, iv);
-            for (int a = 0; a < nv; ++a)
-                for (int b = 0; b < nu; ++b) rows[iv[a] * spec.n + ju[b]].push_back({beam, uv});
+            for (double z : offsets) {
+                glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+                glm::dvec2 at(q.x, q.y);
+                if (!spec.roi.contains(at)) continue;
+                int ju[2], iv[2];
+                int nu = GridSpec::window_indices(at.x, lo.x, t.x, spec.n, ju);
+                int nv = GridSpec::window_indices(at.y, lo.y, t.y, spec.n, iv);
+                for (int a = 0; a < nv; ++a)
+                    for (int b = 0; b < nu; ++b) rows[iv[a] * spec.n + ju[b]].push_back({beam, at});
+            }
         }
         L.step_begin.push_back(static_cast<std::uint32_t>(L.beam_raster.size()));
         for (int c = 0; c < C; ++c) {

@@ -35,6 +35,12 @@ struct SimOptions {
     bool all_beams = false;          // false: only beams that reach a grid window
     glm::dmat4 sample_correction{1}; // applied in M before every pose (holder tilt etc.)
     double angle_offset_deg = 0;     // added to every step's angle about the turntable axis
+    // Returns a reader grids sit where range noise put them, along the beam: at grazing
+    // incidence that moves them by sigma_r sin(theta) across the surface, into windows the
+    // ideal central ray misses. With range_samples > 1 each beam enters the grid weights
+    // at that many positions along it (fixed normal quantiles of the datasheet's range
+    // noise), so the simulated grids are the expected grids of a noisy reader.
+    int range_samples = 1;
 };
 
 struct Layout {
@@ -53,6 +59,8 @@ struct Layout {
     std::vector<std::uint32_t> row_begin, row_beam;
     std::vector<float> row_weight;
     std::uint64_t id = 0;                      // unique per layout, for backend caches
+
+    int range_samples = 1;                     // grid-weight entries per beam and window (see SimOptions)
 
     int beams() const { return static_cast<int>(beam_raster.size()); }
     int cells() const { return spec.cells(); }

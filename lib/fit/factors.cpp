@@ -23,6 +23,8 @@ namespace {
 
 // Angles between steps wider than this are a hole to inpaint, not a line to draw, deg.
 constexpr double kMaxGapDeg = 2.5;
+// Weight of the base's own reward in the float material reward.
+constexpr double kTieBreak = 1e-3;
 // Texels each end's linear extrapolation is fitted to.
 constexpr int kEndFit = 5;
 
@@ -143,7 +145,12 @@ double material_reward(std::span<const double> ref, std::span<const float> base,
         if (e != Encoding::floating) q = std::round(q * levels) / levels;
         material[i] = q * b;
     }
-    return compare_power(ref, std::span<const float>(material), cells, limit).reward;
+    double reward = compare_power(ref, std::span<const float>(material), cells, limit).reward;
+    // Float corrects most bases almost exactly, so its material reward is nearly flat:
+    // a thousandth of the base's own reward breaks the ties towards the base that needs
+    // the least correction.
+    if (e == Encoding::floating) reward += kTieBreak * compare_power(ref, base, cells, limit).reward;
+    return reward;
 }
 
 } // namespace fitmat

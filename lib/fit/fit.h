@@ -25,7 +25,14 @@ struct FitOptions {
     int values = 64, roughnesses = 64;      // grid search resolution per family
     int starts = 3;                         // optimizer multi-start per family
     double optimizer_share = 0.05;          // optimizer budget as a share of the grid search's evaluations
-    SimOptions simulation;
+    SimOptions simulation = default_simulation();
+
+    // Range samples on: the factors must reproduce a noisy reader's grids.
+    static SimOptions default_simulation() {
+        SimOptions s;
+        s.range_samples = 8;
+        return s;
+    }
 };
 
 struct FitResult {

@@ -3,6 +3,7 @@
 #include <fitmat/export/identifier.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/fit.h>
+#include <fitmat/synth/materials.h>
 #include <fitmat/synth/synth.h>
 
 #include <catch2/catch.hpp>
@@ -143,4 +144,33 @@ TEST_CASE("a fitted material loads back and reproduces its fitted grids within t
     }
     // Noiseless data: the in-sample relative error is small (u8: 1/255 steps).
     CHECK(double(r.report["metrics"]["in_sample"]["mre"]) < 0.02);
+}
+
+TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches the grid search cheaply") {
+    // Default settings on default scans (seed 1). The paper reports < 2 % relative
+    // per-position error in-sample; the optimizer must reach 99 % of the grid search's
+    // best reward with at most 5 % of its evaluations (issue 4).
+    auto engine = make_cpu_engine();
+    for (const auto &mat : synth::library()) {
+        synth::Options o;
+        o.material = mat.name;
+        synth::Scan s = synth::synthesize(o);
+        Dataset d = make_dataset(s.experiment, s.clouds);
+        FitResult r = fit_dataset(d, FitOptions{}, *engine);
+        INFO(mat.name);
+        CHECK(double(r.report["metrics"]["in_sample"]["mre"]) < 0.02);
+        double grid_best = 0, nm_best = 0;
+        std::int64_t grid_evals = 0, nm_evals = 0;
+        for (const auto &run : r.report["optimizers"]) {
+            if (run["algorithm"] == "grid") {
+                grid_best = run["reward"];
+                grid_evals = run["evaluations"];
+            } else {
+                nm_best = std::max(nm_best, double(run["reward"]));
+                nm_evals += run["evaluations"].get<std::int64_t>();
+            }
+        }
+        CHECK(nm_best >= 0.99 * grid_best);
+        CHECK(nm_evals <= grid_evals / 20);
+    }
 }

@@ -105,7 +105,7 @@ void accumulate_step(const Layout &L, int st, const float *rp, const float *rq, 
             h += rq[b];
         }
         power[c] = sw > 0 ? swp / sw : nan;
-        hits[c] = h;
+        hits[c] = h / float(L.range_samples);  // each beam enters a row once per range sample
         missing[c] = e1 > e0 ? 1.0f - h / float(e1 - e0) : nan;
     }
 }
@@ -198,7 +198,7 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
             }
             if (!noisy && scale * lo[row] >= lim.threshold_power && scale * lo[row] > 0 && scale * hi[row] <= lim.ceiling_power) {
                 out.power[at] = scale * mean[row];
-                out.hits[at] = float(count[row]);
+                out.hits[at] = float(count[row]) / float(L.range_samples);
                 out.missing[at] = 0;
                 continue;
             }
@@ -224,7 +224,7 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
                 h += rq[b];
             }
             out.power[at] = sw > 0 ? swp / sw : nan;
-            out.hits[at] = h;
+            out.hits[at] = h / float(L.range_samples);
             out.missing[at] = 1.0f - h / float(count[row]);
         }
     }

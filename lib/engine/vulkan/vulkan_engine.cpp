@@ -82,7 +82,7 @@ public:
                 for (int i = 0; i < rows; ++i) {
                     std::size_t from = std::size_t(k) * rows + i, at = std::size_t(p0 + order[k]) * rows + i;
                     out.power[at] = g[4 * from];
-                    out.hits[at] = g[4 * from + 1];
+                    out.hits[at] = g[4 * from + 1] / float(L.range_samples);  // one entry per range sample
                     out.missing[at] = g[4 * from + 2];
                 }
         }
