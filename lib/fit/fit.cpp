@@ -3,6 +3,8 @@
 #include <fitmat/grid/metrics.h>
 #include <fitmat/model/bsdf.h>
 
+#include <cmath>
+
 namespace fitmat {
 
 namespace {
@@ -20,6 +22,77 @@ nlohmann::json metrics_json(const GridMetrics &m) {
 ParamSet material_params(const Material &m, const Experiment &e) {
     // No detection threshold: the factors carry what the reference kept (section 4.2).
     return base_params(m.family, m.value, m.roughness, e);
+}
+
+// Gaussian smoothing of every cell's factor curve along the angle, sigma in degrees.
+FactorTable smooth(const FactorTable &t, double sigma_deg) {
+    if (sigma_deg <= 0) return t;
+    FactorTable out = t;
+    const double per_row = 90.0 / t.rows;
+    const int reach = static_cast<int>(std::ceil(3 * sigma_deg / per_row));
+    std::vector<double> w(2 * reach + 1);
+    for (int k = -reach; k <= reach; ++k) w[k + reach] = std::exp(-0.5 * std::pow(k * per_row / sigma_deg, 2));
+    for (int c = 0; c < t.cells; ++c)
+        for (int j = 0; j < t.rows; ++j) {
+            double sw = 0, sv = 0;
+            for (int k = -reach; k <= reach; ++k) {
+                int i = j + k;
+                if (i < 0 || i >= t.rows) continue;
+                sw += w[k + reach];
+                sv += w[k + reach] * t.values[std::size_t(c) * t.rows + i];
+            }
+            out.values[std::size_t(c) * t.rows + j] = float(sv / sw);
+        }
+    return out;
+}
+
+// Factors of `reference` for material `m`'s base, with the window cross-talk corrections.
+FactorTable fit_factors(Engine &engine, const Layout &L, const GridSet &reference, const Material &m, const SimGrids &base_sim) {
+    Factors f = compute_factors(reference, base_sim, 0, kTextureRows);
+    for (int it = 0; it < kFactorIterations; ++it) {
+        Material trial = m;
+        trial.factors = f.table;
+        Factors c = compute_factors(reference, simulate_material(engine, L, trial), 0, kTextureRows);
+        for (std::size_t i = 0; i < f.table.values.size(); ++i) f.table.values[i] = std::max(0.0f, f.table.values[i] * c.table.values[i]);
+    }
+    return f.table;
+}
+
+// The reference with only the steps where keep(step) holds.
+GridSet only_steps(const GridSet &g, const std::function<bool(int)> &keep) {
+    GridSet out = g;
+    for (int s = 0; s < g.steps(); ++s)
+        if (!keep(s))
+            for (int k = 0; k < g.cells(); ++k) out.power[out.at(s, k)] = kNoValue;
+    return out;
+}
+
+// Held-out error, k-fold over steps: the factors of each fold are built without its
+// steps (the resampling bridges their angles) and scored on them alone, for each
+// smoothing width. Returns per width the pooled {mre, rmse} over folds.
+nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, const Material &m, const SimGrids &base_sim,
+                        Encoding enc, int folds, const std::vector<double> &widths) {
+    nlohmann::json out = nlohmann::json::array();
+    std::vector<FactorTable> fold_factors;
+    for (int f = 0; f < folds; ++f)
+        fold_factors.push_back(fit_factors(engine, L, only_steps(ref, [&](int s) { return s % folds != f; }), m, base_sim));
+    for (double w : widths) {
+        double mre = 0, rmse = 0;
+        int n = 0;
+        for (int f = 0; f < folds; ++f) {
+            Material trial = m;
+            trial.factors = encode(smooth(fold_factors[f], w), enc);
+            SimGrids sim = simulate_material(engine, L, trial);
+            GridSet test = only_steps(ref, [&](int s) { return s % folds == f; });
+            GridMetrics gm = compare_power(test.power, std::span<const float>(sim.power), test.cells(), test.step_limit);
+            if (!std::isfinite(gm.mean_mre)) continue;
+            mre += gm.mean_mre;
+            rmse += gm.mean_rmse;
+            ++n;
+        }
+        out.push_back({{"smoothing_deg", w}, {"mre", n ? mre / n : kNoValue}, {"rmse_w", n ? rmse / n : kNoValue}});
+    }
+    return out;
 }
 
 } // namespace
@@ -85,18 +158,25 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     ParamSet chosen = material_params(m, e);
     SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
     GridMetrics base_only = compare_power(r.reference.power, std::span<const float>(base_sim.power), r.reference.cells(), r.reference.step_limit);
-    Factors f = compute_factors(r.reference, base_sim, 0, kTextureRows);
-    // A grid position's window reaches half a cell into its neighbours, and its beams
-    // take their factors from the cells they hit: the factors of ratio alone leave the
-    // neighbours' share in every simulated grid value. A few multiplicative corrections
-    // by the remaining ratio (a Jacobi iteration of that diagonally dominant system)
-    // make the simulated grids reproduce the reference.
-    for (int it = 0; it < kFactorIterations; ++it) {
-        Material trial = m;
-        trial.factors = f.table;
-        Factors c = compute_factors(r.reference, simulate_material(engine, L, trial), 0, kTextureRows);
-        for (std::size_t i = 0; i < f.table.values.size(); ++i) f.table.values[i] = std::max(0.0f, f.table.values[i] * c.table.values[i]);
+    Factors f;
+    f.table = fit_factors(engine, L, r.reference, m, base_sim);
+    f.from_data = compute_factors(r.reference, base_sim, 0, kTextureRows).from_data;
+
+    // Held-out error and the smoothing it recommends.
+    nlohmann::json heldout = nullptr;
+    double smoothing = std::max(0.0, o.smoothing_deg);
+    if (o.folds >= 2) {
+        say("held-out error", 0);
+        heldout = held_out(engine, L, r.reference, m, base_sim, o.encoding, o.folds, kSmoothingCandidates);
+        double best = INFINITY, best_w = 0;
+        for (const auto &h : heldout)
+            if (double(h["rmse_w"]) < best) { best = h["rmse_w"]; best_w = h["smoothing_deg"]; }
+        if (o.smoothing_deg < 0) smoothing = best_w;
+        heldout = {{"folds", o.folds}, {"by_smoothing", heldout}, {"best_smoothing_deg", best_w},
+                   {"unsmoothed_rmse_w", heldout[0]["rmse_w"]}, {"unsmoothed_mre", heldout[0]["mre"]}, {"best_rmse_w", best},
+                   {"smoothing_gain", 1.0 - best / double(heldout[0]["rmse_w"])}};
     }
+    f.table = smooth(f.table, smoothing);
 
     nlohmann::json encodings = nlohmann::json::object();
     for (Encoding enc : {Encoding::u8, Encoding::u16, Encoding::floating}) {
@@ -123,7 +203,8 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                 {"metrics", {{"base_only", metrics_json(base_only)}, {"in_sample", in_sample}}},
                 {"encodings", encodings},
                 {"measured_texels", double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size())},
-                {"not_yet", "held-out k-fold error, noise-aware smoothing and report.html are not implemented yet"}};
+                {"smoothing_deg", smoothing},
+                {"held_out", heldout}};
     say("done", 1);
     return r;
 }

@@ -25,6 +25,8 @@ struct FitOptions {
     int values = 64, roughnesses = 64;      // grid search resolution per family
     int starts = 3;                         // optimizer multi-start per family
     double optimizer_share = 0.05;          // optimizer budget as a share of the grid search's evaluations
+    int folds = 5;                          // k-fold over steps for the held-out error (0: skip)
+    double smoothing_deg = 0;               // Gaussian smoothing of the factor curves, deg; < 0: the held-out best
     SimOptions simulation = default_simulation();
 
     // Range samples on: the factors must reproduce a noisy reader's grids.
@@ -48,5 +50,8 @@ FitResult fit_dataset(const Dataset &dataset, const FitOptions &options, Engine 
 
 // Simulated grids of a material under an experiment, as GridSet-compatible power.
 SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &material);
+
+// Smoothing widths (deg) the held-out search tries.
+inline const std::vector<double> kSmoothingCandidates = {0.0, 0.5, 1.0, 2.0, 4.0};
 
 } // namespace fitmat

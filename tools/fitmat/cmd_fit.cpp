@@ -12,7 +12,7 @@ namespace fitmat::cli {
 
 Runner add_fit(CLI::App &app) {
     auto *cmd = app.add_subcommand("fit", "Fit base parameters and measured factors; write an MDL material folder");
-    struct Args { std::string dataset, out, encoding = "float", backend = "auto", diffuse = "fujii"; FitOptions o; };
+    struct Args { std::string dataset, out, encoding = "float", backend = "auto", diffuse = "fujii", smoothing = "off"; FitOptions o; };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
     cmd->add_option("--out", a->out, "material folder to write (replaced whole if it exists)")->required();
@@ -22,15 +22,30 @@ Runner add_fit(CLI::App &app) {
     cmd->add_option("--glossy", a->o.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
     cmd->add_option("--diffuse-model", a->diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
     cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
-    cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom = 0.5 deg), DIR/material.json and\n"
-                "DIR/fit.json (parameters, grid search and optimizer runs, in-sample metrics per encoding).\n"
-                "Not yet: held-out error, smoothing and report.html (issue 4 is open).");
+    cmd->add_option("--folds", a->o.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
+    cmd->add_option("--smoothing", a->smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")
+        ->capture_default_str();
+    cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom), DIR/material.json and\n"
+                "DIR/fit.json: parameters, grid search and optimizer runs, in-sample metrics per encoding with\n"
+                "their clipping and quantisation, and the held-out (k-fold over steps) error per smoothing width.\n"
+                "Not yet: report.html and reward-map figures (issue 4 is open).");
     return [a]() {
         if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
         a->o.encoding = parse_encoding(a->encoding);
         nlopt_algorithm(a->o.optimizer);
         if (a->diffuse != "fujii" && a->diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
         a->o.classic_diffuse = a->diffuse == "classic";
+        if (a->smoothing == "off") a->o.smoothing_deg = 0;
+        else if (a->smoothing == "auto") a->o.smoothing_deg = -1;
+        else {
+            try {
+                a->o.smoothing_deg = std::stod(a->smoothing);
+            } catch (const std::exception &) {
+                throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
+            }
+            if (!(a->o.smoothing_deg >= 0 && a->o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
+        }
+        if (a->smoothing == "auto" && a->o.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
         Dataset d = read_dataset(a->dataset);
         for (const auto &w : d.warnings) warn(w);
         std::string why;
@@ -44,9 +59,13 @@ Runner add_fit(CLI::App &app) {
         });
         write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}});
         const auto &m = r.report["metrics"]["in_sample"];
-        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W -> %s\n",
-                    r.material.name.c_str(), bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,
-                    r.report["base"]["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]), a->out.c_str());
+        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r.material.name.c_str(),
+                    bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,
+                    r.report["base"]["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]));
+        if (!r.report["held_out"].is_null())
+            std::printf("; held-out MRE %.2f%% (smoothing %.1f deg would gain %.0f%% RMSE)", 100 * double(r.report["held_out"]["unsmoothed_mre"]),
+                        double(r.report["held_out"]["best_smoothing_deg"]), 100 * double(r.report["held_out"]["smoothing_gain"]));
+        std::printf(" -> %s\n", a->out.c_str());
         return kExitOk;
     };
 }
