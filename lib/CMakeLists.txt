@@ -30,6 +30,7 @@ add_library(fitmat_core
   fit/factors.cpp
   fit/optimize.cpp
   fit/fit.cpp
+  fit/simulate.cpp
   export/identifier.cpp
   export/mdl_writer.cpp
   engine/cpu/cpu_engine.cpp

@@ -1,5 +1,8 @@
 #include <fitmat/scan/dataset.h>
+#include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
+
+#include <fstream>
 
 #include <glm/mat4x4.hpp>
 #include <glm/trigonometric.hpp>
@@ -105,6 +108,22 @@ Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVer
     }
     check_points_in_roi(d, source);
     return d;
+}
+
+void write_dataset(const fs::path &folder, const Experiment &e, const std::vector<std::vector<PlyVertex>> &clouds) {
+    if (clouds.size() != e.steps.size()) throw Error(ErrorKind::internal, "write_dataset: one cloud per step");
+    AtomicOutput out(folder, true);
+    for (size_t k = 0; k < clouds.size(); ++k) {
+        fs::path p = out.path() / e.steps[k].cloud;
+        fs::create_directories(p.parent_path());
+        write_ply(p, clouds[k]);
+    }
+    {
+        std::ofstream f(out.path() / "experiment.json");
+        f << format_experiment(e);
+        if (!f) fail(ErrorKind::io, folder / "experiment.json", "write failed");
+    }
+    out.commit();
 }
 
 } // namespace fitmat

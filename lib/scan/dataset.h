@@ -47,6 +47,11 @@ Dataset read_dataset(const std::filesystem::path &folder);
 Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVertex>> &clouds,
                      const std::string &source = "<memory>");
 
+// Writes a fitmat-scan/1 dataset (experiment.json and every step's cloud, binary PLY) to
+// `folder` atomically: a failure leaves nothing that looks like a dataset.
+void write_dataset(const std::filesystem::path &folder, const Experiment &experiment,
+                   const std::vector<std::vector<PlyVertex>> &clouds);
+
 // The raster index of a direction in S, or -1 when it lies off the raster.
 std::int32_t beam_index(const Sensor &sensor, double x, double y, double z);
 

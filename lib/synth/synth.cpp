@@ -3,6 +3,7 @@
 #include <fitmat/synth/scene.h>
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
+#include <fitmat/scan/dataset.h>
 #include <fitmat/scan/turntable.h>
 
 #include <glm/geometric.hpp>
@@ -257,21 +258,13 @@ fs::path truth_path(const fs::path &folder) {
 }
 
 void write_scan(const Scan &scan, const fs::path &folder) {
-    AtomicOutput out(folder, true);
-    fs::create_directories(out.path() / "steps");
-    for (size_t k = 0; k < scan.clouds.size(); ++k) write_ply(out.path() / scan.experiment.steps[k].cloud, scan.clouds[k]);
-    {
-        std::ofstream f(out.path() / "experiment.json");
-        f << format_experiment(scan.experiment);
-        if (!f) fail(ErrorKind::io, out.path() / "experiment.json", "write failed");
-    }
-    AtomicOutput truth(truth_path(out.target()), false);
+    AtomicOutput truth(truth_path(folder), false);
     {
         std::ofstream f(truth.path());
         f << scan.truth.dump(1) << "\n";
         if (!f) fail(ErrorKind::io, truth.target(), "write failed");
     }
-    out.commit();
+    write_dataset(folder, scan.experiment, scan.clouds);
     truth.commit();
 }
 

@@ -1,8 +1,9 @@
-#include "helpers.h"
+#include "cli.h"
 
 #include <fitmat/export/identifier.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/fit.h>
+#include <fitmat/grid/metrics.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/synth.h>
 
@@ -173,4 +174,25 @@ TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches
         CHECK(nm_best >= 0.99 * grid_best);
         CHECK(nm_evals <= grid_evals / 20);
     }
+}
+
+TEST_CASE("fitmat simulate scans a material folder into a dataset whose grids match the fit") {
+    TempDir dir;
+    REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material black_paint --steps 40").code == 0);
+    CliResult fit = run_cli("fit '" + (dir / "scan").string() + "' --out '" + (dir / "mat").string() + "' --grid 8 --folds 0");
+    INFO(fit.err);
+    REQUIRE(fit.code == 0);
+    CliResult sim = run_cli("simulate --material '" + (dir / "mat").string() + "' --experiment '" + (dir / "scan/experiment.json").string() +
+                            "' --out '" + (dir / "sim").string() + "'");
+    INFO(sim.err);
+    REQUIRE(sim.code == 0);
+    GridSet ref = compute_grids(read_dataset(dir / "scan"), 8), got = compute_grids(read_dataset(dir / "sim"), 8);
+    GridMetrics m = compare_grids(ref, got);
+    // The simulated dataset is read back like any scan: digits are whole (0.42 % steps)
+    // and the reader sees one return per beam rather than the fit's range samples, so
+    // 3 % rather than the fit's in-sample 1 %.
+    CHECK(m.mean_mre < 0.03);
+    CHECK(run_cli("simulate --material '" + (dir / "nothing").string() + "' --experiment '" + (dir / "scan/experiment.json").string() +
+                  "' --out '" + (dir / "sim2").string() + "'").code == 1);
+    CHECK(!std::filesystem::exists(dir / "sim2"));
 }

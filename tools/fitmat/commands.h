@@ -18,6 +18,7 @@ Runner add_synth(CLI::App &app);
 Runner add_grids(CLI::App &app);
 Runner add_bench(CLI::App &app);
 Runner add_fit(CLI::App &app);
+Runner add_simulate(CLI::App &app);
 
 // Prints a library warning to stderr the one way every command does.
 void warn(const std::string &message);
