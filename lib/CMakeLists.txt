@@ -18,6 +18,7 @@ add_library(fitmat_core
   grid/grid_json.cpp
   report/heatmap.cpp
   report/grid_figures.cpp
+  report/fit_report.cpp
   synth/materials.cpp
   synth/scene.cpp
   synth/synth.cpp

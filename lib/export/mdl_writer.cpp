@@ -122,7 +122,8 @@ std::string mdl_module(const Material &m) {
     return s.str();
 }
 
-void write_material(const fs::path &dir, const Material &m, const std::vector<std::pair<std::string, std::string>> &extra) {
+void write_material(const fs::path &dir, const Material &m, const std::vector<std::pair<std::string, std::string>> &extra,
+                    const std::function<void(const fs::path &)> &also) {
     if (m.grid < 1 || m.grid > limits::max_grid || m.factors.cells != m.grid * m.grid)
         throw Error(ErrorKind::bad_input, "material: factor table does not match a " + std::to_string(m.grid) + " x " +
                                           std::to_string(m.grid) + " grid");
@@ -151,6 +152,7 @@ void write_material(const fs::path &dir, const Material &m, const std::vector<st
         f << text;
         if (!f) fail(ErrorKind::io, dir / name, "write failed");
     }
+    if (also) also(out.path());
     out.commit();
 }
 

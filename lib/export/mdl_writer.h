@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
+#include <functional>
 #include <string>
 
 namespace fitmat {
@@ -30,8 +31,10 @@ std::string texture_name(const Material &m, int i, int j);  // "textures/cell_<i
 
 // Writes <dir>/<identifier>.mdl, <dir>/textures/*, <dir>/material.json and any `extra`
 // (file name, content) pairs, all atomically.
+// `also`, when given, writes further files into the folder before it is committed.
 void write_material(const std::filesystem::path &dir, const Material &m,
-                    const std::vector<std::pair<std::string, std::string>> &extra = {});
+                    const std::vector<std::pair<std::string, std::string>> &extra = {},
+                    const std::function<void(const std::filesystem::path &)> &also = {});
 // Reads a folder written by write_material. Throws fitmat::Error naming the file at fault.
 Material read_material(const std::filesystem::path &dir);
 

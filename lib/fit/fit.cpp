@@ -158,6 +158,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     ParamSet chosen = material_params(m, e);
     SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
     GridMetrics base_only = compare_power(r.reference.power, std::span<const float>(base_sim.power), r.reference.cells(), r.reference.step_limit);
+    r.base_grids = base_sim;
     Factors f;
     f.table = fit_factors(engine, L, r.reference, m, base_sim);
     f.from_data = compute_factors(r.reference, base_sim, 0, kTextureRows).from_data;
@@ -188,7 +189,10 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         GridMetrics gm = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
         encodings[encoding_name(enc)] = {{"clipped_share", cost.clipped_share}, {"max_quantization", cost.max_quantization},
                                          {"in_sample", metrics_json(gm)}};
-        if (enc == o.encoding) m.factors = trial.factors;
+        if (enc == o.encoding) {
+            m.factors = trial.factors;
+            r.material_grids = std::move(sim);
+        }
     }
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
     m.metadata = {{"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},

@@ -42,6 +42,7 @@ struct FitResult {
     nlohmann::json report;   // fit.json
     GridSet reference;
     GridSearchResult search;
+    SimGrids base_grids, material_grids;   // the chosen base alone, and the encoded material
 };
 
 // `progress(stage, share)` is called as the work goes on.

@@ -44,6 +44,7 @@ GridSearchResult grid_search(Engine &engine, const Layout &L, const GridSet &ref
     GridSearchResult r;
     r.values = axis(spec.values, spec.value_min, spec.value_max);
     r.roughnesses = axis(spec.roughnesses, spec.roughness_min, spec.roughness_max);
+    r.families = spec.families;
     const std::int64_t total = std::int64_t(spec.values) * spec.roughnesses * spec.families.size();
     r.reward.assign(spec.families.size(), std::vector<double>(std::size_t(spec.values) * spec.roughnesses, 0.0));
     std::vector<float> scales(r.values.begin(), r.values.end());

@@ -31,6 +31,7 @@ struct GridSearchResult {
     // reward[f][i][j]: family f, value i, roughness j; 0 where nothing was simulated.
     std::vector<std::vector<double>> reward;
     std::vector<double> values, roughnesses;
+    std::vector<std::uint32_t> families;   // of reward's first index
     std::uint32_t best_family = 0;
     double best_value = 0, best_roughness = 0, best_reward = 0;
     std::int64_t evaluations = 0;

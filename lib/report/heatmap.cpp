@@ -107,8 +107,9 @@ void write_png(const fs::path &file, const LinePlot &p) {
                 cv::line(layer, {X(s.x[i - 1]), Y(s.y[i - 1])}, {X(s.x[i]), Y(s.y[i])}, bgr(s.rgb), s.thickness, cv::LINE_AA);
         cv::addWeighted(layer, s.alpha, img, 1 - s.alpha, 0, img);
     }
-    for (size_t i = 0; i < p.legend.size() && i < p.series.size(); ++i) {
-        int y = box.y + 18 + 20 * int(i);
+    for (size_t i = 0, row = 0; i < p.legend.size() && i < p.series.size(); ++i) {
+        if (p.legend[i].empty()) continue;
+        int y = box.y + 18 + 20 * int(row++);
         cv::line(img, {box.x + box.width - 190, y - 5}, {box.x + box.width - 160, y - 5}, bgr(p.series[i].rgb), 2);
         text(img, p.legend[i], {box.x + box.width - 152, y});
     }
@@ -125,8 +126,8 @@ void write_png(const fs::path &file, const ContactSheet &s) {
     if (s.n <= 0 || s.panels.empty()) fail(ErrorKind::bad_input, file, "nothing to draw");
     const int cols = std::min<int>(10, static_cast<int>(s.panels.size()));
     const int rows = (static_cast<int>(s.panels.size()) + cols - 1) / cols;
-    const int px = std::max(2, 96 / s.n), tile = px * s.n, gap = 22;
-    const int W = cols * (tile + 8) + 140, H = rows * (tile + gap) + 60;
+    const int px = std::max(2, (s.panels.size() == 1 ? 384 : 96) / s.n), tile = px * s.n, gap = 22;
+    const int W = std::max(cols * (tile + 8) + 140, 720), H = rows * (tile + gap) + 60;
     cv::Mat img(H, W, CV_8UC3, kWhite);
     auto tf = [&](double v) { return s.log_scale ? std::log10(v) : v; };
     double lo = INFINITY, hi = -INFINITY;

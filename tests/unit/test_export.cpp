@@ -11,7 +11,9 @@
 
 #include <OpenImageIO/imageio.h>
 
+#include <cstdio>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <regex>
 #include <sstream>
 
@@ -182,6 +184,17 @@ TEST_CASE("fitmat simulate scans a material folder into a dataset whose grids ma
     CliResult fit = run_cli("fit '" + (dir / "scan").string() + "' --out '" + (dir / "mat").string() + "' --grid 8 --folds 0");
     INFO(fit.err);
     REQUIRE(fit.code == 0);
+    // report.html: every image it shows exists, and its numbers are fit.json's.
+    std::string page = slurp_file(dir / "mat/report.html");
+    std::regex img("<img src=\"([^\"]+)\"");
+    int images = 0;
+    for (auto it = std::sregex_iterator(page.begin(), page.end(), img); it != std::sregex_iterator(); ++it, ++images)
+        CHECK(std::filesystem::exists(dir / "mat" / (*it)[1].str()));
+    CHECK(images >= 6);
+    auto report = nlohmann::json::parse(slurp_file(dir / "mat/fit.json"));
+    char mre[32];
+    std::snprintf(mre, sizeof mre, "%.2f%%", 100 * double(report["metrics"]["in_sample"]["mre"]));
+    CHECK_THAT(page, Catch::Contains(std::string("<td id=\"in_sample_mre\">") + mre + "</td>"));
     CliResult sim = run_cli("simulate --material '" + (dir / "mat").string() + "' --experiment '" + (dir / "scan/experiment.json").string() +
                             "' --out '" + (dir / "sim").string() + "'");
     INFO(sim.err);

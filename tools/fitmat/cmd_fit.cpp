@@ -3,6 +3,7 @@
 #include <fitmat/core/error.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/model/bsdf.h>
+#include <fitmat/report/fit_report.h>
 
 #include <cstdio>
 #include <iostream>
@@ -28,7 +29,7 @@ Runner add_fit(CLI::App &app) {
     cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom), DIR/material.json and\n"
                 "DIR/fit.json: parameters, grid search and optimizer runs, in-sample metrics per encoding with\n"
                 "their clipping and quantisation, and the held-out (k-fold over steps) error per smoothing width.\n"
-                "Not yet: report.html and reward-map figures (issue 4 is open).");
+                "DIR/report.html shows curves, error maps, reward maps and the optimizer and encoding tables.");
     return [a]() {
         if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
         a->o.encoding = parse_encoding(a->encoding);
@@ -57,7 +58,8 @@ Runner add_fit(CLI::App &app) {
             last = stage;
             (void)x;
         });
-        write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}});
+        write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}},
+                       [&](const std::filesystem::path &dir) { report::write_fit_report(dir, r); });
         const auto &m = r.report["metrics"]["in_sample"];
         std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r.material.name.c_str(),
                     bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,
