@@ -4,12 +4,16 @@
 #include <fitmat/model/bsdf.h>
 
 #include <cmath>
+#include <numeric>
 
 namespace fitmat {
 
 namespace {
 
 constexpr int kFactorIterations = 3;
+// Grid points per family that compete, with the optimizers' results, on the reward of the
+// material itself.
+constexpr int kCandidatesPerFamily = 3;
 // Texture rows: four per degree, so that the bilinear lookup at a step's angle returns
 // the ratio measured there rather than a blend of neighbouring steps (MDL.md: "or use
 // more rows").
@@ -95,6 +99,40 @@ nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, con
     return out;
 }
 
+struct Candidate {
+    std::uint32_t family;
+    double value, roughness;
+    std::string by;
+};
+
+// The reward of the material a base really makes: factors through the whole pipeline
+// (resampling, corrections), encoded, simulated and compared.
+double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc) {
+    ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
+    p.ceiling_digits = 1e30f;
+    SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
+    m.encoding = enc;
+    m.factors = encode(fit_factors(engine, L, ref, m, base_sim), enc);
+    SimGrids sim = simulate_material(engine, L, m);
+    return compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit).reward;
+}
+
+// The best few grid points of each family, for the final choice by true reward.
+std::vector<Candidate> top_of_grid(const GridSearchResult &g, int per_family) {
+    std::vector<Candidate> out;
+    for (size_t f = 0; f < g.reward.size(); ++f) {
+        std::vector<int> idx(g.reward[f].size());
+        std::iota(idx.begin(), idx.end(), 0);
+        std::partial_sort(idx.begin(), idx.begin() + std::min<size_t>(per_family, idx.size()), idx.end(),
+                          [&](int a, int b) { return g.reward[f][a] > g.reward[f][b]; });
+        for (int k = 0; k < per_family && k < static_cast<int>(idx.size()); ++k) {
+            int i = idx[k] / static_cast<int>(g.roughnesses.size()), j = idx[k] % static_cast<int>(g.roughnesses.size());
+            out.push_back({g.families[f], g.values[i], g.roughnesses[j], "grid"});
+        }
+    }
+    return out;
+}
+
 } // namespace
 
 SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &m) {
@@ -129,21 +167,38 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     runs.push_back({{"algorithm", "grid"}, {"family", bsdf_family(r.search.best_family).name}, {"value", r.search.best_value},
                     {"roughness", r.search.best_roughness}, {"reward", r.search.best_reward},
                     {"evaluations", r.search.evaluations}, {"seconds", r.search.seconds}});
-    std::uint32_t best_family = r.search.best_family;
-    double best_value = r.search.best_value, best_rough = r.search.best_roughness, best_reward = r.search.best_reward;
-    std::string chosen_by = "grid";
+    std::vector<Candidate> candidates = top_of_grid(r.search, kCandidatesPerFamily);
     for (std::uint32_t fam : spec.families) {
         say(o.optimizer + " " + bsdf_family(fam).name, 0);
         OptimizerRun run = optimize_base(engine, L, r.reference, base, fam, o.optimizer, o.starts, budget, o.encoding);
         runs.push_back({{"algorithm", run.algorithm}, {"family", bsdf_family(fam).name}, {"value", run.value},
                         {"roughness", run.roughness}, {"reward", run.reward}, {"evaluations", run.evaluations},
                         {"seconds", run.seconds}});
-        if (run.reward > best_reward) {
-            best_reward = run.reward;
-            best_family = fam;
-            best_value = run.value;
-            best_rough = run.roughness;
-            chosen_by = run.algorithm;
+        candidates.push_back({fam, run.value, run.roughness, run.algorithm});
+    }
+    // The searches score bases by a grid-level model of the material they make; the final
+    // choice among their best candidates is by the reward of the material itself.
+    say("choosing the base", 0);
+    std::uint32_t best_family = candidates.front().family;
+    double best_value = candidates.front().value, best_rough = candidates.front().roughness, best_reward = -1;
+    std::string chosen_by = candidates.front().by;
+    nlohmann::json finalists = nlohmann::json::array();
+    for (const Candidate &c : candidates) {
+        Material trial;
+        trial.name = e.material;
+        trial.grid = o.grid;
+        trial.family = c.family;
+        trial.value = float(c.value);
+        trial.roughness = float(c.roughness);
+        double reward = true_reward(engine, L, r.reference, trial, o.encoding);
+        finalists.push_back({{"family", bsdf_family(c.family).name}, {"value", c.value}, {"roughness", c.roughness}, {"from", c.by},
+                             {"material_reward", reward}});
+        if (reward > best_reward) {
+            best_reward = reward;
+            best_family = c.family;
+            best_value = c.value;
+            best_rough = c.roughness;
+            chosen_by = c.by;
         }
     }
 
@@ -179,6 +234,9 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     }
     f.table = smooth(f.table, smoothing);
 
+    // What the encoding costs: the chosen base under each encoding (clipping and
+    // quantisation of the same factors), and, unless skipped, each encoding's own fit
+    // (its own base from a grid search on its own reward) with its gain over u8.
     nlohmann::json encodings = nlohmann::json::object();
     for (Encoding enc : {Encoding::u8, Encoding::u16, Encoding::floating}) {
         EncodingCost cost;
@@ -193,6 +251,36 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             m.factors = trial.factors;
             r.material_grids = std::move(sim);
         }
+        if (!o.compare_encodings) continue;
+        nlohmann::json own = encodings[encoding_name(enc)]["in_sample"];
+        nlohmann::json own_base = {{"family", bsdf_family(m.family).name}, {"value", m.value}, {"roughness", m.roughness}};
+        if (enc != o.encoding) {
+            say("fit for " + encoding_name(enc), 0);
+            GridSearchSpec es = spec;
+            es.encoding = enc;
+            GridSearchResult g = grid_search(engine, L, r.reference, base, es);
+            Material other = m;
+            double other_best = -1;
+            for (const Candidate &c : top_of_grid(g, kCandidatesPerFamily)) {
+                Material t = m;
+                t.family = c.family;
+                t.value = float(c.value);
+                t.roughness = float(c.roughness);
+                double rw = true_reward(engine, L, r.reference, t, enc);
+                if (rw > other_best) { other_best = rw; other = t; }
+            }
+            other.encoding = enc;
+            ParamSet op = material_params(other, e);
+            other.factors = encode(smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr)), smoothing), enc);
+            SimGrids os = simulate_material(engine, L, other);
+            own = metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit));
+            own_base = {{"family", bsdf_family(other.family).name}, {"value", other.value}, {"roughness", other.roughness}};
+        }
+        encodings[encoding_name(enc)]["own_fit"] = {{"base", own_base}, {"in_sample", own}};
+    }
+    if (o.compare_encodings) {
+        double u8 = encodings["u8"]["own_fit"]["in_sample"]["rmse_w"];
+        for (auto &[name, en] : encodings.items()) en["own_fit"]["gain_over_u8"] = 1.0 - double(en["own_fit"]["in_sample"]["rmse_w"]) / u8;
     }
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
     m.metadata = {{"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
@@ -204,6 +292,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                           {"roughness", m.roughness}, {"chosen_by", chosen_by}}},
                 {"step_limit", r.reference.step_limit},
                 {"optimizers", runs},
+                {"finalists", finalists},
                 {"metrics", {{"base_only", metrics_json(base_only)}, {"in_sample", in_sample}}},
                 {"encodings", encodings},
                 {"measured_texels", double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size())},

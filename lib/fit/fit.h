@@ -26,6 +26,7 @@ struct FitOptions {
     int starts = 3;                         // optimizer multi-start per family
     double optimizer_share = 0.05;          // optimizer budget as a share of the grid search's evaluations
     int folds = 5;                          // k-fold over steps for the held-out error (0: skip)
+    bool compare_encodings = true;          // also fit for the other two encodings, to report their gain
     double smoothing_deg = 0;               // Gaussian smoothing of the factor curves, deg; < 0: the held-out best
     SimOptions simulation = default_simulation();
 

@@ -136,10 +136,16 @@ void write_fit_report(const fs::path &folder, const FitResult &r) {
           << fmt(o["value"]) << "</td><td>" << fmt(o["roughness"]) << "</td><td>" << fmt(o["reward"]) << "</td><td>" << o["evaluations"]
           << "</td><td>" << fmt(o["seconds"], "%.2f") << "</td></tr>\n";
     h << "</table>\n<h2>What the encoding costs</h2>\n<table><tr><th>encoding</th><th>clipped texels</th><th>max quantisation</th>"
-         "<th>in-sample MRE</th></tr>\n";
-    for (const auto &[name, e] : j["encodings"].items())
+         "<th>in-sample MRE, this base</th><th>own fit: base</th><th>own fit: MRE</th><th>gain over u8 (RMSE)</th></tr>\n";
+    for (const auto &[name, e] : j["encodings"].items()) {
         h << "<tr><td>" << html(name) << "</td><td>" << fmt(100 * double(e["clipped_share"]), "%.1f%%") << "</td><td>"
-          << fmt(e["max_quantization"]) << "</td><td>" << fmt(100 * double(e["in_sample"]["mre"]), "%.2f%%") << "</td></tr>\n";
+          << fmt(e["max_quantization"]) << "</td><td>" << fmt(100 * double(e["in_sample"]["mre"]), "%.2f%%") << "</td>";
+        if (e.contains("own_fit"))
+            h << "<td>" << html(e["own_fit"]["base"]["family"].get<std::string>()) << " " << fmt(e["own_fit"]["base"]["value"]) << " / "
+              << fmt(e["own_fit"]["base"]["roughness"]) << "</td><td>" << fmt(100 * double(e["own_fit"]["in_sample"]["mre"]), "%.2f%%")
+              << "</td><td>" << fmt(100 * double(e["own_fit"]["gain_over_u8"]), "%.0f%%") << "</td>";
+        h << "</tr>\n";
+    }
     h << "</table>\n";
     if (!j["held_out"].is_null()) {
         h << "<h2>Smoothing of the factor curves</h2>\n<table><tr><th>width (deg)</th><th>held-out MRE</th><th>held-out RMSE (W)</th></tr>\n";

@@ -159,7 +159,10 @@ TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches
         o.material = mat.name;
         synth::Scan s = synth::synthesize(o);
         Dataset d = make_dataset(s.experiment, s.clouds);
-        FitResult r = fit_dataset(d, FitOptions{}, *engine);
+        FitOptions fo;              // defaults, less the report-only extras that do not
+        fo.compare_encodings = false;  // change the material (the held-out folds and the
+        fo.folds = 0;                  // other encodings' own fits), to keep the test short
+        FitResult r = fit_dataset(d, fo, *engine);
         INFO(mat.name);
         CHECK(double(r.report["metrics"]["in_sample"]["mre"]) < 0.02);
         double grid_best = 0, nm_best = 0;
