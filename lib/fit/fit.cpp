@@ -261,7 +261,11 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             GridSearchResult g = grid_search(engine, L, r.reference, base, es);
             Material other = m;
             double other_best = -1;
-            for (const Candidate &c : top_of_grid(g, kCandidatesPerFamily)) {
+            // Its own grid search's best, and the main fit's base, compete on the
+            // material reward under this encoding.
+            std::vector<Candidate> own_candidates = top_of_grid(g, kCandidatesPerFamily);
+            own_candidates.push_back({m.family, m.value, m.roughness, "main fit"});
+            for (const Candidate &c : own_candidates) {
                 Material t = m;
                 t.family = c.family;
                 t.value = float(c.value);

@@ -9,7 +9,6 @@
 FM_INLINE float retro_simple_glossy(float tint, float roughness, float c, float s2) {
     float r = max(roughness, 1e-3f);
     float n = 2.0f / (r * r);
-    float cc = max(c, 1e-6f);
     float lobe = exp((n - 3.0f) * 0.5f * fm_log1m(s2));  // cos^(n-3), from sin^2 without cancellation
     return clamp(tint, 0.0f, 1.0f) * min(1.0f, 2.0f * c * c) * (n + 1.0f) * lobe / (8.0f * FM_PI);
 }
