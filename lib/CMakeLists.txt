@@ -45,7 +45,7 @@ add_library(fitmat_core
 add_library(fitmat_kernel_simd OBJECT engine/cpu/cpu_kernels.cpp)
 target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1)
 target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math
-  $<$<BOOL:${FITMAT_NATIVE}>:-march=native>)
+  $<$<BOOL:${FITMAT_NATIVE}>:-march=native -mprefer-vector-width=256>)
 target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
 add_library(fitmat_kernel_scalar OBJECT engine/cpu/cpu_kernels.cpp)
 target_compile_definitions(fitmat_kernel_scalar PRIVATE FITMAT_KERNEL_NS=scalar)
