@@ -23,7 +23,7 @@ namespace {
 
 // Angles between steps wider than this are a hole to inpaint, not a line to draw, deg.
 constexpr double kMaxGapDeg = 2.5;
-// Weight of the base's own reward in the float material reward.
+// Weight of the base's own error in the float material reward.
 constexpr double kTieBreak = 1e-3;
 // Texels each end's linear extrapolation is fitted to.
 constexpr int kEndFit = 5;
@@ -146,11 +146,12 @@ double material_reward(std::span<const double> ref, std::span<const float> base,
         material[i] = q * b;
     }
     double reward = compare_power(ref, std::span<const float>(material), cells, limit).reward;
-    // Float corrects most bases almost exactly, so its material reward is nearly flat:
-    // a thousandth of the base's own reward breaks the ties towards the base that needs
-    // the least correction.
-    if (e == Encoding::floating) reward += kTieBreak * compare_power(ref, base, cells, limit).reward;
-    return reward;
+    if (e != Encoding::floating) return reward;
+    // Float corrects a base exactly wherever it needs less than the cap, so the material's
+    // error is only the capped part, often none: add a thousandth of the base's own error,
+    // which ranks the bases that need no capping by how little correction they need.
+    double base_rmse = 1.0 / compare_power(ref, base, cells, limit).reward;
+    return 1.0 / (1.0 / reward + kTieBreak * base_rmse);
 }
 
 } // namespace fitmat

@@ -44,8 +44,8 @@ FactorTable encode(const FactorTable &factors, Encoding encoding, EncodingCost *
 // each (step, position) is reproduced as encode(reference / base) * base, so u8 and u16
 // lose what clipping at 1 and quantisation lose, and the base that the encoding can
 // correct best wins (section 4.2: "individually parametrized base materials yielded
-// better results"). Float clips at kMaxFloatFactor; as it corrects most bases almost
-// exactly, a thousandth of the base's own reward is added to break ties.
+// better results"). Float clips at kMaxFloatFactor; as it corrects most bases exactly
+// below it, a thousandth of the base's own RMSE is added to the material's.
 double material_reward(std::span<const double> reference, std::span<const float> base, int cells, int step_limit,
                        Encoding encoding);
 
