@@ -23,9 +23,10 @@ inline std::string slurp(const std::filesystem::path &p) {
     return ss.str();
 }
 
-inline CliResult run_cli(const std::string &args) {
+// `env` is a prefix of VAR=value assignments for the command.
+inline CliResult run_cli_env(const std::string &env, const std::string &args) {
     TempDir io;
-    std::string cmd = std::string("'") + FITMAT_CLI + "' " + args + " >'" + (io / "out").string() + "' 2>'" + (io / "err").string() + "'";
+    std::string cmd = env + "'" + FITMAT_CLI + "' " + args + " >'" + (io / "out").string() + "' 2>'" + (io / "err").string() + "'";
     int status = std::system(cmd.c_str());
     CliResult r;
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
@@ -33,6 +34,8 @@ inline CliResult run_cli(const std::string &args) {
     r.err = slurp(io / "err");
     return r;
 }
+
+inline CliResult run_cli(const std::string &args) { return run_cli_env("", args); }
 
 inline int lines(const std::string &s) {
     int n = 0;

@@ -137,3 +137,18 @@ TEST_CASE("a step with no points in the ROI warns, and no step with any is an er
     write_ply(dir / "ds" / e.steps[0].cloud, std::vector<PlyVertex>{on_sample(e.steps[0], 0.2, 0.2, 1000)});
     check_rejected(dir, "experiment.json", "no step has any point in the ROI");
 }
+
+TEST_CASE("with no Vulkan driver, auto falls back to the cpu with a notice and vulkan says how to install one") {
+    TempDir dir;
+    REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material black_paint --steps 10").code == 0);
+    // An ICD list naming no driver: the loader finds no device, as on a machine without one.
+    const std::string no_driver = "VK_ICD_FILENAMES=/nonexistent/icd.json VK_DRIVER_FILES=/nonexistent/icd.json ";
+    std::string fit = " fit '" + (dir / "scan").string() + "' --grid 4 --folds 0 --out '";
+    CliResult gpu = run_cli_env(no_driver, fit + (dir / "a").string() + "' --backend vulkan");
+    CHECK(gpu.code == 1);
+    CHECK_THAT(gpu.err, Catch::Contains("install a Vulkan driver"));
+    CHECK(!std::filesystem::exists(dir / "a"));
+    CliResult fallback = run_cli_env(no_driver, fit + (dir / "b").string() + "' --backend auto");
+    CHECK(fallback.code == 0);
+    CHECK_THAT(fallback.err, Catch::Contains("backend cpu") && Catch::Contains("no Vulkan device"));
+}
