@@ -13,5 +13,7 @@ inline constexpr int max_raster_axis = 4096;                      // beams along
 inline constexpr std::int64_t max_beams_per_step = 1 << 22;       // beams in one step's raster
 inline constexpr int max_grid = 64;                               // N of an N x N grid
 inline constexpr int max_ply_header_bytes = 1 << 16;              // PLY header size
+inline constexpr std::size_t max_batch = 65536;                   // parameter sets in one engine call
+inline constexpr std::size_t max_output_bytes = std::size_t(4) << 30;  // grids one engine call returns
 
 } // namespace fitmat::limits

@@ -70,6 +70,10 @@ std::unique_ptr<Engine> make_vulkan_engine(int device_index = -1, bool validatio
 std::unique_ptr<Engine> make_engine(Backend backend, std::string *why = nullptr, int device_index = -1);
 Backend parse_backend(const std::string &name);
 
+// Throws fitmat::Error (limit) before any allocation when a batch of `params` sets would
+// pass limits::max_batch or limits::max_output_bytes of returned grids.
+void check_batch_size(const Layout &layout, std::size_t params);
+
 // A parameter set with the datasheet sensor and no extra lobe.
 ParamSet base_params(std::uint32_t family, float value, float roughness, const Experiment &experiment,
                      float threshold_digits = -1e30f);

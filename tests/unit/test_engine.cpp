@@ -227,3 +227,11 @@ TEST_CASE("grid search finds the parameters a reference was simulated with") {
     double direct = compare_power(ref.power, power_of(engine->simulate(L, {&other, 1}, nullptr), 0), L.cells(), L.steps).reward;
     CHECK(r.reward[0][20 * 64 + 10] == Approx(direct).epsilon(1e-4));
 }
+
+TEST_CASE("a batch over the caps is refused before anything is allocated") {
+    Experiment e = turntable_experiment(90);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 64));
+    // 90 steps x 4096 cells x 12 B = 4.2 MiB per set: 2000 sets pass 4 GiB.
+    std::vector<ParamSet> batch(2000, base_params(FM_DIFFUSE_FUJII, 0.5f, 0.2f, e));
+    CHECK_THROWS_WITH(make_cpu_engine()->simulate(L, batch, nullptr), Catch::Contains("split the batch"));
+}

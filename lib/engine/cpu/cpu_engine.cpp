@@ -1,6 +1,7 @@
 #include "cpu_kernels.h"
 
 #include <fitmat/core/error.h>
+#include <fitmat/core/limits.h>
 
 #include <omp.h>
 
@@ -67,10 +68,10 @@ private:
 };
 
 void check_batch(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) {
+    check_batch_size(L, params.size());
     if (f && (f->cells != L.cells() || f->rows < 1 || f->values.size() != size_t(f->cells) * f->rows))
         throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f ? f->cells : 0) +
                     " cells for " + std::to_string(L.cells()) + ")");
-    (void)params;
 }
 
 class CpuEngine final : public Engine {
@@ -121,6 +122,14 @@ SimGrids grids_from_beam_power(const Layout &L, std::span<const float> power, st
     SimGrids out;
     grids_from_beam_power(L, power, scales, sensor, out);
     return out;
+}
+
+void check_batch_size(const Layout &L, std::size_t params) {
+    const std::size_t bytes = params * std::size_t(L.steps) * L.cells() * 3 * sizeof(float);
+    if (params > limits::max_batch || bytes > limits::max_output_bytes)
+        throw Error(ErrorKind::limit, "a batch of " + std::to_string(params) + " parameter sets would return " +
+                                      std::to_string(bytes >> 20) + " MiB of grids; the caps are " + std::to_string(limits::max_batch) +
+                                      " sets and " + std::to_string(limits::max_output_bytes >> 20) + " MiB per call: split the batch");
 }
 
 std::unique_ptr<Engine> make_cpu_engine() { return std::make_unique<CpuEngine>(false); }

@@ -61,6 +61,7 @@ public:
     std::vector<std::string> validation_messages() const { return ctx_.messages(); }
 
     SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        check_batch_size(L, params.size());
         std::lock_guard lock(mutex_);
         prepare(L, f);
         const int P = static_cast<int>(params.size()), rows = L.steps * L.cells();
