@@ -23,9 +23,12 @@ nlohmann::json metrics_json(const GridMetrics &m) {
     return {{"mae_w", m.mean_mae}, {"mre", m.mean_mre}, {"rmse_w", m.mean_rmse}, {"reward", m.reward}, {"step_limit", m.step_limit}};
 }
 
-ParamSet material_params(const Material &m, const Experiment &e) {
-    // No detection threshold: the factors carry what the reference kept (section 4.2).
-    return base_params(m.family, m.value, m.roughness, e);
+// A material's base as the fit simulates it: no detection threshold and no ceiling, since
+// the factors carry what the reference kept (section 4.2).
+ParamSet material_params(const Material &m) {
+    ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
+    p.ceiling_digits = 1e30f;
+    return p;
 }
 
 // Gaussian smoothing of every cell's factor curve along the angle, sigma in degrees.
@@ -108,8 +111,7 @@ struct Candidate {
 // The reward of the material a base really makes: factors through the whole pipeline
 // (resampling, corrections), encoded, simulated and compared.
 double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc) {
-    ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
-    p.ceiling_digits = 1e30f;
+    ParamSet p = material_params(m);
     SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
     m.encoding = enc;
     m.factors = encode(fit_factors(engine, L, ref, m, base_sim), enc);
@@ -137,8 +139,7 @@ std::vector<Candidate> top_of_grid(const GridSearchResult &g, int per_family) {
 
 SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &m) {
     if (m.factors.cells != layout.cells()) throw Error(ErrorKind::bad_input, "material grid does not match the simulation grid");
-    ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
-    p.ceiling_digits = 1e30f;
+    ParamSet p = material_params(m);
     return engine.simulate(layout, {&p, 1}, &m.factors);
 }
 
@@ -210,7 +211,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     m.value = float(best_value);
     m.roughness = float(best_rough);
     m.encoding = o.encoding;
-    ParamSet chosen = material_params(m, e);
+    ParamSet chosen = material_params(m);
     SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
     GridMetrics base_only = compare_power(r.reference.power, std::span<const float>(base_sim.power), r.reference.cells(), r.reference.step_limit);
     r.base_grids = base_sim;
@@ -274,7 +275,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                 if (rw > other_best) { other_best = rw; other = t; }
             }
             other.encoding = enc;
-            ParamSet op = material_params(other, e);
+            ParamSet op = material_params(other);
             other.factors = encode(smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr)), smoothing), enc);
             SimGrids os = simulate_material(engine, L, other);
             own = metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit));

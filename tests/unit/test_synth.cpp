@@ -56,7 +56,7 @@ TEST_CASE("synth scans are seeded: the same seed gives the same clouds") {
     auto c = synth::synthesize(o);
     REQUIRE(a.clouds[2].size() == b.clouds[2].size());
     CHECK(a.clouds[2][10].intensity == b.clouds[2][10].intensity);
-    CHECK(a.clouds[2].size() + 0 != 0);
+    CHECK(!a.clouds[2].empty());
     bool differs = a.clouds[2].size() != c.clouds[2].size();
     for (size_t i = 0; !differs && i < a.clouds[2].size(); ++i) differs = a.clouds[2][i].intensity != c.clouds[2][i].intensity;
     CHECK(differs);

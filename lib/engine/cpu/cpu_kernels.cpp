@@ -90,24 +90,26 @@ void beam_returns(const Layout &L, const TracedLayout &T, const ParamSet &p, con
     }
 }
 
+// One grid row (eqs. 2-3) from its beams' returns, rp/rq indexed from beam b0.
+void accumulate_row(const Layout &L, int row, const float *rp, const float *rq, int b0, float &power, float &hits, float &missing) {
+    float sw = 0, swp = 0, h = 0;
+    const uint e0 = L.row_begin[row], e1 = L.row_begin[row + 1];
+    for (uint e = e0; e < e1; ++e) {
+        const int b = static_cast<int>(L.row_beam[e]) - b0;
+        sw += L.row_weight[e] * rq[b];
+        swp += L.row_weight[e] * rp[b];
+        h += rq[b];
+    }
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    power = sw > 0 ? swp / sw : nan;
+    hits = h / float(L.range_samples);  // each beam enters a row once per range sample
+    missing = e1 > e0 ? 1.0f - h / float(e1 - e0) : nan;
+}
+
 // One step's grid rows from its beams' returns (indexed from the step's first beam).
 void accumulate_step(const Layout &L, int st, const float *rp, const float *rq, float *power, float *hits, float *missing) {
     const int C = L.cells(), b0 = static_cast<int>(L.step_begin[st]);
-    const float nan = std::numeric_limits<float>::quiet_NaN();
-    for (int c = 0; c < C; ++c) {
-        const int row = st * C + c;
-        float sw = 0, swp = 0, h = 0;
-        const uint e0 = L.row_begin[row], e1 = L.row_begin[row + 1];
-        for (uint e = e0; e < e1; ++e) {
-            const int b = static_cast<int>(L.row_beam[e]) - b0;
-            sw += L.row_weight[e] * rq[b];
-            swp += L.row_weight[e] * rp[b];
-            h += rq[b];
-        }
-        power[c] = sw > 0 ? swp / sw : nan;
-        hits[c] = h / float(L.range_samples);  // each beam enters a row once per range sample
-        missing[c] = e1 > e0 ? 1.0f - h / float(e1 - e0) : nan;
-    }
+    for (int c = 0; c < C; ++c) accumulate_row(L, st * C + c, rp, rq, b0, power[c], hits[c], missing[c]);
 }
 
 } // namespace
@@ -216,16 +218,7 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
                 }
                 have_returns = true;
             }
-            float sw = 0, swp = 0, h = 0;
-            for (uint e = L.row_begin[row]; e < L.row_begin[row + 1]; ++e) {
-                const uint b = L.row_beam[e];
-                sw += L.row_weight[e] * rq[b];
-                swp += L.row_weight[e] * rp[b];
-                h += rq[b];
-            }
-            out.power[at] = sw > 0 ? swp / sw : nan;
-            out.hits[at] = h / float(L.range_samples);
-            out.missing[at] = 1.0f - h / float(count[row]);
+            accumulate_row(L, row, rp.data(), rq.data(), 0, out.power[at], out.hits[at], out.missing[at]);
         }
     }
 }
