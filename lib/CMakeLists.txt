@@ -19,6 +19,7 @@ add_library(fitmat_core
   report/heatmap.cpp
   report/grid_figures.cpp
   report/fit_report.cpp
+  report/diagnosis_report.cpp
   synth/materials.cpp
   synth/scene.cpp
   synth/synth.cpp
@@ -33,6 +34,14 @@ add_library(fitmat_core
   fit/fit.cpp
   fit/simulate.cpp
   export/identifier.cpp
+  diagnose/model.cpp
+  diagnose/problem.cpp
+  diagnose/diagnose.cpp
+  diagnose/effects/detection_threshold.cpp
+  diagnose/effects/saturation.cpp
+  diagnose/effects/angle_offset.cpp
+  diagnose/effects/holder_tilt.cpp
+  diagnose/effects/specular_lobe.cpp
   export/mdl_writer.cpp
   engine/cpu/cpu_engine.cpp
   engine/vulkan/context.cpp

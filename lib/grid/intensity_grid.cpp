@@ -25,11 +25,37 @@ double incidence_angle_deg(glm::dvec3 o, glm::dvec2 uv) {
     return glm::degrees(std::acos(std::clamp(c, -1.0, 1.0)));
 }
 
+void for_each_window_beam(const GridSpec &g, const Experiment &e, const Step &step,
+                          const std::function<void(int, const int *, int)> &visit) {
+    const Sensor &s = e.sensor;
+    int na = s.azimuth.count(), ne = s.elevation.count();
+    glm::dvec2 t = g.spacing(), lo = g.roi.lo();
+    glm::dmat3 to_sample = glm::transpose(glm::dmat3(step.sample_to_sensor));
+    glm::dvec3 o = optical_centre_in_sample(step);
+    for (int ie = 0; ie < ne; ++ie)
+        for (int ia = 0; ia < na; ++ia) {
+            glm::dvec3 d = to_sample * s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
+            if (d.z >= 0) continue;               // travels away from the front face
+            double r = -o.z / d.z;
+            if (r <= 0) continue;
+            glm::dvec2 hit(o.x + r * d.x, o.y + r * d.y);
+            if (!g.roi.contains(hit)) continue;
+            int ju[2], iv[2], windows[4], n = 0;
+            int nu = GridSpec::window_indices(hit.x, lo.x, t.x, g.n, ju);
+            int nv = GridSpec::window_indices(hit.y, lo.y, t.y, g.n, iv);
+            for (int a = 0; a < nv; ++a)
+                for (int b = 0; b < nu; ++b) windows[n++] = iv[a] * g.n + ju[b];
+            visit(ie * na + ia, windows, n);
+        }
+}
+
 namespace {
 
 // Eq. 2-3 accumulators of one grid cell.
 struct CellSum {
     double w = 0, wp = 0;               // sum of weights, weighted power
+    double w2 = 0, w2p = 0, w2p2 = 0;   // squared weights: the mean's standard error
+    double ws = 0, wsp = 0, wsp2 = 0;   // unit weights: the returns' spread
     double exact_p = 0;                 // power of coincident points
     std::int32_t exact = 0, hits = 0;
     std::int32_t expected = 0, missing = 0;
@@ -49,6 +75,9 @@ void accumulate_points(const GridSpec &g, const StepPoints &sp, std::vector<Cell
                 double d2 = du * du + dv * dv;
                 CellSum &cs = cells[iv[a] * g.n + ju[b]];
                 ++cs.hits;
+                cs.ws += 1;
+                cs.wsp += p.power;
+                cs.wsp2 += p.power * p.power;
                 if (d2 < kCoincidentDistance * kCoincidentDistance) {
                     ++cs.exact;
                     cs.exact_p += p.power;
@@ -56,6 +85,9 @@ void accumulate_points(const GridSpec &g, const StepPoints &sp, std::vector<Cell
                     double w = 1.0 / (d2 * d2);   // eq. 3: 1 / |p_i - p_grid|^4
                     cs.w += w;
                     cs.wp += w * p.power;
+                    cs.w2 += w * w;
+                    cs.w2p += w * w * p.power;
+                    cs.w2p2 += w * w * p.power * p.power;
                 }
             }
     }
@@ -66,37 +98,22 @@ void accumulate_points(const GridSpec &g, const StepPoints &sp, std::vector<Cell
 std::pair<int, int> count_missing(const GridSpec &g, const Experiment &e, const Step &step, const StepPoints &sp,
                                   std::vector<CellSum> &cells) {
     const Sensor &s = e.sensor;
-    int na = s.azimuth.count(), ne = s.elevation.count();
-    std::vector<char> returned(static_cast<size_t>(na) * ne, 0);
+    std::vector<char> returned(static_cast<size_t>(s.azimuth.count()) * s.elevation.count(), 0);
     glm::dvec2 t = g.spacing(), lo = g.roi.lo();
     for (const auto &p : sp.points)
         if (p.beam >= 0 && p.u >= lo.x - t.x && p.u <= g.roi.hi().x + t.x && p.v >= lo.y - t.y && p.v <= g.roi.hi().y + t.y)
             returned[p.beam] = 1;
-
-    glm::dmat3 to_sample = glm::transpose(glm::dmat3(step.sample_to_sensor));
-    glm::dvec3 o = optical_centre_in_sample(step);
     int roi_expected = 0, roi_missing = 0;
-    for (int ie = 0; ie < ne; ++ie)
-        for (int ia = 0; ia < na; ++ia) {
-            glm::dvec3 d = to_sample * s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
-            if (d.z >= 0) continue;               // travels away from the front face
-            double r = -o.z / d.z;
-            if (r <= 0) continue;
-            glm::dvec2 hit(o.x + r * d.x, o.y + r * d.y);
-            if (!g.roi.contains(hit)) continue;
-            bool miss = !returned[ie * na + ia];
-            ++roi_expected;
-            roi_missing += miss;
-            int ju[2], iv[2];
-            int nu = GridSpec::window_indices(hit.x, lo.x, t.x, g.n, ju);
-            int nv = GridSpec::window_indices(hit.y, lo.y, t.y, g.n, iv);
-            for (int a = 0; a < nv; ++a)
-                for (int b = 0; b < nu; ++b) {
-                    CellSum &cs = cells[iv[a] * g.n + ju[b]];
-                    ++cs.expected;
-                    cs.missing += miss;
-                }
+    for_each_window_beam(g, e, step, [&](int beam, const int *windows, int count) {
+        bool miss = !returned[beam];
+        ++roi_expected;
+        roi_missing += miss;
+        for (int w = 0; w < count; ++w) {
+            CellSum &cs = cells[windows[w]];
+            ++cs.expected;
+            cs.missing += miss;
         }
+    });
     return {roi_expected, roi_missing};
 }
 
@@ -110,6 +127,10 @@ GridSet compute_grids(const Dataset &d, int n) {
     gs.theta_deg.assign(size_t(S) * C, kNoValue);
     gs.hits.assign(size_t(S) * C, 0);
     gs.missing_fraction.assign(size_t(S) * C, kNoValue);
+    gs.power_se.assign(size_t(S) * C, kNoValue);
+    gs.power_spread.assign(size_t(S) * C, kNoValue);
+    gs.effective_returns.assign(size_t(S) * C, kNoValue);
+    gs.window_beams.assign(size_t(S) * C, 0);
     gs.roi_missing_fraction.assign(S, kNoValue);
     for (int s = 0; s < S; ++s) {
         const Step &step = d.experiment.steps[s];
@@ -126,7 +147,20 @@ GridSet compute_grids(const Dataset &d, int n) {
                 const CellSum &c = cells[k];
                 size_t at = gs.at(s, k);
                 if (c.exact > 0) gs.power[at] = c.exact_p / c.exact;
-                else if (c.w > 0) gs.power[at] = c.wp / c.w;
+                else if (c.w > 0) {
+                    // Standard error of the weighted mean of eq. 2 from the returns' own
+                    // scatter about it: sqrt(sum w^2 (p - mean)^2) / sum w.
+                    double m = c.wp / c.w;
+                    gs.power[at] = m;
+                    gs.effective_returns[at] = c.w * c.w / c.w2;
+                    if (c.hits > 1)
+                        gs.power_se[at] = std::sqrt(std::max(0.0, c.w2p2 - 2 * m * c.w2p + m * m * c.w2)) / c.w;
+                }
+                if (c.hits > 1) {
+                    double mean = c.wsp / c.ws;
+                    gs.power_spread[at] = std::sqrt(std::max(0.0, c.wsp2 / c.ws - mean * mean) * c.ws / (c.ws - 1)) / mean;
+                }
+                gs.window_beams[at] = c.expected;
                 gs.hits[at] = c.hits;
                 gs.theta_deg[at] = incidence_angle_deg(o, gs.spec.position(i, j));
                 if (c.expected > 0) gs.missing_fraction[at] = double(c.missing) / c.expected;

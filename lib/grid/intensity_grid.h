@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <vector>
 
@@ -29,6 +30,11 @@ struct GridSet {
     std::vector<std::int32_t> hits;               // returns within the window
     std::vector<double> missing_fraction;         // NaN where no beam's central ray hits the window
     std::vector<double> roi_missing_fraction;     // per step, over the whole ROI
+    // The noise the diagnosis weighs residuals by (issue 5), NaN where undefined:
+    std::vector<double> power_se;                 // standard error of the eq. 2 mean, W (2+ returns)
+    std::vector<double> power_spread;             // returns' relative sample SD in the window (2+ returns)
+    std::vector<double> effective_returns;        // (sum w)^2 / sum w^2 of eq. 3's weights
+    std::vector<std::int32_t> window_beams;       // beams whose central ray hits the window
     int step_limit = 0;                           // steps [step_limit, steps) are ignored
 
     int steps() const { return static_cast<int>(angle_deg.size()); }
@@ -46,5 +52,11 @@ glm::dvec3 optical_centre_in_sample(const Step &step);
 double incidence_angle_deg(glm::dvec3 optical_centre_m, glm::dvec2 uv);
 
 GridSet compute_grids(const Dataset &dataset, int n);
+
+// The beams the missing fraction counts (FORMAT.md): every raster beam whose central ray,
+// under the step's nominal pose, meets the surface plane inside the ROI, with the grid
+// windows that hit falls into: visit(beam raster index, windows, count).
+void for_each_window_beam(const GridSpec &g, const Experiment &e, const Step &step,
+                          const std::function<void(int, const int *, int)> &visit);
 
 } // namespace fitmat

@@ -1,4 +1,5 @@
 #include <fitmat/report/fit_report.h>
+#include <fitmat/report/html.h>
 #include <fitmat/report/plot.h>
 #include <fitmat/core/error.h>
 #include <fitmat/export/identifier.h>
@@ -15,24 +16,6 @@ namespace fs = std::filesystem;
 namespace fitmat::report {
 
 namespace {
-
-std::string html(const std::string &s) {
-    std::string o;
-    for (char c : s) {
-        if (c == '<') o += "&lt;";
-        else if (c == '>') o += "&gt;";
-        else if (c == '&') o += "&amp;";
-        else if (c == '"') o += "&quot;";
-        else o += c;
-    }
-    return o;
-}
-
-std::string fmt(double v, const char *f = "%.4g") {
-    char b[64];
-    std::snprintf(b, sizeof b, f, v);
-    return b;
-}
 
 // Reference and simulated power against incidence angle for a few positions (Fig. 6).
 void curves(const fs::path &file, const FitResult &r, const SimGrids &sim, const std::string &what) {

@@ -19,6 +19,7 @@ Runner add_grids(CLI::App &app);
 Runner add_bench(CLI::App &app);
 Runner add_fit(CLI::App &app);
 Runner add_simulate(CLI::App &app);
+Runner add_diagnose(CLI::App &app);
 
 // Prints a library warning to stderr the one way every command does.
 void warn(const std::string &message);

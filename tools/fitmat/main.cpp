@@ -23,6 +23,7 @@ int main(int argc, char **argv) {
     add(add_grids);
     add(add_fit);
     add(add_simulate);
+    add(add_diagnose);
     add(add_bench);
     try {
         app.parse(argc, argv);

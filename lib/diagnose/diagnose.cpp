@@ -1,0 +1,509 @@
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/core/error.h>
+#include <fitmat/model/bsdf.h>
+
+#include <nlopt.hpp>
+#include <opencv2/core.hpp>
+
+#include <algorithm>
+#include <chrono>
+#include <limits>
+#include <cmath>
+
+namespace fitmat::diagnose {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// Every return enters the windows of up to four grid positions (two per axis, FORMAT.md),
+// so the residuals carry about a quarter as many independent values as there are terms.
+constexpr double kTermsPerIndependentValue = 4;
+
+// One continuous parameter the optimizer moves.
+struct Knob {
+    std::string name;
+    double lo, hi;
+    bool geometric;
+    std::function<double(const Model &)> get;
+    std::function<void(Model &, double)> set;
+};
+
+Knob roughness_knob() {
+    return {"roughness", 0.0, 1.0, false, [](const Model &m) { return m.roughness; }, [](Model &m, double x) { m.roughness = x; }};
+}
+
+std::vector<Knob> effect_knobs(const Effect &e) {
+    std::vector<Knob> k;
+    for (std::size_t i = 0; i < e.parameters.size(); ++i) {
+        const Parameter &p = e.parameters[i];
+        k.push_back({p.name, p.lo, p.hi, e.geometric, [&e, i](const Model &m) { return e.get(m)[i]; },
+                     [&e, i](Model &m, double x) {
+                         auto v = e.get(m);
+                         v[i] = x;
+                         e.set(m, v);
+                     }});
+    }
+    return k;
+}
+
+// The knobs of a stage: the candidate's parameters first, then those of the effects the
+// model already has, then the base roughness.
+std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current) {
+    std::vector<Knob> k = effect_knobs(*candidate);
+    // Earlier geometry stays where its stage put it unless the candidate is geometry
+    // too: each of its values costs a layout, and geometry is what the data pins best.
+    for (const auto &e : effects())
+        if (&e != candidate && e.active(current) && (!e.geometric || candidate->geometric))
+            for (auto &x : effect_knobs(e)) k.push_back(std::move(x));
+    k.push_back(roughness_knob());
+    return k;
+}
+
+struct FitOut {
+    Model model;
+    std::vector<float> albedo;
+    Score score;
+};
+
+Model model_of(const Model &m0, const std::vector<Knob> &knobs, const std::vector<double> &x) {
+    Model m = m0;
+    for (std::size_t i = 0; i < knobs.size(); ++i) knobs[i].set(m, std::clamp(x[i], knobs[i].lo, knobs[i].hi));
+    return m;
+}
+
+// NLopt Nelder-Mead over the knobs `which` of x, within their bounds; keeps the best.
+void nelder_mead(const std::function<double(const std::vector<double> &)> &f, std::vector<double> &x, const std::vector<Knob> &knobs,
+                 const std::vector<std::size_t> &which, double initial_step, int budget) {
+    const std::size_t n = which.size();
+    if (n == 0) return;
+    std::vector<double> y(n), lo(n), hi(n), step(n), xtol(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        const Knob &k = knobs[which[i]];
+        lo[i] = k.lo;
+        hi[i] = k.hi;
+        step[i] = initial_step * (k.hi - k.lo);
+        xtol[i] = 1e-4 * (k.hi - k.lo);
+        y[i] = std::clamp(x[which[i]], k.lo, k.hi);
+    }
+    nlopt::opt o(nlopt::LN_NELDERMEAD, unsigned(n));
+    o.set_lower_bounds(lo);
+    o.set_upper_bounds(hi);
+    o.set_initial_step(step);
+    o.set_maxeval(budget);
+    o.set_xtol_abs(xtol);
+    // The best point is kept here: NLopt's exceptions leave its own argument undefined.
+    struct Ctx { const std::function<double(const std::vector<double> &)> &f; std::vector<double> x, best; double best_f; const std::vector<std::size_t> &which; };
+    Ctx ctx{f, x, x, std::numeric_limits<double>::infinity(), which};
+    o.set_min_objective(
+        [](const std::vector<double> &yy, std::vector<double> &, void *d) {
+            auto &c = *static_cast<Ctx *>(d);
+            for (std::size_t i = 0; i < yy.size(); ++i) c.x[c.which[i]] = yy[i];
+            double v = c.f(c.x);
+            if (v < c.best_f) c.best_f = v, c.best = c.x;
+            return v;
+        },
+        &ctx);
+    double fy = 0;
+    try {
+        o.optimize(y, fy);
+    } catch (const nlopt::roundoff_limited &) {
+    } catch (const std::runtime_error &) {
+        // NLopt's generic failure (e.g. a flat objective): the best point seen stands.
+    }
+    if (std::isfinite(ctx.best_f)) x = ctx.best;
+}
+
+// Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
+// Nelder-Mead from the best of them, for `rounds` rounds, the albedo profiled after each.
+// Knobs that change the rays (a layout per value) are searched in an outer Nelder-Mead,
+// the others refitted for each of its points on that one layout; `budget` bounds the
+// evaluations of a flat search, and so the outer one's (16 points, 8 when small).
+FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::vector<Knob> &knobs,
+           const std::vector<std::vector<double>> &starts, const std::vector<char> &mask, int budget, int rounds,
+           double initial_step = 0.03) {
+    const std::size_t n = knobs.size();
+    std::vector<std::size_t> all, geo, flat;
+    for (std::size_t i = 0; i < n; ++i) {
+        all.push_back(i);
+        (knobs[i].geometric ? geo : flat).push_back(i);
+    }
+    std::vector<double> x(n);
+    for (std::size_t i = 0; i < n; ++i) x[i] = knobs[i].get(m0);
+    Model best = m0;
+    for (int round = 0; round < rounds; ++round) {
+        if (round == 0 && !starts.empty()) {
+            std::vector<Model> batch;
+            for (const auto &s : starts) batch.push_back(model_of(m0, knobs, s));
+            batch.push_back(model_of(m0, knobs, x));
+            auto scores = P.evaluate(batch, albedo, mask, mask);
+            std::size_t b = 0;
+            for (std::size_t i = 1; i < scores.size(); ++i)
+                if (scores[i].chi2() < scores[b].chi2()) b = i;
+            if (b < starts.size()) x = starts[b];
+        }
+        auto chi2 = [&](const std::vector<double> &xx) {
+            Model m = model_of(m0, knobs, xx);
+            return P.evaluate({&m, 1}, albedo, mask, mask)[0].chi2();
+        };
+        if (geo.empty()) nelder_mead(chi2, x, knobs, all, initial_step, budget);
+        else {
+            const int inner = 6 + 5 * int(flat.size());
+            std::vector<double> inner_best = x;
+            double best_f = 1e300;
+            auto profile = [&](const std::vector<double> &xx) {
+                std::vector<double> y = inner_best;
+                for (std::size_t i : geo) y[i] = xx[i];
+                nelder_mead(chi2, y, knobs, flat, initial_step, inner);
+                double f = chi2(y);
+                if (f < best_f) best_f = f, inner_best = y;
+                return f;
+            };
+            nelder_mead(profile, x, knobs, geo, initial_step, budget >= 40 ? 16 : 8);
+            x = inner_best;
+        }
+        best = model_of(m0, knobs, x);
+        albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
+    }
+    Score s = P.evaluate({&best, 1}, albedo, mask, mask)[0];
+    return {best, s.albedo, s};
+}
+
+struct HeldOut {
+    double rms = 0, rel_rmse = 0;
+    std::vector<float> terms;   // every held-out squared residual, folds in order
+    std::vector<double> fold_rms;
+    std::vector<std::vector<double>> fold_x;
+};
+
+// k-fold over steps (step k in fold k mod K): each fold's knobs and albedo are fitted on
+// the other steps, from the full fit, and scored on its own. The albedo starts from the
+// full fit's, but is profiled on the training steps alone, which a per-cell scale makes
+// the training steps' own best.
+HeldOut held_out(Problem &P, const FitOut &full, const std::vector<Knob> &knobs, int folds, int budget) {
+    HeldOut h;
+    double chi2 = 0, rel = 0;
+    long n = 0, np = 0;
+    for (int f = 0; f < folds; ++f) {
+        std::vector<char> train(std::size_t(P.steps())), test(std::size_t(P.steps()));
+        for (int k = 0; k < P.steps(); ++k) {
+            test[std::size_t(k)] = char(k % folds == f);
+            train[std::size_t(k)] = char(!test[std::size_t(k)]);
+        }
+        FitOut o = fit(P, full.model, full.albedo, knobs, {}, train, budget, 1, 0.01);
+        Score t = P.evaluate({&o.model, 1}, o.albedo, train, test, true)[0];
+        h.terms.insert(h.terms.end(), t.terms.begin(), t.terms.end());
+        chi2 += t.chi2();
+        n += t.n();
+        rel += t.rel_sq;
+        np += t.n_power;
+        h.fold_rms.push_back(t.rms());
+        std::vector<double> x;
+        for (const auto &k : knobs) x.push_back(k.get(o.model));
+        h.fold_x.push_back(x);
+    }
+    h.rms = n > 0 ? std::sqrt(chi2 / double(n)) : 0;
+    h.rel_rmse = np > 0 ? std::sqrt(rel / double(np)) : 0;
+    return h;
+}
+
+nlohmann::json model_json(const Model &m) {
+    nlohmann::json j = {{"family", bsdf_family(m.family).name}, {"roughness", m.roughness}};
+    for (const auto &e : effects()) {
+        if (!e.active(m)) continue;
+        nlohmann::json p;
+        auto v = e.get(m);
+        for (std::size_t i = 0; i < v.size(); ++i) p[e.parameters[i].name] = v[i];
+        j["effects"][e.name] = p;
+    }
+    return j;
+}
+
+Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, const std::vector<Knob> &knobs, std::size_t first_param,
+                 Clock::time_point t0) {
+    Stage s;
+    s.effect = effect;
+    s.model = f.model;
+    s.albedo = f.albedo;
+    s.in_sample = f.score;
+    s.heldout_rms = h.rms;
+    s.heldout_rel_rmse = h.rel_rmse;
+    s.fold_rms = h.fold_rms;
+    s.heldout_terms = h.terms;
+    for (const auto &x : h.fold_x) s.fold_params.emplace_back(x.begin() + std::ptrdiff_t(first_param), x.end());
+    (void)knobs;
+    s.seconds = since(t0);
+    return s;
+}
+
+// The paired test of two models' held-out squared residuals d_i = before_i - after_i
+// (the same terms in the same order): mean(d) / (sd(d) / sqrt(n / 4)), n counting each
+// return once (kTermsPerIndependentValue). Positive: the second model predicts better.
+double paired_z(const std::vector<float> &before, const std::vector<float> &after) {
+    if (before.size() != after.size() || before.size() < 2) throw Error(ErrorKind::internal, "diagnosis: held-out terms differ");
+    double m = 0, m2 = 0;
+    for (std::size_t i = 0; i < before.size(); ++i) {
+        double d = double(before[i]) - double(after[i]);
+        m += d;
+        m2 += d * d;
+    }
+    const double n = double(before.size());
+    m /= n;
+    double sd = std::sqrt(std::max(0.0, m2 / n - m * m) * n / (n - 1));
+    if (sd == 0) return m > 0 ? 1e9 : 0.0;
+    return m / (sd / std::sqrt(n / kTermsPerIndependentValue));
+}
+
+// Standard errors from the curvature of the chi^2 at the fit: chi^2 ~ min + d^T H d / 2
+// and -2 ln L = chi^2 / (4 phi) (each return counted once, phi the overdispersion), so
+// cov = 8 phi H^-1. H by central differences of 1% of each knob's range, all points one
+// batch; the albedo is profiled at every point (a profile likelihood over it).
+std::vector<double> curvature_se(Problem &P, const FitOut &f, const std::vector<Knob> &knobs, double phi) {
+    const std::size_t n = knobs.size();
+    std::vector<double> x(n), h(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        x[i] = knobs[i].get(f.model);
+        h[i] = 0.01 * (knobs[i].hi - knobs[i].lo);
+        x[i] = std::clamp(x[i], knobs[i].lo + h[i], knobs[i].hi - h[i]);
+    }
+    std::vector<Model> pts;
+    auto add = [&](std::size_t i, double si, std::size_t j, double sj) {
+        std::vector<double> y = x;
+        y[i] += si * h[i];
+        y[j] += sj * h[j];
+        pts.push_back(model_of(f.model, knobs, y));
+    };
+    pts.push_back(model_of(f.model, knobs, x));
+    for (std::size_t i = 0; i < n; ++i) {
+        add(i, 1, i, 0);
+        add(i, -1, i, 0);
+    }
+    for (std::size_t i = 0; i < n; ++i)
+        for (std::size_t j = i + 1; j < n; ++j) {
+            add(i, 1, j, 1);
+            add(i, 1, j, -1);
+            add(i, -1, j, 1);
+            add(i, -1, j, -1);
+        }
+    auto sc = P.evaluate(pts, f.albedo);
+    auto c = [&](std::size_t q) { return sc[q].chi2(); };
+    cv::Mat H = cv::Mat::zeros(int(n), int(n), CV_64F);
+    std::size_t q = 1 + 2 * n;
+    for (std::size_t i = 0; i < n; ++i) H.at<double>(int(i), int(i)) = (c(1 + 2 * i) - 2 * c(0) + c(2 + 2 * i)) / (h[i] * h[i]);
+    for (std::size_t i = 0; i < n; ++i)
+        for (std::size_t j = i + 1; j < n; ++j, q += 4) {
+            double v = (c(q) - c(q + 1) - c(q + 2) + c(q + 3)) / (4 * h[i] * h[j]);
+            H.at<double>(int(i), int(j)) = H.at<double>(int(j), int(i)) = v;
+        }
+    std::vector<double> se(n, kNoValue);
+    cv::Mat cov;
+    bool ok = cv::invert(H, cov, cv::DECOMP_CHOLESKY) != 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        double v = ok ? cov.at<double>(int(i), int(i)) : (H.at<double>(int(i), int(i)) > 0 ? 1 / H.at<double>(int(i), int(i)) : -1);
+        if (v > 0) se[i] = std::sqrt(8 * phi * v);
+    }
+    return se;
+}
+
+// Jackknife standard error over folds: sqrt((K - 1) / K sum (x_f - mean)^2).
+double jackknife(const std::vector<std::vector<double>> &fx, std::size_t i) {
+    const double K = double(fx.size());
+    if (K < 2) return kNoValue;
+    double mean = 0;
+    for (const auto &x : fx) mean += x[i];
+    mean /= K;
+    double ss = 0;
+    for (const auto &x : fx) ss += (x[i] - mean) * (x[i] - mean);
+    return std::sqrt((K - 1) / K * ss);
+}
+
+} // namespace
+
+Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
+    auto say = [&](const std::string &s, double x) { if (progress) progress(s, x); };
+    if (o.folds < 2) throw Error(ErrorKind::bad_input, "diagnose: --folds must be 2 or more");
+    std::vector<const Effect *> candidates;
+    if (o.candidates.empty())
+        for (const auto &e : effects()) candidates.push_back(&e);
+    else
+        for (const auto &n : o.candidates) candidates.push_back(&find_effect(n));
+    std::vector<std::uint32_t> families = o.families;
+    if (families.empty())
+        for (const auto &f : bsdf_families()) families.push_back(f.id);
+
+    const auto t_start = Clock::now();
+    const int K = o.folds;
+    Diagnosis out;
+    nlohmann::json timing = nlohmann::json::array();
+
+    // Baseline: every family, roughness by a coarse batch then Nelder-Mead, albedo profiled.
+    auto t0 = Clock::now();
+    say("baseline", 0);
+    Model base;
+    base.ceiling_digits = P.experiment().sensor.max_digits;
+    base.speckle_shift_digits = std::pow(P.noise().return_spread, 2) / std::log(P.experiment().sensor.power_base);
+    std::vector<Knob> rough = {roughness_knob()};
+    std::vector<std::vector<double>> rough_starts;
+    for (int i = 0; i <= 10; ++i) rough_starts.push_back({0.1 * i});
+    FitOut best;
+    bool have = false;
+    nlohmann::json tried = nlohmann::json::array();
+    std::vector<FitOut> per_family;
+    for (std::uint32_t fam : families) {
+        Model m = base;
+        m.family = fam;
+        FitOut f = fit(P, m, std::vector<float>(std::size_t(P.cells()), 0.5f), rough, rough_starts, {}, 30, 2);
+        tried.push_back({{"family", bsdf_family(fam).name}, {"roughness", f.model.roughness}, {"rms", f.score.rms()}});
+        if (!have || f.score.chi2() < best.score.chi2()) best = f, have = true;
+        per_family.push_back(f);
+    }
+    // Families the baseline cannot tell apart (quasi-BIC within min_bic_drop of the best)
+    // stay in the race: an effect missing from the model can favour the wrong one of
+    // two close shapes (the two Oren-Nayar generations), and each candidate is fitted
+    // with each of them.
+    std::vector<const FitOut *> close;
+    {
+        const double phi = std::max(1.0, best.score.chi2() / double(best.score.n()));
+        for (const auto &f : per_family)
+            if ((f.score.chi2() - best.score.chi2()) / (kTermsPerIndependentValue * phi) < o.min_bic_drop) close.push_back(&f);
+    }
+    HeldOut h0 = held_out(P, best, rough, K, 16);
+    out.stages.push_back(make_stage("", best, h0, rough, 1, t0));
+    timing.push_back({{"stage", "baseline"}, {"seconds", out.stages.back().seconds}});
+
+    nlohmann::json families_kept = nlohmann::json::array();
+    for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
+    nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array();
+    const double min_bic_drop = o.min_bic_drop;
+    for (int stage = 1; stage <= int(candidates.size()); ++stage) {
+        const Stage cur = out.stages.back();
+        auto ts = Clock::now();
+        struct Trial { const Effect *e; FitOut fit; HeldOut held; double gain, dbic, z, seconds; };
+        std::vector<Trial> trials;
+        int done = 0;
+        for (const Effect *e : candidates) {
+            ++done;
+            if (e->active(cur.model)) continue;
+            say("stage " + std::to_string(stage) + ": " + e->name, double(done) / double(candidates.size()));
+            auto tc = Clock::now();
+            // The candidate's parameters, the earlier findings' (refitted with it: an effect
+            // found first may have absorbed part of this one) and the base roughness.
+            std::vector<Knob> knobs = stage_knobs(e, cur.model);
+            std::vector<std::vector<double>> starts;
+            for (auto s : e->starts(P.evidence(), cur.model)) {
+                for (std::size_t i = s.size(); i < knobs.size(); ++i) s.push_back(knobs[i].get(cur.model));
+                starts.push_back(s);
+            }
+            const int dim = int(knobs.size());
+            FitOut f;
+            bool fitted = false;
+            std::vector<const FitOut *> bases = close;
+            if (e->rebases) {
+                bases.clear();
+                for (const auto &pf : per_family) bases.push_back(&pf);
+            }
+            for (const FitOut *alt : bases) {
+                // Each kept family from its own roughness and albedo of the stage before.
+                Model start = cur.model;
+                const FitOut &from = alt->model.family == cur.model.family ? FitOut{cur.model, cur.albedo, cur.in_sample} : *alt;
+                start.family = from.model.family;
+                start.roughness = from.model.roughness;
+                std::vector<std::vector<double>> st = starts;
+                for (auto &x : st) x.back() = start.roughness;
+                FitOut g = fit(P, start, from.albedo, knobs, st, {}, 30 + 15 * dim, 2);
+                if (!fitted || g.score.chi2() < f.score.chi2()) f = std::move(g), fitted = true;
+            }
+            HeldOut h = held_out(P, f, knobs, K, 10 + 6 * dim);
+            double gain = 1 - h.rms / cur.heldout_rms;
+            double z = paired_z(cur.heldout_terms, h.terms);
+            double n = double(f.score.n()) / kTermsPerIndependentValue;
+            double phi = std::max(1.0, cur.in_sample.chi2() / double(cur.in_sample.n()));
+            double dbic = (f.score.chi2() - cur.in_sample.chi2()) / (kTermsPerIndependentValue * phi) +
+                          double(e->parameters.size()) * std::log(n);
+            trials.push_back({e, f, h, gain, dbic, z, since(tc)});
+        }
+        const Trial *pick = nullptr;
+        for (const auto &t : trials)
+            if (t.z > o.min_z && t.gain >= o.min_gain && t.dbic < -min_bic_drop && (!pick || t.gain > pick->gain)) pick = &t;
+        for (const auto &t : trials) {
+            nlohmann::json params;
+            auto v = t.e->get(t.fit.model);
+            for (std::size_t i = 0; i < v.size(); ++i) params[t.e->parameters[i].name] = v[i];
+            params["base_roughness"] = t.fit.model.roughness;
+            considered.push_back({{"stage", stage}, {"effect", t.e->name}, {"parameters", params}, {"gain", t.gain}, {"delta_bic", t.dbic},
+                                  {"z", t.z}, {"seconds", t.seconds}, {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
+                                  {"kept", &t == pick}});
+        }
+        timing.push_back({{"stage", "stage " + std::to_string(stage)}, {"seconds", since(ts)}});
+        if (!pick) break;
+        out.stages.push_back(make_stage(pick->e->name, pick->fit, pick->held, stage_knobs(pick->e, cur.model), 0, ts));
+        const Stage &now = out.stages.back();
+        nlohmann::json params, unc;
+        auto v = pick->e->get(now.model);
+        // The larger of the curvature's and the folds' (jackknife) standard errors: the
+        // first misses what the folds disagree on, the second what they all share.
+        const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
+        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model), phi);
+        for (std::size_t i = 0; i < v.size(); ++i) {
+            params[pick->e->parameters[i].name] = v[i];
+            double jk = jackknife(now.fold_params, i);
+            unc[pick->e->parameters[i].name] = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
+        }
+        nlohmann::json fnd = {{"effect", pick->e->name},
+                              {"parameters", params},
+                              {"uncertainty", unc},
+                              {"heldout_rmse_before", cur.heldout_rms},
+                              {"heldout_rmse_after", now.heldout_rms},
+                              {"gain", pick->gain},
+                              {"delta_bic", pick->dbic},
+                              {"meaning", pick->e->meaning}};
+        if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
+        findings.push_back(fnd);
+    }
+    const Stage &first = out.stages.front();
+    out.report = {{"material", P.experiment().material},
+                  {"grid", P.reference().spec.n},
+                  {"baseline",
+                   {{"family", bsdf_family(first.model.family).name},
+                    {"roughness", first.model.roughness},
+                    {"rmse", first.in_sample.rms()},
+                    {"heldout_rmse", first.heldout_rms},
+                    {"power_rmse_relative", first.in_sample.rel_rmse()},
+                    {"heldout_power_rmse_relative", first.heldout_rel_rmse},
+                    {"fold_rmse", first.fold_rms},
+                    {"families_tried", tried},
+                    {"families_kept", families_kept}}},
+                  {"findings", findings},
+                  {"unexplained", nlohmann::json::array()},
+                  {"model", model_json(out.stages.back().model)},
+                  {"final",
+                   {{"rmse", out.stages.back().in_sample.rms()},
+                    {"heldout_rmse", out.stages.back().heldout_rms},
+                    {"power_rmse_relative", out.stages.back().in_sample.rel_rmse()},
+                    {"heldout_power_rmse_relative", out.stages.back().heldout_rel_rmse}}},
+                  {"candidates", considered},
+                  {"noise", {{"return_spread", P.noise().return_spread}, {"step_scale", P.noise().step_scale}}},
+                  {"selection",
+                   {{"folds", K},
+                    {"min_gain", o.min_gain},
+                    {"min_z", o.min_z},
+                    {"min_bic_drop", min_bic_drop},
+                    {"rule", "kept when the paired test of held-out squared residuals against the model before it gives z > min_z, the "
+                             "held-out gain is at least min_gain and the quasi-BIC falls by more than min_bic_drop; the largest "
+                             "gain of those kept is selected"}}},
+                  {"rmse_units", "noise-normalised RMS of the power and missing-fraction residuals (1 = at the data's noise)"},
+                  {"timing", {{"stages", timing}, {"simulations", P.simulations()}, {"backend", P.engine().name()}, {"seconds", since(t_start)}}}};
+    say("done", 1);
+    return out;
+}
+
+Diagnosis diagnose(const Dataset &d, const Options &o, Engine &engine, const Progress &progress) {
+    auto t0 = Clock::now();
+    Problem P(d, o.grid, engine, o.simulation);
+    Diagnosis r = diagnose(P, o, progress);
+    r.report["timing"]["seconds_with_grids"] = since(t0);
+    return r;
+}
+
+} // namespace fitmat::diagnose

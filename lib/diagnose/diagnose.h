@@ -1,0 +1,64 @@
+// `fitmat diagnose` (issue 5): what the simulation gets wrong, named. A constrained
+// physical model (model.h) is fitted to the scan; greedy forward selection then adds the
+// candidate extension (effects/) whose held-out gain is largest and significant, until
+// none is. Each finding carries its parameters, their uncertainty and the measured gain.
+#pragma once
+
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/engine/engine.h>
+#include <fitmat/scan/dataset.h>
+
+#include <nlohmann/json.hpp>
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+struct Options {
+    int grid = 16;
+    int folds = 5;                            // k-fold over steps, interleaved (step k in fold k mod folds)
+    std::vector<std::string> candidates;      // effects to try; empty: all
+    std::vector<std::uint32_t> families;      // base families the baseline tries; empty: all five
+    // Significance (README, "fitmat diagnose"): a candidate is kept when it predicts the
+    // held-out steps better than the model before it by a paired test (z > min_z: one-sided
+    // p < 0.0013, under 1% over the five candidates of a stage), its held-out gain is at
+    // least min_gain, and its quasi-BIC falls by more than min_bic_drop ("very strong"
+    // evidence on Kass and Raftery's scale).
+    double min_z = 3;
+    double min_gain = 0;
+    double min_bic_drop = 10;
+    SimOptions simulation = default_simulation();
+
+    static SimOptions default_simulation() {
+        SimOptions s;
+        s.range_samples = 8;   // the expected grids of a noisy reader, as the fit's
+        return s;
+    }
+};
+
+// One stage of the selection: the model after it, and its scores.
+struct Stage {
+    std::string effect;                       // empty for the baseline
+    Model model;
+    std::vector<float> albedo;
+    Score in_sample;
+    double heldout_rms = 0, heldout_rel_rmse = 0;
+    std::vector<double> fold_rms;
+    std::vector<float> heldout_terms;
+    std::vector<std::vector<double>> fold_params;   // per fold, the effect's parameters
+    double seconds = 0;
+};
+
+struct Diagnosis {
+    nlohmann::json report;
+    std::vector<Stage> stages;                // baseline, then one per finding
+};
+
+using Progress = std::function<void(const std::string &stage, double share)>;
+
+Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
+Diagnosis diagnose(const Dataset &dataset, const Options &options, Engine &engine, const Progress &progress = {});
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,31 @@
+// detection_threshold (issue 5): returns below a threshold are lost. A reading d (digits,
+// paper eq. 1 inverted) survives with probability Phi((d - threshold_digits) / noise_digits)
+// (threshold noise and speckle together, 1 sigma in digits), so the survivors near it are
+// biased high and the missing fraction follows the predicted power (fm/sensor.h).
+#include <fitmat/diagnose/model.h>
+
+namespace fitmat::diagnose {
+
+Effect detection_threshold_effect() {
+    Effect e;
+    e.name = "detection_threshold";
+    e.meaning = "returns below a threshold are lost: survivors near it are biased high, the missing fraction follows the predicted power";
+    e.parameters = {{"threshold_digits", "digits", 0, 4095, "the reading below which a return is lost"},
+                    {"noise_digits", "digits", 1, 80, "1 sigma of the threshold's noise and the speckle"}};
+    e.set = [](Model &m, std::span<const double> x) {
+        m.threshold_digits = x[0];
+        m.noise_digits = x[1];
+    };
+    e.get = [](const Model &m) { return std::vector<double>{m.threshold_digits, m.noise_digits}; };
+    e.active = [](const Model &m) { return m.threshold_digits > -1e29; };
+    // The dimmest surviving cell means sit just above the threshold.
+    e.starts = [](const Evidence &ev, const Model &) {
+        std::vector<std::vector<double>> s;
+        for (double dt = -250; dt <= 50; dt += 37.5)
+            for (double n : {6.0, 15.0, 30.0}) s.push_back({std::max(0.0, ev.min_digits + dt), n});
+        return s;
+    };
+    return e;
+}
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,25 @@
+// saturation (issue 5): readings clip at ceiling_digits, possibly below the datasheet's
+// max_digits; detection still sees the true reading (fm/sensor.h).
+#include <fitmat/diagnose/model.h>
+
+namespace fitmat::diagnose {
+
+Effect saturation_effect() {
+    Effect e;
+    e.name = "saturation";
+    e.meaning = "readings clip at a ceiling, possibly below the datasheet's max_digits";
+    e.parameters = {{"ceiling_digits", "digits", 0, 4095, "the highest reading the sensor records"}};
+    e.set = [](Model &m, std::span<const double> x) { m.ceiling_digits = x[0]; };
+    e.get = [](const Model &m) { return std::vector<double>{m.ceiling_digits}; };
+    e.active = [](const Model &m) { return m.ceiling_digits < 4095 - 1e-9; };
+    // A clipped sensor's brightest cell means sit at or just below the ceiling.
+    e.starts = [](const Evidence &ev, const Model &) {
+        std::vector<std::vector<double>> s;
+        for (double dc : {-5.0, 0.0, 5.0, 10.0, 20.0, 40.0, 80.0, 160.0, 320.0})
+            s.push_back({std::min(ev.datasheet_max_digits, ev.max_digits + dc)});
+        return s;
+    };
+    return e;
+}
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,82 @@
+// The diagnosis's constrained physical model (issue 5): one base BSDF family with shared
+// roughness, a per-cell albedo (one scalar per grid position, not per degree), the
+// datasheet's sensor and the nominal poses; and the candidate extensions that change it.
+// Each extension is one file in effects/: its parameters with units and ranges, and how
+// it changes the forward model.
+#pragma once
+
+#include <fitmat/engine/engine.h>
+
+#include <cstdint>
+#include <span>
+#include <string>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+struct Model {
+    std::uint32_t family = kernel::FM_DIFFUSE_FUJII;
+    double roughness = 0.3;
+    // Sensor. Baseline: the datasheet's law and max_digits, no threshold.
+    double threshold_digits = -1e30;   // returns below are lost; very negative = none
+    double noise_digits = 0;           // 1 sigma of the threshold's noise and speckle, digits
+    double speckle_shift_digits = 0;   // survivors' bias of a noisy threshold (fm/sensor.h), from the data
+    double ceiling_digits = 4095;      // readings clip here
+    // Geometry. Baseline: the nominal poses and the datasheet's divergence.
+    double offset_deg = 0;             // turned about the turntable axis
+    double tilt_deg = 0;               // sample tilted about its +u axis
+    double divergence_mrad = -1;       // < 0: the datasheet's
+    // An added microfacet lobe.
+    std::uint32_t lobe_family = kernel::FM_NO_LOBE;
+    double lobe_weight = 0, lobe_roughness = 0.2;
+
+    // The engine's parameter set with base value `value` (per-cell albedo / value goes into
+    // the factor table).
+    ParamSet params(float value) const;
+    // The geometry of the simulation this model needs.
+    SimOptions simulation(SimOptions base) const;
+    bool same_geometry(const Model &o) const {
+        return offset_deg == o.offset_deg && tilt_deg == o.tilt_deg && divergence_mrad == o.divergence_mrad;
+    }
+};
+
+// What the data says before any fit, for starting points: never the generator's
+// settings, only the reference grids.
+struct Evidence {
+    double min_digits = 0, max_digits = 0;   // of the cells' mean readings within the step limit
+    double datasheet_max_digits = 4095;
+    double datasheet_divergence_mrad = 1;
+    double cell_m = 0.005;                   // grid spacing
+};
+
+struct Parameter {
+    std::string name, unit;
+    double lo, hi;                           // search range
+    std::string meaning;
+};
+
+struct Effect {
+    std::string name, meaning;
+    std::vector<Parameter> parameters;
+    bool geometric = false;                  // changes the rays (needs its own layout per value)
+    bool rebases = false;                    // the base family is chosen again with it
+    void (*set)(Model &, std::span<const double>) = nullptr;
+    std::vector<double> (*get)(const Model &) = nullptr;
+    // A coarse grid of starting values, from the data and the current model.
+    std::vector<std::vector<double>> (*starts)(const Evidence &, const Model &) = nullptr;
+    // Whether the model already carries it.
+    bool (*active)(const Model &) = nullptr;
+};
+
+// The candidate extensions, in the issues' order.
+const std::vector<Effect> &effects();
+const Effect &find_effect(const std::string &name);
+
+// Effects of this issue and the next, one file each.
+Effect detection_threshold_effect();
+Effect saturation_effect();
+Effect angle_offset_effect();
+Effect holder_tilt_effect();
+Effect specular_lobe_effect();
+
+} // namespace fitmat::diagnose

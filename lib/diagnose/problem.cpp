@@ -1,0 +1,277 @@
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/core/error.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace fitmat::diagnose {
+
+namespace {
+
+constexpr std::size_t kLayoutCache = 16;
+// The median of chi^2 with one degree of freedom.
+constexpr double kMedianChi2One = 0.45494;
+constexpr double kMaxScatterSpacings = 1.0;
+
+double median(std::vector<double> v) {
+    if (v.empty()) return kNoValue;
+    auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    return *mid;
+}
+
+bool used(const std::vector<char> &mask, int k) { return mask.empty() || mask[std::size_t(k)]; }
+
+} // namespace
+
+Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulation)
+    : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation) {
+    const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
+    if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
+    // Within: the returns' relative spread, pooled.
+    std::vector<double> spread;
+    for (int k = 0; k < L; ++k)
+        for (int c = 0; c < C; ++c)
+            if (std::isfinite(ref_.power_spread[ref_.at(k, c)])) spread.push_back(ref_.power_spread[ref_.at(k, c)]);
+    noise_.return_spread = median(spread);
+    if (!std::isfinite(noise_.return_spread) || noise_.return_spread <= 0) noise_.return_spread = 0.05;
+    std::vector<double> var(std::size_t(S) * C, kNoValue);
+    for (int k = 0; k < L; ++k)
+        for (int c = 0; c < C; ++c) {
+            std::size_t at = ref_.at(k, c);
+            double m = ref_.power[at];
+            if (!(std::isfinite(m) && m > 0)) continue;
+            double neff = std::isfinite(ref_.effective_returns[at]) ? ref_.effective_returns[at] : std::max(1, ref_.hits[at]);
+            var[at] = std::pow(noise_.return_spread * m, 2) / std::max(1.0, neff);
+        }
+    // Across: second differences over neighbouring steps.
+    std::vector<double> ratio;
+    for (int k = 1; k + 1 < L; ++k)
+        for (int c = 0; c < C; ++c) {
+            std::size_t a = ref_.at(k - 1, c), b = ref_.at(k, c), e = ref_.at(k + 1, c);
+            if (!(std::isfinite(var[a]) && std::isfinite(var[b]) && std::isfinite(var[e]))) continue;
+            double d2 = ref_.power[b] - 0.5 * (ref_.power[a] + ref_.power[e]);
+            ratio.push_back(d2 * d2 / (var[b] + 0.25 * (var[a] + var[e])));
+        }
+    double s2 = median(ratio) / kMedianChi2One;
+    noise_.step_scale = std::isfinite(s2) ? std::clamp(std::sqrt(s2), 0.25, 20.0) : 1.0;
+    noise_.sigma.assign(var.size(), kNoValue);
+    // Floor: a digit's rounding, ln(base) / sqrt(12) relative (eq. 1).
+    const double quantum = std::log(experiment_.sensor.power_base) / std::sqrt(12.0);
+    for (std::size_t i = 0; i < var.size(); ++i)
+        if (std::isfinite(var[i]))
+            noise_.sigma[i] = std::max(noise_.step_scale * std::sqrt(var[i]), quantum * ref_.power[i]);
+
+    // Where the range noise scatters returns along the surface by more than a grid spacing
+    // (sigma_r tan(theta), the datasheet's sigma_r), a cell's eq. 2 mean is set by whichever
+    // scattered return lands nearest, which the expected grids (a ratio of expectations over
+    // the range samples) do not reproduce: its power is left to the missing fraction.
+    const double spacing = std::min(ref_.spec.spacing().x, ref_.spec.spacing().y);
+    for (int k = 0; k < L; ++k)
+        for (int c = 0; c < C; ++c) {
+            std::size_t at = ref_.at(k, c);
+            double th = ref_.theta_deg[at] * M_PI / 180;
+            if (std::isfinite(noise_.sigma[at]) && experiment_.sensor.range_noise_m * std::tan(th) > kMaxScatterSpacings * spacing)
+                noise_.sigma[at] = kNoValue;
+        }
+    // The reader's window beams, per (step, cell), from the nominal poses.
+    nominal_begin_.assign(std::size_t(S) * C + 1, 0);
+    {
+        std::vector<std::vector<std::int32_t>> rows(std::size_t(S) * C);
+        for (int k = 0; k < S; ++k)
+            for_each_window_beam(ref_.spec, experiment_, experiment_.steps[std::size_t(k)], [&](int beam, const int *w, int n) {
+                for (int q = 0; q < n; ++q) rows[std::size_t(k) * C + std::size_t(w[q])].push_back(beam);
+            });
+        for (std::size_t r = 0; r < rows.size(); ++r) {
+            nominal_beam_.insert(nominal_beam_.end(), rows[r].begin(), rows[r].end());
+            nominal_begin_[r + 1] = std::uint32_t(nominal_beam_.size());
+        }
+    }
+    evidence_.min_digits = 1e30;
+    evidence_.max_digits = -1e30;
+    for (int k = 0; k < L; ++k)
+        for (int c = 0; c < C; ++c) {
+            double p = ref_.power[ref_.at(k, c)];
+            if (!(std::isfinite(p) && p > 0)) continue;
+            double dg = experiment_.sensor.digits(p);
+            evidence_.min_digits = std::min(evidence_.min_digits, dg);
+            evidence_.max_digits = std::max(evidence_.max_digits, dg);
+        }
+    if (evidence_.max_digits < evidence_.min_digits) fail_input(d.folder, "no grid position has a return before the step limit");
+    evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
+    evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
+    evidence_.cell_m = ref_.spec.spacing().x;
+}
+
+const Layout &Problem::layout(const Model &m) { return *geometry(m).layout; }
+
+const Problem::Geometry &Problem::geometry(const Model &m) {
+    auto key = std::make_tuple(m.offset_deg, m.tilt_deg, m.divergence_mrad);
+    auto it = layouts_.find(key);
+    if (it != layouts_.end()) return it->second;
+    if (layouts_.size() >= kLayoutCache) {
+        layouts_.erase(order_.front());
+        order_.erase(order_.begin());
+    }
+    Geometry g;
+    g.layout = std::make_shared<Layout>(make_layout(experiment_, ref_.spec, m.simulation(simulation_)));
+    const Layout &L = *g.layout;
+    const GridSpec &spec = ref_.spec;
+    const glm::dvec2 t = spec.spacing(), lo = spec.roi.lo() - t, hi = spec.roi.hi() + t;
+    g.hit_cell.assign(nominal_beam_.size(), -1);
+    const int C = cells();
+    for (int k = 0; k < steps(); ++k) {
+        glm::dmat4 to_sample(L.sensor_to_sample[std::size_t(k)]);
+        glm::dvec3 o(to_sample * glm::dvec4(0, 0, 0, 1));
+        for (std::uint32_t e = nominal_begin_[std::size_t(k) * C]; e < nominal_begin_[std::size_t(k + 1) * C]; ++e) {
+            glm::dvec3 d = glm::dmat3(to_sample) * glm::dvec3(L.raster[std::size_t(nominal_beam_[e])]);
+            if (d.z >= 0) continue;
+            double r = -o.z / d.z;
+            glm::dvec2 uv(o.x + r * d.x, o.y + r * d.y);
+            if (r <= 0 || uv.x < lo.x || uv.y < lo.y || uv.x > hi.x || uv.y > hi.y) continue;
+            int j = std::clamp(int(std::lround((uv.x - spec.roi.lo().x) / t.x - 0.5)), 0, spec.n - 1);
+            int i = std::clamp(int(std::lround((uv.y - spec.roi.lo().y) / t.y - 0.5)), 0, spec.n - 1);
+            g.hit_cell[e] = i * spec.n + j;
+        }
+    }
+    order_.push_back(key);
+    return layouts_.emplace(key, std::move(g)).first->second;
+}
+
+namespace {
+// The base value and factor table that put a per-cell albedo into the engine: the tint
+// is the mean albedo (at most 1, libbsdf clamps it), the factors the rest.
+float table_of(const std::vector<float> &albedo, FactorTable &t) {
+    double mean = 0;
+    for (float a : albedo) mean += a;
+    mean /= double(albedo.size());
+    float value = float(std::clamp(mean, 1e-6, 1.0));
+    t.cells = int(albedo.size());
+    t.rows = 1;
+    t.values.resize(albedo.size());
+    for (std::size_t c = 0; c < albedo.size(); ++c) t.values[c] = albedo[c] / value;
+    return value;
+}
+} // namespace
+
+bool Problem::nonlinear(const Model &m) const {
+    return m.threshold_digits > -1e29 || m.ceiling_digits < experiment_.sensor.max_digits;
+}
+
+SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
+    FactorTable t;
+    ParamSet p = m.params(table_of(albedo, t));
+    ++simulations_;
+    return engine_.simulate(layout(m), {&p, 1}, &t);
+}
+
+std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const {
+    const int C = ref_.cells(), L = ref_.step_limit;
+    // Only where the model's receiver is linear: the reading clear of its ceiling and every
+    // return detected, so that scaling the albedo scales what the grids see.
+    const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));
+    std::vector<double> r(std::size_t(C), 1.0);
+    for (int c = 0; c < C; ++c) {
+        double a = 0, b = 0;
+        for (int k = 0; k < L; ++k) {
+            if (!used(fit, k)) continue;
+            std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
+            double sg = noise_.sigma[at], s = g.power[gi];
+            if (!std::isfinite(sg) || !(std::isfinite(s) && s > 0) || s > clip || !(g.missing[gi] < 0.02f)) continue;
+            a += s * s / (sg * sg);
+            b += ref_.power[at] * s / (sg * sg);
+        }
+        if (a > 0) r[std::size_t(c)] = std::clamp(b / a, 0.02, 50.0);
+    }
+    return r;
+}
+
+void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &r, const std::vector<char> &use,
+                    bool keep_terms, Score &out) const {
+    const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
+    for (int k = 0; k < S; ++k) {
+        if (!used(use, k)) continue;
+        for (int c = 0; c < C; ++c) {
+            std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
+            if (k < L && std::isfinite(noise_.sigma[at])) {
+                double s = g.power[gi];
+                s = std::isfinite(s) ? s * r[std::size_t(c)] : 0.0;
+                double m = ref_.power[at], z = (m - s) / noise_.sigma[at];
+                out.chi2_power += z * z;
+                if (keep_terms) out.terms.push_back(float(z * z));
+                out.rel_sq += (m - s) * (m - s) / (m * m);
+                ++out.n_power;
+            }
+            // The missing fraction as the reader counts it: of the beams its nominal poses
+            // put in this window, the share the model expects no return from (no hit near
+            // the ROI under the model's geometry, or not detected where it lands). Every
+            // window the data has beams for counts, so every model is scored on the same terms.
+            double mo = ref_.missing_fraction[at];
+            const std::uint32_t e0 = nominal_begin_[std::size_t(k) * C + std::size_t(c)], e1 = nominal_begin_[std::size_t(k) * C + std::size_t(c) + 1];
+            int n = int(e1 - e0);
+            if (std::isfinite(mo) && n > 0) {
+                double lost = 0;
+                for (std::uint32_t e = e0; e < e1; ++e) {
+                    int hc = geo.hit_cell[e];
+                    double miss = hc < 0 ? 1.0 : double(g.missing[g.at(p, k, hc)]);
+                    lost += std::isfinite(miss) ? miss : 0.0;
+                }
+                double ms = lost / n;
+                double mbar = 0.5 * (mo + ms);
+                double v = std::max(mbar * (1 - mbar), 1.0 / n) / n;   // binomial, floored at one beam
+                out.chi2_missing += (mo - ms) * (mo - ms) / v;
+                if (keep_terms) out.terms.push_back(float((mo - ms) * (mo - ms) / v));
+                ++out.n_missing;
+            }
+        }
+    }
+}
+
+std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::vector<float> &albedo, const std::vector<char> &fit,
+                                     const std::vector<char> &use, bool keep_terms) {
+    if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
+    std::vector<Score> out(models.size());
+    FactorTable t;
+    float value = table_of(albedo, t);
+    std::vector<char> done(models.size(), 0);
+    for (std::size_t i = 0; i < models.size(); ++i) {
+        if (done[i]) continue;
+        std::vector<std::size_t> group;
+        std::vector<ParamSet> params;
+        for (std::size_t j = i; j < models.size(); ++j)
+            if (!done[j] && models[j].same_geometry(models[i])) {
+                group.push_back(j);
+                params.push_back(models[j].params(value));
+                done[j] = 1;
+            }
+        const Geometry &geo = geometry(models[i]);
+        simulations_ += long(params.size());
+        SimGrids g = engine_.simulate(*geo.layout, params, &t);
+        std::vector<std::vector<double>> r(group.size());
+        #pragma omp parallel for schedule(dynamic)
+        for (int q = 0; q < int(group.size()); ++q) r[std::size_t(q)] = profile(g, q, models[group[std::size_t(q)]], fit);
+        // A linear receiver: the profiled albedo scales the grids. A threshold or a ceiling
+        // inside the data's range: the model is simulated again with its profiled albedo.
+        std::vector<SimGrids> again(group.size());
+        for (std::size_t q = 0; q < group.size(); ++q) {
+            const Model &m = models[group[q]];
+            std::vector<float> a = albedo;
+            for (int c = 0; c < cells(); ++c) a[std::size_t(c)] *= float(r[q][std::size_t(c)]);
+            out[group[q]].albedo = a;
+            if (!nonlinear(m)) continue;
+            FactorTable tq;
+            ParamSet pq = m.params(table_of(a, tq));
+            ++simulations_;
+            again[q] = engine_.simulate(*geo.layout, {&pq, 1}, &tq);
+            std::fill(r[q].begin(), r[q].end(), 1.0);
+        }
+        #pragma omp parallel for schedule(dynamic)
+        for (int q = 0; q < int(group.size()); ++q) {
+            const bool redo = !again[std::size_t(q)].power.empty();
+            score(redo ? again[std::size_t(q)] : g, redo ? 0 : q, geo, r[std::size_t(q)], use, keep_terms, out[group[std::size_t(q)]]);
+        }
+    }
+    return out;
+}
+
+} // namespace fitmat::diagnose

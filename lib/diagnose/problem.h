@@ -1,0 +1,98 @@
+// The diagnosis's data, noise model and objective (issue 5). The reference grids of a
+// scan, the noise of every value estimated from the data, and the score of any batch of
+// models: the noise-weighted residuals of the grids' power and missing fraction, with
+// each cell's albedo profiled out (its least-squares best for the steps fitted).
+#pragma once
+
+#include <fitmat/diagnose/model.h>
+#include <fitmat/grid/intensity_grid.h>
+#include <fitmat/scan/dataset.h>
+
+#include <map>
+#include <memory>
+#include <tuple>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+// The noise of the reference grids, estimated from the data alone.
+//   within:   the returns' relative spread in a window (pooled median of power_spread)
+//             scaled by 1/sqrt(effective returns of eq. 3's weights) for the cell's mean;
+//   across:   the same prediction checked against the second difference of every cell's
+//             power across neighbouring steps, d2 = p_k - (p_k-1 + p_k+1)/2, whose
+//             variance is sigma_k^2 + (sigma_k-1^2 + sigma_k+1^2)/4; the median of
+//             d2^2 / predicted variance over 0.455 (the median of chi^2 with one degree
+//             of freedom) scales the prediction.
+struct NoiseModel {
+    double return_spread = 0;      // relative 1 sigma of one return in a window
+    double step_scale = 1;         // the across-step calibration factor
+    std::vector<double> sigma;     // per (step, cell), W; NaN where the power is not used
+};
+
+struct Score {
+    double chi2_power = 0, chi2_missing = 0;
+    long n_power = 0, n_missing = 0;
+    double rel_sq = 0;             // sum of ((M - S) / M)^2 over the power terms
+    std::vector<float> albedo;     // the profiled albedo per cell (absolute)
+    // With keep_terms: every squared normalised residual, in an order that depends on the
+    // steps scored alone (the same for every model), for paired comparisons.
+    std::vector<float> terms;
+    double chi2() const { return chi2_power + chi2_missing; }
+    long n() const { return n_power + n_missing; }
+    double rms() const { return n() > 0 ? std::sqrt(chi2() / double(n())) : 0.0; }
+    double rel_rmse() const { return n_power > 0 ? std::sqrt(rel_sq / double(n_power)) : 0.0; }
+};
+
+class Problem {
+public:
+    Problem(const Dataset &dataset, int grid, Engine &engine, SimOptions simulation);
+
+    const GridSet &reference() const { return ref_; }
+    const Experiment &experiment() const { return experiment_; }
+    const NoiseModel &noise() const { return noise_; }
+    const Evidence &evidence() const { return evidence_; }
+    Engine &engine() { return engine_; }
+    int cells() const { return ref_.cells(); }
+    int steps() const { return ref_.steps(); }
+    long simulations() const { return simulations_; }
+
+    // Scores every model with `albedo` as its starting albedo: each is simulated (one
+    // engine batch per geometry), then each cell's albedo is profiled on the steps where
+    // fit_steps[k] is set, and the residuals are summed over the steps where
+    // score_steps[k] is set (both every step when empty).
+    std::vector<Score> evaluate(std::span<const Model> models, const std::vector<float> &albedo,
+                                const std::vector<char> &fit_steps = {}, const std::vector<char> &score_steps = {},
+                                bool keep_terms = false);
+    // The model's expected grids with this albedo.
+    SimGrids simulate(const Model &model, const std::vector<float> &albedo);
+    const Layout &layout(const Model &model);
+
+private:
+    Experiment experiment_;
+    GridSet ref_;
+    Engine &engine_;
+    SimOptions simulation_;
+    NoiseModel noise_;
+    Evidence evidence_;
+    // Per model geometry: its layout, and for every beam the reader counts in a window
+    // (nominal_beam_), the cell its hit falls in under that geometry (-1: no return
+    // within the ROI grown by a grid spacing, which the reader would count as missing).
+    struct Geometry {
+        std::shared_ptr<Layout> layout;
+        std::vector<int> hit_cell;
+    };
+    std::map<std::tuple<double, double, double>, Geometry> layouts_;
+    std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)
+    std::vector<std::int32_t> nominal_beam_;     // raster index
+    const Geometry &geometry(const Model &model);
+    std::vector<std::tuple<double, double, double>> order_;   // least recently built first
+    long simulations_ = 0;
+
+    // Each cell's least-squares albedo scale over the fitted steps where the receiver is linear.
+    std::vector<double> profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const;
+    void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
+               bool keep_terms, Score &out) const;
+    bool nonlinear(const Model &m) const;
+};
+
+} // namespace fitmat::diagnose

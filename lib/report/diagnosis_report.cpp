@@ -1,0 +1,116 @@
+#include <fitmat/report/diagnosis_report.h>
+#include <fitmat/core/atomic_output.h>
+#include <fitmat/core/error.h>
+#include <fitmat/report/html.h>
+#include <fitmat/report/plot.h>
+
+#include <cmath>
+#include <fstream>
+#include <functional>
+
+namespace fs = std::filesystem;
+
+namespace fitmat::report {
+
+namespace {
+
+const unsigned kColours[] = {0x7f7f7f, 0x1f77b4, 0xd62728, 0x2ca02c, 0x9467bd, 0xff7f0e, 0x8c564b};
+
+// Mean noise-normalised residual (M - S) / sigma in bins of a covariate.
+Series binned(const diagnose::Problem &P, const SimGrids &sim, const std::function<double(int, int)> &covariate, double lo, double hi,
+              int bins) {
+    const GridSet &g = P.reference();
+    std::vector<double> sum(std::size_t(bins), 0), n(std::size_t(bins), 0);
+    for (int k = 0; k < g.step_limit; ++k)
+        for (int c = 0; c < g.cells(); ++c) {
+            double sg = P.noise().sigma[g.at(k, c)];
+            if (!std::isfinite(sg)) continue;
+            double s = sim.power[sim.at(0, k, c)];
+            s = std::isfinite(s) ? s : 0.0;
+            double x = covariate(k, c);
+            int b = int(std::floor((x - lo) / (hi - lo) * bins));
+            if (b < 0 || b >= bins) continue;
+            sum[std::size_t(b)] += (g.power[g.at(k, c)] - s) / sg;
+            n[std::size_t(b)] += 1;
+        }
+    Series s;
+    for (int b = 0; b < bins; ++b) {
+        s.x.push_back(lo + (b + 0.5) * (hi - lo) / bins);
+        s.y.push_back(n[std::size_t(b)] >= 3 ? sum[std::size_t(b)] / n[std::size_t(b)] : NAN);
+    }
+    return s;
+}
+
+} // namespace
+
+void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const diagnose::Diagnosis &d) {
+    AtomicOutput out(folder, true);
+    const GridSet &g = P.reference();
+    std::vector<SimGrids> sims;
+    std::vector<std::string> names;
+    for (const auto &st : d.stages) {
+        sims.push_back(P.simulate(st.model, st.albedo));
+        names.push_back(st.effect.empty() ? "baseline" : "+ " + st.effect);
+    }
+    const int n = g.spec.n;
+    double lo_d = P.evidence().min_digits, hi_d = P.evidence().max_digits + 1;
+    struct Cov { std::string file, label; std::function<double(int, int)> f; double lo, hi; int bins; };
+    const Sensor &sensor = P.experiment().sensor;
+    std::vector<Cov> covs = {
+        {"report_residual_angle.png", "incidence angle (deg)", [&](int k, int c) { return g.theta_deg[g.at(k, c)]; }, 0, 90, 90},
+        {"report_residual_u.png", "u (m)", [&](int, int c) { return g.spec.position(c / n, c % n).x; }, g.spec.roi.lo().x, g.spec.roi.hi().x, n},
+        {"report_residual_v.png", "v (m)", [&](int, int c) { return g.spec.position(c / n, c % n).y; }, g.spec.roi.lo().y, g.spec.roi.hi().y, n},
+        {"report_residual_level.png", "intensity level (digits)", [&](int k, int c) { return sensor.digits(g.power[g.at(k, c)]); }, lo_d, hi_d, 40},
+    };
+    for (const auto &cv : covs) {
+        LinePlot p;
+        p.title = "mean residual (measured - simulated) / noise, by " + cv.label;
+        p.x_label = cv.label;
+        p.y_label = "residual (noise units)";
+        for (std::size_t s = 0; s < sims.size(); ++s) {
+            Series ser = binned(P, sims[s], cv.f, cv.lo, cv.hi, cv.bins);
+            ser.rgb = kColours[s % 7];
+            ser.thickness = s + 1 == sims.size() ? 2 : 1;
+            p.series.push_back(std::move(ser));
+            p.legend.push_back(names[s]);
+        }
+        p.series.push_back({{cv.lo, cv.hi}, {0, 0}, 0x000000, 1, 0.5});
+        write_png(out.path() / cv.file, p);
+    }
+    const auto &j = d.report;
+    std::ofstream h(out.path() / "report.html");
+    h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())
+      << "</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}td,th{padding:2px 8px;text-align:right}"
+         "</style></head><body>\n";
+    h << "<h1>Diagnosis: " << html(j["material"].get<std::string>()) << "</h1>\n";
+    h << "<p>Baseline: <span id=\"family\">" << html(j["baseline"]["family"].get<std::string>()) << "</span>, roughness "
+      << fmt(double(j["baseline"]["roughness"])) << ", per-cell albedo, datasheet sensor, nominal poses. Held-out RMS "
+      << fmt(double(j["baseline"]["heldout_rmse"])) << " (" << html(j["rmse_units"].get<std::string>()) << ").</p>\n";
+    h << "<h2>Findings</h2>\n";
+    if (j["findings"].empty()) h << "<p>None: the baseline explains the data.</p>\n";
+    else {
+        h << "<table><tr><th>effect</th><th>parameters</th><th>held-out before</th><th>after</th><th>gain</th></tr>\n";
+        for (const auto &f : j["findings"]) {
+            std::string ps;
+            for (auto it = f["parameters"].begin(); it != f["parameters"].end(); ++it)
+                ps += (ps.empty() ? "" : ", ") + it.key() + " " + fmt(double(it.value())) + " &plusmn; " + fmt(double(f["uncertainty"][it.key()]), "%.2g");
+            h << "<tr><td class=\"effect\">" << html(f["effect"].get<std::string>()) << "</td><td>" << ps << "</td><td>"
+              << fmt(double(f["heldout_rmse_before"])) << "</td><td>" << fmt(double(f["heldout_rmse_after"])) << "</td><td>"
+              << fmt(100 * double(f["gain"]), "%.1f%%") << "</td></tr>\n";
+        }
+        h << "</table>\n";
+    }
+    h << "<h2>Residuals, before and after each finding</h2>\n<p>Mean of (measured - simulated) / noise per bin; grey is the baseline, "
+         "the thick line the final model.</p>\n";
+    for (const auto &cv : covs) h << "<p><img src=\"" << cv.file << "\" alt=\"residual by " << html(cv.label) << "\"></p>\n";
+    h << "<p>Everything above is in <a href=\"diagnosis.json\">diagnosis.json</a>.</p>\n</body></html>\n";
+    h.close();
+    if (!h) fail(ErrorKind::io, folder / "report.html", "write failed");
+    std::ofstream js(out.path() / "diagnosis.json");
+    js << j.dump(1) << "\n";
+    js.close();
+    if (!js) fail(ErrorKind::io, folder / "diagnosis.json", "write failed");
+    out.commit();
+}
+
+} // namespace fitmat::report
