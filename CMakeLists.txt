@@ -41,6 +41,7 @@ target_compile_options(fitmat_warnings INTERFACE
   $<$<BOOL:${FITMAT_WARNINGS_AS_ERRORS}>:-Werror>)
 
 add_subdirectory(lib)
+add_subdirectory(capi)
 if(FITMAT_BUILD_TOOLS)
   add_subdirectory(tools)
 endif()

@@ -76,7 +76,7 @@ void main() {
         if (RAW) {
             returns[at] = vec2(sum * sp.albedo_scale, 1.0f);
         } else {
-            Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(lim, sum * sp.albedo_scale);
+            Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, lim, sum * sp.albedo_scale);
             returns[at] = vec2(r.power, r.prob);
         }
     }

@@ -52,8 +52,8 @@ std::vector<Knob> effect_knobs(const Effect &e) {
 // model already has, then the base roughness.
 std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current) {
     std::vector<Knob> k = effect_knobs(*candidate);
-    // Earlier geometry stays where its stage put it unless the candidate is geometry
-    // too: each of its values costs a layout, and geometry is what the data pins best.
+    // Earlier geometry stays where its stage put it unless the candidate is geometry too:
+    // each of its values costs a layout. Earlier sensor and material parameters always move.
     for (const auto &e : effects())
         if (&e != candidate && e.active(current) && (!e.geometric || candidate->geometric))
             for (auto &x : effect_knobs(e)) k.push_back(std::move(x));
@@ -117,9 +117,10 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
 
 // Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
 // Nelder-Mead from the best of them, for `rounds` rounds, the albedo profiled after each.
-// Knobs that change the rays (a layout per value) are searched in an outer Nelder-Mead,
-// the others refitted for each of its points on that one layout; `budget` bounds the
-// evaluations of a flat search, and so the outer one's (16 points, 8 when small).
+// Knobs that change the rays (a layout per value) are searched by their profile: the
+// coarse starts one by one, then an outer Nelder-Mead, the others refitted at each point
+// on that one layout. `budget` bounds the evaluations of a flat search, and so the outer
+// one's (16 points, 8 when small).
 FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::vector<Knob> &knobs,
            const std::vector<std::vector<double>> &starts, const std::vector<char> &mask, int budget, int rounds,
            double initial_step = 0.03) {
@@ -133,23 +134,14 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
     for (std::size_t i = 0; i < n; ++i) x[i] = knobs[i].get(m0);
     Model best = m0;
     for (int round = 0; round < rounds; ++round) {
-        if (round == 0 && !starts.empty()) {
-            std::vector<Model> batch;
-            for (const auto &s : starts) batch.push_back(model_of(m0, knobs, s));
-            batch.push_back(model_of(m0, knobs, x));
-            auto scores = P.evaluate(batch, albedo, mask, mask);
-            std::size_t b = 0;
-            for (std::size_t i = 1; i < scores.size(); ++i)
-                if (scores[i].chi2() < scores[b].chi2()) b = i;
-            if (b < starts.size()) x = starts[b];
-        }
         auto chi2 = [&](const std::vector<double> &xx) {
             Model m = model_of(m0, knobs, xx);
             return P.evaluate({&m, 1}, albedo, mask, mask)[0].chi2();
         };
-        if (geo.empty()) nelder_mead(chi2, x, knobs, all, initial_step, budget);
-        else {
-            const int inner = 6 + 5 * int(flat.size());
+        if (!geo.empty()) {
+            // The profile over the geometry: at each of its points the other knobs are
+            // refitted on that one layout, from the best point so far.
+            const int inner = 10 + 8 * int(flat.size());
             std::vector<double> inner_best = x;
             double best_f = 1e300;
             auto profile = [&](const std::vector<double> &xx) {
@@ -160,9 +152,27 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 if (f < best_f) best_f = f, inner_best = y;
                 return f;
             };
-            nelder_mead(profile, x, knobs, geo, initial_step, budget >= 40 ? 16 : 8);
+            if (round == 0)
+                for (const auto &st : starts) profile(st);
+            profile(x);
+            std::vector<double> xg = inner_best;
+            nelder_mead(profile, xg, knobs, geo, initial_step, budget >= 40 ? 16 : 8);
             x = inner_best;
+            best = model_of(m0, knobs, x);
+            albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
+            continue;
         }
+        if (round == 0 && !starts.empty()) {
+            std::vector<Model> batch;
+            for (const auto &s : starts) batch.push_back(model_of(m0, knobs, s));
+            batch.push_back(model_of(m0, knobs, x));
+            auto scores = P.evaluate(batch, albedo, mask, mask);
+            std::size_t b = 0;
+            for (std::size_t i = 1; i < scores.size(); ++i)
+                if (scores[i].chi2() < scores[b].chi2()) b = i;
+            if (b < starts.size()) x = starts[b];
+        }
+        nelder_mead(chi2, x, knobs, all, initial_step, budget);
         best = model_of(m0, knobs, x);
         albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
     }
@@ -398,15 +408,19 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             const int dim = int(knobs.size());
             FitOut f;
             bool fitted = false;
-            std::vector<const FitOut *> bases = close;
-            if (e->rebases) {
-                bases.clear();
-                for (const auto &pf : per_family) bases.push_back(&pf);
-            }
+            // An effect of the sensor or the material changes which base is right (a clipped
+            // or a glossy scan made a rough glossy base look best): every family is tried
+            // with it. Geometry, whose every value costs a layout, keeps the close ones.
+            const FitOut current{cur.model, cur.albedo, cur.in_sample};
+            std::vector<const FitOut *> bases = {&current};
+            for (const auto &pf : per_family)
+                if (pf.model.family != cur.model.family && (!e->geometric || std::count(close.begin(), close.end(), &pf)))
+                    bases.push_back(&pf);
             for (const FitOut *alt : bases) {
-                // Each kept family from its own roughness and albedo of the stage before.
+                // The current model, and each other family from its own baseline roughness
+                // and albedo.
                 Model start = cur.model;
-                const FitOut &from = alt->model.family == cur.model.family ? FitOut{cur.model, cur.albedo, cur.in_sample} : *alt;
+                const FitOut &from = *alt;
                 start.family = from.model.family;
                 start.roughness = from.model.roughness;
                 std::vector<std::vector<double>> st = starts;
@@ -448,7 +462,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         for (std::size_t i = 0; i < v.size(); ++i) {
             params[pick->e->parameters[i].name] = v[i];
             double jk = jackknife(now.fold_params, i);
-            unc[pick->e->parameters[i].name] = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
+            // Floored at a thousandth of the range: the folds' fits stop at a tenth of that.
+            const Parameter &pp = pick->e->parameters[i];
+            double u = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
+            unc[pp.name] = std::max(u, 1e-3 * (pp.hi - pp.lo));
         }
         nlohmann::json fnd = {{"effect", pick->e->name},
                               {"parameters", params},

@@ -16,7 +16,7 @@ ParamSet Model::params(float value) const {
     p.threshold_digits = float(threshold_digits);
     p.threshold_sigma_digits = threshold_digits > -1e29 ? float(noise_digits) : 0.0f;
     p.ceiling_digits = float(ceiling_digits);
-    p.speckle_shift_digits = threshold_digits > -1e29 ? float(speckle_shift_digits) : 0.0f;
+    p.speckle_shift_digits = float(speckle_shift_digits);
     p.albedo_scale = 1;
     return p;
 }

@@ -59,7 +59,6 @@ struct Effect {
     std::string name, meaning;
     std::vector<Parameter> parameters;
     bool geometric = false;                  // changes the rays (needs its own layout per value)
-    bool rebases = false;                    // the base family is chosen again with it
     void (*set)(Model &, std::span<const double>) = nullptr;
     std::vector<double> (*get)(const Model &) = nullptr;
     // A coarse grid of starting values, from the data and the current model.

@@ -28,19 +28,29 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation) {
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
-    // Within: the returns' relative spread, pooled.
+    // Within: the returns' relative spread, pooled, away from the brightest readings
+    // (returns clipped at a ceiling do not spread; 20 digits is ten times the reading's
+    // rounding and under two speckle sigmas).
+    double brightest = 0;
+    for (int k = 0; k < L; ++k)
+        for (int c = 0; c < C; ++c)
+            if (std::isfinite(ref_.power[ref_.at(k, c)])) brightest = std::max(brightest, ref_.power[ref_.at(k, c)]);
+    const double plateau = brightest / experiment_.sensor.power(20) * experiment_.sensor.power(0);
     std::vector<double> spread;
     for (int k = 0; k < L; ++k)
         for (int c = 0; c < C; ++c)
-            if (std::isfinite(ref_.power_spread[ref_.at(k, c)])) spread.push_back(ref_.power_spread[ref_.at(k, c)]);
+            if (std::isfinite(ref_.power_spread[ref_.at(k, c)]) && ref_.power[ref_.at(k, c)] < plateau)
+                spread.push_back(ref_.power_spread[ref_.at(k, c)]);
     noise_.return_spread = median(spread);
     if (!std::isfinite(noise_.return_spread) || noise_.return_spread <= 0) noise_.return_spread = 0.05;
     std::vector<double> var(std::size_t(S) * C, kNoValue);
+    std::vector<char> clipped(var.size(), 0);
     for (int k = 0; k < L; ++k)
         for (int c = 0; c < C; ++c) {
             std::size_t at = ref_.at(k, c);
             double m = ref_.power[at];
             if (!(std::isfinite(m) && m > 0)) continue;
+            if (m >= plateau) clipped[at] = 1;
             double neff = std::isfinite(ref_.effective_returns[at]) ? ref_.effective_returns[at] : std::max(1, ref_.hits[at]);
             var[at] = std::pow(noise_.return_spread * m, 2) / std::max(1.0, neff);
         }
@@ -50,6 +60,7 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         for (int c = 0; c < C; ++c) {
             std::size_t a = ref_.at(k - 1, c), b = ref_.at(k, c), e = ref_.at(k + 1, c);
             if (!(std::isfinite(var[a]) && std::isfinite(var[b]) && std::isfinite(var[e]))) continue;
+            if (clipped[a] || clipped[b] || clipped[e]) continue;
             double d2 = ref_.power[b] - 0.5 * (ref_.power[a] + ref_.power[e]);
             ratio.push_back(d2 * d2 / (var[b] + 0.25 * (var[a] + var[e])));
         }

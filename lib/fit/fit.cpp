@@ -289,7 +289,9 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     }
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
     m.metadata = {{"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
-                  {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"}};
+                  {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"},
+                  {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"power_scale", e.sensor.power_scale},
+                              {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits}}}};
     r.report = {{"material", e.material},
                 {"grid", o.grid},
                 {"encoding", encoding_name(o.encoding)},

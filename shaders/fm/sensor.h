@@ -34,13 +34,25 @@ FM_INLINE Limits sensor_limits(ParamSet ps, SensorLaw law) {
     return l;
 }
 
+// The mean recorded power of returns of expected power P under the ceiling C: with
+// log-normal speckle of log-sd s (mean 1), E[min(P s, C)] =
+//   P Phi((ln(C/P) - s^2/2) / s) + C Phi(-(ln(C/P) + s^2/2) / s),
+// so a mean near the ceiling is clipped in part. s^2 = speckle_shift_digits ln(base)
+// (the shift is s^2 / ln base, see above); without speckle, min(P, C).
+FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power) {
+    if (!(ps.speckle_shift_digits > 0.0f)) return min(power, l.ceiling_power);
+    float s = sqrt(ps.speckle_shift_digits * law.log_base);
+    float lr = fm_log(l.ceiling_power) - fm_log(power);
+    return power * fm_phi((lr - 0.5f * s * s) / s) + l.ceiling_power * fm_phi(-(lr + 0.5f * s * s) / s);
+}
+
 // A hard threshold: the return exists iff d >= threshold, i.e. power >= threshold power;
 // what is recorded saturates at the ceiling (detection sees the true reading).
-FM_INLINE Return sensor_hard(Limits l, float power) {
+FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, Limits l, float power) {
     Return r;
     bool seen = power > 0.0f && power >= l.threshold_power;
     r.prob = seen ? 1.0f : 0.0f;
-    r.power = seen ? min(power, l.ceiling_power) : 0.0f;
+    r.power = seen ? clipped_mean(ps, law, l, power) : 0.0f;
     return r;
 }
 
@@ -52,7 +64,7 @@ FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power)
     if (!(power > 0.0f)) return r;
     float d = digits_of(law, power);
     r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
-    r.power = min(power, l.ceiling_power) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
+    r.power = clipped_mean(ps, law, l, power) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
     // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
     // flush denormals and CPUs that do not in agreement.
     if (r.prob < 1e-12f) {
@@ -64,7 +76,7 @@ FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power)
 
 FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, Limits l, float power) {
     if (ps.threshold_sigma_digits > 0.0f) return sensor_noisy(ps, law, l, power);
-    return sensor_hard(l, power);
+    return sensor_hard(ps, law, l, power);
 }
 
 // The measured-factor texel pair of an incidence angle (../shared/MDL.md): v = theta/90,

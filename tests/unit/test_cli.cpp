@@ -52,7 +52,9 @@ TEST_CASE("usage errors exit 2, --help exits 0") {
     CHECK(run_cli("grids x --grid 0").code == 2);
     CHECK(run_cli("grids x --grid 65").code == 2);
     CHECK(run_cli("nonsense").code == 2);
-    for (const char *c : {"--help", "grids --help", "synth --help"}) {
+    CHECK(run_cli("diagnose x --folds 1").code == 2);
+    CHECK(run_cli("diagnose x --effects glare").code == 1);
+    for (const char *c : {"--help", "grids --help", "synth --help", "diagnose --help"}) {
         CliResult r = run_cli(c);
         CHECK(r.code == 0);
         CHECK_THAT(r.out, Catch::Contains("Usage"));
@@ -151,4 +153,12 @@ TEST_CASE("with no Vulkan driver, auto falls back to the cpu with a notice and v
     CliResult fallback = run_cli_env(no_driver, fit + (dir / "b").string() + "' --backend auto");
     CHECK(fallback.code == 0);
     CHECK_THAT(fallback.err, Catch::Contains("backend cpu") && Catch::Contains("no Vulkan device"));
+}
+
+TEST_CASE("diagnose of a folder that is not a dataset fails naming it, writing nothing") {
+    fitmat::test::TempDir dir;
+    CliResult r = run_cli("diagnose '" + (dir / "none").string() + "' --json '" + (dir / "d.json").string() + "'");
+    CHECK(r.code == 1);
+    CHECK_THAT(r.err, Catch::Contains((dir / "none").string()));
+    CHECK(!std::filesystem::exists(dir / "d.json"));
 }

@@ -1,5 +1,8 @@
 #include "commands.h"
 
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/synth/synth.h>
+
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 #include <fitmat/engine/bench.h>
@@ -38,10 +41,28 @@ Runner add_bench(CLI::App &app) {
     cmd->add_option("--scalar-budget", o->scalar_budget_s, "seconds the scalar baseline may take per batch size")->capture_default_str();
     cmd->add_flag("--no-vulkan", [o](std::int64_t) { o->vulkan = false; }, "skip the Vulkan backend");
     cmd->add_flag("--no-grid-search", [o](std::int64_t) { o->grid_search = false; }, "skip timing the 2 x 64 x 64 grid search");
+    auto diag = std::make_shared<bool>(true);
+    cmd->add_flag("--no-diagnose", [diag](std::int64_t) { *diag = false; },
+                  "skip timing a diagnosis (synth white paint with a 2 deg offset, 90 steps, 16 x 16, cpu backend)");
     cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
                 "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included.");
-    return [json, o]() {
+    return [json, o, diag]() {
         nlohmann::json j = run_bench(*o, [](const std::string &s) { std::cerr << s << "\n"; });
+        if (*diag) {
+            std::cerr << "diagnosis of a synth scan (white paint, angle_offset=2, seed 1) on cpu\n";
+            synth::Options so;
+            synth::add_effect(so, "angle_offset=2");
+            synth::Scan scan = synth::synthesize(so);
+            Dataset d = make_dataset(scan.experiment, scan.clouds, "synth white_paint");
+            auto engine = make_cpu_engine();
+            diagnose::Options dopt;
+            auto r = diagnose::diagnose(d, dopt, *engine);
+            j["diagnose"] = r.report["timing"];
+            for (const auto &st : r.report["timing"]["stages"])
+                std::printf("diagnose %-10s %6.1f s\n", st["stage"].get<std::string>().c_str(), double(st["seconds"]));
+            std::printf("diagnose total      %6.1f s (%d simulations)\n", double(r.report["timing"]["seconds_with_grids"]),
+                        int(r.report["timing"]["simulations"]));
+        }
         print_table(j);
         if (!json->empty()) {
             AtomicOutput out(*json, false);

@@ -12,9 +12,6 @@ Effect specular_lobe_effect() {
     e.meaning = "a glossy lobe that the one base family lacks (a coat on a diffuse base, a sharp peak on a rough one)";
     e.parameters = {{"weight", "1", 0, 1, "tint of the added GGX lobe (clamped to 1 by libbsdf)"},
                     {"roughness", "1", 0.01, 1, "roughness of the added GGX lobe (MDL's roughness_u = roughness_v)"}};
-    // A lobe changes which base is right: a rough glossy base that stood in for a coat
-    // gives way to a diffuse one. Every base family is tried with it.
-    e.rebases = true;
     e.set = [](Model &m, std::span<const double> x) {
         m.lobe_family = kernel::FM_GGX_SMITH;
         m.lobe_weight = x[0];

@@ -212,7 +212,7 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
             }
             if (!have_returns) {
                 for (int b = 0; b < L.beams(); ++b) {
-                    Return r = noisy ? sensor_noisy(sensor, L.law, lim, scale * power[b]) : sensor_hard(lim, scale * power[b]);
+                    Return r = noisy ? sensor_noisy(sensor, L.law, lim, scale * power[b]) : sensor_hard(sensor, L.law, lim, scale * power[b]);
                     rp[b] = r.power;
                     rq[b] = r.prob;
                 }

@@ -1,0 +1,444 @@
+// The C API (issue 7) over the C++ core: handles, the one try/catch firewall, and the
+// per-thread last error. Nothing here prints or exits.
+#include <fitmat/fitmat.h>
+
+#include <fitmat/core/error.h>
+#include <fitmat/core/limits.h>
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/engine/engine.h>
+#include <fitmat/export/mdl_writer.h>
+#include <fitmat/fit/fit.h>
+#include <fitmat/fit/simulate.h>
+#include <fitmat/grid/intensity_grid.h>
+#include <fitmat/scan/dataset.h>
+#include <fitmat_version.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <mutex>
+#include <new>
+#include <string>
+#include <unordered_set>
+
+struct fm_context {
+    std::unique_ptr<fitmat::Engine> engine;
+    std::string backend, device;
+    fm_log_fn log = nullptr;
+    void *log_user = nullptr;
+    void say(int level, const std::string &s) const {
+        if (log) log(log_user, level, s.c_str());
+    }
+};
+
+struct fm_scan {
+    fitmat::Dataset dataset;
+};
+
+struct fm_material {
+    fitmat::Material material;
+};
+
+namespace {
+
+thread_local std::string last_error;
+
+// Live handles, so that a destroyed one is reported rather than used.
+std::mutex live_mutex;
+std::unordered_set<const void *> live;
+
+void track(const void *p) {
+    std::lock_guard<std::mutex> l(live_mutex);
+    live.insert(p);
+}
+bool untrack(const void *p) {
+    std::lock_guard<std::mutex> l(live_mutex);
+    return live.erase(p) > 0;
+}
+bool alive(const void *p) {
+    std::lock_guard<std::mutex> l(live_mutex);
+    return live.count(p) > 0;
+}
+
+struct ArgError {
+    std::string message;
+};
+
+void need(bool ok, const char *what) {
+    if (!ok) throw ArgError{what};
+}
+template <class T> void need_handle(const T *h, const char *name) {
+    if (!h) throw ArgError{std::string(name) + " is NULL"};
+    if (!alive(h)) throw ArgError{std::string(name) + " is not a live handle (destroyed, or never created)"};
+}
+template <class T> void need_options(const T *o, const char *name) {
+    if (o && o->struct_size < sizeof(std::uint32_t)) throw ArgError{std::string(name) + ".struct_size is not set (use the _INIT macro)"};
+}
+
+fm_status code_of(fitmat::ErrorKind k) {
+    switch (k) {
+    case fitmat::ErrorKind::bad_input: return FM_ERR_BAD_INPUT;
+    case fitmat::ErrorKind::io: return FM_ERR_IO;
+    case fitmat::ErrorKind::limit: return FM_ERR_LIMIT;
+    case fitmat::ErrorKind::device: return FM_ERR_DEVICE;
+    case fitmat::ErrorKind::internal: return FM_ERR_INTERNAL;
+    }
+    return FM_ERR_INTERNAL;
+}
+
+// The firewall: every entry point runs its body here.
+template <class F> fm_status guard(const char *function, F &&body) {
+    last_error.clear();
+    try {
+        body();
+        return FM_OK;
+    } catch (const ArgError &e) {
+        last_error = std::string(function) + ": " + e.message;
+        return FM_ERR_INVALID_ARGUMENT;
+    } catch (const fitmat::Error &e) {
+        last_error = e.what();
+        return code_of(e.kind());
+    } catch (const std::bad_alloc &) {
+        last_error = std::string(function) + ": out of memory";
+        return FM_ERR_OUT_OF_MEMORY;
+    } catch (const std::exception &e) {
+        last_error = std::string(function) + ": internal error: " + e.what();
+        return FM_ERR_INTERNAL;
+    } catch (...) {
+        last_error = std::string(function) + ": internal error";
+        return FM_ERR_INTERNAL;
+    }
+}
+
+char *copy_string(const std::string &s) {
+    char *p = static_cast<char *>(std::malloc(s.size() + 1));
+    if (!p) throw std::bad_alloc();
+    std::memcpy(p, s.c_str(), s.size() + 1);
+    return p;
+}
+
+template <class T> T *alloc_array(std::size_t n) {
+    T *p = static_cast<T *>(std::malloc(std::max<std::size_t>(1, n) * sizeof(T)));
+    if (!p) throw std::bad_alloc();
+    return p;
+}
+
+double sensor_value(const fitmat::Material &m, const char *key, double fallback) {
+    const auto &md = m.metadata;
+    if (md.contains("sensor") && md["sensor"].contains(key) && md["sensor"][key].is_number()) return md["sensor"][key].get<double>();
+    return fallback;
+}
+
+} // namespace
+
+extern "C" {
+
+void fm_version(int *major, int *minor, int *patch) {
+    if (major) *major = FITMAT_VERSION_MAJOR;
+    if (minor) *minor = FITMAT_VERSION_MINOR;
+    if (patch) *patch = FITMAT_VERSION_PATCH;
+}
+
+const char *fm_version_string(void) { return FITMAT_VERSION_STRING; }
+
+const char *fm_last_error(void) { return last_error.c_str(); }
+
+void fm_free(void *p) { std::free(p); }
+
+fm_status fm_context_create(fm_context **out, const fm_context_options *options) {
+    return guard("fm_context_create", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need_options(options, "options");
+        fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
+        if (options) o = *options;
+        fitmat::Backend b;
+        switch (o.backend) {
+        case FM_BACKEND_AUTO: b = fitmat::Backend::automatic; break;
+        case FM_BACKEND_CPU: b = fitmat::Backend::cpu; break;
+        case FM_BACKEND_VULKAN: b = fitmat::Backend::vulkan; break;
+        default: throw ArgError{"options.backend is not an fm_backend"};
+        }
+        auto ctx = std::make_unique<fm_context>();
+        ctx->log = o.log;
+        ctx->log_user = o.log_user;
+        std::string why;
+        ctx->engine = fitmat::make_engine(b, &why, o.device_index);
+        ctx->backend = ctx->engine->name();
+        ctx->device = ctx->engine->device();
+        ctx->say(1, "backend " + ctx->backend + " (" + why + ")");
+        track(ctx.get());
+        *out = ctx.release();
+    });
+}
+
+void fm_context_destroy(fm_context *ctx) {
+    if (ctx && untrack(ctx)) delete ctx;
+}
+
+fm_status fm_context_device(const char **backend, const char **device, const fm_context *ctx) {
+    return guard("fm_context_device", [&] {
+        need_handle(ctx, "ctx");
+        if (backend) *backend = ctx->backend.c_str();
+        if (device) *device = ctx->device.c_str();
+    });
+}
+
+fm_status fm_scan_open(fm_scan **out, fm_context *ctx, const char *folder) {
+    return guard("fm_scan_open", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need_handle(ctx, "ctx");
+        need(folder, "folder is NULL");
+        auto s = std::make_unique<fm_scan>();
+        s->dataset = fitmat::read_dataset(folder);
+        for (const auto &w : s->dataset.warnings) ctx->say(2, w);
+        track(s.get());
+        *out = s.release();
+    });
+}
+
+fm_status fm_scan_from_memory(fm_scan **out, fm_context *ctx, const char *experiment_json, const fm_step_points *steps,
+                              size_t step_count) {
+    return guard("fm_scan_from_memory", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need_handle(ctx, "ctx");
+        need(experiment_json, "experiment_json is NULL");
+        need(steps || step_count == 0, "steps is NULL");
+        fitmat::Experiment e = fitmat::parse_experiment(experiment_json, "<experiment_json>");
+        if (e.steps.size() != step_count)
+            throw ArgError{"step_count is " + std::to_string(step_count) + " but experiment_json has " + std::to_string(e.steps.size()) +
+                           " steps"};
+        std::vector<std::vector<fitmat::PlyVertex>> clouds(step_count);
+        for (size_t k = 0; k < step_count; ++k) {
+            if (steps[k].count > fitmat::limits::max_points_per_cloud)
+                throw fitmat::Error(fitmat::ErrorKind::limit, "<memory>: step " + std::to_string(k) + " has more than " +
+                                                                  std::to_string(fitmat::limits::max_points_per_cloud) + " points");
+            need(steps[k].xyzd || steps[k].count == 0, "a step's xyzd is NULL");
+            clouds[k].reserve(steps[k].count);
+            for (size_t i = 0; i < steps[k].count; ++i) {
+                const float *p = steps[k].xyzd + 4 * i;
+                clouds[k].push_back({p[0], p[1], p[2], p[3]});
+            }
+        }
+        auto s = std::make_unique<fm_scan>();
+        s->dataset = fitmat::make_dataset(std::move(e), clouds, "<memory>");
+        for (const auto &w : s->dataset.warnings) ctx->say(2, w);
+        track(s.get());
+        *out = s.release();
+    });
+}
+
+void fm_scan_destroy(fm_scan *scan) {
+    if (scan && untrack(scan)) delete scan;
+}
+
+fm_status fm_scan_steps(size_t *steps, const fm_scan *scan) {
+    return guard("fm_scan_steps", [&] {
+        need(steps, "steps is NULL");
+        need_handle(scan, "scan");
+        *steps = scan->dataset.steps.size();
+    });
+}
+
+fm_status fm_scan_grids(fm_grids *grids, const fm_scan *scan, int n, int owned) {
+    return guard("fm_scan_grids", [&] {
+        need(grids, "grids is NULL");
+        need_handle(scan, "scan");
+        if (n < 1 || n > fitmat::limits::max_grid) throw ArgError{"n must be 1.." + std::to_string(fitmat::limits::max_grid)};
+        const size_t S = scan->dataset.steps.size(), cells = size_t(n) * size_t(n);
+        if (!owned && (grids->steps != S || grids->n != size_t(n)))
+            throw ArgError{"grids->steps and grids->n must be " + std::to_string(S) + " and " + std::to_string(n) +
+                           " for caller-provided buffers"};
+        fitmat::GridSet g = fitmat::compute_grids(scan->dataset, n);
+        if (owned) {
+            fm_grids o{};
+            o.power = alloc_array<double>(S * cells);
+            o.theta_deg = alloc_array<double>(S * cells);
+            o.missing_fraction = alloc_array<double>(S * cells);
+            o.hits = alloc_array<int32_t>(S * cells);
+            o.angle_deg = alloc_array<double>(S);
+            *grids = o;
+        }
+        grids->steps = S;
+        grids->n = size_t(n);
+        grids->step_limit = g.step_limit;
+        if (grids->power) std::copy(g.power.begin(), g.power.end(), grids->power);
+        if (grids->theta_deg) std::copy(g.theta_deg.begin(), g.theta_deg.end(), grids->theta_deg);
+        if (grids->missing_fraction) std::copy(g.missing_fraction.begin(), g.missing_fraction.end(), grids->missing_fraction);
+        if (grids->hits) std::copy(g.hits.begin(), g.hits.end(), grids->hits);
+        if (grids->angle_deg) std::copy(g.angle_deg.begin(), g.angle_deg.end(), grids->angle_deg);
+    });
+}
+
+void fm_grids_release(fm_grids *grids) {
+    if (!grids) return;
+    std::free(grids->power);
+    std::free(grids->theta_deg);
+    std::free(grids->missing_fraction);
+    std::free(grids->hits);
+    std::free(grids->angle_deg);
+    *grids = fm_grids{};
+}
+
+fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options) {
+    return guard("fm_fit", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need_handle(ctx, "ctx");
+        need_handle(scan, "scan");
+        need_options(options, "options");
+        fm_fit_options o = FM_FIT_OPTIONS_INIT;
+        if (options) o = *options;
+        if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
+        if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
+        fitmat::FitOptions f;
+        f.grid = o.grid;
+        f.encoding = o.encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : o.encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
+                                                                                                     : fitmat::Encoding::floating;
+        if (o.encoding != FM_ENCODING_FLOAT && o.encoding != FM_ENCODING_U8 && o.encoding != FM_ENCODING_U16)
+            throw ArgError{"options.encoding is not an fm_encoding"};
+        if (o.optimizer) {
+            fitmat::nlopt_algorithm(o.optimizer);
+            f.optimizer = o.optimizer;
+        }
+        f.folds = o.folds;
+        f.smoothing_deg = o.smoothing_deg;
+        std::string last;
+        fitmat::FitResult r = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, [&](const std::string &stage, double) {
+            if (stage != last) ctx->say(0, stage);
+            last = stage;
+        });
+        char *text = report_json ? copy_string(r.report.dump(1)) : nullptr;
+        auto m = std::make_unique<fm_material>();
+        m->material = std::move(r.material);
+        track(m.get());
+        *out = m.release();
+        if (report_json) *report_json = text;
+    });
+}
+
+fm_status fm_material_load(fm_material **out, const char *folder) {
+    return guard("fm_material_load", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need(folder, "folder is NULL");
+        auto m = std::make_unique<fm_material>();
+        m->material = fitmat::read_material(folder);
+        track(m.get());
+        *out = m.release();
+    });
+}
+
+fm_status fm_material_save(const fm_material *material, const char *folder) {
+    return guard("fm_material_save", [&] {
+        need_handle(material, "material");
+        need(folder, "folder is NULL");
+        fitmat::write_material(folder, material->material);
+    });
+}
+
+fm_status fm_material_mdl(char **mdl_source, const fm_material *material) {
+    return guard("fm_material_mdl", [&] {
+        need(mdl_source, "mdl_source is NULL");
+        need_handle(material, "material");
+        *mdl_source = copy_string(fitmat::mdl_module(material->material));
+    });
+}
+
+void fm_material_destroy(fm_material *material) {
+    if (material && untrack(material)) delete material;
+}
+
+fm_status fm_material_grid(int *n, const fm_material *material) {
+    return guard("fm_material_grid", [&] {
+        need(n, "n is NULL");
+        need_handle(material, "material");
+        *n = material->material.grid;
+    });
+}
+
+fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, const fm_material *material, const float *u,
+                               const float *v, const float *theta_deg, const float *range_m, size_t count) {
+    return guard("fm_material_evaluate", [&] {
+        need_handle(ctx, "ctx");
+        need_handle(material, "material");
+        need(count == 0 || (u && v && theta_deg && range_m), "u, v, theta_deg and range_m must not be NULL");
+        if (count > fitmat::limits::max_beams_per_step)
+            throw fitmat::Error(fitmat::ErrorKind::limit, "fm_material_evaluate: more than " +
+                                                              std::to_string(fitmat::limits::max_beams_per_step) + " hits in one call");
+        const fitmat::Material &m = material->material;
+        const double K = sensor_value(m, "radiometric_constant", fitmat::kDefaultRadiometricConstant);
+        const double ln_scale = std::log(sensor_value(m, "power_scale", 1.0042e-6));
+        const double ln_base = std::log(sensor_value(m, "power_base", 1.00422));
+        const double max_digits = sensor_value(m, "max_digits", fitmat::kDefaultMaxDigits);
+        const int N = m.grid;
+        const auto rows = static_cast<fitmat::kernel::uint>(m.factors.rows);
+        const bool factors = !m.factors.values.empty();
+        #pragma omp parallel for schedule(static)
+        for (long long h = 0; h < static_cast<long long>(count); ++h) {
+            const size_t i = size_t(h);
+            float p = 0;
+            const double th = theta_deg[i] * M_PI / 180.0;
+            if (theta_deg[i] >= 0 && theta_deg[i] < 90 && range_m[i] > 0 && std::isfinite(u[i]) && std::isfinite(v[i])) {
+                const float c = float(std::cos(th)), s2 = float(std::sin(th) * std::sin(th));
+                // The BSDF value in retro-reflection (shaders/fm/bsdf, libbsdf's forms) times
+                // the cell's measured factor at this angle (MDL.md's bilinear lookup).
+                float f = fitmat::kernel::retro_bsdf(m.family, m.value, m.roughness, c, s2);
+                if (factors) {
+                    int ju = std::clamp(int(std::floor(u[i] * N)), 0, N - 1), iv = std::clamp(int(std::floor(v[i] * N)), 0, N - 1);
+                    const float *col = &m.factors.values[size_t(iv * N + ju) * rows];
+                    fitmat::kernel::TexelPair tp = fitmat::kernel::texel_pair(theta_deg[i], rows);
+                    f *= col[tp.j0] * (1 - tp.t) + col[tp.j1] * tp.t;
+                }
+                // Received power, W: P = K f cos(theta) / R^2 (issue 3's radiometry).
+                p = float(K * f * c / (double(range_m[i]) * range_m[i]));
+            }
+            if (power_w) power_w[i] = p;
+            if (digits) digits[i] = p > 0 ? float(std::clamp((std::log(double(p)) - ln_scale) / ln_base, 0.0, max_digits)) : 0.0f;
+        }
+    });
+}
+
+fm_status fm_simulate(fm_context *ctx, const fm_material *material, const char *experiment_json, const char *out_folder, int noise,
+                      uint64_t seed) {
+    return guard("fm_simulate", [&] {
+        need_handle(ctx, "ctx");
+        need_handle(material, "material");
+        need(experiment_json, "experiment_json is NULL");
+        need(out_folder, "out_folder is NULL");
+        need(noise == 0 || noise == 1, "noise must be 0 or 1");
+        fitmat::Experiment e = fitmat::parse_experiment(experiment_json, "<experiment_json>");
+        fitmat::ScanOptions o;
+        o.noise = noise == 1;
+        o.seed = seed;
+        auto clouds = fitmat::scan_material(*ctx->engine, material->material, e, o);
+        fitmat::write_dataset(out_folder, e, clouds);
+    });
+}
+
+fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan, const fm_diagnose_options *options) {
+    return guard("fm_diagnose", [&] {
+        need(findings_json, "findings_json is NULL");
+        need_handle(ctx, "ctx");
+        need_handle(scan, "scan");
+        need_options(options, "options");
+        fm_diagnose_options o = FM_DIAGNOSE_OPTIONS_INIT;
+        if (options) o = *options;
+        if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
+        if (o.folds < 2) throw ArgError{"options.folds must be 2 or more"};
+        fitmat::diagnose::Options d;
+        d.grid = o.grid;
+        d.folds = o.folds;
+        std::string last;
+        auto r = fitmat::diagnose::diagnose(scan->dataset, d, *ctx->engine, [&](const std::string &stage, double) {
+            if (stage != last) ctx->say(0, stage);
+            last = stage;
+        });
+        *findings_json = copy_string(r.report.dump(1));
+    });
+}
+
+} // extern "C"

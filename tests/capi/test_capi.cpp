@@ -1,0 +1,304 @@
+// The C API (issue 7) through libfitmat.so alone: its error paths (NULL handles, wrong
+// sizes, dead handles, bad paths), scans from folders and from memory, fits, materials,
+// per-hit evaluation and diagnosis. Scans come from the CLI's synth.
+#include <fitmat/fitmat.h>
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string slurp(const fs::path &p) {
+    std::ifstream f(p, std::ios::binary);
+    std::stringstream ss;
+    ss << f.rdbuf();
+    return ss.str();
+}
+
+// A small synth scan written once per test run: 20 steps, 4 sub-rays.
+const fs::path &scan_dir() {
+    static fs::path dir = [] {
+        std::random_device rd;
+        fs::path d = fs::temp_directory_path() / ("fitmat-capi-" + std::to_string(rd()));
+        fs::create_directories(d);
+        std::string cmd = std::string(FITMAT_CLI) + " synth '" + (d / "scan").string() + "' --steps 20 --subrays 4 --seed 5 > /dev/null";
+        REQUIRE(std::system(cmd.c_str()) == 0);
+        return d;
+    }();
+    return dir;
+}
+
+struct Ctx {
+    fm_context *ctx = nullptr;
+    Ctx() {
+        fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
+        o.backend = FM_BACKEND_CPU;
+        REQUIRE(fm_context_create(&ctx, &o) == FM_OK);
+    }
+    ~Ctx() { fm_context_destroy(ctx); }
+};
+
+// The points of a binary PLY that synth wrote (float x, y, z, ushort intensity).
+std::vector<float> read_synth_ply(const fs::path &p) {
+    std::string s = slurp(p);
+    auto end = s.find("end_header\n");
+    REQUIRE(end != std::string::npos);
+    std::size_t n = std::stoul(s.substr(s.find("element vertex ") + 15));
+    const char *d = s.data() + end + 11;
+    std::vector<float> out;
+    for (std::size_t i = 0; i < n; ++i, d += 14) {
+        float xyz[3];
+        std::uint16_t q;
+        std::memcpy(xyz, d, 12);
+        std::memcpy(&q, d + 12, 2);
+        out.insert(out.end(), {xyz[0], xyz[1], xyz[2], float(q)});
+    }
+    return out;
+}
+
+} // namespace
+
+TEST_CASE("C API: version at compile time and at run time agree") {
+    int a = -1, b = -1, c = -1;
+    fm_version(&a, &b, &c);
+    CHECK(a == FM_VERSION_MAJOR);
+    CHECK(b == FM_VERSION_MINOR);
+    CHECK(c == FM_VERSION_PATCH);
+    fm_version(nullptr, nullptr, nullptr);
+    CHECK(std::string(fm_version_string()) == std::to_string(a) + "." + std::to_string(b) + "." + std::to_string(c));
+}
+
+TEST_CASE("C API: NULL everywhere returns a status and a message, never crashes") {
+    Ctx c;
+    auto invalid = [](fm_status s) {
+        CHECK(s == FM_ERR_INVALID_ARGUMENT);
+        CHECK(std::strlen(fm_last_error()) > 0);
+    };
+    invalid(fm_context_create(nullptr, nullptr));
+    invalid(fm_context_device(nullptr, nullptr, nullptr));
+    fm_scan *scan = reinterpret_cast<fm_scan *>(1);
+    invalid(fm_scan_open(&scan, nullptr, "x"));
+    CHECK(scan == nullptr);
+    invalid(fm_scan_open(&scan, c.ctx, nullptr));
+    invalid(fm_scan_open(nullptr, c.ctx, "x"));
+    invalid(fm_scan_from_memory(&scan, c.ctx, nullptr, nullptr, 0));
+    invalid(fm_scan_steps(nullptr, nullptr));
+    fm_grids g{};
+    invalid(fm_scan_grids(&g, nullptr, 4, 1));
+    invalid(fm_scan_grids(nullptr, nullptr, 4, 1));
+    fm_material *m = nullptr;
+    invalid(fm_fit(&m, nullptr, c.ctx, nullptr, nullptr));
+    invalid(fm_material_load(&m, nullptr));
+    invalid(fm_material_save(nullptr, "x"));
+    invalid(fm_material_mdl(nullptr, nullptr));
+    invalid(fm_material_grid(nullptr, nullptr));
+    invalid(fm_material_evaluate(nullptr, nullptr, c.ctx, nullptr, nullptr, nullptr, nullptr, nullptr, 1));
+    invalid(fm_simulate(c.ctx, nullptr, "{}", "x", 0, 1));
+    char *json = nullptr;
+    invalid(fm_diagnose(&json, c.ctx, nullptr, nullptr));
+    invalid(fm_diagnose(nullptr, nullptr, nullptr, nullptr));
+    // Destroying NULL does nothing; freeing NULL does nothing.
+    fm_context_destroy(nullptr);
+    fm_scan_destroy(nullptr);
+    fm_material_destroy(nullptr);
+    fm_grids_release(nullptr);
+    fm_free(nullptr);
+    // A success clears the message.
+    const char *backend = nullptr;
+    CHECK(fm_context_device(&backend, nullptr, c.ctx) == FM_OK);
+    CHECK(std::string(backend) == "cpu");
+    CHECK(std::string(fm_last_error()).empty());
+}
+
+TEST_CASE("C API: a destroyed handle is reported, not used") {
+    fm_context *ctx = nullptr;
+    fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
+    o.backend = FM_BACKEND_CPU;
+    REQUIRE(fm_context_create(&ctx, &o) == FM_OK);
+    fm_context_destroy(ctx);
+    CHECK(fm_context_device(nullptr, nullptr, ctx) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("not a live handle"));
+    fm_context_destroy(ctx);   // a second destroy is detected and ignored
+    fm_scan *scan = nullptr;
+    CHECK(fm_scan_open(&scan, ctx, scan_dir().string().c_str()) == FM_ERR_INVALID_ARGUMENT);
+}
+
+TEST_CASE("C API: bad paths, wrong sizes and unset option structs give one clear error") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    const std::string missing = (scan_dir() / "no-such-scan").string();
+    fm_status s = fm_scan_open(&scan, c.ctx, missing.c_str());
+    CHECK((s == FM_ERR_BAD_INPUT || s == FM_ERR_IO));
+    CHECK_THAT(fm_last_error(), Catch::Contains("no-such-scan"));
+    CHECK(scan == nullptr);
+    fm_material *m = nullptr;
+    CHECK(fm_material_load(&m, missing.c_str()) != FM_OK);
+    CHECK_THAT(fm_last_error(), Catch::Contains("no-such-scan"));
+
+    const std::string exp = slurp(scan_dir() / "scan" / "experiment.json");
+    std::vector<fm_step_points> steps(3);
+    CHECK(fm_scan_from_memory(&scan, c.ctx, exp.c_str(), steps.data(), steps.size()) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("20 steps"));
+    CHECK(fm_scan_from_memory(&scan, c.ctx, "{not json", steps.data(), 3) == FM_ERR_BAD_INPUT);
+
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    fm_grids g{};
+    g.steps = 7;   // caller-provided buffers of the wrong shape
+    g.n = 4;
+    CHECK(fm_scan_grids(&g, scan, 4, 0) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(fm_scan_grids(&g, scan, 0, 1) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(fm_scan_grids(&g, scan, 65, 1) == FM_ERR_INVALID_ARGUMENT);
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.struct_size = 0;
+    CHECK(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("struct_size"));
+    fo = FM_FIT_OPTIONS_INIT;
+    fo.optimizer = "gradient";
+    CHECK(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("neldermead"));
+    fm_scan_destroy(scan);
+}
+
+TEST_CASE("C API: a scan from memory grids exactly as the same scan from its folder") {
+    Ctx c;
+    const fs::path dir = scan_dir() / "scan";
+    fm_scan *a = nullptr, *b = nullptr;
+    REQUIRE(fm_scan_open(&a, c.ctx, dir.string().c_str()) == FM_OK);
+    const std::string exp = slurp(dir / "experiment.json");
+    auto j = nlohmann::json::parse(exp);
+    std::vector<std::vector<float>> pts;
+    std::vector<fm_step_points> steps;
+    for (const auto &s : j["steps"]) pts.push_back(read_synth_ply(dir / s["cloud"].get<std::string>()));
+    for (const auto &p : pts) steps.push_back({p.data(), p.size() / 4});
+    REQUIRE(fm_scan_from_memory(&b, c.ctx, exp.c_str(), steps.data(), steps.size()) == FM_OK);
+    size_t n_steps = 0;
+    REQUIRE(fm_scan_steps(&n_steps, b) == FM_OK);
+    CHECK(n_steps == 20);
+
+    fm_grids ga{}, gb{};
+    REQUIRE(fm_scan_grids(&ga, a, 8, 1) == FM_OK);
+    // Caller-provided buffers, power and hits only.
+    std::vector<double> power(20 * 64);
+    std::vector<int32_t> hits(20 * 64);
+    gb.steps = 20;
+    gb.n = 8;
+    gb.power = power.data();
+    gb.hits = hits.data();
+    REQUIRE(fm_scan_grids(&gb, b, 8, 0) == FM_OK);
+    int valid = 0;
+    for (size_t i = 0; i < 20 * 64; ++i) {
+        CHECK(ga.hits[i] == hits[i]);
+        if (std::isnan(ga.power[i])) CHECK(std::isnan(power[i]));
+        else {
+            CHECK(ga.power[i] == power[i]);
+            ++valid;
+        }
+    }
+    CHECK(valid > 500);
+    CHECK(ga.step_limit == gb.step_limit);
+    fm_grids_release(&ga);
+    CHECK(ga.power == nullptr);
+    fm_scan_destroy(a);
+    fm_scan_destroy(b);
+}
+
+TEST_CASE("C API: fit, save, load, export and evaluate a material") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 4;
+    fo.folds = 0;
+    fm_material *m = nullptr;
+    char *report = nullptr;
+    REQUIRE(fm_fit(&m, &report, c.ctx, scan, &fo) == FM_OK);
+    REQUIRE(report);
+    auto rep = nlohmann::json::parse(report);
+    fm_free(report);
+    CHECK(rep["grid"] == 4);
+    int n = 0;
+    CHECK(fm_material_grid(&n, m) == FM_OK);
+    CHECK(n == 4);
+    const fs::path out = scan_dir() / "material";
+    REQUIRE(fm_material_save(m, out.string().c_str()) == FM_OK);
+    fm_material *back = nullptr;
+    REQUIRE(fm_material_load(&back, out.string().c_str()) == FM_OK);
+    char *mdl = nullptr;
+    REQUIRE(fm_material_mdl(&mdl, back) == FM_OK);
+    CHECK_THAT(std::string(mdl), Catch::Contains("df::measured_factor"));
+    fm_free(mdl);
+
+    // Radiometry: P R^2 / cos(theta) does not depend on the range, and the reading is
+    // eq. 1 inverted.
+    std::vector<float> u = {0.4f, 0.4f, 0.6f}, v = {0.6f, 0.6f, 0.4f}, th = {30, 30, 10}, r = {1.0f, 2.0f, 1.0f};
+    std::vector<float> p(3), d(3), p2(3);
+    REQUIRE(fm_material_evaluate(p.data(), d.data(), c.ctx, back, u.data(), v.data(), th.data(), r.data(), 3) == FM_OK);
+    CHECK(p[0] > 0);
+    CHECK(p[1] * 4 == Approx(p[0]).epsilon(1e-5));
+    CHECK(d[0] == Approx(std::log(p[0] / 1.0042e-6) / std::log(1.00422)).epsilon(1e-4));
+    // The loaded material evaluates as the fitted one.
+    REQUIRE(fm_material_evaluate(p2.data(), nullptr, c.ctx, m, u.data(), v.data(), th.data(), r.data(), 3) == FM_OK);
+    for (int i = 0; i < 3; ++i) CHECK(p2[size_t(i)] == Approx(p[size_t(i)]).epsilon(1e-6));
+    fm_material_destroy(back);
+    fm_material_destroy(m);
+    fm_scan_destroy(scan);
+}
+
+TEST_CASE("C API: diagnosis returns the findings as JSON") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    fm_diagnose_options o = FM_DIAGNOSE_OPTIONS_INIT;
+    o.grid = 4;
+    char *json = nullptr;
+    REQUIRE(fm_diagnose(&json, c.ctx, scan, &o) == FM_OK);
+    auto j = nlohmann::json::parse(json);
+    fm_free(json);
+    CHECK(j["grid"] == 4);
+    CHECK(j["findings"].is_array());
+    CHECK(j["baseline"].contains("family"));
+    fm_scan_destroy(scan);
+}
+
+TEST_CASE("C API: separate contexts work from several threads at once") {
+    const std::string dir = (scan_dir() / "scan").string();
+    std::vector<std::vector<double>> power(3);
+    std::vector<int> status(3, -100);
+    std::vector<std::thread> t;
+    for (int i = 0; i < 3; ++i)
+        t.emplace_back([&, i] {
+            fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
+            o.backend = FM_BACKEND_CPU;
+            fm_context *ctx = nullptr;
+            fm_scan *scan = nullptr;
+            fm_grids g{};
+            int s = fm_context_create(&ctx, &o);
+            if (s == FM_OK) s = fm_scan_open(&scan, ctx, dir.c_str());
+            if (s == FM_OK) s = fm_scan_grids(&g, scan, 6, 1);
+            if (s == FM_OK) power[size_t(i)].assign(g.power, g.power + 20 * 36);
+            fm_grids_release(&g);
+            fm_scan_destroy(scan);
+            fm_context_destroy(ctx);
+            status[size_t(i)] = s;
+        });
+    for (auto &x : t) x.join();
+    for (int i = 0; i < 3; ++i) CHECK(status[size_t(i)] == FM_OK);
+    for (size_t k = 0; k < power[0].size(); ++k)
+        for (int i = 1; i < 3; ++i)
+            if (!std::isnan(power[0][k])) CHECK(power[size_t(i)][k] == power[0][k]);
+}

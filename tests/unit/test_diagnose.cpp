@@ -1,0 +1,171 @@
+// The diagnosis (issue 5): scans from synth with one hidden effect, or two, or none; the
+// diagnosis sees only the scan, never the generator's settings, and must name the effect,
+// recover its parameters and report a positive held-out gain. The tests read the truth
+// only to check the answer.
+//
+// Strengths lie inside the issue's ranges and where a 90-step, 16 x 16 scan of the
+// material holds the effect clearly (README, "fitmat diagnose", states the detection
+// limits measured on such scans). Tolerances are a few times the spread the folds and
+// the curvature give on such scans, or the model differences named at each one.
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/synth/synth.h>
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <set>
+
+using namespace fitmat;
+
+namespace {
+
+struct Run {
+    nlohmann::json report, truth;
+};
+
+Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
+    synth::Options o;
+    o.material = material;
+    o.seed = seed;
+    for (const auto &e : effects) synth::add_effect(o, e);
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-" + material);
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 16;
+    return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
+}
+
+const nlohmann::json *finding(const nlohmann::json &report, const std::string &effect) {
+    for (const auto &f : report["findings"])
+        if (f["effect"] == effect) return &f;
+    return nullptr;
+}
+
+std::set<std::string> named(const nlohmann::json &report) {
+    std::set<std::string> s;
+    for (const auto &f : report["findings"]) s.insert(f["effect"].get<std::string>());
+    return s;
+}
+
+void check_gain(const nlohmann::json &f) {
+    CHECK(double(f["gain"]) > 0);
+    CHECK(double(f["heldout_rmse_after"]) < double(f["heldout_rmse_before"]));
+}
+
+} // namespace
+
+TEST_CASE("diagnosis finds a hidden turntable offset", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 21, {"angle_offset=2.0"});
+    const auto *f = finding(r.report, "angle_offset");
+    REQUIRE(f);
+    // 0.5 deg: the offset trades against the base roughness, and the two Oren-Nayar
+    // generations the baseline cannot tell apart land 0.3 deg apart on such scans.
+    CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) - 2.0) < 0.5);
+    check_gain(*f);
+}
+
+TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 22, {"holder_tilt=4.0"});
+    const auto *f = finding(r.report, "holder_tilt");
+    REQUIRE(f);
+    // 0.4 deg: twice the uncertainty such scans give (0.2 deg).
+    CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 4.0) < 0.4);
+    check_gain(*f);
+    CHECK(named(r.report).count("angle_offset") == 0);
+}
+
+TEST_CASE("diagnosis finds a raised detection threshold", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 23, {"detection_threshold=1700"});
+    const auto *f = finding(r.report, "detection_threshold");
+    REQUIRE(f);
+    // 15 digits: five times the folds' spread. The noise is the threshold's and the
+    // speckle's together: sqrt(noise^2 + (ln(1 + speckle) / ln(base))^2), within 30%
+    // (the speckle is gamma, not log-normal, and the reader's rounding adds to it).
+    CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - 1700) < 15);
+    const double speckle_digits = std::log1p(double(r.truth["sensor"]["speckle"])) / std::log(1.00422);
+    const double noise = std::hypot(double(r.truth["sensor"]["threshold_noise_digits"]), speckle_digits);
+    CHECK(double((*f)["parameters"]["noise_digits"]) == Approx(noise).epsilon(0.3));
+    check_gain(*f);
+    CHECK(named(r.report) == std::set<std::string>{"detection_threshold"});
+}
+
+TEST_CASE("diagnosis finds a ceiling below max_digits", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 24, {"saturation=1850"});
+    const auto *f = finding(r.report, "saturation");
+    REQUIRE(f);
+    // 10 digits: the ceiling is where the clipped cells' means sit, to a few digits.
+    CHECK(std::abs(double((*f)["parameters"]["ceiling_digits"]) - 1850) < 10);
+    check_gain(*f);
+}
+
+TEST_CASE("diagnosis finds a lobe a single family lacks", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 25, {"specular_lobe=0.3", "specular_lobe.roughness=0.15"});
+    const auto *f = finding(r.report, "specular_lobe");
+    REQUIRE(f);
+    // 10%: synth's lobe has height-correlated Smith masking, libbsdf's the separable
+    // form, which differ by a few percent in retro-reflection below 60 deg.
+    CHECK(double((*f)["parameters"]["weight"]) == Approx(0.3).epsilon(0.1));
+    CHECK(double((*f)["parameters"]["roughness"]) == Approx(0.15).epsilon(0.1));
+    check_gain(*f);
+    // With the lobe, the body is diffuse again.
+    CHECK(r.report["model"]["family"].get<std::string>().find("diffuse") == 0);
+}
+
+TEST_CASE("diagnosis names nothing beyond the detection threshold on scans without an effect", "[diagnose][slow]") {
+    for (auto [material, seed] : {std::pair<const char *, int>{"white_paint", 31}, {"black_paint", 32}}) {
+        CAPTURE(material, seed);
+        Run r = diagnose_synth(material, std::uint64_t(seed), {});
+        auto n = named(r.report);
+        n.erase("detection_threshold");
+        CHECK(n.empty());
+        // Where the threshold is found it is synth's own, the one every LiDAR has.
+        if (const auto *f = finding(r.report, "detection_threshold"))
+            CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) < 15);
+    }
+}
+
+TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 28, {"detection_threshold=1700", "saturation=1850"});
+    auto n = named(r.report);
+    CHECK(n.count("saturation") == 1);
+    CHECK(n.count("detection_threshold") == 1);
+    if (const auto *f = finding(r.report, "saturation")) CHECK(std::abs(double((*f)["parameters"]["ceiling_digits"]) - 1850) < 10);
+    // 40 digits: with the ceiling beside it the threshold is found 20-25 digits low on
+    // such scans (README, "fitmat diagnose", limits).
+    if (const auto *f = finding(r.report, "detection_threshold"))
+        CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - 1700) < 40);
+}
+
+TEST_CASE("each candidate effect names its parameters, keeps them in range and changes the forward model", "[diagnose]") {
+    synth::Options o;
+    o.steps = 40;
+    o.subrays = 4;
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth");
+    auto engine = make_cpu_engine();
+    diagnose::Problem P(d, 8, *engine, diagnose::Options::default_simulation());
+    diagnose::Model base;
+    base.family = kernel::FM_DIFFUSE_CLASSIC;
+    std::vector<float> albedo(std::size_t(P.cells()), 0.3f);
+    const double chi0 = P.evaluate({&base, 1}, albedo)[0].chi2();
+    for (const auto &e : diagnose::effects()) {
+        CAPTURE(e.name);
+        REQUIRE(!e.parameters.empty());
+        CHECK(!e.active(base));
+        std::vector<double> x;
+        for (const auto &p : e.parameters) {
+            CHECK(p.lo < p.hi);
+            CHECK(!p.unit.empty());
+            x.push_back(p.lo + 0.3 * (p.hi - p.lo));
+        }
+        // A threshold or a ceiling 30% into its range lies inside the scan's readings.
+        diagnose::Model m = base;
+        e.set(m, x);
+        CHECK(e.active(m));
+        CHECK(e.get(m) == x);
+        for (const auto &s : e.starts(P.evidence(), base)) CHECK(s.size() == e.parameters.size());
+        CHECK(P.evaluate({&m, 1}, albedo)[0].chi2() != Approx(chi0).epsilon(1e-6));
+    }
+    CHECK_THROWS_WITH(diagnose::find_effect("glare"), Catch::Contains("detection_threshold"));
+}
