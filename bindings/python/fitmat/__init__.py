@@ -1,0 +1,236 @@
+"""fitmat from Python: ctypes over the C API of libfitmat (fitmat/fitmat.h).
+
+    import fitmat
+    ds = fitmat.Dataset("out/kapton")
+    g = ds.grids(16)                 # {"power", "theta_deg", "hits", "missing_fraction"}: [steps, N, N]
+    material, report = fitmat.fit(ds, grid=16)
+    power, digits = material.evaluate(u, v, theta_deg, range_m)
+    findings = fitmat.diagnose(ds)
+
+Handles are owned by their objects: use them as context managers, call close(), or let
+the garbage collector release them. Errors raise fitmat.Error with the library's message.
+"""
+import ctypes
+import json
+import os
+import weakref
+
+import numpy as np
+
+from . import _lib
+from ._lib import lib
+
+__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "diagnose", "version"]
+
+STATUS = {0: "ok", -1: "invalid argument", -2: "bad input", -3: "io", -4: "limit", -5: "device", -6: "out of memory", -7: "internal"}
+
+
+class Error(RuntimeError):
+    """A fitmat call failed: `status` is the fm_status, the message names what."""
+
+    def __init__(self, status, message):
+        super().__init__(message)
+        self.status = status
+
+
+def _check(status):
+    if status != 0:
+        raise Error(status, lib.fm_last_error().decode("utf-8", "replace") or STATUS.get(status, "error"))
+
+
+def _take_string(ptr):
+    try:
+        return ctypes.string_at(ptr.value).decode("utf-8") if ptr.value else ""
+    finally:
+        lib.fm_free(ptr)
+
+
+def version():
+    """The library's version, "MAJOR.MINOR.PATCH"."""
+    return lib.fm_version_string().decode()
+
+
+def _path(p):
+    return os.fsencode(os.fspath(p))
+
+
+class _Handle:
+    _destroy = None
+
+    def __init__(self, ptr):
+        self._ptr = ptr
+        self._finalizer = weakref.finalize(self, type(self)._destroy, ptr)
+
+    @property
+    def handle(self):
+        if not self._finalizer.alive:
+            raise ValueError(f"{type(self).__name__} is closed")
+        return self._ptr
+
+    def close(self):
+        """Releases the handle now; later use raises ValueError."""
+        self._finalizer()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class Context(_Handle):
+    """The compute device: backend "auto", "cpu" or "vulkan" (device_index for vulkan)."""
+
+    _destroy = staticmethod(lib.fm_context_destroy)
+    _default = None
+
+    def __init__(self, backend="auto", device_index=-1, log=None):
+        backends = {"auto": 0, "cpu": 1, "vulkan": 2}
+        if backend not in backends:
+            raise ValueError(f"backend must be one of {sorted(backends)}")
+        self._log = _lib.LOG_FN(lambda user, level, msg: log(level, msg.decode())) if log else _lib.LOG_FN()
+        opts = _lib.ContextOptions(ctypes.sizeof(_lib.ContextOptions), backends[backend], device_index, self._log, None)
+        ptr = ctypes.c_void_p()
+        _check(lib.fm_context_create(ctypes.byref(ptr), ctypes.byref(opts)))
+        super().__init__(ptr)
+
+    @property
+    def device(self):
+        """(backend, device in words)."""
+        b, d = ctypes.c_char_p(), ctypes.c_char_p()
+        _check(lib.fm_context_device(ctypes.byref(b), ctypes.byref(d), self.handle))
+        return b.value.decode(), d.value.decode()
+
+    @classmethod
+    def default(cls):
+        """A shared context on the cpu backend, made on first use."""
+        if cls._default is None:
+            cls._default = cls("cpu")
+        return cls._default
+
+
+class Dataset(_Handle):
+    """A fitmat-scan/1 dataset, from a folder or (from_memory) from arrays."""
+
+    _destroy = staticmethod(lib.fm_scan_destroy)
+
+    def __init__(self, path=None, context=None, _ptr=None):
+        self.context = context or Context.default()
+        if _ptr is None:
+            ptr = ctypes.c_void_p()
+            _check(lib.fm_scan_open(ctypes.byref(ptr), self.context.handle, _path(path)))
+            _ptr = ptr
+        super().__init__(_ptr)
+
+    @classmethod
+    def from_memory(cls, experiment, clouds, context=None):
+        """`experiment`: experiment.json's text or a dict; `clouds`: per step an array
+        [n, 4] of x, y, z (m, sensor frame) and digits."""
+        context = context or Context.default()
+        text = experiment if isinstance(experiment, str) else json.dumps(experiment)
+        arrays = [np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 4) for c in clouds]
+        steps = (_lib.StepPoints * max(1, len(arrays)))()
+        for i, a in enumerate(arrays):
+            steps[i] = _lib.StepPoints(a.ctypes.data_as(ctypes.POINTER(ctypes.c_float)), a.shape[0])
+        ptr = ctypes.c_void_p()
+        _check(lib.fm_scan_from_memory(ctypes.byref(ptr), context.handle, text.encode(), steps, len(arrays)))
+        return cls(context=context, _ptr=ptr)
+
+    @property
+    def steps(self):
+        n = ctypes.c_size_t()
+        _check(lib.fm_scan_steps(ctypes.byref(n), self.handle))
+        return n.value
+
+    def grids(self, n=16):
+        """Intensity grids (eqs. 2-3) keyed as the CLI's JSON: power (W), theta_deg,
+        hits, missing_fraction, each [steps, n, n] with NaN for no value; angle_deg per
+        step; step_limit."""
+        steps = self.steps
+        out = {k: np.empty((steps, n, n)) for k in ("power", "theta_deg", "missing_fraction")}
+        out["hits"] = np.empty((steps, n, n), dtype=np.int32)
+        out["angle_deg"] = np.empty(steps)
+        g = _lib.Grids(steps, n)
+        dbl = ctypes.POINTER(ctypes.c_double)
+        g.power, g.theta_deg, g.missing_fraction, g.angle_deg = (out[k].ctypes.data_as(dbl) for k in ("power", "theta_deg", "missing_fraction", "angle_deg"))
+        g.hits = out["hits"].ctypes.data_as(ctypes.POINTER(ctypes.c_int32))
+        _check(lib.fm_scan_grids(ctypes.byref(g), self.handle, n, 0))
+        out["step_limit"] = g.step_limit
+        return out
+
+
+class Material(_Handle):
+    """A fitted material: a base BSDF times per-cell, per-degree measured factors."""
+
+    _destroy = staticmethod(lib.fm_material_destroy)
+
+    def __init__(self, _ptr):
+        super().__init__(_ptr)
+
+    @classmethod
+    def load(cls, folder):
+        ptr = ctypes.c_void_p()
+        _check(lib.fm_material_load(ctypes.byref(ptr), _path(folder)))
+        return cls(ptr)
+
+    def save(self, folder):
+        _check(lib.fm_material_save(self.handle, _path(folder)))
+
+    def mdl(self):
+        """The MDL module's source."""
+        p = ctypes.c_void_p()
+        _check(lib.fm_material_mdl(ctypes.byref(p), self.handle))
+        return _take_string(p)
+
+    @property
+    def grid(self):
+        n = ctypes.c_int()
+        _check(lib.fm_material_grid(ctypes.byref(n), self.handle))
+        return n.value
+
+    def evaluate(self, u, v, theta_deg, range_m, context=None):
+        """Expected power (W) and reading (digits) for hits at texture coordinates u, v
+        (0..1), incidence angles (deg) and ranges (m); arrays broadcast to one shape."""
+        context = context or Context.default()
+        arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float32) for a in (u, v, theta_deg, range_m)))
+        shape = arrays[0].shape
+        flat = [np.ascontiguousarray(a).ravel() for a in arrays]
+        power, digits = np.empty(flat[0].size, np.float32), np.empty(flat[0].size, np.float32)
+        fp = ctypes.POINTER(ctypes.c_float)
+        _check(lib.fm_material_evaluate(power.ctypes.data_as(fp), digits.ctypes.data_as(fp), context.handle, self.handle,
+                                        *(a.ctypes.data_as(fp) for a in flat), flat[0].size))
+        return power.reshape(shape), digits.reshape(shape)
+
+
+def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0):
+    """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict)."""
+    encodings = {"float": 0, "u8": 1, "u16": 2}
+    if encoding not in encodings:
+        raise ValueError(f"encoding must be one of {sorted(encodings)}")
+    o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg)
+    ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
+    _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)))
+    return Material(ptr), json.loads(_take_string(rep))
+
+
+def simulate(material, experiment, out, noise=False, seed=1, context=None):
+    """Scans the material under `experiment` (experiment.json's text, a dict or a path)
+    and writes a fitmat-scan/1 dataset to `out`; returns Dataset(out)."""
+    context = context or Context.default()
+    if isinstance(experiment, dict):
+        text = json.dumps(experiment)
+    elif isinstance(experiment, str) and experiment.lstrip().startswith("{"):
+        text = experiment
+    else:
+        with open(experiment, encoding="utf-8") as f:
+            text = f.read()
+    _check(lib.fm_simulate(context.handle, material.handle, text.encode(), _path(out), 1 if noise else 0, seed))
+    return Dataset(out, context)
+
+
+def diagnose(dataset, grid=16, folds=5):
+    """What the simulation gets wrong (README, "fitmat diagnose"), as a dict."""
+    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds)
+    p = ctypes.c_void_p()
+    _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)))
+    return json.loads(_take_string(p))
