@@ -7,6 +7,7 @@
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
+#include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/fit/simulate.h>
 #include <fitmat/grid/intensity_grid.h>
@@ -122,12 +123,6 @@ template <class T> T *alloc_array(std::size_t n) {
     T *p = static_cast<T *>(std::malloc(std::max<std::size_t>(1, n) * sizeof(T)));
     if (!p) throw std::bad_alloc();
     return p;
-}
-
-double sensor_value(const fitmat::Material &m, const char *key, double fallback) {
-    const auto &md = m.metadata;
-    if (md.contains("sensor") && md["sensor"].contains(key) && md["sensor"][key].is_number()) return md["sensor"][key].get<double>();
-    return fallback;
 }
 
 } // namespace
@@ -369,36 +364,7 @@ fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, c
         if (count > fitmat::limits::max_beams_per_step)
             throw fitmat::Error(fitmat::ErrorKind::limit, "fm_material_evaluate: more than " +
                                                               std::to_string(fitmat::limits::max_beams_per_step) + " hits in one call");
-        const fitmat::Material &m = material->material;
-        const double K = sensor_value(m, "radiometric_constant", fitmat::kDefaultRadiometricConstant);
-        const double ln_scale = std::log(sensor_value(m, "power_scale", 1.0042e-6));
-        const double ln_base = std::log(sensor_value(m, "power_base", 1.00422));
-        const double max_digits = sensor_value(m, "max_digits", fitmat::kDefaultMaxDigits);
-        const int N = m.grid;
-        const auto rows = static_cast<fitmat::kernel::uint>(m.factors.rows);
-        const bool factors = !m.factors.values.empty();
-        #pragma omp parallel for schedule(static)
-        for (long long h = 0; h < static_cast<long long>(count); ++h) {
-            const size_t i = size_t(h);
-            float p = 0;
-            const double th = theta_deg[i] * M_PI / 180.0;
-            if (theta_deg[i] >= 0 && theta_deg[i] < 90 && range_m[i] > 0 && std::isfinite(u[i]) && std::isfinite(v[i])) {
-                const float c = float(std::cos(th)), s2 = float(std::sin(th) * std::sin(th));
-                // The BSDF value in retro-reflection (shaders/fm/bsdf, libbsdf's forms) times
-                // the cell's measured factor at this angle (MDL.md's bilinear lookup).
-                float f = fitmat::kernel::retro_bsdf(m.family, m.value, m.roughness, c, s2);
-                if (factors) {
-                    int ju = std::clamp(int(std::floor(u[i] * N)), 0, N - 1), iv = std::clamp(int(std::floor(v[i] * N)), 0, N - 1);
-                    const float *col = &m.factors.values[size_t(iv * N + ju) * rows];
-                    fitmat::kernel::TexelPair tp = fitmat::kernel::texel_pair(theta_deg[i], rows);
-                    f *= col[tp.j0] * (1 - tp.t) + col[tp.j1] * tp.t;
-                }
-                // Received power, W: P = K f cos(theta) / R^2 (issue 3's radiometry).
-                p = float(K * f * c / (double(range_m[i]) * range_m[i]));
-            }
-            if (power_w) power_w[i] = p;
-            if (digits) digits[i] = p > 0 ? float(std::clamp((std::log(double(p)) - ln_scale) / ln_base, 0.0, max_digits)) : 0.0f;
-        }
+        fitmat::evaluate_hits(material->material, u, v, theta_deg, range_m, count, power_w, digits);
     });
 }
 

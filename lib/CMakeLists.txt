@@ -33,6 +33,7 @@ add_library(fitmat_core
   fit/optimize.cpp
   fit/fit.cpp
   fit/simulate.cpp
+  fit/evaluate.cpp
   export/identifier.cpp
   diagnose/model.cpp
   diagnose/problem.cpp

@@ -141,7 +141,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
         if (!geo.empty()) {
             // The profile over the geometry: at each of its points the other knobs are
             // refitted on that one layout, from the best point so far.
-            const int inner = 10 + 8 * int(flat.size());
+            const int inner = 8 + 6 * int(flat.size());
             std::vector<double> inner_best = x;
             double best_f = 1e300;
             auto profile = [&](const std::vector<double> &xx) {
@@ -409,13 +409,16 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             FitOut f;
             bool fitted = false;
             // An effect of the sensor or the material changes which base is right (a clipped
-            // or a glossy scan made a rough glossy base look best): every family is tried
-            // with it. Geometry, whose every value costs a layout, keeps the close ones.
+            // or a glossy scan made a rough glossy base stand in for a diffuse body): the
+            // diffuse families are tried with it too. Geometry, whose every value costs a
+            // layout, keeps the current family and the close ones.
             const FitOut current{cur.model, cur.albedo, cur.in_sample};
             std::vector<const FitOut *> bases = {&current};
-            for (const auto &pf : per_family)
-                if (pf.model.family != cur.model.family && (!e->geometric || std::count(close.begin(), close.end(), &pf)))
+            for (const auto &pf : per_family) {
+                const bool diffuse = pf.model.family == kernel::FM_DIFFUSE_CLASSIC || pf.model.family == kernel::FM_DIFFUSE_FUJII;
+                if (pf.model.family != cur.model.family && (std::count(close.begin(), close.end(), &pf) || (!e->geometric && diffuse)))
                     bases.push_back(&pf);
+            }
             for (const FitOut *alt : bases) {
                 // The current model, and each other family from its own baseline roughness
                 // and albedo.

@@ -1,7 +1,11 @@
 #include "commands.h"
 
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/fit/evaluate.h>
 #include <fitmat/synth/synth.h>
+
+#include <chrono>
+#include <random>
 
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
@@ -48,6 +52,32 @@ Runner add_bench(CLI::App &app) {
                 "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included.");
     return [json, o, diag]() {
         nlohmann::json j = run_bench(*o, [](const std::string &s) { std::cerr << s << "\n"; });
+        {
+            // The per-frame call (fm_material_evaluate): a 16 x 16 material with 360-row
+            // factor curves, hits spread over it, on the CPU path.
+            Material m;
+            m.grid = 16;
+            m.value = 0.8f;
+            m.roughness = 0.3f;
+            m.factors.cells = 256;
+            m.factors.rows = 360;
+            std::mt19937 rng(1);
+            std::uniform_real_distribution<float> U(0, 1);
+            m.factors.values.resize(256 * 360);
+            for (auto &x : m.factors.values) x = 0.9f + 0.2f * U(rng);
+            nlohmann::json ev;
+            for (std::size_t n : {std::size_t(1000), std::size_t(10000), std::size_t(100000), std::size_t(1000000)}) {
+                std::vector<float> u(n), v(n), th(n), r(n), p(n), d(n);
+                for (std::size_t i = 0; i < n; ++i) u[i] = U(rng), v[i] = U(rng), th[i] = 89 * U(rng), r[i] = 0.5f + U(rng);
+                int reps = int(std::max<std::size_t>(1, 2000000 / n));
+                auto t0 = std::chrono::steady_clock::now();
+                for (int k = 0; k < reps; ++k) evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
+                double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
+                ev[std::to_string(n)] = {{"seconds", s}, {"hits_per_s", double(n) / s}};
+                std::printf("evaluate cpu %8zu hits: %7.1f M hits/s\n", n, double(n) / s / 1e6);
+            }
+            j["evaluate"] = {{"cpu", ev}, {"vulkan", "not implemented: the per-hit call runs on the CPU path"}};
+        }
         if (*diag) {
             std::cerr << "diagnosis of a synth scan (white paint, angle_offset=2, seed 1) on cpu\n";
             synth::Options so;

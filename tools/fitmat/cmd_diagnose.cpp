@@ -44,17 +44,10 @@ Runner add_diagnose(CLI::App &app) {
         for (const auto &e : a->effects) diagnose::find_effect(e);
         a->o.candidates = a->effects;
         for (const auto &f : a->families) a->o.families.push_back(bsdf_family(f).id);
-        Dataset d = read_dataset(a->dataset);
-        for (const auto &w : d.warnings) warn(w);
-        std::string why;
-        auto engine = make_engine(parse_backend(a->backend), &why);
-        std::cerr << "fitmat: backend " << engine->name() << " (" << why << ")\n";
-        std::string last;
+        Dataset d = load_dataset(a->dataset);
+        auto engine = open_engine(a->backend);
         diagnose::Problem problem(d, a->o.grid, *engine, a->o.simulation);
-        auto r = diagnose::diagnose(problem, a->o, [&](const std::string &stage, double) {
-            if (stage != last) std::cerr << "fitmat: " << stage << "\n";
-            last = stage;
-        });
+        auto r = diagnose::diagnose(problem, a->o, stage_printer());
         std::string text = r.report.dump(1) + "\n";
         if (a->json == "-") std::cout << text;
         else if (!a->json.empty()) {

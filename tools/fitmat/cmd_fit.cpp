@@ -47,17 +47,9 @@ Runner add_fit(CLI::App &app) {
             if (!(a->o.smoothing_deg >= 0 && a->o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
         }
         if (a->smoothing == "auto" && a->o.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
-        Dataset d = read_dataset(a->dataset);
-        for (const auto &w : d.warnings) warn(w);
-        std::string why;
-        auto engine = make_engine(parse_backend(a->backend), &why);
-        std::cerr << "fitmat: backend " << engine->name() << " (" << why << ")\n";
-        std::string last;
-        FitResult r = fit_dataset(d, a->o, *engine, [&](const std::string &stage, double x) {
-            if (stage != last) std::cerr << "fitmat: " << stage << "\n";
-            last = stage;
-            (void)x;
-        });
+        Dataset d = load_dataset(a->dataset);
+        auto engine = open_engine(a->backend);
+        FitResult r = fit_dataset(d, a->o, *engine, stage_printer());
         write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}},
                        [&](const std::filesystem::path &dir) { report::write_fit_report(dir, r); });
         const auto &m = r.report["metrics"]["in_sample"];

@@ -2,7 +2,13 @@
 // and calling the core.
 #pragma once
 
+#include <fitmat/engine/engine.h>
+#include <fitmat/scan/dataset.h>
+
 #include <CLI/CLI.hpp>
+
+#include <memory>
+#include <string>
 
 #include <functional>
 
@@ -23,5 +29,11 @@ Runner add_diagnose(CLI::App &app);
 
 // Prints a library warning to stderr the one way every command does.
 void warn(const std::string &message);
+// Reads a dataset and prints its warnings.
+Dataset load_dataset(const std::string &folder);
+// The engine a --backend option names, saying on stderr which one runs and why.
+std::unique_ptr<Engine> open_engine(const std::string &backend);
+// A progress callback that prints each new stage's name on stderr.
+std::function<void(const std::string &, double)> stage_printer();
 
 } // namespace fitmat::cli

@@ -10,6 +10,27 @@ using namespace fitmat::cli;
 
 void fitmat::cli::warn(const std::string &message) { std::cerr << "fitmat: warning: " << message << "\n"; }
 
+fitmat::Dataset fitmat::cli::load_dataset(const std::string &folder) {
+    Dataset d = read_dataset(folder);
+    for (const auto &w : d.warnings) warn(w);
+    return d;
+}
+
+std::unique_ptr<fitmat::Engine> fitmat::cli::open_engine(const std::string &backend) {
+    std::string why;
+    auto engine = make_engine(parse_backend(backend), &why);
+    std::cerr << "fitmat: backend " << engine->name() << " (" << why << ")\n";
+    return engine;
+}
+
+std::function<void(const std::string &, double)> fitmat::cli::stage_printer() {
+    auto last = std::make_shared<std::string>();
+    return [last](const std::string &stage, double) {
+        if (stage != *last) std::cerr << "fitmat: " << stage << "\n";
+        *last = stage;
+    };
+}
+
 int main(int argc, char **argv) {
     CLI::App app{"fitmat " FITMAT_VERSION_STRING ": LiDAR scans of material samples into simulated (MDL) materials"};
     app.set_version_flag("--version", FITMAT_VERSION_STRING);

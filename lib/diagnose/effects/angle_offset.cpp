@@ -16,7 +16,7 @@ Effect angle_offset_effect() {
     e.active = [](const Model &m) { return m.offset_deg != 0; };
     e.starts = [](const Evidence &, const Model &) {
         std::vector<std::vector<double>> s;
-        for (double d = -4; d <= 4; d += 1) s.push_back({d});
+        for (double d = -4; d <= 4; d += 2) s.push_back({d});
         return s;
     };
     return e;

@@ -15,7 +15,7 @@ Effect holder_tilt_effect() {
     e.active = [](const Model &m) { return m.tilt_deg != 0; };
     e.starts = [](const Evidence &, const Model &) {
         std::vector<std::vector<double>> s;
-        for (double d = -6; d <= 6; d += 1.5) s.push_back({d});
+        for (double d = -6; d <= 6; d += 3) s.push_back({d});
         return s;
     };
     return e;

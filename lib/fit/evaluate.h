@@ -1,0 +1,26 @@
+// The per-frame call of an embedding simulator (issue 7): a material's expected return for
+// a batch of ray hits, each given by its texture coordinate, incidence angle and range.
+#pragma once
+
+#include <fitmat/export/mdl_writer.h>
+
+#include <cstddef>
+
+namespace fitmat {
+
+// The sensor law a material carries (fit records the scan's; defaults otherwise).
+struct HitSensor {
+    double radiometric_constant, power_scale, power_base, max_digits;
+};
+HitSensor hit_sensor(const Material &m);
+
+// For hit i: u, v in [0, 1] (the material's cells over its ROI), theta in degrees, range
+// in m. power[i] = K f cos(theta) / R^2 (W), with f the base BSDF in retro-reflection
+// (shaders/fm/bsdf, libbsdf's forms) times the cell's measured factor at theta (MDL.md's
+// bilinear lookup at texel centres); digits[i] = eq. 1 inverted, clipped to 0..max_digits.
+// A hit outside 0 <= theta < 90 or with range <= 0 returns nothing (0 W, 0 digits).
+// Either output may be null. Runs on the CPU threads (OpenMP).
+void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
+                   std::size_t count, float *power, float *digits);
+
+} // namespace fitmat
