@@ -16,6 +16,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdlib>
 #include <cstring>
 #include <mutex>
@@ -398,6 +399,15 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         fitmat::diagnose::Options d;
         d.grid = o.grid;
         d.folds = o.folds;
+        // Older callers' structs end before `effects`.
+        if (o.struct_size >= offsetof(fm_diagnose_options, effects) + sizeof(o.effects) && o.effects) {
+            std::string list = o.effects;
+            for (std::size_t a = 0; a <= list.size();) {
+                std::size_t b = std::min(list.find(',', a), list.size());
+                if (b > a) d.candidates.push_back(fitmat::diagnose::find_effect(list.substr(a, b - a)).name);
+                a = b + 1;
+            }
+        }
         std::string last;
         auto r = fitmat::diagnose::diagnose(scan->dataset, d, *ctx->engine, [&](const std::string &stage, double) {
             if (stage != last) ctx->say(0, stage);

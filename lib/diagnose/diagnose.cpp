@@ -141,7 +141,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
         if (!geo.empty()) {
             // The profile over the geometry: at each of its points the other knobs are
             // refitted on that one layout, from the best point so far.
-            const int inner = 8 + 6 * int(flat.size());
+            const int inner = 6 + 4 * int(flat.size());
             std::vector<double> inner_best = x;
             double best_f = 1e300;
             auto profile = [&](const std::vector<double> &xx) {
@@ -156,7 +156,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 for (const auto &st : starts) profile(st);
             profile(x);
             std::vector<double> xg = inner_best;
-            nelder_mead(profile, xg, knobs, geo, initial_step, budget >= 40 ? 16 : 8);
+            nelder_mead(profile, xg, knobs, geo, initial_step, budget >= 40 ? 12 : 6);
             x = inner_best;
             best = model_of(m0, knobs, x);
             albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
@@ -414,7 +414,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             // layout, keeps the current family and the close ones.
             const FitOut current{cur.model, cur.albedo, cur.in_sample};
             std::vector<const FitOut *> bases = {&current};
+            // Once a stage has settled the family, only a lobe reopens it.
+            const bool reopen = stage == 1 || e->name == "specular_lobe";
             for (const auto &pf : per_family) {
+                if (!reopen) break;
                 const bool diffuse = pf.model.family == kernel::FM_DIFFUSE_CLASSIC || pf.model.family == kernel::FM_DIFFUSE_FUJII;
                 if (pf.model.family != cur.model.family && (std::count(close.begin(), close.end(), &pf) || (!e->geometric && diffuse)))
                     bases.push_back(&pf);
@@ -428,10 +431,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                 start.roughness = from.model.roughness;
                 std::vector<std::vector<double>> st = starts;
                 for (auto &x : st) x.back() = start.roughness;
-                FitOut g = fit(P, start, from.albedo, knobs, st, {}, 30 + 15 * dim, 2);
+                FitOut g = fit(P, start, from.albedo, knobs, st, {}, 30 + 15 * dim, stage == 1 ? 2 : 1);
                 if (!fitted || g.score.chi2() < f.score.chi2()) f = std::move(g), fitted = true;
             }
-            HeldOut h = held_out(P, f, knobs, K, 10 + 6 * dim);
+            HeldOut h = held_out(P, f, knobs, K, 6 + 4 * dim);
             double gain = 1 - h.rms / cur.heldout_rms;
             double z = paired_z(cur.heldout_terms, h.terms);
             double n = double(f.score.n()) / kTermsPerIndependentValue;

@@ -1,4 +1,5 @@
 #include <fitmat/diagnose/model.h>
+#include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 
 #include <glm/gtc/matrix_transform.hpp>
@@ -36,12 +37,7 @@ const std::vector<Effect> &effects() {
 }
 
 const Effect &find_effect(const std::string &name) {
-    std::string known;
-    for (const auto &e : effects()) {
-        if (e.name == name) return e;
-        known += (known.empty() ? "" : ", ") + e.name;
-    }
-    throw Error(ErrorKind::bad_input, "unknown effect '" + name + "' (known: " + known + ")");
+    return find_named(effects(), name, "effect");
 }
 
 } // namespace fitmat::diagnose

@@ -1,4 +1,5 @@
 #include <fitmat/model/bsdf.h>
+#include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 #include <fitmat/engine/kernel.h>
 
@@ -17,12 +18,7 @@ const std::vector<BsdfFamily> &bsdf_families() {
 }
 
 const BsdfFamily &bsdf_family(const std::string &name) {
-    std::string known;
-    for (const auto &f : bsdf_families()) {
-        if (f.name == name) return f;
-        known += (known.empty() ? "" : ", ") + f.name;
-    }
-    throw Error(ErrorKind::bad_input, "unknown BSDF family '" + name + "' (known: " + known + ")");
+    return find_named(bsdf_families(), name, "BSDF family");
 }
 
 const BsdfFamily &bsdf_family(std::uint32_t id) {

@@ -1,4 +1,5 @@
 #include <fitmat/synth/materials.h>
+#include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 
 #include <algorithm>
@@ -88,12 +89,7 @@ const std::vector<Material> &library() {
 }
 
 const Material &find_material(const std::string &name) {
-    std::string names;
-    for (const auto &m : library()) {
-        if (m.name == name) return m;
-        names += (names.empty() ? "" : ", ") + m.name;
-    }
-    throw Error(ErrorKind::bad_input, "unknown material '" + name + "' (known: " + names + ")");
+    return find_named(library(), name, "material");
 }
 
 } // namespace fitmat::synth

@@ -264,13 +264,18 @@ TEST_CASE("C API: diagnosis returns the findings as JSON") {
     fm_scan *scan = nullptr;
     REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
     fm_diagnose_options o = FM_DIAGNOSE_OPTIONS_INIT;
-    o.grid = 4;
+    o.grid = 8;
+    o.effects = "saturation,specular_lobe";
     char *json = nullptr;
     REQUIRE(fm_diagnose(&json, c.ctx, scan, &o) == FM_OK);
     auto j = nlohmann::json::parse(json);
     fm_free(json);
-    CHECK(j["grid"] == 4);
+    CHECK(j["grid"] == 8);
     CHECK(j["findings"].is_array());
+    for (const auto &cand : j["candidates"]) CHECK((cand["effect"] == "saturation" || cand["effect"] == "specular_lobe"));
+    o.effects = "glare";
+    CHECK(fm_diagnose(&json, c.ctx, scan, &o) == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("glare"));
     CHECK(j["baseline"].contains("family"));
     fm_scan_destroy(scan);
 }

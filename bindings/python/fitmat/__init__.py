@@ -228,9 +228,11 @@ def simulate(material, experiment, out, noise=False, seed=1, context=None):
     return Dataset(out, context)
 
 
-def diagnose(dataset, grid=16, folds=5):
-    """What the simulation gets wrong (README, "fitmat diagnose"), as a dict."""
-    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds)
+def diagnose(dataset, grid=16, folds=5, effects=None):
+    """What the simulation gets wrong (README, "fitmat diagnose"), as a dict. `effects`:
+    the candidate effects to try (default: all)."""
+    names = ",".join(effects).encode() if effects else None
+    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names)
     p = ctypes.c_void_p()
     _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)))
     return json.loads(_take_string(p))

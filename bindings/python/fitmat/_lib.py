@@ -57,7 +57,7 @@ class FitOptions(ctypes.Structure):
 
 
 class DiagnoseOptions(ctypes.Structure):
-    _fields_ = [("struct_size", ctypes.c_uint32), ("grid", c_int), ("folds", c_int)]
+    _fields_ = [("struct_size", ctypes.c_uint32), ("grid", c_int), ("folds", c_int), ("effects", c_char_p)]
 
 
 # name: (restype, argtypes). Every function the bindings call is declared here.

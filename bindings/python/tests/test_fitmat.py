@@ -82,8 +82,9 @@ def test_simulate_and_diagnose(scan, tmp_path):
     m = fitmat.Material.load(tmp_path / "m")
     ds = fitmat.simulate(m, scan / "experiment.json", tmp_path / "sim")
     assert ds.steps == 30
-    d = fitmat.diagnose(fitmat.Dataset(scan), grid=4)
-    assert d["grid"] == 4 and isinstance(d["findings"], list)
+    d = fitmat.diagnose(fitmat.Dataset(scan), grid=8, effects=["saturation"])
+    assert d["grid"] == 8 and isinstance(d["findings"], list)
+    assert {c["effect"] for c in d["candidates"]} <= {"saturation"}
 
 
 def test_errors_raise_with_the_library_message(tmp_path):

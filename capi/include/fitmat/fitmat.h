@@ -185,8 +185,9 @@ typedef struct fm_diagnose_options {
     uint32_t struct_size;
     int grid;
     int folds;
+    const char *effects; /* comma-separated candidate effects to try; NULL: all */
 } fm_diagnose_options;
-#define FM_DIAGNOSE_OPTIONS_INIT {sizeof(fm_diagnose_options), 16, 5}
+#define FM_DIAGNOSE_OPTIONS_INIT {sizeof(fm_diagnose_options), 16, 5, NULL}
 
 /* The findings as the JSON `fitmat diagnose --json` writes, released with fm_free(). */
 FM_API fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan, const fm_diagnose_options *options);
