@@ -1,20 +1,18 @@
 #include "commands.h"
 
+#include <fitmat/core/atomic_output.h>
+#include <fitmat/core/error.h>
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/engine/bench.h>
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/synth/synth.h>
 
 #include <chrono>
-#include <random>
-
-#include <fitmat/core/atomic_output.h>
-#include <fitmat/core/error.h>
-#include <fitmat/engine/bench.h>
-
 #include <cstdio>
 #include <fstream>
 #include <iostream>
 #include <memory>
+#include <random>
 
 namespace fitmat::cli {
 
