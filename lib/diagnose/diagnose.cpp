@@ -230,7 +230,7 @@ nlohmann::json model_json(const Model &m) {
     return j;
 }
 
-Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, const std::vector<Knob> &knobs, std::size_t first_param,
+Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, std::size_t first_param,
                  Clock::time_point t0) {
     Stage s;
     s.effect = effect;
@@ -242,7 +242,6 @@ Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, c
     s.fold_rms = h.fold_rms;
     s.heldout_terms = h.terms;
     for (const auto &x : h.fold_x) s.fold_params.emplace_back(x.begin() + std::ptrdiff_t(first_param), x.end());
-    (void)knobs;
     s.seconds = since(t0);
     return s;
 }
@@ -379,7 +378,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if ((f.score.chi2() - best.score.chi2()) / (kTermsPerIndependentValue * phi) < o.min_bic_drop) close.push_back(&f);
     }
     HeldOut h0 = held_out(P, best, rough, K, 16);
-    out.stages.push_back(make_stage("", best, h0, rough, 1, t0));
+    out.stages.push_back(make_stage("", best, h0, 1, t0));
     timing.push_back({{"stage", "baseline"}, {"seconds", out.stages.back().seconds}});
 
     nlohmann::json families_kept = nlohmann::json::array();
@@ -457,7 +456,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         }
         timing.push_back({{"stage", "stage " + std::to_string(stage)}, {"seconds", since(ts)}});
         if (!pick) break;
-        out.stages.push_back(make_stage(pick->e->name, pick->fit, pick->held, stage_knobs(pick->e, cur.model), 0, ts));
+        out.stages.push_back(make_stage(pick->e->name, pick->fit, pick->held, 0, ts));
         const Stage &now = out.stages.back();
         nlohmann::json params, unc;
         auto v = pick->e->get(now.model);

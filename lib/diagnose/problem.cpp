@@ -114,8 +114,6 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     evidence_.cell_m = ref_.spec.spacing().x;
 }
 
-const Layout &Problem::layout(const Model &m) { return *geometry(m).layout; }
-
 const Problem::Geometry &Problem::geometry(const Model &m) {
     auto key = std::make_tuple(m.offset_deg, m.tilt_deg, m.divergence_mrad);
     auto it = layouts_.find(key);
@@ -173,7 +171,7 @@ SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     FactorTable t;
     ParamSet p = m.params(table_of(albedo, t));
     ++simulations_;
-    return engine_.simulate(layout(m), {&p, 1}, &t);
+    return engine_.simulate(*geometry(m).layout, {&p, 1}, &t);
 }
 
 std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const {

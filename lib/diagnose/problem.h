@@ -65,7 +65,6 @@ public:
                                 bool keep_terms = false);
     // The model's expected grids with this albedo.
     SimGrids simulate(const Model &model, const std::vector<float> &albedo);
-    const Layout &layout(const Model &model);
 
 private:
     Experiment experiment_;
