@@ -2,10 +2,12 @@
 // per-thread last error. Nothing here prints or exits.
 #include <fitmat/fitmat.h>
 
+#include <fitmat/batch/batch.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/limits.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/engine/engine.h>
+#include <fitmat/export/identifier.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/fit.h>
@@ -111,6 +113,27 @@ template <class F> fm_status guard(const char *function, F &&body) {
         last_error = std::string(function) + ": internal error";
         return FM_ERR_INTERNAL;
     }
+}
+
+// The core's fitting options from the C struct (NULL: the defaults).
+fitmat::FitOptions fit_options(const fm_fit_options *options) {
+    fm_fit_options o = FM_FIT_OPTIONS_INIT;
+    if (options) o = *options;
+    if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
+    if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
+    fitmat::FitOptions f;
+    f.grid = o.grid;
+    f.encoding = o.encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : o.encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
+                                                     : fitmat::Encoding::floating;
+    if (o.encoding != FM_ENCODING_FLOAT && o.encoding != FM_ENCODING_U8 && o.encoding != FM_ENCODING_U16)
+        throw ArgError{"options.encoding is not an fm_encoding"};
+    if (o.optimizer) {
+        fitmat::nlopt_algorithm(o.optimizer);
+        f.optimizer = o.optimizer;
+    }
+    f.folds = o.folds;
+    f.smoothing_deg = o.smoothing_deg;
+    return f;
 }
 
 char *copy_string(const std::string &s) {
@@ -286,22 +309,7 @@ fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const f
         need_handle(ctx, "ctx");
         need_handle(scan, "scan");
         need_options(options, "options");
-        fm_fit_options o = FM_FIT_OPTIONS_INIT;
-        if (options) o = *options;
-        if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
-        if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
-        fitmat::FitOptions f;
-        f.grid = o.grid;
-        f.encoding = o.encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : o.encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
-                                                                                                     : fitmat::Encoding::floating;
-        if (o.encoding != FM_ENCODING_FLOAT && o.encoding != FM_ENCODING_U8 && o.encoding != FM_ENCODING_U16)
-            throw ArgError{"options.encoding is not an fm_encoding"};
-        if (o.optimizer) {
-            fitmat::nlopt_algorithm(o.optimizer);
-            f.optimizer = o.optimizer;
-        }
-        f.folds = o.folds;
-        f.smoothing_deg = o.smoothing_deg;
+        const fitmat::FitOptions f = fit_options(options);
         std::string last;
         fitmat::FitResult r = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, [&](const std::string &stage, double) {
             if (stage != last) ctx->say(0, stage);
@@ -414,6 +422,54 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
             last = stage;
         });
         *findings_json = copy_string(r.report.dump(1));
+    });
+}
+
+fm_status fm_batch_plan(char **items_json, const char *const *datasets, size_t count) {
+    return guard("fm_batch_plan", [&] {
+        need(items_json, "items_json is NULL");
+        *items_json = nullptr;
+        need(datasets || count == 0, "datasets is NULL");
+        std::vector<std::filesystem::path> paths;
+        for (size_t i = 0; i < count; ++i) {
+            need(datasets[i], "a dataset path is NULL");
+            paths.emplace_back(datasets[i]);
+        }
+        nlohmann::json items = nlohmann::json::array();
+        for (const auto &it : fitmat::batch::plan(paths)) items.push_back({{"name", it.name}, {"dataset", it.dataset.string()}});
+        *items_json = copy_string(items.dump());
+    });
+}
+
+fm_status fm_batch_fit(char **outcome_json, fm_context *ctx, const char *dataset, const char *out_root, const char *name,
+                       const fm_fit_options *options, int diagnose) {
+    return guard("fm_batch_fit", [&] {
+        need(outcome_json, "outcome_json is NULL");
+        *outcome_json = nullptr;
+        need_handle(ctx, "ctx");
+        need(dataset && out_root && name, "dataset, out_root and name must not be NULL");
+        need(*name && fitmat::file_stem(name) == name, "name must be a plain folder name ([A-Za-z0-9_-]), as fm_batch_plan gives");
+        need_options(options, "options");
+        fitmat::batch::Options o;
+        o.fit = fit_options(options);
+        o.diagnose = diagnose != 0;
+        std::string last;
+        auto r = fitmat::batch::fit_one({name, dataset}, out_root, o, *ctx->engine, [&](const std::string &stage, double) {
+            if (stage != last) ctx->say(0, std::string(name) + ": " + stage);
+            last = stage;
+        });
+        *outcome_json = copy_string(fitmat::batch::outcome_json(r).dump());
+    });
+}
+
+fm_status fm_batch_index(const char *out_root, const char *outcomes_json) {
+    return guard("fm_batch_index", [&] {
+        need(out_root && outcomes_json, "out_root and outcomes_json must not be NULL");
+        nlohmann::json j = nlohmann::json::parse(outcomes_json, nullptr, false);
+        if (j.is_discarded() || !j.is_array()) throw fitmat::Error(fitmat::ErrorKind::bad_input, "outcomes_json: not a JSON array");
+        std::vector<fitmat::batch::Outcome> outcomes;
+        for (const auto &x : j) outcomes.push_back(fitmat::batch::outcome_from_json(x));
+        fitmat::batch::write_index(out_root, outcomes);
     });
 }
 

@@ -34,6 +34,7 @@ add_library(fitmat_core
   fit/fit.cpp
   fit/simulate.cpp
   fit/evaluate.cpp
+  batch/batch.cpp
   export/identifier.cpp
   diagnose/model.cpp
   diagnose/problem.cpp
@@ -74,7 +75,7 @@ target_include_directories(fitmat_core PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(fitmat_core
   PUBLIC nlohmann_json::nlohmann_json glm::glm Vulkan::Vulkan
-  PRIVATE NLopt::nlopt fitmat_warnings opencv_core opencv_imgproc opencv_imgcodecs opencv_photo OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX)
+  PRIVATE NLopt::nlopt OpenSSL::Crypto fitmat_warnings opencv_core opencv_imgproc opencv_imgcodecs opencv_photo OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX)
 
 install(TARGETS fitmat_core fitmat_warnings EXPORT fitmatTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}

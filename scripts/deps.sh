@@ -5,7 +5,7 @@ packages=(
   cmake ninja-build g++ pkg-config
   libvulkan-dev mesa-vulkan-drivers vulkan-validationlayers glslang-tools spirv-tools
   libglm-dev libopencv-dev libopenimageio-dev openimageio-tools libimath-dev
-  libnlopt-cxx-dev catch2 nlohmann-json3-dev libcli11-dev
+  libnlopt-cxx-dev catch2 nlohmann-json3-dev libcli11-dev libssl-dev
   python3-venv
 )
 missing=()

@@ -9,7 +9,8 @@ add_executable(fitmat_tests
   unit/test_cli.cpp
   unit/test_engine.cpp
   unit/test_export.cpp
-  unit/test_diagnose.cpp)
+  unit/test_diagnose.cpp
+  unit/test_batch.cpp)
 add_dependencies(fitmat_tests fitmat)
 target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE

@@ -5,6 +5,7 @@ add_executable(fitmat
   fitmat/cmd_bench.cpp
   fitmat/cmd_fit.cpp
   fitmat/cmd_simulate.cpp
-  fitmat/cmd_diagnose.cpp)
-target_link_libraries(fitmat PRIVATE fitmat::core CLI11::CLI11 fitmat_warnings)
+  fitmat/cmd_diagnose.cpp
+  fitmat/cmd_batch.cpp)
+target_link_libraries(fitmat PRIVATE fitmat::core CLI11::CLI11 OpenMP::OpenMP_CXX fitmat_warnings)
 install(TARGETS fitmat RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -18,12 +18,13 @@ namespace fitmat::report {
 namespace {
 
 // Reference and simulated power against incidence angle for a few positions (Fig. 6).
-void curves(const fs::path &file, const FitResult &r, const SimGrids &sim, const std::string &what) {
+void curves(const fs::path &file, const FitResult &r, const SimGrids &sim, const std::string &what, int scaled_width = 0) {
     const GridSet &g = r.reference;
     const int n = g.spec.n;
     const int picks[] = {0, n - 1, (n / 2) * n + n / 2, n * n - 1};
     const unsigned colours[] = {0x1f77b4, 0xd62728, 0x2ca02c, 0x9467bd};
     LinePlot p;
+    p.scaled_width = scaled_width;
     p.title = r.material.name + ": reference (thin) and " + what + " (thick) at four positions";
     p.x_label = "incidence angle (deg)";
     p.y_label = "power (W)";
@@ -142,5 +143,7 @@ void write_fit_report(const fs::path &folder, const FitResult &r) {
     f << h.str();
     if (!f) throw Error(ErrorKind::io, (folder / "report.html").string() + ": write failed");
 }
+
+void write_fit_thumbnail(const fs::path &file, const FitResult &r) { curves(file, r, r.material_grids, "material", 240); }
 
 } // namespace fitmat::report

@@ -11,5 +11,7 @@ namespace fitmat::report {
 
 // Writes report.html and its images (report_*.png) into `folder`.
 void write_fit_report(const std::filesystem::path &folder, const FitResult &fit);
+// report_curves.png scaled to 240 x 150, for an index of materials.
+void write_fit_thumbnail(const std::filesystem::path &file, const FitResult &fit);
 
 } // namespace fitmat::report

@@ -119,6 +119,8 @@ void write_png(const fs::path &file, const LinePlot &p) {
     text(ylab, p.y_label, {box.height / 2, 20}, 0.5, 1);
     cv::rotate(ylab, ylab, cv::ROTATE_90_COUNTERCLOCKWISE);
     ylab.copyTo(img(cv::Rect(2, box.y, 30, box.height)));
+    if (p.scaled_width > 0 && p.scaled_width < p.width)
+        cv::resize(img, img, {p.scaled_width, int(std::lround(double(p.height) * p.scaled_width / p.width))}, 0, 0, cv::INTER_AREA);
     save(file, img);
 }
 

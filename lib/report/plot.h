@@ -21,6 +21,7 @@ struct LinePlot {
     std::vector<double> vertical_markers;   // e.g. the step limit's angle
     std::vector<std::string> legend;        // one entry per leading series, optional
     int width = 900, height = 560;
+    int scaled_width = 0;                   // > 0: drawn at width x height, saved scaled to this width
 };
 
 // A heat map of one value per grid cell for each of many panels (one per step).

@@ -280,6 +280,47 @@ TEST_CASE("C API: diagnosis returns the findings as JSON") {
     fm_scan_destroy(scan);
 }
 
+TEST_CASE("C API: batch plan, fit and index, with their argument errors") {
+    Ctx c;
+    const fs::path out = scan_dir() / "batch";
+    const std::string scan = (scan_dir() / "scan").string();
+    const char *paths[] = {scan.c_str(), "/nonexistent/scan"};
+    char *items = nullptr;
+    REQUIRE(fm_batch_plan(&items, paths, 2) == FM_OK);
+    auto plan = nlohmann::json::parse(items);
+    fm_free(items);
+    REQUIRE(plan.size() == 2);
+    CHECK(plan[0]["name"] == "scan");
+    CHECK(fm_batch_plan(&items, nullptr, 2) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(fm_batch_plan(&items, paths, 0) == FM_ERR_BAD_INPUT);
+
+    fm_fit_options o = FM_FIT_OPTIONS_INIT;
+    o.grid = 4;
+    o.folds = 0;
+    char *outcome = nullptr;
+    CHECK(fm_batch_fit(&outcome, c.ctx, paths[0], out.c_str(), "../escape", &o, 0) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("folder name"));
+    CHECK(fm_batch_fit(&outcome, nullptr, paths[0], out.c_str(), "scan", &o, 0) == FM_ERR_INVALID_ARGUMENT);
+    nlohmann::json outcomes = nlohmann::json::array();
+    for (int i = 0; i < 2; ++i) {
+        REQUIRE(fm_batch_fit(&outcome, c.ctx, paths[i], out.c_str(), plan[i]["name"].get<std::string>().c_str(), &o, 0) == FM_OK);
+        outcomes.push_back(nlohmann::json::parse(outcome));
+        fm_free(outcome);
+    }
+    CHECK(outcomes[0]["status"] == "fitted");
+    CHECK(outcomes[1]["status"] == "failed");     // an outcome, not an error status
+    CHECK_THAT(outcomes[1]["error"].get<std::string>(), Catch::Contains("/nonexistent/scan"));
+    CHECK(fs::exists(out / "scan" / "batch.json"));
+    REQUIRE(fm_batch_fit(&outcome, c.ctx, paths[0], out.c_str(), "scan", &o, 0) == FM_OK);
+    CHECK(nlohmann::json::parse(outcome)["status"] == "skipped");
+    fm_free(outcome);
+    REQUIRE(fm_batch_index(out.c_str(), outcomes.dump().c_str()) == FM_OK);
+    CHECK_THAT(slurp(out / "summary.csv"), Catch::Contains("\nscan,fitted,"));
+    CHECK(fm_batch_index(out.c_str(), "{\"not\": \"an array\"}") == FM_ERR_BAD_INPUT);
+    CHECK(fm_batch_index(out.c_str(), "[{\"name\": \"x\", \"dataset\": \"d\", \"status\": \"done\"}]") == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("status"));
+}
+
 TEST_CASE("C API: separate contexts work from several threads at once") {
     const std::string dir = (scan_dir() / "scan").string();
     std::vector<std::vector<double>> power(3);

@@ -11,45 +11,54 @@
 
 namespace fitmat::cli {
 
+void add_fit_options(CLI::App *cmd, FitArgs &a) {
+    cmd->add_option("--grid", a.o.grid, "grid size N, 1..64")->capture_default_str();
+    cmd->add_option("--encoding", a.encoding, "factor textures: u8 (PNG, the paper's), u16 (PNG), float (EXR)")->capture_default_str();
+    cmd->add_option("--optimizer", a.o.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
+    cmd->add_option("--glossy", a.o.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
+    cmd->add_option("--diffuse-model", a.diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
+    cmd->add_option("--folds", a.o.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
+    cmd->add_option("--smoothing", a.smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")
+        ->capture_default_str();
+}
+
+FitOptions fit_options(FitArgs &a) {
+    if (a.o.grid < 1 || a.o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+    a.o.encoding = parse_encoding(a.encoding);
+    nlopt_algorithm(a.o.optimizer);
+    if (a.diffuse != "fujii" && a.diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
+    a.o.classic_diffuse = a.diffuse == "classic";
+    if (a.smoothing == "off") a.o.smoothing_deg = 0;
+    else if (a.smoothing == "auto") a.o.smoothing_deg = -1;
+    else {
+        try {
+            a.o.smoothing_deg = std::stod(a.smoothing);
+        } catch (const std::exception &) {
+            throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
+        }
+        if (!(a.o.smoothing_deg >= 0 && a.o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
+    }
+    if (a.smoothing == "auto" && a.o.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
+    return a.o;
+}
+
 Runner add_fit(CLI::App &app) {
     auto *cmd = app.add_subcommand("fit", "Fit base parameters and measured factors; write an MDL material folder");
-    struct Args { std::string dataset, out, encoding = "float", backend = "auto", diffuse = "fujii", smoothing = "off"; FitOptions o; };
+    struct Args { std::string dataset, out, backend = "auto"; FitArgs f; };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
     cmd->add_option("--out", a->out, "material folder to write (replaced whole if it exists)")->required();
-    cmd->add_option("--grid", a->o.grid, "grid size N, 1..64")->capture_default_str();
-    cmd->add_option("--encoding", a->encoding, "factor textures: u8 (PNG, the paper's), u16 (PNG), float (EXR)")->capture_default_str();
-    cmd->add_option("--optimizer", a->o.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
-    cmd->add_option("--glossy", a->o.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
-    cmd->add_option("--diffuse-model", a->diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
+    add_fit_options(cmd, a->f);
     cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
-    cmd->add_option("--folds", a->o.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
-    cmd->add_option("--smoothing", a->smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")
-        ->capture_default_str();
     cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom), DIR/material.json and\n"
                 "DIR/fit.json: parameters, grid search and optimizer runs, in-sample metrics per encoding with\n"
                 "their clipping and quantisation, and the held-out (k-fold over steps) error per smoothing width.\n"
                 "DIR/report.html shows curves, error maps, reward maps and the optimizer and encoding tables.");
     return [a]() {
-        if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
-        a->o.encoding = parse_encoding(a->encoding);
-        nlopt_algorithm(a->o.optimizer);
-        if (a->diffuse != "fujii" && a->diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
-        a->o.classic_diffuse = a->diffuse == "classic";
-        if (a->smoothing == "off") a->o.smoothing_deg = 0;
-        else if (a->smoothing == "auto") a->o.smoothing_deg = -1;
-        else {
-            try {
-                a->o.smoothing_deg = std::stod(a->smoothing);
-            } catch (const std::exception &) {
-                throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
-            }
-            if (!(a->o.smoothing_deg >= 0 && a->o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
-        }
-        if (a->smoothing == "auto" && a->o.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
+        const FitOptions o = fit_options(a->f);
         Dataset d = load_dataset(a->dataset);
         auto engine = open_engine(a->backend);
-        FitResult r = fit_dataset(d, a->o, *engine, stage_printer());
+        FitResult r = fit_dataset(d, o, *engine, stage_printer());
         write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}},
                        [&](const std::filesystem::path &dir) { report::write_fit_report(dir, r); });
         const auto &m = r.report["metrics"]["in_sample"];

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <fitmat/engine/engine.h>
+#include <fitmat/fit/fit.h>
 #include <fitmat/scan/dataset.h>
 
 #include <CLI/CLI.hpp>
@@ -26,6 +27,16 @@ Runner add_bench(CLI::App &app);
 Runner add_fit(CLI::App &app);
 Runner add_simulate(CLI::App &app);
 Runner add_diagnose(CLI::App &app);
+Runner add_batch(CLI::App &app);
+
+// The fitting options `fit` and `batch` share.
+struct FitArgs {
+    std::string encoding = "float", diffuse = "fujii", smoothing = "off";
+    FitOptions o;
+};
+void add_fit_options(CLI::App *cmd, FitArgs &args);
+// Validates them (CLI::ValidationError naming the option) into the library's options.
+FitOptions fit_options(FitArgs &args);
 
 // Prints a library warning to stderr the one way every command does.
 void warn(const std::string &message);

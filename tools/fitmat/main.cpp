@@ -45,6 +45,7 @@ int main(int argc, char **argv) {
     add(add_fit);
     add(add_simulate);
     add(add_diagnose);
+    add(add_batch);
     add(add_bench);
     try {
         app.parse(argc, argv);

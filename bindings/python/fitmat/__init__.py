@@ -6,6 +6,7 @@
     material, report = fitmat.fit(ds, grid=16)
     power, digits = material.evaluate(u, v, theta_deg, range_m)
     findings = fitmat.diagnose(ds)
+    outcomes = fitmat.batch(["scans/a", "scans/b"], "library")   # Dask (fitmat.cluster)
 
 Handles are owned by their objects: use them as context managers, call close(), or let
 the garbage collector release them. Errors raise fitmat.Error with the library's message.
@@ -20,7 +21,7 @@ import numpy as np
 from . import _lib
 from ._lib import lib
 
-__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "diagnose", "version"]
+__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "diagnose", "batch", "version"]
 
 STATUS = {0: "ok", -1: "invalid argument", -2: "bad input", -3: "io", -4: "limit", -5: "device", -6: "out of memory", -7: "internal"}
 
@@ -236,3 +237,11 @@ def diagnose(dataset, grid=16, folds=5, effects=None):
     p = ctypes.c_void_p()
     _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)))
     return json.loads(_take_string(p))
+
+
+def batch(datasets, out, **options):
+    """`fitmat batch` as Dask tasks, one per dataset (fitmat.cluster.batch, which documents
+    the options): a LocalCluster here unless `client=` or `scheduler=` names another."""
+    from .cluster import batch as run
+
+    return run(datasets, out, **options)

@@ -84,6 +84,9 @@ PROTOTYPES = {
     "fm_material_evaluate": (c_int, [P(c_float), P(c_float), c_void_p, c_void_p, P(c_float), P(c_float), P(c_float), P(c_float), c_size]),
     "fm_simulate": (c_int, [c_void_p, c_void_p, c_char_p, c_char_p, c_int, ctypes.c_uint64]),
     "fm_diagnose": (c_int, [P(c_void_p), c_void_p, c_void_p, P(DiagnoseOptions)]),
+    "fm_batch_plan": (c_int, [P(c_void_p), P(c_char_p), c_size]),
+    "fm_batch_fit": (c_int, [P(c_void_p), c_void_p, c_char_p, c_char_p, c_char_p, P(FitOptions), c_int]),
+    "fm_batch_index": (c_int, [c_char_p, c_char_p]),
 }
 
 for _name, (_res, _args) in PROTOTYPES.items():

@@ -192,6 +192,26 @@ typedef struct fm_diagnose_options {
 /* The findings as the JSON `fitmat diagnose --json` writes, released with fm_free(). */
 FM_API fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan, const fm_diagnose_options *options);
 
+/* ---------------------------------------------------------------------------- */
+/* Batch fitting: what `fitmat batch` runs (README, "fitmat batch"). A cluster   */
+/* runs fm_batch_fit once per dataset, on any worker, and fm_batch_index once.   */
+
+/* The output folder names of `count` dataset folders, as `fitmat batch` names them:
+ * a JSON array of {"name", "dataset"} in the given order, released with fm_free(). */
+FM_API fm_status fm_batch_plan(char **items_json, const char *const *datasets, size_t count);
+/* Fits `dataset` into out_root/name (the material folder of `fitmat fit` plus report,
+ * thumbnail, diagnosis when `diagnose` is nonzero, and batch.json), unless its
+ * batch.json records the same input hash. `outcome_json` receives {"name", "dataset",
+ * "status" ("fitted", "skipped" or "failed"), "error", "seconds"}, released with
+ * fm_free(). A dataset that cannot be fitted is an outcome, not an error: the call
+ * returns FM_OK with status "failed". Safe to call from several threads with separate
+ * contexts, on separate names. */
+FM_API fm_status fm_batch_fit(char **outcome_json, fm_context *ctx, const char *dataset, const char *out_root, const char *name,
+                              const fm_fit_options *options, int diagnose);
+/* Writes out_root/index.html and out_root/summary.csv from a JSON array of the outcomes
+ * fm_batch_fit returned, one row each in that order. */
+FM_API fm_status fm_batch_index(const char *out_root, const char *outcomes_json);
+
 #ifdef __cplusplus
 }
 #endif
