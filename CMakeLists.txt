@@ -6,6 +6,9 @@ project(fitmat VERSION 0.1.0 LANGUAGES C CXX
 option(FITMAT_BUILD_TESTS   "Build the Catch2 test suite"                         ON)
 option(FITMAT_BUILD_TOOLS   "Build the fitmat command-line tool"                  ON)
 option(FITMAT_NATIVE          "Tune the CPU backend for this machine (-march=native)"  ON)
+option(FITMAT_SANITIZE "Build everything with AddressSanitizer and UBSan (scripts/sanitize.sh, build-san/)" OFF)
+option(FITMAT_TSAN "Build everything with ThreadSanitizer (scripts/sanitize.sh tsan, build-tsan/)" OFF)
+option(FITMAT_FUZZ "Build the libFuzzer harnesses in tests/fuzz (needs clang)" OFF)
 option(FITMAT_WARNINGS_AS_ERRORS "Turn compiler warnings into errors (developer builds)" OFF)
 
 if(CMAKE_SOURCE_DIR STREQUAL CMAKE_BINARY_DIR)
@@ -21,6 +24,22 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 
 include(GNUInstallDirs)
+
+# Sanitizer and fuzzing builds instrument every target, so they are global flags here.
+if(FITMAT_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+if(FITMAT_TSAN)
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
+endif()
+if(FITMAT_FUZZ)
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "FITMAT_FUZZ needs clang (libFuzzer): configure with -DCMAKE_CXX_COMPILER=clang++")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link)
+endif()
 
 # Dependencies (all from Debian's packages; see README) ------------------------
 find_package(nlohmann_json 3.10 REQUIRED)

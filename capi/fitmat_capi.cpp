@@ -116,9 +116,11 @@ template <class F> fm_status guard(const char *function, F &&body) {
 }
 
 // The core's fitting options from the C struct (NULL: the defaults).
-fitmat::FitOptions fit_options(const fm_fit_options *options) {
+fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nullptr) {
     fm_fit_options o = FM_FIT_OPTIONS_INIT;
-    if (options) o = *options;
+    // Older callers' structs end before `correct`.
+    if (options) std::memcpy(&o, options, std::min<std::size_t>(options->struct_size, sizeof o));
+    if (correct) *correct = o.struct_size >= offsetof(fm_fit_options, correct) + sizeof o.correct && o.correct != 0;
     if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
     if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
     fitmat::FitOptions f;
@@ -309,8 +311,15 @@ fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const f
         need_handle(ctx, "ctx");
         need_handle(scan, "scan");
         need_options(options, "options");
-        const fitmat::FitOptions f = fit_options(options);
+        bool correct = false;
+        fitmat::FitOptions f = fit_options(options, &correct);
         std::string last;
+        if (correct)
+            f.corrections = fitmat::diagnose::corrections(
+                fitmat::diagnose::diagnose_for_fit(scan->dataset, f.grid, *ctx->engine, [&](const std::string &stage, double) {
+                    if (stage != last) ctx->say(0, "diagnose: " + stage);
+                    last = stage;
+                }).diagnosis);
         fitmat::FitResult r = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, [&](const std::string &stage, double) {
             if (stage != last) ctx->say(0, stage);
             last = stage;
@@ -451,8 +460,10 @@ fm_status fm_batch_fit(char **outcome_json, fm_context *ctx, const char *dataset
         need(*name && fitmat::file_stem(name) == name, "name must be a plain folder name ([A-Za-z0-9_-]), as fm_batch_plan gives");
         need_options(options, "options");
         fitmat::batch::Options o;
-        o.fit = fit_options(options);
+        bool correct = false;
+        o.fit = fit_options(options, &correct);
         o.diagnose = diagnose != 0;
+        o.correct = correct;
         std::string last;
         auto r = fitmat::batch::fit_one({name, dataset}, out_root, o, *ctx->engine, [&](const std::string &stage, double) {
             if (stage != last) ctx->say(0, std::string(name) + ": " + stage);

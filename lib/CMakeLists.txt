@@ -34,6 +34,7 @@ add_library(fitmat_core
   fit/fit.cpp
   fit/simulate.cpp
   fit/evaluate.cpp
+  fit/corrections.cpp
   batch/batch.cpp
   export/identifier.cpp
   diagnose/model.cpp

@@ -20,3 +20,6 @@ scripts/build.sh
 scripts/python.sh
 ctest --test-dir build --output-on-failure -j2
 .venv/bin/python -m pytest -q bindings/python/tests
+# libFuzzer: every harness's corpus and past findings, then 45 s of fuzzing each (clang,
+# ASan and UBSan, build-san/). CI also runs the whole suite there (scripts/sanitize.sh test).
+scripts/sanitize.sh fuzz 45

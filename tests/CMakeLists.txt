@@ -10,7 +10,8 @@ add_executable(fitmat_tests
   unit/test_engine.cpp
   unit/test_export.cpp
   unit/test_diagnose.cpp
-  unit/test_batch.cpp)
+  unit/test_batch.cpp
+  unit/test_transfer.cpp)
 add_dependencies(fitmat_tests fitmat)
 target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE
@@ -42,11 +43,18 @@ add_test(NAME "capi: libfitmat.so exports only fm_* symbols"
 add_executable(embed_sensor ${PROJECT_SOURCE_DIR}/examples/embed_sensor.c)
 set_target_properties(embed_sensor PROPERTIES C_STANDARD 99 C_STANDARD_REQUIRED ON)
 target_link_libraries(embed_sensor PRIVATE fitmat::capi m)
+if(FITMAT_SANITIZE)
+  # libfitmat.so's UBSan checks need the C++ runtime of the sanitizers, which a C link omits.
+  set_target_properties(embed_sensor PROPERTIES LINKER_LANGUAGE CXX)
+endif()
 set(embed_dir ${CMAKE_CURRENT_BINARY_DIR}/embed)
 add_test(NAME "example: fit a material for embed_sensor"
-  COMMAND sh -c "rm -rf '${embed_dir}' && mkdir -p '${embed_dir}' && '$<TARGET_FILE:fitmat>' synth '${embed_dir}/scan' --steps 30 --subrays 4 > /dev/null && '$<TARGET_FILE:fitmat>' fit '${embed_dir}/scan' --out '${embed_dir}/material' --grid 4 --folds 0 > /dev/null")
+  COMMAND sh -c "rm -rf '${embed_dir}' && mkdir -p '${embed_dir}' && '$<TARGET_FILE:fitmat>' synth '${embed_dir}/scan' --steps 30 --subrays 4 > /dev/null && '$<TARGET_FILE:fitmat>' fit '${embed_dir}/scan' --out '${embed_dir}/material' --grid 4 --folds 0 --no-correct > /dev/null")
 set_tests_properties("example: fit a material for embed_sensor" PROPERTIES FIXTURES_SETUP embed_material)
 add_test(NAME "example: embed_sensor runs a simulator loop on the material"
   COMMAND embed_sensor ${embed_dir}/material 3)
 set_tests_properties("example: embed_sensor runs a simulator loop on the material" PROPERTIES
   FIXTURES_REQUIRED embed_material PASS_REGULAR_EXPRESSION "frame 2: 4096 hits")
+if(FITMAT_FUZZ)
+  add_subdirectory(fuzz)
+endif()

@@ -167,7 +167,7 @@ nlohmann::json options_json(const Options &o) {
             {"glossy", f.glossy},      {"classic_diffuse", f.classic_diffuse},  {"values", f.values},
             {"roughnesses", f.roughnesses}, {"starts", f.starts},               {"optimizer_share", f.optimizer_share},
             {"folds", f.folds},        {"compare_encodings", f.compare_encodings}, {"smoothing_deg", f.smoothing_deg},
-            {"diagnose", o.diagnose}};
+            {"diagnose", o.diagnose},          {"correct", o.diagnose && o.correct}};
 }
 
 std::vector<Item> plan(const std::vector<fs::path> &datasets) {
@@ -224,15 +224,14 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
         }
         remove_stale_temporaries(out_root, item.name);
         Dataset d = read_dataset(item.dataset);
-        FitResult fit = fit_dataset(d, o.fit, engine, [&](const std::string &s, double x) { say("fit: " + s, x); });
-        std::unique_ptr<diagnose::Problem> problem;
-        diagnose::Diagnosis dg;
+        // The diagnosis first: its sensor and geometry findings correct the fit.
+        diagnose::ForFit dg;
+        FitOptions fo = o.fit;
         if (o.diagnose) {
-            diagnose::Options dopt;
-            dopt.grid = o.fit.grid;
-            problem = std::make_unique<diagnose::Problem>(d, dopt.grid, engine, dopt.simulation);
-            dg = diagnose::diagnose(*problem, dopt, [&](const std::string &s, double x) { say("diagnose: " + s, x); });
+            dg = diagnose::diagnose_for_fit(d, o.fit.grid, engine, [&](const std::string &s, double x) { say("diagnose: " + s, x); });
+            if (o.correct) fo.corrections = diagnose::corrections(dg.diagnosis);
         }
+        FitResult fit = fit_dataset(d, fo, engine, [&](const std::string &s, double x) { say("fit: " + s, x); });
         say("writing", 1);
         nlohmann::json record = {{"format", kFormat},
                                  {"fitmat", FITMAT_VERSION_STRING},
@@ -242,11 +241,11 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
                                  {"warnings", d.warnings},
                                  {"seconds", since(t0)}};
         std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit.report.dump(1) + "\n"}};
-        if (o.diagnose) files.emplace_back("diagnosis.json", dg.report.dump(1) + "\n");
+        if (o.diagnose) files.emplace_back("diagnosis.json", dg.diagnosis.report.dump(1) + "\n");
         write_material(folder, fit.material, files, [&](const fs::path &dir) {
             report::write_fit_report(dir, fit);
             report::write_fit_thumbnail(dir / "thumbnail.png", fit);
-            if (o.diagnose) report::write_diagnosis_report(dir / "diagnosis", *problem, dg);
+            if (o.diagnose) report::write_diagnosis_report(dir / "diagnosis", *dg.problem, dg.diagnosis);
             write_file(dir / "batch.json", record.dump(1) + "\n");   // last: the folder is whole
         });
         r.status = Status::fitted;

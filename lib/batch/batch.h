@@ -28,6 +28,7 @@ namespace fitmat::batch {
 struct Options {
     FitOptions fit;
     bool diagnose = true;   // run the diagnosis too; its findings go into the index
+    bool correct = true;    // and fit under its sensor and geometry corrections (issue 6)
 };
 
 // The options that change a material, as the JSON recorded in batch.json and hashed.

@@ -528,4 +528,26 @@ Diagnosis diagnose(const Dataset &d, const Options &o, Engine &engine, const Pro
     return r;
 }
 
+ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progress &progress) {
+    Options o;
+    o.grid = grid;
+    ForFit r;
+    r.problem = std::make_unique<Problem>(d, grid, engine, o.simulation);
+    r.diagnosis = diagnose(*r.problem, o, progress);
+    return r;
+}
+
+Corrections corrections(const Diagnosis &d) {
+    Corrections c;
+    if (d.stages.empty()) return c;
+    const Model &final = d.stages.back().model;
+    for (std::size_t i = 1; i < d.stages.size(); ++i) {
+        const Effect &e = find_effect(d.stages[i].effect);
+        if (!e.correct) continue;
+        e.correct(final, c);
+        c.effects.push_back(e.name);
+    }
+    return c;
+}
+
 } // namespace fitmat::diagnose

@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -59,6 +60,17 @@ struct Diagnosis {
 using Progress = std::function<void(const std::string &stage, double share)>;
 
 Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
+// The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
+// with the problem it was made on (for its report).
+struct ForFit {
+    std::unique_ptr<Problem> problem;
+    Diagnosis diagnosis;
+};
+ForFit diagnose_for_fit(const Dataset &dataset, int grid, Engine &engine, const Progress &progress = {});
+
+// The corrections of a diagnosis's findings about the sensor and the geometry, from its
+// final model, for the fit (issue 6). Empty when it found none.
+Corrections corrections(const Diagnosis &diagnosis);
 Diagnosis diagnose(const Dataset &dataset, const Options &options, Engine &engine, const Progress &progress = {});
 
 } // namespace fitmat::diagnose

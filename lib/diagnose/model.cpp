@@ -2,9 +2,20 @@
 #include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 
-#include <glm/gtc/matrix_transform.hpp>
 
 namespace fitmat::diagnose {
+
+Corrections Model::corrections() const {
+    Corrections c;
+    c.threshold_digits = threshold_digits;
+    c.noise_digits = noise_digits;
+    c.speckle_shift_digits = speckle_shift_digits;
+    c.ceiling_digits = ceiling_digits;
+    c.offset_deg = offset_deg;
+    c.tilt_deg = tilt_deg;
+    c.divergence_mrad = divergence_mrad;
+    return c;
+}
 
 ParamSet Model::params(float value) const {
     ParamSet p{};
@@ -14,21 +25,14 @@ ParamSet Model::params(float value) const {
     p.lobe_family = lobe_family;
     p.lobe_weight = float(lobe_weight);
     p.lobe_roughness = float(lobe_roughness);
-    p.threshold_digits = float(threshold_digits);
-    p.threshold_sigma_digits = threshold_digits > -1e29 ? float(noise_digits) : 0.0f;
-    p.ceiling_digits = float(ceiling_digits);
-    p.speckle_shift_digits = float(speckle_shift_digits);
     p.albedo_scale = 1;
-    return p;
+    p.threshold_digits = -1e30f;
+    p.threshold_sigma_digits = 0;
+    p.speckle_shift_digits = 0;
+    return corrections().apply(p);
 }
 
-SimOptions Model::simulation(SimOptions s) const {
-    s.angle_offset_deg = offset_deg;
-    // holder_tilt: about the sample's own +u axis, right-hand rule, in M before the pose.
-    s.sample_correction = glm::rotate(glm::dmat4(1), glm::radians(tilt_deg), glm::dvec3(1, 0, 0));
-    s.divergence_mrad = divergence_mrad;
-    return s;
-}
+SimOptions Model::simulation(SimOptions s) const { return corrections().apply(s); }
 
 const std::vector<Effect> &effects() {
     static const std::vector<Effect> all = {detection_threshold_effect(), saturation_effect(), angle_offset_effect(),

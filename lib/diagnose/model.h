@@ -6,6 +6,7 @@
 #pragma once
 
 #include <fitmat/engine/engine.h>
+#include <fitmat/fit/corrections.h>
 
 #include <cstdint>
 #include <span>
@@ -35,6 +36,8 @@ struct Model {
     ParamSet params(float value) const;
     // The geometry of the simulation this model needs.
     SimOptions simulation(SimOptions base) const;
+    // Its sensor and geometry as the forward model's corrections (all of them, found or not).
+    Corrections corrections() const;
     bool same_geometry(const Model &o) const {
         return offset_deg == o.offset_deg && tilt_deg == o.tilt_deg && divergence_mrad == o.divergence_mrad;
     }
@@ -65,6 +68,9 @@ struct Effect {
     std::vector<std::vector<double>> (*starts)(const Evidence &, const Model &) = nullptr;
     // Whether the model already carries it.
     bool (*active)(const Model &) = nullptr;
+    // What `fitmat fit` corrects for once it is found (the scan's sensor or geometry);
+    // null for what belongs to the sample (a lobe), which the measured factors keep.
+    void (*correct)(const Model &, Corrections &) = nullptr;
 };
 
 // The candidate extensions, in the issues' order.

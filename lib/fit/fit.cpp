@@ -1,7 +1,10 @@
 #include <fitmat/fit/fit.h>
 #include <fitmat/core/error.h>
+#include <fitmat/grid/intensity_grid.h>
 #include <fitmat/grid/metrics.h>
 #include <fitmat/model/bsdf.h>
+
+#include <glm/gtc/matrix_inverse.hpp>
 
 #include <cmath>
 #include <numeric>
@@ -24,11 +27,12 @@ nlohmann::json metrics_json(const GridMetrics &m) {
 }
 
 // A material's base as the fit simulates it: no detection threshold and no ceiling, since
-// the factors carry what the reference kept (section 4.2).
-ParamSet material_params(const Material &m) {
+// the factors carry what the reference kept (section 4.2), unless a diagnosis found them
+// (the corrections): then the factors carry only what the sample did.
+ParamSet material_params(const Material &m, const Corrections &c) {
     ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
     p.ceiling_digits = 1e30f;
-    return p;
+    return c.apply(p);
 }
 
 // Gaussian smoothing of every cell's factor curve along the angle, sigma in degrees.
@@ -54,12 +58,13 @@ FactorTable smooth(const FactorTable &t, double sigma_deg) {
 }
 
 // Factors of `reference` for material `m`'s base, with the window cross-talk corrections.
-FactorTable fit_factors(Engine &engine, const Layout &L, const GridSet &reference, const Material &m, const SimGrids &base_sim) {
+FactorTable fit_factors(Engine &engine, const Layout &L, const GridSet &reference, const Material &m, const SimGrids &base_sim,
+                        const Corrections &cr) {
     Factors f = compute_factors(reference, base_sim, 0, kTextureRows);
     for (int it = 0; it < kFactorIterations; ++it) {
         Material trial = m;
         trial.factors = f.table;
-        Factors c = compute_factors(reference, simulate_material(engine, L, trial), 0, kTextureRows);
+        Factors c = compute_factors(reference, simulate_material(engine, L, trial, cr), 0, kTextureRows);
         for (std::size_t i = 0; i < f.table.values.size(); ++i) f.table.values[i] = std::max(0.0f, f.table.values[i] * c.table.values[i]);
     }
     return f.table;
@@ -78,18 +83,18 @@ GridSet only_steps(const GridSet &g, const std::function<bool(int)> &keep) {
 // steps (the resampling bridges their angles) and scored on them alone, for each
 // smoothing width. Returns per width the pooled {mre, rmse} over folds.
 nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, const Material &m, const SimGrids &base_sim,
-                        Encoding enc, int folds, const std::vector<double> &widths) {
+                        Encoding enc, int folds, const std::vector<double> &widths, const Corrections &c) {
     nlohmann::json out = nlohmann::json::array();
     std::vector<FactorTable> fold_factors;
     for (int f = 0; f < folds; ++f)
-        fold_factors.push_back(fit_factors(engine, L, only_steps(ref, [&](int s) { return s % folds != f; }), m, base_sim));
+        fold_factors.push_back(fit_factors(engine, L, only_steps(ref, [&](int s) { return s % folds != f; }), m, base_sim, c));
     for (double w : widths) {
         double mre = 0, rmse = 0;
         int n = 0;
         for (int f = 0; f < folds; ++f) {
             Material trial = m;
             trial.factors = encode(smooth(fold_factors[f], w), enc);
-            SimGrids sim = simulate_material(engine, L, trial);
+            SimGrids sim = simulate_material(engine, L, trial, c);
             GridSet test = only_steps(ref, [&](int s) { return s % folds == f; });
             GridMetrics gm = compare_power(test.power, std::span<const float>(sim.power), test.cells(), test.step_limit);
             if (!std::isfinite(gm.mean_mre)) continue;
@@ -110,12 +115,12 @@ struct Candidate {
 
 // The reward of the material a base really makes: factors through the whole pipeline
 // (resampling, corrections), encoded, simulated and compared.
-double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc) {
-    ParamSet p = material_params(m);
+double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc, const Corrections &c) {
+    ParamSet p = material_params(m, c);
     SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
     m.encoding = enc;
-    m.factors = encode(fit_factors(engine, L, ref, m, base_sim), enc);
-    SimGrids sim = simulate_material(engine, L, m);
+    m.factors = encode(fit_factors(engine, L, ref, m, base_sim, c), enc);
+    SimGrids sim = simulate_material(engine, L, m, c);
     return compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit).reward;
 }
 
@@ -137,9 +142,9 @@ std::vector<Candidate> top_of_grid(const GridSearchResult &g, int per_family) {
 
 } // namespace
 
-SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &m) {
+SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &m, const Corrections &c) {
     if (m.factors.cells != layout.cells()) throw Error(ErrorKind::bad_input, "material grid does not match the simulation grid");
-    ParamSet p = material_params(m);
+    ParamSet p = material_params(m, c);
     return engine.simulate(layout, {&p, 1}, &m.factors);
 }
 
@@ -148,8 +153,23 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     FitResult r;
     r.reference = compute_grids(d, o.grid);
     const Experiment &e = d.experiment;
-    Layout L = make_layout(e, r.reference.spec, o.simulation);
-    ParamSet base = base_params(kernel::FM_DIFFUSE_FUJII, 1, 0, e);
+    const Corrections &corr = o.corrections;
+    Layout L = make_layout(e, r.reference.spec, corr.apply(o.simulation));
+    // Under a corrected geometry each position sees another incidence angle than the
+    // nominal poses say: the factor curves are placed at the corrected angles.
+    if (corr.offset_deg != 0 || corr.tilt_deg != 0) {
+        const SimOptions so = corr.apply(o.simulation);
+        for (int s = 0; s < r.reference.steps(); ++s) {
+            glm::dmat4 pose = turned_pose(e, s, so.angle_offset_deg) * so.sample_correction;
+            glm::dvec3 centre(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
+            for (int i = 0; i < r.reference.spec.n; ++i)
+                for (int j = 0; j < r.reference.spec.n; ++j) {
+                    double &t = r.reference.theta_deg[r.reference.at(s, i * r.reference.spec.n + j)];
+                    if (std::isfinite(t)) t = incidence_angle_deg(centre, r.reference.spec.position(i, j));
+                }
+        }
+    }
+    ParamSet base = corr.apply(base_params(kernel::FM_DIFFUSE_FUJII, 1, 0, e));
     const std::uint32_t diffuse = o.classic_diffuse ? kernel::FM_DIFFUSE_CLASSIC : kernel::FM_DIFFUSE_FUJII;
     const std::uint32_t glossy = bsdf_family(o.glossy).id;
     if (!bsdf_family(glossy).glossy) throw Error(ErrorKind::bad_input, "--glossy must name a glossy family");
@@ -191,7 +211,8 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         trial.family = c.family;
         trial.value = float(c.value);
         trial.roughness = float(c.roughness);
-        double reward = true_reward(engine, L, r.reference, trial, o.encoding);
+        double reward = true_reward(engine, L, r.reference, trial, o.encoding, corr);
+        say("choosing the base", double(finalists.size() + 1) / double(candidates.size()));
         finalists.push_back({{"family", bsdf_family(c.family).name}, {"value", c.value}, {"roughness", c.roughness}, {"from", c.by},
                              {"material_reward", reward}});
         if (reward > best_reward) {
@@ -211,12 +232,12 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     m.value = float(best_value);
     m.roughness = float(best_rough);
     m.encoding = o.encoding;
-    ParamSet chosen = material_params(m);
+    ParamSet chosen = material_params(m, corr);
     SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
     GridMetrics base_only = compare_power(r.reference.power, std::span<const float>(base_sim.power), r.reference.cells(), r.reference.step_limit);
     r.base_grids = base_sim;
     Factors f;
-    f.table = fit_factors(engine, L, r.reference, m, base_sim);
+    f.table = fit_factors(engine, L, r.reference, m, base_sim, corr);
     f.from_data = compute_factors(r.reference, base_sim, 0, kTextureRows).from_data;
 
     // Held-out error and the smoothing it recommends.
@@ -224,7 +245,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     double smoothing = std::max(0.0, o.smoothing_deg);
     if (o.folds >= 2) {
         say("held-out error", 0);
-        heldout = held_out(engine, L, r.reference, m, base_sim, o.encoding, o.folds, kSmoothingCandidates);
+        heldout = held_out(engine, L, r.reference, m, base_sim, o.encoding, o.folds, kSmoothingCandidates, corr);
         double best = INFINITY, best_w = 0;
         for (const auto &h : heldout)
             if (double(h["rmse_w"]) < best) { best = h["rmse_w"]; best_w = h["smoothing_deg"]; }
@@ -244,7 +265,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         Material trial = m;
         trial.encoding = enc;
         trial.factors = encode(f.table, enc, &cost);
-        SimGrids sim = simulate_material(engine, L, trial);
+        SimGrids sim = simulate_material(engine, L, trial, corr);
         GridMetrics gm = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
         encodings[encoding_name(enc)] = {{"clipped_share", cost.clipped_share}, {"max_quantization", cost.max_quantization},
                                          {"in_sample", metrics_json(gm)}};
@@ -259,7 +280,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             say("fit for " + encoding_name(enc), 0);
             GridSearchSpec es = spec;
             es.encoding = enc;
-            GridSearchResult g = grid_search(engine, L, r.reference, base, es);
+            GridSearchResult g = grid_search(engine, L, r.reference, base, es, [&](double x) { say("fit for " + encoding_name(enc), x); });
             Material other = m;
             double other_best = -1;
             // Its own grid search's best, and the main fit's base, compete on the
@@ -271,13 +292,14 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                 t.family = c.family;
                 t.value = float(c.value);
                 t.roughness = float(c.roughness);
-                double rw = true_reward(engine, L, r.reference, t, enc);
+                double rw = true_reward(engine, L, r.reference, t, enc, corr);
+                say("fit for " + encoding_name(enc), 1);
                 if (rw > other_best) { other_best = rw; other = t; }
             }
             other.encoding = enc;
-            ParamSet op = material_params(other);
-            other.factors = encode(smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr)), smoothing), enc);
-            SimGrids os = simulate_material(engine, L, other);
+            ParamSet op = material_params(other, corr);
+            other.factors = encode(smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr), corr), smoothing), enc);
+            SimGrids os = simulate_material(engine, L, other, corr);
             own = metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit));
             own_base = {{"family", bsdf_family(other.family).name}, {"value", other.value}, {"roughness", other.roughness}};
         }
@@ -288,7 +310,8 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         for (auto &[name, en] : encodings.items()) en["own_fit"]["gain_over_u8"] = 1.0 - double(en["own_fit"]["in_sample"]["rmse_w"]) / u8;
     }
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
-    m.metadata = {{"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
+    m.metadata = {{"corrections", corr.json()},
+                  {"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
                   {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"},
                   {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"power_scale", e.sensor.power_scale},
                               {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits}}}};
@@ -304,6 +327,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                 {"encodings", encodings},
                 {"measured_texels", double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size())},
                 {"smoothing_deg", smoothing},
+                {"corrections", corr.json()},
                 {"held_out", heldout}};
     say("done", 1);
     return r;

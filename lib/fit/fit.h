@@ -5,6 +5,7 @@
 
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
+#include <fitmat/fit/corrections.h>
 #include <fitmat/fit/factors.h>
 #include <fitmat/fit/grid_search.h>
 #include <fitmat/fit/optimize.h>
@@ -29,6 +30,9 @@ struct FitOptions {
     bool compare_encodings = true;          // also fit for the other two encodings, to report their gain
     double smoothing_deg = 0;               // Gaussian smoothing of the factor curves, deg; < 0: the held-out best
     SimOptions simulation = default_simulation();
+    // The scan's sensor and geometry as a diagnosis found them (`fitmat fit` without
+    // --no-correct): the factors are computed under them and the material records them.
+    Corrections corrections;
 
     // Range samples on: the factors must reproduce a noisy reader's grids.
     static SimOptions default_simulation() {
@@ -51,7 +55,8 @@ FitResult fit_dataset(const Dataset &dataset, const FitOptions &options, Engine 
                       const std::function<void(const std::string &, double)> &progress = {});
 
 // Simulated grids of a material under an experiment, as GridSet-compatible power.
-SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &material);
+// Corrections: those of the scan the layout describes (a fit's own), none for a new one.
+SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &material, const Corrections &corrections = {});
 
 // Smoothing widths (deg) the held-out search tries.
 inline const std::vector<double> kSmoothingCandidates = {0.0, 0.5, 1.0, 2.0, 4.0};

@@ -173,7 +173,8 @@ Experiment parse_experiment(const std::string &text, const fs::path &file) {
     json root = json::parse(text, nullptr, false);
     if (root.is_discarded()) {
         // Parse again with exceptions on, only to get the position of the error.
-        try { root = json::parse(text); } catch (const json::parse_error &e) {
+        // (A number too large for a double is reported as out_of_range, not parse_error.)
+        try { root = json::parse(text); } catch (const json::exception &e) {
             fail_input(file, std::string("not valid JSON (") + e.what() + ")");
         }
         fail_input(file, "not valid JSON");

@@ -322,29 +322,49 @@ TEST_CASE("C API: batch plan, fit and index, with their argument errors") {
 }
 
 TEST_CASE("C API: separate contexts work from several threads at once") {
+    // Each thread opens, grids, fits and evaluates on its own context; CI runs this under
+    // ThreadSanitizer (scripts/sanitize.sh tsan). All must agree exactly.
     const std::string dir = (scan_dir() / "scan").string();
-    std::vector<std::vector<double>> power(3);
-    std::vector<int> status(3, -100);
+    constexpr int threads = 3, hits = 64;
+    std::vector<std::vector<double>> power(threads);
+    std::vector<std::vector<float>> evaluated(threads, std::vector<float>(hits));
+    std::vector<int> status(threads, -100);
+    std::vector<float> u(hits), v(hits), theta(hits), range(hits, 1.0f);
+    for (int k = 0; k < hits; ++k) {
+        u[size_t(k)] = float(k % 8) / 8 + 0.05f;
+        v[size_t(k)] = float(k / 8) / 8 + 0.05f;
+        theta[size_t(k)] = float(k);
+    }
     std::vector<std::thread> t;
-    for (int i = 0; i < 3; ++i)
+    for (int i = 0; i < threads; ++i)
         t.emplace_back([&, i] {
             fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
             o.backend = FM_BACKEND_CPU;
             fm_context *ctx = nullptr;
             fm_scan *scan = nullptr;
+            fm_material *m = nullptr;
             fm_grids g{};
+            fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+            fo.grid = 2;
+            fo.folds = 0;
             int s = fm_context_create(&ctx, &o);
             if (s == FM_OK) s = fm_scan_open(&scan, ctx, dir.c_str());
             if (s == FM_OK) s = fm_scan_grids(&g, scan, 6, 1);
             if (s == FM_OK) power[size_t(i)].assign(g.power, g.power + 20 * 36);
+            if (s == FM_OK) s = fm_fit(&m, nullptr, ctx, scan, &fo);
+            if (s == FM_OK)
+                s = fm_material_evaluate(evaluated[size_t(i)].data(), nullptr, ctx, m, u.data(), v.data(), theta.data(), range.data(), hits);
             fm_grids_release(&g);
+            fm_material_destroy(m);
             fm_scan_destroy(scan);
             fm_context_destroy(ctx);
             status[size_t(i)] = s;
         });
     for (auto &x : t) x.join();
-    for (int i = 0; i < 3; ++i) CHECK(status[size_t(i)] == FM_OK);
+    for (int i = 0; i < threads; ++i) CHECK(status[size_t(i)] == FM_OK);
     for (size_t k = 0; k < power[0].size(); ++k)
-        for (int i = 1; i < 3; ++i)
+        for (int i = 1; i < threads; ++i)
             if (!std::isnan(power[0][k])) CHECK(power[size_t(i)][k] == power[0][k]);
+    for (int i = 1; i < threads; ++i) CHECK(evaluated[size_t(i)] == evaluated[0]);
+    CHECK(evaluated[0][10] > 0);
 }

@@ -145,7 +145,7 @@ TEST_CASE("with no Vulkan driver, auto falls back to the cpu with a notice and v
     REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material black_paint --steps 10").code == 0);
     // An ICD list naming no driver: the loader finds no device, as on a machine without one.
     const std::string no_driver = "VK_ICD_FILENAMES=/nonexistent/icd.json VK_DRIVER_FILES=/nonexistent/icd.json ";
-    std::string fit = " fit '" + (dir / "scan").string() + "' --grid 4 --folds 0 --out '";
+    std::string fit = " fit '" + (dir / "scan").string() + "' --grid 4 --folds 0 --no-correct --out '";
     CliResult gpu = run_cli_env(no_driver, fit + (dir / "a").string() + "' --backend vulkan");
     CHECK(gpu.code == 1);
     CHECK_THAT(gpu.err, Catch::Contains("install a Vulkan driver"));

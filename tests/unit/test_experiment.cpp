@@ -58,6 +58,9 @@ TEST_CASE("experiment.json that is not JSON or has a wrong format is rejected") 
     auto j = example();
     j["format"] = "fitmat-scan/2";
     CHECK_THAT(error_of(j), Catch::Contains("unsupported format"));
+    // Found by fuzz_experiment: a number beyond a double escaped as nlohmann's out_of_range.
+    CHECK_THROWS_WITH(parse_experiment("{\"format\": 1e999}", "x/experiment.json"),
+                      Catch::Contains("x/experiment.json") && Catch::Contains("not valid JSON"));
 }
 
 TEST_CASE("a missing required key is named") {

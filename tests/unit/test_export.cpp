@@ -184,7 +184,7 @@ TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches
 TEST_CASE("fitmat simulate scans a material folder into a dataset whose grids match the fit") {
     TempDir dir;
     REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material black_paint --steps 40").code == 0);
-    CliResult fit = run_cli("fit '" + (dir / "scan").string() + "' --out '" + (dir / "mat").string() + "' --grid 8 --folds 0");
+    CliResult fit = run_cli("fit '" + (dir / "scan").string() + "' --out '" + (dir / "mat").string() + "' --grid 8 --folds 0 --no-correct");
     INFO(fit.err);
     REQUIRE(fit.code == 0);
     // report.html: every image it shows exists, and its numbers are fit.json's.

@@ -130,7 +130,7 @@ Runner add_batch(CLI::App &app) {
         std::vector<std::string> datasets;
         std::string out, backend = "auto", progress = "auto";
         int jobs = 1;
-        bool no_diagnose = false;
+        bool no_diagnose = false, no_correct = false;
         FitArgs f;
     };
     auto a = std::make_shared<Args>();
@@ -139,11 +139,13 @@ Runner add_batch(CLI::App &app) {
     cmd->add_option("--jobs", a->jobs, "datasets fitted at once; the CPU threads are shared among them")->capture_default_str()
         ->check(CLI::Range(1, 64));
     add_fit_options(cmd, a->f);
-    cmd->add_flag("--no-diagnose", a->no_diagnose, "skip the diagnosis (its findings column then says 'not run')");
+    cmd->add_flag("--no-diagnose", a->no_diagnose, "skip the diagnosis (its findings column then says 'not run'), and so the corrections");
+    cmd->add_flag("--no-correct", a->no_correct, "diagnose, but fit without the sensor and geometry corrections it finds");
     cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
     cmd->add_option("--progress", a->progress, "auto (a bar on a terminal, lines otherwise), bar, lines")->capture_default_str()
         ->check(CLI::IsMember({"auto", "bar", "lines"}));
-    cmd->footer("Each dataset goes to OUT/<folder name>/: the material folder of `fitmat fit` with report.html, a\n"
+    cmd->footer("Each dataset is diagnosed, then fitted under the corrections found, as `fitmat fit` does.\n"
+                "Each dataset goes to OUT/<folder name>/: the material folder of `fitmat fit` with report.html, a\n"
                 "thumbnail, the diagnosis (diagnosis.json, diagnosis/report.html) and batch.json, which records the\n"
                 "SHA-256 of the dataset's files, the options and fitmat's version. A dataset whose hash is unchanged\n"
                 "since its last fit is skipped, so an interrupted batch resumes where it stopped. A failing dataset is\n"
@@ -153,6 +155,7 @@ Runner add_batch(CLI::App &app) {
         batch::Options o;
         o.fit = fit_options(a->f);
         o.diagnose = !a->no_diagnose;
+        o.correct = !a->no_correct;
         const std::vector<batch::Item> items = batch::plan({a->datasets.begin(), a->datasets.end()});
         const int jobs = std::min<int>(a->jobs, int(items.size()));
         // Check the backend once, up front, and say which one runs.

@@ -1,7 +1,9 @@
 #include "commands.h"
 
 #include <fitmat/core/error.h>
+#include <fitmat/diagnose/diagnose.h>
 #include <fitmat/fit/fit.h>
+#include <fitmat/report/diagnosis_report.h>
 #include <fitmat/model/bsdf.h>
 #include <fitmat/report/fit_report.h>
 
@@ -44,23 +46,40 @@ FitOptions fit_options(FitArgs &a) {
 
 Runner add_fit(CLI::App &app) {
     auto *cmd = app.add_subcommand("fit", "Fit base parameters and measured factors; write an MDL material folder");
-    struct Args { std::string dataset, out, backend = "auto"; FitArgs f; };
+    struct Args { std::string dataset, out, backend = "auto"; bool no_correct = false; FitArgs f; };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
     cmd->add_option("--out", a->out, "material folder to write (replaced whole if it exists)")->required();
     add_fit_options(cmd, a->f);
+    cmd->add_flag("--no-correct", a->no_correct, "fit without diagnosing first: the factors then absorb the sensor's and the holder's errors");
     cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
-    cmd->footer("Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom), DIR/material.json and\n"
+    cmd->footer("First diagnoses the scan (as `fitmat diagnose` at the same grid) and computes the factors under\n"
+                "the sensor and geometry it found (threshold, ceiling, turntable offset, holder tilt), so that the\n"
+                "material describes the sample; material.json's metadata.corrections and fit.json record them, and\n"
+                "DIR/diagnosis.json and DIR/diagnosis/report.html the diagnosis. --no-correct skips all of this.\n"
+                "Writes DIR/<name>.mdl, DIR/textures/cell_<i>_<j>.png|exr (row 0 = bottom), DIR/material.json and\n"
                 "DIR/fit.json: parameters, grid search and optimizer runs, in-sample metrics per encoding with\n"
                 "their clipping and quantisation, and the held-out (k-fold over steps) error per smoothing width.\n"
                 "DIR/report.html shows curves, error maps, reward maps and the optimizer and encoding tables.");
     return [a]() {
-        const FitOptions o = fit_options(a->f);
+        FitOptions o = fit_options(a->f);
         Dataset d = load_dataset(a->dataset);
         auto engine = open_engine(a->backend);
+        diagnose::ForFit dg;
+        std::vector<std::pair<std::string, std::string>> files;
+        if (!a->no_correct) {
+            auto say = stage_printer();
+            dg = diagnose::diagnose_for_fit(d, o.grid, *engine, [&](const std::string &s, double x) { say("diagnose: " + s, x); });
+            o.corrections = diagnose::corrections(dg.diagnosis);
+            files.emplace_back("diagnosis.json", dg.diagnosis.report.dump(1) + "\n");
+        }
         FitResult r = fit_dataset(d, o, *engine, stage_printer());
-        write_material(a->out, r.material, {{"fit.json", r.report.dump(1) + "\n"}},
-                       [&](const std::filesystem::path &dir) { report::write_fit_report(dir, r); });
+        files.emplace_back("fit.json", r.report.dump(1) + "\n");
+        write_material(a->out, r.material, files, [&](const std::filesystem::path &dir) {
+            report::write_fit_report(dir, r);
+            if (dg.problem) report::write_diagnosis_report(dir / "diagnosis", *dg.problem, dg.diagnosis);
+        });
+        if (o.corrections.any()) std::fprintf(stderr, "fitmat: corrected for %s\n", o.corrections.json().dump().c_str());
         const auto &m = r.report["metrics"]["in_sample"];
         std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r.material.name.c_str(),
                     bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,

@@ -203,12 +203,15 @@ class Material(_Handle):
         return power.reshape(shape), digits.reshape(shape)
 
 
-def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0):
-    """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict)."""
+def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False):
+    """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict).
+    correct=True diagnoses first and fits under the sensor and geometry corrections found,
+    as `fitmat fit` does by default."""
     encodings = {"float": 0, "u8": 1, "u16": 2}
     if encoding not in encodings:
         raise ValueError(f"encoding must be one of {sorted(encodings)}")
-    o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg)
+    o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg,
+                        1 if correct else 0)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
     _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)))
     return Material(ptr), json.loads(_take_string(rep))

@@ -58,7 +58,7 @@ def fit_task(dataset, out, name, options, backend="auto"):
         _contexts[backend] = Context(backend)
     ctx = _contexts[backend]
     o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), options["grid"], ENCODINGS[options["encoding"]],
-                        options["optimizer"].encode(), options["folds"], options["smoothing_deg"])
+                        options["optimizer"].encode(), options["folds"], options["smoothing_deg"], 1 if options["correct"] else 0)
     p = ctypes.c_void_p()
     _check(lib.fm_batch_fit(ctypes.byref(p), ctx.handle, os.fsencode(dataset), os.fsencode(out), name.encode(), ctypes.byref(o),
                             1 if options["diagnose"] else 0))
@@ -74,11 +74,12 @@ def write_index(out, outcomes):
 
 
 def batch(datasets, out, client=None, scheduler=None, workers=None, grid=16, encoding="float", optimizer="neldermead", folds=5,
-          smoothing_deg=0.0, diagnose=True, backend="auto", log=None):
+          smoothing_deg=0.0, diagnose=True, correct=True, backend="auto", log=None):
     """Fits every dataset as a task on dask.distributed and writes out/index.html.
 
     client: a dask.distributed.Client to use; scheduler: the address of an existing
-    scheduler ("tcp://host:8786"); neither: a LocalCluster of `workers` single-threaded
+    scheduler ("tcp://host:8786"); diagnose and correct as `fitmat batch`'s --no-diagnose and
+    --no-correct; neither client nor scheduler: a LocalCluster of `workers` single-threaded
     processes (default: one per CPU core, at most one per dataset). `log(line)` receives
     a progress line as each dataset ends (default: stderr). Returns the outcomes, in the
     order of `datasets`; each has name, dataset, status ("fitted", "skipped", "failed"),
@@ -91,7 +92,7 @@ def batch(datasets, out, client=None, scheduler=None, workers=None, grid=16, enc
     items = plan(datasets)
     out = os.path.abspath(os.fspath(out))
     options = {"grid": grid, "encoding": encoding, "optimizer": optimizer, "folds": folds, "smoothing_deg": smoothing_deg,
-               "diagnose": bool(diagnose)}
+               "diagnose": bool(diagnose), "correct": bool(correct)}
     cluster = own = None
     if client is None:
         if scheduler:
@@ -133,10 +134,11 @@ def main(argv=None):
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--smoothing", type=float, default=0.0, help="Gaussian smoothing of the factor curves, deg")
     ap.add_argument("--no-diagnose", action="store_true")
+    ap.add_argument("--no-correct", action="store_true", help="diagnose, but fit without its corrections")
     ap.add_argument("--backend", choices=["auto", "cpu", "vulkan"], default="auto")
     a = ap.parse_args(argv)
     outcomes = batch(a.datasets, a.out, scheduler=a.scheduler, workers=a.workers, grid=a.grid, encoding=a.encoding,
-                     optimizer=a.optimizer, folds=a.folds, smoothing_deg=a.smoothing, diagnose=not a.no_diagnose, backend=a.backend)
+                     optimizer=a.optimizer, folds=a.folds, smoothing_deg=a.smoothing, diagnose=not a.no_diagnose, correct=not a.no_correct, backend=a.backend)
     counts = {s: sum(o["status"] == s for o in outcomes) for s in ("fitted", "skipped", "failed")}
     print(f"{len(outcomes)} datasets: {counts['fitted']} fitted, {counts['skipped']} unchanged, {counts['failed']} failed "
           f"-> {os.path.join(a.out, 'index.html')}")

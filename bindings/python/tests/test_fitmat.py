@@ -57,7 +57,7 @@ def test_dataset_from_memory_equals_the_folder(scan):
 
 
 def test_fit_agrees_with_the_cli(scan, tmp_path):
-    run("fit", scan, "--out", tmp_path / "cli", "--grid", "4", "--folds", "0")
+    run("fit", scan, "--out", tmp_path / "cli", "--grid", "4", "--folds", "0", "--no-correct")
     cli = json.loads((tmp_path / "cli" / "fit.json").read_text())
     with fitmat.Dataset(scan) as ds:
         material, report = fitmat.fit(ds, grid=4, folds=0)
@@ -78,7 +78,7 @@ def test_fit_agrees_with_the_cli(scan, tmp_path):
 
 
 def test_simulate_and_diagnose(scan, tmp_path):
-    run("fit", scan, "--out", tmp_path / "m", "--grid", "4", "--folds", "0")
+    run("fit", scan, "--out", tmp_path / "m", "--grid", "4", "--folds", "0", "--no-correct")
     m = fitmat.Material.load(tmp_path / "m")
     ds = fitmat.simulate(m, scan / "experiment.json", tmp_path / "sim")
     assert ds.steps == 30

@@ -147,11 +147,14 @@ typedef struct fm_fit_options {
     const char *optimizer;   /* "neldermead", "sbplx", "bobyqa", "cobyla", "direct", "crs2"; NULL: neldermead */
     int folds;               /* k-fold over steps for the held-out error, 0: skip */
     double smoothing_deg;    /* Gaussian smoothing of the factor curves; < 0: the held-out best */
+    int correct;             /* 1: diagnose first and fit under the sensor and geometry corrections
+                                found, as `fitmat fit` does (a minute or more); 0: not (the default here) */
 } fm_fit_options;
-#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0}
+#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0}
 
-/* Fits a material to the scan (paper sections 4.2-4.3). `report_json` (may be NULL)
- * receives fit.json's text, to be released with fm_free(). */
+/* Fits a material to the scan (paper sections 4.2-4.3), with options.correct under the
+ * corrections of a diagnosis first. `report_json` (may be NULL) receives fit.json's text,
+ * to be released with fm_free(). */
 FM_API fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options);
 /* A material folder written by fm_material_save or `fitmat fit`. */
 FM_API fm_status fm_material_load(fm_material **out, const char *folder);
@@ -200,7 +203,8 @@ FM_API fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_sca
  * a JSON array of {"name", "dataset"} in the given order, released with fm_free(). */
 FM_API fm_status fm_batch_plan(char **items_json, const char *const *datasets, size_t count);
 /* Fits `dataset` into out_root/name (the material folder of `fitmat fit` plus report,
- * thumbnail, diagnosis when `diagnose` is nonzero, and batch.json), unless its
+ * thumbnail, diagnosis when `diagnose` is nonzero, fitted under its corrections when
+ * options->correct is also nonzero, and batch.json), unless its
  * batch.json records the same input hash. `outcome_json` receives {"name", "dataset",
  * "status" ("fitted", "skipped" or "failed"), "error", "seconds"}, released with
  * fm_free(). A dataset that cannot be fitted is an outcome, not an error: the call

@@ -13,6 +13,7 @@ Effect angle_offset_effect() {
     e.geometric = true;
     e.set = [](Model &m, std::span<const double> x) { m.offset_deg = x[0]; };
     e.get = [](const Model &m) { return std::vector<double>{m.offset_deg}; };
+    e.correct = [](const Model &m, Corrections &c) { c.offset_deg = m.offset_deg; };
     e.active = [](const Model &m) { return m.offset_deg != 0; };
     e.starts = [](const Evidence &, const Model &) {
         std::vector<std::vector<double>> s;

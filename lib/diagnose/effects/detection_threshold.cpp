@@ -17,6 +17,11 @@ Effect detection_threshold_effect() {
         m.noise_digits = x[1];
     };
     e.get = [](const Model &m) { return std::vector<double>{m.threshold_digits, m.noise_digits}; };
+    e.correct = [](const Model &m, Corrections &c) {
+        c.threshold_digits = m.threshold_digits;
+        c.noise_digits = m.noise_digits;
+        c.speckle_shift_digits = m.speckle_shift_digits;
+    };
     e.active = [](const Model &m) { return m.threshold_digits > -1e29; };
     // The dimmest surviving cell means sit just above the threshold.
     e.starts = [](const Evidence &ev, const Model &) {

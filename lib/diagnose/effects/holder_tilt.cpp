@@ -12,6 +12,7 @@ Effect holder_tilt_effect() {
     e.geometric = true;
     e.set = [](Model &m, std::span<const double> x) { m.tilt_deg = x[0]; };
     e.get = [](const Model &m) { return std::vector<double>{m.tilt_deg}; };
+    e.correct = [](const Model &m, Corrections &c) { c.tilt_deg = m.tilt_deg; };
     e.active = [](const Model &m) { return m.tilt_deg != 0; };
     e.starts = [](const Evidence &, const Model &) {
         std::vector<std::vector<double>> s;

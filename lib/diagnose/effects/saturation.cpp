@@ -11,6 +11,10 @@ Effect saturation_effect() {
     e.parameters = {{"ceiling_digits", "digits", 0, 4095, "the highest reading the sensor records"}};
     e.set = [](Model &m, std::span<const double> x) { m.ceiling_digits = x[0]; };
     e.get = [](const Model &m) { return std::vector<double>{m.ceiling_digits}; };
+    e.correct = [](const Model &m, Corrections &c) {
+        c.ceiling_digits = m.ceiling_digits;
+        c.speckle_shift_digits = m.speckle_shift_digits;
+    };
     e.active = [](const Model &m) { return m.ceiling_digits < 4095 - 1e-9; };
     // A clipped sensor's brightest cell means sit at or just below the ceiling.
     e.starts = [](const Evidence &ev, const Model &) {

@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# The sanitizer and fuzzing build (issue 9): clang, AddressSanitizer and UBSan on every
+# target, the libFuzzer harnesses of tests/fuzz, in build-san/ beside the normal build.
+#   scripts/sanitize.sh fuzz [SECONDS]   each harness's corpus once, then a bounded fuzz run
+#                                        of SECONDS per harness (default 45)
+#   scripts/sanitize.sh test             the whole ctest suite under the sanitizers
+#   scripts/sanitize.sh tsan             the C API's multi-threaded test under ThreadSanitizer
+#                                        (build-tsan/)
+# Installs clang, its runtime libraries (libFuzzer, sanitizers) and its OpenMP when missing;
+# safe to rerun.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+what=${1:-fuzz}
+missing=()
+for p in clang libclang-rt-14-dev libomp-14-dev; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  SUDO=""
+  [ "$(id -u)" = 0 ] || SUDO=sudo
+  echo "fitmat: installing ${missing[*]}"
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+if [ "$what" = tsan ]; then
+  # ThreadSanitizer cannot share a build with ASan: its own folder, only the C API tests.
+  # OpenMP's pool is not instrumented, so its teams are one thread here.
+  cmake -S . -B build-tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+    -DFITMAT_TSAN=ON >/dev/null
+  cmake --build build-tsan --target fitmat_capi_tests fitmat
+  OMP_NUM_THREADS=1 TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1" build-tsan/tests/fitmat_capi_tests "*several threads*"
+  exit
+fi
+cmake -S . -B build-san -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
+  -DFITMAT_SANITIZE=ON -DFITMAT_FUZZ=ON >/dev/null
+harnesses=(ply experiment material scan_memory)
+if [ "$what" = fuzz ]; then
+  cmake --build build-san --target "${harnesses[@]/#/fuzz_}"   # only what the fuzzers need
+else
+  cmake --build build-san
+fi
+
+# Leaks inside Mesa's and LLVM's drivers (lavapipe), which fitmat cannot free, are
+# suppressed by library; fitmat's own are reported.
+export LSAN_OPTIONS="suppressions=$PWD/tests/fuzz/lsan.supp:print_suppressions=0"
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=0:strict_string_checks=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+
+case "$what" in
+  test)
+    ctest --test-dir build-san --output-on-failure -j2
+    ;;
+  fuzz)
+    seconds=${2:-45}
+    status=0
+    for h in "${harnesses[@]}"; do
+      work=build-san/fuzz-work/$h findings=build-san/fuzz-findings
+      mkdir -p "$work" "$findings"
+      corpus=(tests/fuzz/corpus/$h)
+      [ -d tests/fuzz/regressions/$h ] && corpus+=(tests/fuzz/regressions/$h)
+      echo "fitmat: fuzzing $h for ${seconds} s"
+      if ! build-san/tests/fuzz/fuzz_$h -max_total_time="$seconds" -rss_limit_mb=4096 -max_len=65536 -print_final_stats=1 \
+          -artifact_prefix="$findings/$h-" "$work" "${corpus[@]}" > "build-san/fuzz-$h.log" 2>&1; then
+        tail -40 "build-san/fuzz-$h.log"
+        echo "fitmat: fuzz_$h found a failure: $(ls "$findings"/$h-* 2>/dev/null | head -1)" >&2
+        echo "fitmat: fix it, then keep the input as a regression: cp it to tests/fuzz/regressions/$h/" >&2
+        status=1
+      else
+        grep -E "stat::number_of_executed_units|stat::new_units_added" "build-san/fuzz-$h.log" | tr '\n' ' '
+        echo
+      fi
+    done
+    exit $status
+    ;;
+  *)
+    echo "usage: scripts/sanitize.sh fuzz [SECONDS] | test | tsan" >&2
+    exit 2
+    ;;
+esac
