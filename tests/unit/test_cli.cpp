@@ -155,6 +155,24 @@ TEST_CASE("with no Vulkan driver, auto falls back to the cpu with a notice and v
     CHECK_THAT(fallback.err, Catch::Contains("backend cpu") && Catch::Contains("no Vulkan device"));
 }
 
+TEST_CASE("out of device memory and a lost device end in one error, writing nothing") {
+    TempDir dir;
+    REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material black_paint --steps 10").code == 0);
+    std::string fit = " fit '" + (dir / "scan").string() + "' --grid 4 --folds 0 --no-correct --backend vulkan --out '";
+    // FITMAT_VULKAN_FAULT makes the named Vulkan call fail as a real GPU's would.
+    CliResult oom = run_cli_env("FITMAT_VULKAN_FAULT=allocating ", fit + (dir / "a").string() + "'");
+    CHECK(oom.code == 1);
+    CHECK_THAT(oom.err, Catch::Contains("out of device memory"));
+    CHECK_THAT(oom.err, Catch::StartsWith("fitmat: error: Vulkan: allocating"));
+    CHECK(lines(oom.err) == 1);
+    CliResult lost = run_cli_env("FITMAT_VULKAN_FAULT=dispatch ", fit + (dir / "b").string() + "'");
+    CHECK(lost.code == 1);
+    CHECK_THAT(lost.err, Catch::Contains("fitmat: error: Vulkan: running a dispatch failed (device lost"));
+    CHECK(!std::filesystem::exists(dir / "a"));
+    CHECK(!std::filesystem::exists(dir / "b"));
+    for (const auto &e : std::filesystem::directory_iterator(dir.path())) CHECK(e.path().filename().string().find(".tmp-") == std::string::npos);
+}
+
 TEST_CASE("diagnose of a folder that is not a dataset fails naming it, writing nothing") {
     fitmat::test::TempDir dir;
     CliResult r = run_cli("diagnose '" + (dir / "none").string() + "' --json '" + (dir / "d.json").string() + "'");

@@ -2,6 +2,7 @@
 #include <fitmat/core/error.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 
 namespace fitmat::vk {
@@ -75,6 +76,12 @@ VkInstance create_instance(bool validation, bool debug_utils) {
 } // namespace
 
 void check(VkResult r, const char *what) {
+    // Fault injection for the tests (README, "No device, lost device"): FITMAT_VULKAN_FAULT
+    // names a call ("allocating" or "dispatch") that then fails as out of device memory or as
+    // a lost device, the two failures a real GPU gives that lavapipe never does.
+    static const char *fault = std::getenv("FITMAT_VULKAN_FAULT");
+    if (fault && *fault && r == VK_SUCCESS && std::strstr(what, fault))
+        r = std::strstr(what, "alloc") ? VK_ERROR_OUT_OF_DEVICE_MEMORY : VK_ERROR_DEVICE_LOST;
     if (r != VK_SUCCESS)
         throw Error(ErrorKind::device, std::string("Vulkan: ") + what + " failed (" + result_name(r) + ", " + std::to_string(int(r)) + ")");
 }
