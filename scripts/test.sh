@@ -6,16 +6,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/deps.sh
 # The browser the report pages are tested in: Debian's Chromium and its ChromeDriver.
-for p in chromium chromium-driver; do
-  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
-    SUDO=""
-    [ "$(id -u)" = 0 ] || SUDO=sudo
-    echo "fitmat: installing chromium chromium-driver for the browser tests"
-    $SUDO apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends chromium chromium-driver >/dev/null
-    break
-  fi
-done
+scripts/deps.sh --only chromium chromium-driver
 scripts/build.sh
 scripts/python.sh
 ctest --test-dir build --output-on-failure -j2
