@@ -3,7 +3,9 @@
 # carrying it, and a second scan B of the same sample (same seed, so the same texture) with
 # the holder turning about the other axis and no effect. A material is fitted on A with the
 # diagnosis's corrections (`fitmat fit`) and without (`--no-correct`); each predicts B
-# (`fitmat simulate --compare`). Prints the prediction errors side by side.
+# (`fitmat simulate --compare`) under B's own conditions, which include its sensor's
+# detection threshold (synth's default, 1300 digits): an experimenter knows the sensor of the
+# second scan. Prints the prediction errors side by side.
 #   scripts/transfer.sh [OUT_DIR] [GRID]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,13 +26,14 @@ for effect in none angle_offset=2 holder_tilt=4 detection_threshold=1700 saturat
   $F fit "$d/A" --out "$d/corrected" --grid "$grid" --folds 0 >/dev/null 2>&1
   $F fit "$d/A" --out "$d/uncorrected" --grid "$grid" --folds 0 --no-correct >/dev/null 2>&1
   for m in corrected uncorrected; do
-    $F simulate --material "$d/$m" --experiment "$d/B/experiment.json" --out "$d/B_$m" --compare "$d/B" --json "$d/$m.json" >/dev/null 2>&1
+    $F simulate --material "$d/$m" --experiment "$d/B/experiment.json" --out "$d/B_$m" --threshold 1300 --compare "$d/B" --json "$d/$m.json" >/dev/null 2>&1
   done
   python3 - "$d" "$effect" <<'PY'
 import json, sys
 d, effect = sys.argv[1], sys.argv[2]
 c, u = (json.load(open(f"{d}/{m}.json")) for m in ("corrected", "uncorrected"))
-found = ", ".join(f"{k}={v:.4g}" for k, v in c["corrections"].items() if k != "effects" and isinstance(v, float)) or "none"
+keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg")
+found = ", ".join(f"{k}={c['corrections'][k]:.4g}" for k in keys if k in c["corrections"]) or "none"
 print(f"{effect:34s} {found[:44]:44s} {c['rmse_w']:12.4g} {u['rmse_w']:12.4g} {100 * (1 - c['rmse_w'] / u['rmse_w']):7.1f}%")
 PY
 done
