@@ -25,6 +25,12 @@ endif()
 
 include(GNUInstallDirs)
 
+# No contraction into FMA under clang, as GCC's ISO mode: the CPU reference must classify a
+# ray at a cell boundary as the shaders do (clang's default, on, flips such hits).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+  add_compile_options(-ffp-contract=off)
+endif()
+
 # Sanitizer and fuzzing builds instrument every target, so they are global flags here.
 if(FITMAT_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer)

@@ -38,7 +38,10 @@ export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 
 case "$what" in
   test)
-    ctest --test-dir build-san --output-on-failure -j2
+    # Leak checking stays with the fuzz runs (cpu backend). Here `auto` often picks lavapipe
+    # (ASan slows the cpu path more), whose JIT-compiled shaders allocate from code LSan
+    # cannot name ("<unknown module>"), so no suppression can single them out.
+    ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1" ctest --test-dir build-san --output-on-failure -j2
     ;;
   fuzz)
     seconds=${2:-45}
