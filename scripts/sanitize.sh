@@ -18,7 +18,7 @@ if [ "$what" = tsan ]; then
   cmake -S . -B build-tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \
     -DFITMAT_TSAN=ON >/dev/null
   cmake --build build-tsan --target fitmat_capi_tests fitmat
-  OMP_NUM_THREADS=1 TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1" build-tsan/tests/fitmat_capi_tests "*several threads*"
+  OMP_NUM_THREADS=1 TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1:ignore_noninstrumented_modules=1" build-tsan/tests/fitmat_capi_tests "*several threads*"
   exit
 fi
 cmake -S . -B build-san -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ \

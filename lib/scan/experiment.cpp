@@ -16,7 +16,10 @@ using nlohmann::json;
 namespace fitmat {
 
 int RasterAxis::count() const {
-    return static_cast<int>(std::floor((max_deg - min_deg) / step_deg + 1e-9)) + 1;
+    // Clamped before the conversion: a span of 1e100 steps is "too many", not undefined.
+    // (Found by fuzz_scan_memory.)
+    const double n = std::floor((max_deg - min_deg) / step_deg + 1e-9) + 1;
+    return n < 1e9 ? static_cast<int>(n) : 1'000'000'000;
 }
 
 double Sensor::power(double d) const { return power_scale * std::pow(power_base, d); }
