@@ -80,6 +80,18 @@ def test_dask_skips_what_the_cli_fitted(library, cli_batch, tmp_path):
     assert [o["status"] for o in outcomes] == ["skipped", "skipped", "failed", "skipped"]
 
 
+def test_an_existing_scheduler_by_address(library, cli_batch, tmp_path):
+    # What `--scheduler tcp://host:8786` does, against a cluster started here.
+    from dask.distributed import LocalCluster
+
+    out = tmp_path / "remote"
+    shutil.copytree(cli_batch, out)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+        outcomes = fitmat.batch(library[:2], out, scheduler=c.scheduler_address, log=lambda s: None, **OPTIONS)
+    assert [o["status"] for o in outcomes] == ["skipped", "skipped"]
+    assert "kapton,skipped," in (out / "summary.csv").read_text()
+
+
 def test_plan_names_as_the_cli(library):
     assert [i["name"] for i in cluster.plan(library + [library[0]])] == ["kapton", "white_paint", "broken", "brushed_aluminium", "kapton_2"]
 
