@@ -25,8 +25,9 @@ endif()
 
 include(GNUInstallDirs)
 
-# No contraction into FMA under clang, as GCC's ISO mode: the CPU reference must classify a
-# ray at a cell boundary as the shaders do (clang's default, on, flips such hits).
+# No contraction into FMA under clang, as in GCC's ISO mode, so that both compilers' builds
+# round the C++ reference alike. (Rays within rounding of a cell edge may still land on
+# either side in the shaders and in the C++ trace; the cpu/vulkan test bounds such flips.)
 if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
   add_compile_options(-ffp-contract=off)
 endif()
