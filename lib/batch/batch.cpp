@@ -81,13 +81,6 @@ void write_file(const fs::path &file, const std::string &text) {
     if (!f) fail(ErrorKind::io, file, "write failed");
 }
 
-// A file written atomically (index.html, summary.csv).
-void write_atomic(const fs::path &file, const std::string &text) {
-    AtomicOutput out(file, false);
-    write_file(out.path(), text);
-    out.commit();
-}
-
 // Temporaries a hard kill (SIGKILL, power loss) left beside a material folder.
 void remove_stale_temporaries(const fs::path &out_root, const std::string &name) {
     std::error_code ec;
@@ -349,8 +342,8 @@ void write_index(const fs::path &out_root, const std::vector<Outcome> &outcomes)
     std::error_code ec;
     fs::create_directories(out_root, ec);
     if (ec) fail(ErrorKind::io, out_root, "cannot create folder: " + ec.message());
-    write_atomic(out_root / "summary.csv", csv.str());
-    write_atomic(out_root / "index.html", h.str());
+    write_file_atomically(out_root / "summary.csv", csv.str());
+    write_file_atomically(out_root / "index.html", h.str());
 }
 
 } // namespace fitmat::batch

@@ -1,6 +1,7 @@
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 
+#include <fstream>
 #include <random>
 #include <system_error>
 
@@ -53,6 +54,17 @@ void AtomicOutput::commit() {
         if (ec) fail(ErrorKind::io, target_, "cannot write: " + ec.message());
     }
     committed_ = true;
+}
+
+void write_file_atomically(const fs::path &file, const std::string &text) {
+    AtomicOutput out(file, false);
+    {
+        std::ofstream f(out.path(), std::ios::binary);
+        f << text;
+        f.close();
+        if (!f) fail(ErrorKind::io, file, "write failed");
+    }
+    out.commit();
 }
 
 } // namespace fitmat

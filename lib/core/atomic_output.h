@@ -4,6 +4,7 @@
 #pragma once
 
 #include <filesystem>
+#include <string>
 
 namespace fitmat {
 
@@ -24,5 +25,9 @@ private:
     std::filesystem::path target_, temp_;
     bool committed_ = false;
 };
+
+// Writes `text` to `file` through an AtomicOutput: the file appears whole or not at all.
+// Throws fitmat::Error (io) naming `file` when it cannot be written.
+void write_file_atomically(const std::filesystem::path &file, const std::string &text);
 
 } // namespace fitmat

@@ -59,8 +59,8 @@ TEST_CASE("a material corrected for a turntable offset predicts a second scan be
     Transfer t = transfer(21, {"angle_offset=2.0"});
     REQUIRE(t.corrections.effects == std::vector<std::string>{"angle_offset"});
     CHECK(t.corrections.offset_deg == Approx(2.0).margin(0.5));   // the diagnosis test's tolerance
-    // On this scan pair the gain is 14% (scripts/transfer.sh). 5% is well clear of the
-    // run-to-run change of an identical fit, which is zero: everything is seeded.
+    // 5% is well clear of the run-to-run change of an identical fit, which is zero:
+    // everything is seeded.
     CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);
 }
 

@@ -158,8 +158,8 @@ Runner add_batch(CLI::App &app) {
         o.correct = !a->no_correct;
         const std::vector<batch::Item> items = batch::plan({a->datasets.begin(), a->datasets.end()});
         const int jobs = std::min<int>(a->jobs, int(items.size()));
-        // Check the backend once, up front, and say which one runs.
-        open_engine(a->backend);
+        // Check the backend once, up front, and say which one runs; the first job keeps it.
+        std::unique_ptr<Engine> first = open_engine(a->backend);
         const bool tty = a->progress == "bar" || (a->progress == "auto" && ::isatty(STDERR_FILENO));
         Display display(items.size(), jobs, tty);
         std::vector<batch::Outcome> outcomes(items.size());
@@ -181,7 +181,7 @@ Runner add_batch(CLI::App &app) {
                 display.started(slot, items[i].name, i);
                 if (!engine) {
                     try {
-                        engine = make_engine(parse_backend(a->backend));
+                        engine = slot == 0 && first ? std::move(first) : make_engine(parse_backend(a->backend));
                     } catch (const Error &e) {
                         outcomes[i] = {items[i], batch::Status::failed, e.what(), 0};
                         display.finished(slot, outcomes[i]);

@@ -93,12 +93,7 @@ Runner add_bench(CLI::App &app) {
         }
         print_table(j);
         if (!json->empty()) {
-            AtomicOutput out(*json, false);
-            std::ofstream f(out.path());
-            f << j.dump(2) << "\n";
-            f.close();
-            if (!f) fail(ErrorKind::io, *json, "write failed");
-            out.commit();
+            write_file_atomically(*json, j.dump(2) + "\n");
         }
         return kExitOk;
     };

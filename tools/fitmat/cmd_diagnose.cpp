@@ -50,15 +50,7 @@ Runner add_diagnose(CLI::App &app) {
         auto r = diagnose::diagnose(problem, a->o, stage_printer());
         std::string text = r.report.dump(1) + "\n";
         if (a->json == "-") std::cout << text;
-        else if (!a->json.empty()) {
-            AtomicOutput out(a->json, false);
-            {
-                std::ofstream f(out.path());
-                f << text;
-                if (!f) fail(ErrorKind::io, out.target(), "write failed");
-            }
-            out.commit();
-        }
+        else if (!a->json.empty()) write_file_atomically(a->json, text);
         if (!a->report.empty()) report::write_diagnosis_report(a->report, problem, r);
         const auto &b = r.report["baseline"];
         std::FILE *o = a->json == "-" ? stderr : stdout;

@@ -55,12 +55,7 @@ Runner add_grids(CLI::App &app) {
         for (const auto &w : d.warnings) warn(w);
         GridSet g = compute_grids(d, a->n);
         if (!a->json.empty()) {
-            AtomicOutput out(a->json, false);
-            std::ofstream f(out.path());
-            f << format_grids_json(g);
-            f.close();
-            if (!f) fail(ErrorKind::io, a->json, "write failed");
-            out.commit();
+            write_file_atomically(a->json, format_grids_json(g));
         }
         if (!a->png.empty()) {
             AtomicOutput out(a->png, true);

@@ -8,7 +8,6 @@
 #include <fitmat/scan/dataset.h>
 
 #include <cstdio>
-#include <fstream>
 #include <iostream>
 #include <memory>
 
@@ -53,15 +52,7 @@ Runner add_simulate(CLI::App &app) {
                                 {"corrections", m.metadata.value("corrections", nlohmann::json::object())}};
             std::printf("prediction of %s: MRE %.2f%%, RMSE %.3g W over %d steps\n", a->compare.c_str(), 100 * gm.mean_mre, gm.mean_rmse,
                         gm.step_limit);
-            if (!a->json.empty()) {
-                AtomicOutput out(a->json, false);
-                {
-                    std::ofstream f(out.path());
-                    f << j.dump(1) << "\n";
-                    if (!f) fail(ErrorKind::io, out.target(), "write failed");
-                }
-                out.commit();
-            }
+            if (!a->json.empty()) write_file_atomically(a->json, j.dump(1) + "\n");
         }
         return kExitOk;
     };
