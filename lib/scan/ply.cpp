@@ -210,7 +210,11 @@ public:
                 if (p.is_list) {
                     read_exact(buf, type_size(p.count_type), "list count");
                     double c = decode(p.count_type, buf, swap_);
-                    if (c < 0) fail_input(file_, "negative list count in element '" + e.name + "'");
+                    // A float count may be NaN or fractional; the bytes it claims are checked
+                    // against what is left before any allocation (both found by fuzz_ply).
+                    if (!(c >= 0) || c != std::floor(c))
+                        fail_input(file_, "list count in element '" + e.name + "' is not a non-negative integer");
+                    if (!(c * double(n) <= double(remaining_))) fail_input(file_, "truncated PLY body: element data");
                     n *= static_cast<std::int64_t>(c);
                 }
                 skip.resize(static_cast<size_t>(n));
