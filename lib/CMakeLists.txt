@@ -40,11 +40,13 @@ add_library(fitmat_core
   diagnose/model.cpp
   diagnose/problem.cpp
   diagnose/diagnose.cpp
+  diagnose/unexplained.cpp
   diagnose/effects/detection_threshold.cpp
   diagnose/effects/saturation.cpp
   diagnose/effects/angle_offset.cpp
   diagnose/effects/holder_tilt.cpp
   diagnose/effects/specular_lobe.cpp
+  diagnose/effects/beam_divergence.cpp
   export/mdl_writer.cpp
   engine/cpu/cpu_engine.cpp
   engine/vulkan/context.cpp

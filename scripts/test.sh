@@ -9,7 +9,10 @@ scripts/deps.sh
 scripts/deps.sh --only chromium chromium-driver
 scripts/build.sh
 scripts/python.sh
-ctest --test-dir build --output-on-failure -j2
+# Two tests at a time, one OpenMP thread each: two tests of two threads on two cores spend
+# their time in OpenMP's spin-waits (a diagnosis ran 4x slower beside another than alone;
+# one thread each, two at once, is faster than one at a time with both).
+OMP_NUM_THREADS=1 ctest --test-dir build --output-on-failure -j2
 .venv/bin/python -m pytest -q bindings/python/tests
 # libFuzzer: every harness's corpus and past findings, then 45 s of fuzzing each (clang,
 # ASan and UBSan, build-san/). CI also runs the whole suite there (scripts/sanitize.sh test).

@@ -483,6 +483,17 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
         findings.push_back(fnd);
     }
+    // Unexplained structure: the final model's residuals against every covariate.
+    say("unexplained structure", 0.99);
+    auto tu = Clock::now();
+    nlohmann::json unexplained_found = nlohmann::json::array(), covariate_tests = nlohmann::json::array();
+    for (const auto &t : unexplained(P, out.stages.back().model, out.stages.back().albedo, o.unexplained)) {
+        covariate_tests.push_back(t.json());
+        if (t.unexplained)
+            unexplained_found.push_back({{"covariate", t.covariate}, {"statistic", t.statistic}, {"p_value", t.p_adjusted},
+                                         {"p_value_unadjusted", t.p_value}, {"share", t.share}, {"description", t.description}});
+    }
+    timing.push_back({{"stage", "unexplained"}, {"seconds", since(tu)}});
     const Stage &first = out.stages.front();
     out.report = {{"material", P.experiment().material},
                   {"grid", P.reference().spec.n},
@@ -497,7 +508,16 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"families_tried", tried},
                     {"families_kept", families_kept}}},
                   {"findings", findings},
-                  {"unexplained", nlohmann::json::array()},
+                  {"unexplained", unexplained_found},
+                  {"covariate_tests",
+                   {{"tests", covariate_tests},
+                    {"alpha", o.unexplained.alpha},
+                    {"min_share", o.unexplained.min_share},
+                    {"permutations", o.unexplained.permutations},
+                    {"rule", "binned means of the final model's noise-normalised power residuals in quantile bins of each covariate, "
+                             "over a design effect from neighbouring residuals' correlation; permutation p-value, Holm-adjusted "
+                             "over the covariates; unexplained when the adjusted p < alpha and the bins explain at least min_share "
+                             "of the residual variance"}}},
                   {"model", model_json(out.stages.back().model)},
                   {"final",
                    {{"rmse", out.stages.back().in_sample.rms()},

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <fitmat/diagnose/problem.h>
+#include <fitmat/diagnose/unexplained.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/scan/dataset.h>
 
@@ -31,6 +32,7 @@ struct Options {
     double min_gain = 0;
     double min_bic_drop = 10;
     SimOptions simulation = default_simulation();
+    UnexplainedOptions unexplained;          // the covariate tests after selection (unexplained.h)
 
     static SimOptions default_simulation() {
         SimOptions s;

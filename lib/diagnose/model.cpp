@@ -36,7 +36,7 @@ SimOptions Model::simulation(SimOptions s) const { return corrections().apply(s)
 
 const std::vector<Effect> &effects() {
     static const std::vector<Effect> all = {detection_threshold_effect(), saturation_effect(), angle_offset_effect(),
-                                            holder_tilt_effect(), specular_lobe_effect()};
+                                            holder_tilt_effect(), specular_lobe_effect(), beam_divergence_effect()};
     return all;
 }
 

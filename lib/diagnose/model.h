@@ -83,5 +83,6 @@ Effect saturation_effect();
 Effect angle_offset_effect();
 Effect holder_tilt_effect();
 Effect specular_lobe_effect();
+Effect beam_divergence_effect();
 
 } // namespace fitmat::diagnose

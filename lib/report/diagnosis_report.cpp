@@ -4,6 +4,7 @@
 #include <fitmat/report/html.h>
 #include <fitmat/report/plot.h>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <functional>
@@ -60,7 +61,18 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
         {"report_residual_angle.png", "incidence angle (deg)", [&](int k, int c) { return g.theta_deg[g.at(k, c)]; }, 0, 90, 90},
         {"report_residual_u.png", "u (m)", [&](int, int c) { return g.spec.position(c / n, c % n).x; }, g.spec.roi.lo().x, g.spec.roi.hi().x, n},
         {"report_residual_v.png", "v (m)", [&](int, int c) { return g.spec.position(c / n, c % n).y; }, g.spec.roi.lo().y, g.spec.roi.hi().y, n},
-        {"report_residual_level.png", "intensity level (digits)", [&](int k, int c) { return sensor.digits(g.power[g.at(k, c)]); }, lo_d, hi_d, 40},
+        // The final model's level: binned by the measured one, the measurement's own noise
+        // would tilt every curve upwards.
+        {"report_residual_level.png", "intensity level of the final model (digits)",
+         [&](int k, int c) {
+             double s = sims.back().power[sims.back().at(0, k, c)];
+             return std::isfinite(s) && s > 0 ? sensor.digits(s) : -1.0;
+         },
+         lo_d, hi_d, 40},
+        {"report_residual_time.png", "acquisition time (s)", [&](int k, int) { return g.time_s[std::size_t(k)]; }, 0,
+         std::max(1.0, g.time_s[std::size_t(std::max(0, g.step_limit - 1))] + 1e-9), 30},
+        {"report_residual_returns.png", "returns in the cell", [&](int k, int c) { return double(g.hits[g.at(k, c)]); }, 0,
+         double(*std::max_element(g.hits.begin(), g.hits.end())) + 1, 30},
     };
     for (const auto &cv : covs) {
         LinePlot p;
@@ -100,6 +112,18 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
         }
         h << "</table>\n";
     }
+    h << "<h2>Unexplained structure</h2>\n";
+    if (j["unexplained"].empty())
+        h << "<p>None: after the findings, no covariate still explains the residuals.</p>\n";
+    for (const auto &u : j["unexplained"])
+        h << "<p class=\"unexplained\"><b>" << html(u["covariate"].get<std::string>()) << "</b> (adjusted p = "
+          << fmt(double(u["p_value"]), "%.2g") << "): " << html(u["description"].get<std::string>()) << "</p>\n";
+    h << "<table><tr><th>covariate</th><th>statistic</th><th>p</th><th>adjusted p</th><th>share of variance</th><th>design effect</th></tr>\n";
+    for (const auto &t : j["covariate_tests"]["tests"])
+        h << "<tr><td>" << html(t["covariate"].get<std::string>()) << "</td><td>" << fmt(double(t["statistic"]), "%.1f") << "</td><td>"
+          << fmt(double(t["p_value"]), "%.2g") << "</td><td>" << fmt(double(t["p_adjusted"]), "%.2g") << "</td><td>"
+          << fmt(100 * double(t["share"]), "%.2f%%") << "</td><td>" << fmt(double(t["design_effect"]), "%.2f") << "</td></tr>\n";
+    h << "</table>\n";
     h << "<h2>Residuals, before and after each finding</h2>\n<p>Mean of (measured - simulated) / noise per bin; grey is the baseline, "
          "the thick line the final model.</p>\n";
     for (const auto &cv : covs) h << "<p><img src=\"" << cv.file << "\" alt=\"residual by " << html(cv.label) << "\"></p>\n";

@@ -34,6 +34,8 @@ const std::vector<EffectInfo> &effects() {
         {"specular_lobe", {"weight", "roughness"}, "an added GGX lobe the base family lacks"},
         {"beam_divergence", {"divergence_mrad"}, "the real beam is wider than the datasheet"},
         {"subcell_feature", {"contrast", "u_m", "v_m", "width_m"}, "a bright or dark spot smaller than a cell"},
+        // No diagnosis candidate describes it: what the unexplained-structure tests hide.
+        {"gain_drift", {"percent_per_min"}, "the receiver's gain drifts during the scan (no named effect: unexplained structure)"},
     };
     return list;
 }
@@ -70,6 +72,7 @@ struct Truth {
     double threshold, threshold_noise, ceiling, divergence_mrad, offset_deg = 0, tilt_deg = 0;
     double lobe_weight = 0, lobe_roughness = 0.15;
     double feature_contrast = 0, feature_u = 0, feature_v = 0, feature_w = 0;
+    double drift_per_s = 0;   // relative gain change per second of acquisition time
     bool texture = true;
 };
 
@@ -100,6 +103,7 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
     t.feature_u = param(o, "subcell_feature", "u_m", fu);
     t.feature_v = param(o, "subcell_feature", "v_m", fv);
     t.feature_w = param(o, "subcell_feature", "width_m", fw);
+    t.drift_per_s = param(o, "gain_drift", "percent_per_min", 0) / 100 / 60;
     return t;
 }
 
@@ -239,6 +243,8 @@ Scan synthesize(const Options &o) {
                 Beam b = tracer.beam(to_sample, dir);
                 if (b.power <= 0) continue;
                 double p = o.noise ? b.power * speckle(noise) : b.power;
+                // A receiver gain drifting linearly with the step's acquisition time.
+                p *= std::max(0.0, 1 + t.drift_per_s * e.steps[std::size_t(k)].time_s);
                 double d = s.digits(p);
                 double seen = d + (o.noise ? t.threshold_noise * N(noise) : 0.0);
                 if (seen < t.threshold) continue;

@@ -119,10 +119,49 @@ TEST_CASE("diagnosis names nothing beyond the detection threshold on scans witho
         auto n = named(r.report);
         n.erase("detection_threshold");
         CHECK(n.empty());
+        // Nor does any covariate still explain the residuals (the rate over many seeds is
+        // measured by scripts/false_alarms.sh, README).
+        CHECK(r.report["unexplained"].empty());
+        CHECK(r.report["covariate_tests"]["tests"].size() == 8);
         // Where the threshold is found it is synth's own, the one every LiDAR has.
         if (const auto *f = finding(r.report, "detection_threshold"))
             CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) < 15);
     }
+}
+
+TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample", "[diagnose][slow]") {
+    // An open weave: structure at the grid's spacing, which a wider footprint mixes.
+    // On fine, low-contrast textures (paints) 8 mrad changes the cells' power by
+    // under 0.5%, which no scan can show (README, "fitmat diagnose", limits).
+    Run r = diagnose_synth("kapton_netting", 5, {"beam_divergence=8"});
+    const auto *f = finding(r.report, "beam_divergence");
+    REQUIRE(f);
+    // Found low: the model mixes neighbouring cells' albedo, but the weave's blur within
+    // a cell, which also moves the cells' eq. 2 means, is below its resolution. The test
+    // asks for what the finding is good for: a beam clearly wider than the datasheet's
+    // 1 mrad, and not wider than the truth.
+    const double found = double((*f)["parameters"]["divergence_mrad"]);
+    CHECK(found > 2);
+    CHECK(found < 10);
+    check_gain(*f);
+}
+
+TEST_CASE("a drifting receiver gain, which no candidate describes, is reported as unexplained along time", "[diagnose][slow]") {
+    // 0.6% per minute: 10% over the 18-minute sweep. The base roughness absorbs most of
+    // it (a monotone change with angle); what is left is a bow along time, and along
+    // angle, which moves with time in a sweep.
+    Run r = diagnose_synth("white_paint", 7, {"gain_drift=0.6"});
+    const nlohmann::json *t = nullptr;
+    for (const auto &u : r.report["unexplained"])
+        if (u["covariate"] == "time_s") t = &u;
+    REQUIRE(t);
+    CHECK(double((*t)["p_value"]) < 0.01);
+    const std::string words = (*t)["description"];
+    CAPTURE(words);
+    CHECK(words.find("acquisition time") != std::string::npos);
+    CHECK(words.find("incidence angle move together") != std::string::npos);
+    // A sweep's other covariates stay clean: the sample's own u and v.
+    for (const auto &u : r.report["unexplained"]) CHECK(u["covariate"] != "u_m");
 }
 
 TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {

@@ -36,6 +36,9 @@ Runner add_diagnose(CLI::App &app) {
     cmd->footer("Fits one base BSDF family with shared roughness and a per-cell albedo under the datasheet's sensor\n"
                 "and the nominal poses, then adds, one at a time, the candidate effect with the largest significant\n"
                 "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10).\n"
+                "Then tests the final model's residuals against incidence angle, u, v, range, time_s, intensity level,\n"
+                "missing fraction and number of returns (binned means, permutation p-value, Holm over the eight);\n"
+                "each that still explains them is an 'unexplained' entry, in words.\n"
                 "Effects:\n" + list);
     return [a]() {
         if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
@@ -68,6 +71,9 @@ Runner add_diagnose(CLI::App &app) {
                          double(f["heldout_rmse_before"]), double(f["heldout_rmse_after"]), 100 * double(f["gain"]));
         }
         if (r.report["findings"].empty()) std::fprintf(o, "  no finding: the baseline explains the data\n");
+        for (const auto &u : r.report["unexplained"])
+            std::fprintf(o, "  unexplained along %s (p = %.2g): %s\n", u["covariate"].get<std::string>().c_str(), double(u["p_value"]),
+                         u["description"].get<std::string>().c_str());
         return kExitOk;
     };
 }

@@ -1,0 +1,51 @@
+// Unexplained structure (issue 6): after selection, do the final model's residuals still
+// depend on an observable covariate? One test per covariate, the family of them
+// corrected for multiple testing, so that a scan the model explains reports nothing.
+#pragma once
+
+#include <fitmat/diagnose/problem.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+struct UnexplainedOptions {
+    int bins = 8;                     // quantile bins of each covariate
+    int permutations = 1999;          // of the residuals, fixed seed
+    std::uint64_t seed = 20261213;
+    // Family-wise error rate over the covariates (Holm): a scan its model explains
+    // reports something in at most 1% of scans, well inside issue 6's 5%.
+    double alpha = 0.01;
+    // Practical significance: the binned means must explain this share of the residual
+    // variance. Structure below it would lower the RMSE by under half of it (0.5%) if
+    // modelled, which no one would act on; it also keeps the forward model's own small
+    // approximations (sub-ray sampling, range samples) out of the report.
+    double min_share = 0.01;
+};
+
+// One covariate's test.
+struct CovariateTest {
+    std::string covariate, unit;
+    double statistic = 0;             // binned-means chi^2 of the residuals over the design effect
+    double p_value = 1, p_adjusted = 1;
+    double share = 0;                 // of the residual variance the bin means explain
+    double design_effect = 1;         // variance inflation from neighbouring residuals' correlation
+    double spearman = 0;              // rank correlation of residual and covariate
+    struct Bin { double lo, hi, mean_z, mean_relative; long n; };
+    std::vector<Bin> bins;
+    bool unexplained = false;
+    std::string description;
+    nlohmann::json json() const;
+};
+
+// The final model's residuals (measured - simulated, over the noise) on every power term
+// before the step limit, tested against incidence angle, u, v, range, time_s, intensity
+// level, missing fraction and the number of returns.
+std::vector<CovariateTest> unexplained(Problem &problem, const Model &model, const std::vector<float> &albedo,
+                                       const UnexplainedOptions &options = {});
+
+} // namespace fitmat::diagnose
