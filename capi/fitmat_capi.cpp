@@ -421,7 +421,8 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
             std::string list = o.effects;
             for (std::size_t a = 0; a <= list.size();) {
                 std::size_t b = std::min(list.find(',', a), list.size());
-                if (b > a) d.candidates.push_back(fitmat::diagnose::find_effect(list.substr(a, b - a)).name);
+                const std::string name = list.substr(a, b - a);
+                if (b > a) d.candidates.push_back(name == fitmat::diagnose::kSubcellFeature ? name : fitmat::diagnose::find_effect(name).name);
                 a = b + 1;
             }
         }

@@ -47,6 +47,7 @@ add_library(fitmat_core
   diagnose/effects/holder_tilt.cpp
   diagnose/effects/specular_lobe.cpp
   diagnose/effects/beam_divergence.cpp
+  diagnose/effects/subcell_feature.cpp
   export/mdl_writer.cpp
   engine/cpu/cpu_engine.cpp
   engine/vulkan/context.cpp

@@ -1,4 +1,5 @@
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/subcell.h>
 #include <fitmat/core/error.h>
 #include <fitmat/model/bsdf.h>
 
@@ -9,6 +10,7 @@
 #include <chrono>
 #include <limits>
 #include <cmath>
+#include <cstdio>
 
 namespace fitmat::diagnose {
 
@@ -333,10 +335,15 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     auto say = [&](const std::string &s, double x) { if (progress) progress(s, x); };
     if (o.folds < 2) throw Error(ErrorKind::bad_input, "diagnose: --folds must be 2 or more");
     std::vector<const Effect *> candidates;
+    // subcell_feature is tested on the returns after the grid model's selection: no
+    // expected grid of a per-cell albedo can show it (effects/subcell_feature.cpp).
+    bool try_subcell = o.candidates.empty();
     if (o.candidates.empty())
         for (const auto &e : effects()) candidates.push_back(&e);
     else
-        for (const auto &n : o.candidates) candidates.push_back(&find_effect(n));
+        for (const auto &n : o.candidates)
+            if (n == kSubcellFeature) try_subcell = true;
+            else candidates.push_back(&find_effect(n));
     std::vector<std::uint32_t> families = o.families;
     if (families.empty())
         for (const auto &f : bsdf_families()) families.push_back(f.id);
@@ -482,6 +489,39 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                               {"meaning", pick->e->meaning}};
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
         findings.push_back(fnd);
+    }
+    if (try_subcell) {
+        say("sub-cell features", 0.98);
+        auto tf = Clock::now();
+        const Stage &last = out.stages.back();
+        Subcell f = find_subcell_feature(P, last.model, last.albedo, K);
+        // Kept when the box test passes (found) and the feature predicts held-out steps'
+        // returns near it better than the cell model does.
+        if (f.found && f.gain > 0) {
+            nlohmann::json fnd = {
+                {"effect", kSubcellFeature},
+                {"parameters", {{"u_m", f.u_m}, {"v_m", f.v_m}, {"width_m", f.width_m}, {"contrast", f.contrast}}},
+                {"uncertainty", {{"u_m", f.u_sigma}, {"v_m", f.v_sigma}, {"width_m", f.width_sigma}, {"contrast", f.contrast_sigma}}},
+                {"heldout_rmse_before", f.heldout_rmse_before},
+                {"heldout_rmse_after", f.heldout_rmse_after},
+                {"gain", f.gain},
+                {"resolving_grid", f.resolving_grid},
+                {"meaning", "structure smaller than a grid cell: the returns that land on it disagree with the rest of the cell beyond "
+                            "the noise"},
+                {"evidence",
+                 {{"log10_p", f.log10_p}, {"steps_seen", f.steps_seen}, {"outlier_returns", f.outliers}, {"returns", f.returns},
+                  {"return_sigma", f.sigma}, {"raster_spacing_m", f.raster_spacing_m},
+                  {"rmse_units", "robust sigmas of ln(measured / expected) of the held-out returns near the feature"}}}};
+            const double spacing = std::max(P.reference().spec.roi.size.x, P.reference().spec.roi.size.y) / f.resolving_grid;
+            char words[256];
+            std::snprintf(words, sizeof words, "a %d x %d grid resolves it (cells of half its width)%s", f.resolving_grid, f.resolving_grid,
+                          spacing < f.raster_spacing_m ? "; they are finer than the beams' spacing on the sample, so a closer scan or a "
+                                                         "finer raster is needed as well"
+                                                       : "");
+            fnd["resolution"] = words;
+            findings.push_back(fnd);
+        }
+        timing.push_back({{"stage", "subcell_feature"}, {"seconds", since(tf)}});
     }
     // Unexplained structure: the final model's residuals against every covariate.
     say("unexplained structure", 0.99);

@@ -18,6 +18,9 @@
 
 namespace fitmat::diagnose {
 
+// The one candidate tested on the returns rather than as a grid model (subcell.h).
+inline constexpr const char *kSubcellFeature = "subcell_feature";
+
 struct Options {
     int grid = 16;
     int folds = 5;                            // k-fold over steps, interleaved (step k in fold k mod folds)
@@ -25,7 +28,7 @@ struct Options {
     std::vector<std::uint32_t> families;      // base families the baseline tries; empty: all five
     // Significance (README, "fitmat diagnose"): a candidate is kept when it predicts the
     // held-out steps better than the model before it by a paired test (z > min_z: one-sided
-    // p < 0.0013, under 1% over the five candidates of a stage), its held-out gain is at
+    // p < 0.0013, under 1% over the six candidates of a stage), its held-out gain is at
     // least min_gain, and its quasi-BIC falls by more than min_bic_drop ("very strong"
     // evidence on Kass and Raftery's scale).
     double min_z = 3;

@@ -25,7 +25,7 @@ bool used(const std::vector<char> &mask, int k) { return mask.empty() || mask[st
 } // namespace
 
 Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulation)
-    : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation) {
+    : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation), returns_(d.steps) {
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
     // Within: the returns' relative spread, pooled, away from the brightest readings

@@ -51,6 +51,8 @@ public:
     const Experiment &experiment() const { return experiment_; }
     const NoiseModel &noise() const { return noise_; }
     const Evidence &evidence() const { return evidence_; }
+    // The dataset's returns per step, in the sample frame (for the sub-cell feature test).
+    const std::vector<StepPoints> &returns() const { return returns_; }
     Engine &engine() { return engine_; }
     int cells() const { return ref_.cells(); }
     int steps() const { return ref_.steps(); }
@@ -73,6 +75,7 @@ private:
     SimOptions simulation_;
     NoiseModel noise_;
     Evidence evidence_;
+    std::vector<StepPoints> returns_;
     // Per model geometry: its layout, and for every beam the reader counts in a window
     // (nominal_beam_), the cell its hit falls in under that geometry (-1: no return
     // within the ROI grown by a grid spacing, which the reader would count as missing).

@@ -23,7 +23,8 @@ struct Run {
     nlohmann::json report, truth;
 };
 
-Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
+Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
+                   const std::vector<std::string> &candidates = {}) {
     synth::Options o;
     o.material = material;
     o.seed = seed;
@@ -33,6 +34,7 @@ Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::v
     auto engine = make_cpu_engine();
     diagnose::Options opts;
     opts.grid = 16;
+    opts.candidates = candidates;
     return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
 }
 
@@ -162,6 +164,50 @@ TEST_CASE("a drifting receiver gain, which no candidate describes, is reported a
     CHECK(words.find("incidence angle move together") != std::string::npos);
     // A sweep's other covariates stay clean: the sample's own u and v.
     for (const auto &u : r.report["unexplained"]) CHECK(u["covariate"] != "u_m");
+}
+
+// A sub-cell feature's truth against its finding. Tolerances: u 1 mm, since the sweep
+// moves the beams across u in steps of a tenth of a millimetre and the footprint is
+// 0.25 mm; v 2 mm, half the raster's 4 mm between rows, which is all a sweep about v
+// tells; width 1 mm, as partial footprints at each edge fall under the outlier cut;
+// contrast 0.2, as returns partly on the feature dilute the outliers' median.
+void check_subcell(const nlohmann::json &f, const nlohmann::json &truth) {
+    const auto &t = truth["effects"]["subcell_feature"];
+    const auto &p = f["parameters"];
+    CHECK(std::abs(double(p["u_m"]) - double(t["u_m"])) < 1e-3);
+    CHECK(std::abs(double(p["v_m"]) - double(t["v_m"])) < 2e-3);
+    CHECK(std::abs(double(p["width_m"]) - double(t["width_m"])) < 1e-3);
+    CHECK(std::abs(double(p["contrast"]) - double(t["contrast"])) < 0.2);
+    // The grid that resolves it has cells no wider than the feature; the scan's 16 x 16
+    // (5 mm cells) does not.
+    const int n = f["resolving_grid"];
+    CHECK(n > 16);
+    CHECK(0.08 / n <= double(t["width_m"]));
+    check_gain(f);
+}
+
+TEST_CASE("diagnosis finds a sub-cell feature beside a turntable offset, and the grid that resolves it", "[diagnose][slow]") {
+    // A bright spot of +60% (synth draws its place and its 1.5-3 mm width from the seed)
+    // and a 2 deg offset: one lives in the returns, the other in the grids.
+    Run r = diagnose_synth("white_paint", 43, {"subcell_feature=0.6", "angle_offset=2"});
+    const auto *f = finding(r.report, "subcell_feature");
+    REQUIRE(f);
+    check_subcell(*f, r.truth);
+    const auto *o = finding(r.report, "angle_offset");
+    REQUIRE(o);
+    CHECK(double((*o)["parameters"]["offset_deg"]) == Approx(2).margin(0.5));
+}
+
+TEST_CASE("diagnosis finds a dark sub-cell feature, and claims none between the raster's rows", "[diagnose][slow]") {
+    Run r = diagnose_synth("white_paint", 44, {"subcell_feature=-0.5"});
+    const auto *f = finding(r.report, "subcell_feature");
+    REQUIRE(f);
+    check_subcell(*f, r.truth);
+    CHECK(double((*f)["parameters"]["contrast"]) < 0);
+    // Seed 42 puts a 1.7 mm spot midway between two rows of beams 4 mm apart: no return
+    // lands on it, and nothing may be claimed (the sub-cell test alone, for speed).
+    Run between = diagnose_synth("white_paint", 42, {"subcell_feature=0.6"}, {"subcell_feature"});
+    CHECK(finding(between.report, "subcell_feature") == nullptr);
 }
 
 TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {

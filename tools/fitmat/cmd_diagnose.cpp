@@ -33,6 +33,9 @@ Runner add_diagnose(CLI::App &app) {
             list += (i ? ", " : "") + e.parameters[i].name + " " + e.parameters[i].unit;
         list += "): " + e.meaning + "\n";
     }
+    list += std::string("    ") + diagnose::kSubcellFeature +
+            " (u_m m, v_m m, width_m m, contrast 1): structure smaller than a grid cell, found in the returns\n"
+            "        that land on it; the finding gives its place and the grid that would resolve it\n";
     cmd->footer("Fits one base BSDF family with shared roughness and a per-cell albedo under the datasheet's sensor\n"
                 "and the nominal poses, then adds, one at a time, the candidate effect with the largest significant\n"
                 "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10).\n"
@@ -44,7 +47,8 @@ Runner add_diagnose(CLI::App &app) {
         if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
         if (a->o.folds < 2 || a->o.folds > 30) throw CLI::ValidationError("--folds", "must be 2..30");
         if (!(a->o.min_gain >= 0 && a->o.min_gain < 1)) throw CLI::ValidationError("--min-gain", "must be 0..1");
-        for (const auto &e : a->effects) diagnose::find_effect(e);
+        for (const auto &e : a->effects)
+            if (e != diagnose::kSubcellFeature) diagnose::find_effect(e);
         a->o.candidates = a->effects;
         for (const auto &f : a->families) a->o.families.push_back(bsdf_family(f).id);
         Dataset d = load_dataset(a->dataset);
