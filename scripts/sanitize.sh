@@ -41,11 +41,12 @@ case "$what" in
     # Leak checking stays with the fuzz runs (cpu backend). Here `auto` often picks lavapipe
     # (ASan slows the cpu path more), whose JIT-compiled shaders allocate from code LSan
     # cannot name ("<unknown module>"), so no suppression can single them out.
-    # The nine statistical hidden-effect cases (Catch2 tag [slow]) are left out: they run the
+    # The thirteen statistical hidden-effect cases (Catch2 tag [slow]) are left out: they run the
     # code of the fast diagnosis tests for minutes each, ten times slower under ASan, which
     # would not fit CI's 90 minutes. scripts/test.sh runs them without sanitizers.
-    slow="^(diagnosis finds |diagnosis names nothing |a material corrected for |without a hidden effect)"
-    ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1" ctest --test-dir build-san --output-on-failure -j2 -E "$slow"
+    slow="^(diagnosis finds |diagnosis names nothing |a material corrected for |without a hidden effect|a drifting receiver gain)"
+    # One OpenMP thread per test, two tests at once (scripts/test.sh says why).
+    OMP_NUM_THREADS=1 ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1" ctest --test-dir build-san --output-on-failure -j2 -E "$slow"
     ;;
   fuzz)
     seconds=${2:-45}

@@ -6,7 +6,10 @@
 # (`fitmat simulate --compare`) under B's own conditions, which include its sensor's
 # detection threshold (synth's default, 1300 digits): an experimenter knows the sensor of the
 # second scan. Prints the prediction errors side by side.
-#   scripts/transfer.sh [OUT_DIR] [GRID]
+# Rows are MATERIAL:EFFECT (EFFECT none, or NAME=VALUE) with their seed; beam_divergence is
+# hidden in kapton netting, the one library material with structure at the cells' spacing
+# (README, "fitmat diagnose", limits).
+#   scripts/transfer.sh [OUT_DIR] [GRID] [ROW...]   (rows by their effect name; default all)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/transfer}
@@ -14,15 +17,21 @@ grid=${2:-16}
 F=build/tools/fitmat
 mkdir -p "$out"
 printf "%-34s %-44s %12s %12s %8s\n" "hidden in scan A" "corrections found" "RMSE corr." "RMSE uncorr." "gain"
-seed=40
-for effect in none angle_offset=2 holder_tilt=4 detection_threshold=1700 saturation=1850; do
-  seed=$((seed + 1))
+rows=(41:white_paint:none 42:white_paint:angle_offset=2 43:white_paint:holder_tilt=4 44:white_paint:detection_threshold=1700
+      45:white_paint:saturation=1850 5:kapton_netting:beam_divergence=8 43:white_paint:subcell_feature=0.6)
+only=("${@:3}")
+for row in "${rows[@]}"; do
+  IFS=: read -r seed material effect <<<"$row"
+  if [ ${#only[@]} -gt 0 ] && [[ ! " ${only[*]} " == *" ${effect%%=*} "* ]]; then continue; fi
   d="$out/${effect%%=*}"
   rm -rf "$d" && mkdir -p "$d"
   fx=()
   [ "$effect" != none ] && fx=(--effect "$effect")
-  $F synth "$d/A" --material white_paint --seed $seed "${fx[@]}" >/dev/null
-  $F synth "$d/B" --material white_paint --seed $seed --horizontal-axis >/dev/null
+  $F synth "$d/A" --material "$material" --seed $seed "${fx[@]}" >/dev/null
+  fb=()
+  # A sub-cell feature is the sample's own: scan B carries it too.
+  [ "${effect%%=*}" = subcell_feature ] && fb=(--effect "$effect")
+  $F synth "$d/B" --material "$material" --seed $seed --horizontal-axis "${fb[@]}" >/dev/null
   $F fit "$d/A" --out "$d/corrected" --grid "$grid" --folds 0 >/dev/null 2>&1
   $F fit "$d/A" --out "$d/uncorrected" --grid "$grid" --folds 0 --no-correct >/dev/null 2>&1
   for m in corrected uncorrected; do
@@ -32,7 +41,7 @@ for effect in none angle_offset=2 holder_tilt=4 detection_threshold=1700 saturat
 import json, sys
 d, effect = sys.argv[1], sys.argv[2]
 c, u = (json.load(open(f"{d}/{m}.json")) for m in ("corrected", "uncorrected"))
-keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg")
+keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg", "divergence_mrad")
 found = ", ".join(f"{k}={c['corrections'][k]:.4g}" for k in keys if k in c["corrections"]) or "none"
 print(f"{effect:34s} {found[:44]:44s} {c['rmse_w']:12.4g} {u['rmse_w']:12.4g} {100 * (1 - c['rmse_w'] / u['rmse_w']):7.1f}%")
 PY
