@@ -111,6 +111,9 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
               << fmt(100 * double(f["gain"]), "%.1f%%") << "</td></tr>\n";
         }
         h << "</table>\n";
+        for (const auto &f : j["findings"])
+            if (f.contains("resolution"))
+                h << "<p>" << html(f["effect"].get<std::string>()) << ": " << html(f["resolution"].get<std::string>()) << ".</p>\n";
     }
     h << "<h2>Unexplained structure</h2>\n";
     if (j["unexplained"].empty())
@@ -120,7 +123,11 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
           << fmt(double(u["p_value"]), "%.2g") << "): " << html(u["description"].get<std::string>()) << "</p>\n";
     h << "<table><tr><th>covariate</th><th>statistic</th><th>p</th><th>adjusted p</th><th>share of variance</th><th>design effect</th></tr>\n";
     for (const auto &t : j["covariate_tests"]["tests"])
-        h << "<tr><td>" << html(t["covariate"].get<std::string>()) << "</td><td>" << fmt(double(t["statistic"]), "%.1f") << "</td><td>"
+        if (t.contains("description") && !t["unexplained"].get<bool>())
+            h << "<tr><td>" << html(t["covariate"].get<std::string>()) << "</td><td colspan=\"5\">" << html(t["description"].get<std::string>())
+              << "</td></tr>\n";
+        else
+            h << "<tr><td>" << html(t["covariate"].get<std::string>()) << "</td><td>" << fmt(double(t["statistic"]), "%.1f") << "</td><td>"
           << fmt(double(t["p_value"]), "%.2g") << "</td><td>" << fmt(double(t["p_adjusted"]), "%.2g") << "</td><td>"
           << fmt(100 * double(t["share"]), "%.2f%%") << "</td><td>" << fmt(double(t["design_effect"]), "%.2f") << "</td></tr>\n";
     h << "</table>\n";
