@@ -3,27 +3,26 @@
 # and 6: nothing beyond the detection threshold every LiDAR has, and an empty `unexplained`,
 # in at least 95% of seeds)? Synthesizes SEEDS scans of each material that one base family
 # describes (no effect but synth's own threshold), diagnoses each at 16 x 16, and prints per
-# scan what was named and which covariates were unexplained, then the rates.
-#   scripts/false_alarms.sh [SEEDS_PER_MATERIAL] [OUT_DIR]
+# scan what was named and which covariates were unexplained, then the rates. JOBS scans run
+# at once, one OpenMP thread each (scripts/test.sh says why).
+#   scripts/false_alarms.sh [SEEDS_PER_MATERIAL] [OUT_DIR] [FIRST_SEED] [JOBS]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-5}
 out=${2:-out/false_alarms}
-F=build/tools/fitmat
+first=${3:-1001}
+jobs=${4:-2}
+export F=build/tools/fitmat OUT=$out
 mkdir -p "$out"
 for m in white_paint black_paint silica_black astroquartz; do
-  for s in $(seq 1 "$seeds"); do
-    seed=$((1000 + s))
-    d="$out/${m}_$seed"
-    $F synth "$d" --material "$m" --seed "$seed" >/dev/null
-    $F diagnose "$d" --json "$d.json" >/dev/null 2>&1
-    rm -rf "$d"
-  done
-done
+  for s in $(seq 0 $((seeds - 1))); do echo "$m $((first + s))"; done
+done | OMP_NUM_THREADS=1 xargs -P "$jobs" -L 1 sh -c '
+  d="$OUT/${0}_$1"
+  "$F" synth "$d" --material "$0" --seed "$1" >/dev/null && "$F" diagnose "$d" --json "$d.json" >/dev/null 2>&1
+  rm -rf "$d"'
 python3 - "$out" <<'PY'
 import glob, json, sys
-rows = sorted(glob.glob(sys.argv[1] + "/*_[0-9]*.json"))
-rows = [r for r in rows if not r.endswith(".truth.json")]
+rows = sorted(r for r in glob.glob(sys.argv[1] + "/*_[0-9]*.json") if not r.endswith(".truth.json"))
 named = unexplained = 0
 for r in rows:
     d = json.load(open(r))
@@ -33,6 +32,7 @@ for r in rows:
     unexplained += bool(cov)
     print(f"{r.split('/')[-1][:-5]:28s} named: {','.join(extra) or '-':24s} unexplained: {','.join(cov) or '-'}")
 n = len(rows)
-print(f"{n} scans: {n - named} ({100 * (n - named) / n:.0f}%) name nothing beyond the threshold, "
-      f"{n - unexplained} ({100 * (n - unexplained) / n:.0f}%) have no unexplained covariate")
+if n:
+    print(f"{n} scans: {n - named} ({100 * (n - named) / n:.0f}%) name nothing beyond the threshold, "
+          f"{n - unexplained} ({100 * (n - unexplained) / n:.0f}%) have no unexplained covariate")
 PY
