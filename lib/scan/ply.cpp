@@ -283,6 +283,11 @@ public:
                 double v;
                 if (!next(v)) fail_input(file_, "PLY body line " + std::to_string(line_no_) + " has too few values");
                 if (prop.is_list) {
+                    // As in the binary body: a whole, non-negative count, and no more values
+                    // than the line could hold, before it becomes an integer (found by fuzz_ply).
+                    if (!(v >= 0) || v != std::floor(v))
+                        fail_input(file_, "list count in element '" + e.name + "' is not a non-negative integer");
+                    if (v > double(line.size())) fail_input(file_, "PLY body line " + std::to_string(line_no_) + " has too few list values");
                     values.push_back(v);
                     for (int k = 0; k < static_cast<int>(v); ++k) {
                         double w;
