@@ -58,13 +58,16 @@ add_library(fitmat_core
 # The CPU kernels, compiled twice: threaded and vectorised, and the plain scalar
 # single-thread baseline that `fitmat bench` measures against.
 add_library(fitmat_kernel_simd OBJECT engine/cpu/cpu_kernels.cpp)
-target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1)
+target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1 FITMAT_KERNEL_LANES=8)
 target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math
   $<$<BOOL:${FITMAT_NATIVE}>:-march=native -mprefer-vector-width=256>)
 target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
 add_library(fitmat_kernel_scalar OBJECT engine/cpu/cpu_kernels.cpp)
 target_compile_definitions(fitmat_kernel_scalar PRIVATE FITMAT_KERNEL_NS=scalar)
-target_compile_options(fitmat_kernel_scalar PRIVATE -O2 -fno-tree-vectorize)
+# The same instruction set as the simd build (FMA, where the machine has it), so that
+# the ratio measures vectorisation and threads, not the ISA.
+target_compile_options(fitmat_kernel_scalar PRIVATE -O2 -fno-tree-vectorize
+  $<$<BOOL:${FITMAT_NATIVE}>:-march=native>)
 foreach(k fitmat_kernel_simd fitmat_kernel_scalar)
   target_include_directories(${k} PRIVATE ${FITMAT_INCLUDE_ROOT} ${PROJECT_SOURCE_DIR}/shaders)
   target_link_libraries(${k} PRIVATE nlohmann_json::nlohmann_json glm::glm fitmat_warnings)

@@ -1,7 +1,8 @@
 // Expected return of every active beam for every parameter set of a batch: one
 // invocation per (beam, group of `per_invocation` parameter sets). The beam's sub-ray
-// hits are read once and reused for the whole group (per-lane storage reads are what a
-// CPU driver is slowest at). The family, the lobe, the noise model, the factor lookup
+// hits are read once, turned into the BSDFs' per-sub-ray terms (fm/bsdf/terms.h) and
+// reused for the whole group (per-lane storage reads are what a CPU driver is slowest
+// at); each parameter set then costs its constants and one eval per sub-ray. The family, the lobe, the noise model, the factor lookup
 // and the sub-ray count are specialisation constants: a CPU driver (lavapipe) runs every
 // branch it cannot prove uniform.
 #version 450
@@ -41,14 +42,14 @@ layout(push_constant) uniform Push {
 void main() {
     uint b = gl_GlobalInvocationID.x;
     if (b >= pc.beams) return;
-    float geom[SUBRAYS], cosv[SUBRAYS], sin2v[SUBRAYS], texel_t[SUBRAYS];
+    float geom[SUBRAYS], texel_t[SUBRAYS];
+    SubrayTerms terms[SUBRAYS];
     uint j0[SUBRAYS], j1[SUBRAYS];
     for (uint s = 0u; s < SUBRAYS; ++s) {
         SubrayHit h = hits[b * SUBRAYS + s];
         bool hit = h.cell != FM_NO_CELL;
         geom[s] = hit ? h.geometry : 0.0f;
-        cosv[s] = h.cos_theta;
-        sin2v[s] = h.sin2_theta;
+        terms[s] = subray_terms(h.cos_theta, h.sin2_theta);
         j0[s] = 0u;
         j1[s] = 0u;
         texel_t[s] = 0.0f;
@@ -64,10 +65,12 @@ void main() {
     for (uint q = first; q < last; ++q) {
         ParamSet sp = params[q];  // uniform across the workgroup
         Limits lim = sensor_limits(sp, pc.law);
+        BsdfConsts base = bsdf_consts(FAMILY, sp.value, sp.roughness);
+        BsdfConsts lobe = bsdf_consts(LOBE_FAMILY, sp.lobe_weight, sp.lobe_roughness);
         float sum = 0.0f;
         for (uint s = 0u; s < SUBRAYS; ++s) {
-            float f = retro_bsdf(FAMILY, sp.value, sp.roughness, cosv[s], sin2v[s]);
-            if (LOBE_FAMILY != FM_NO_LOBE) f += retro_bsdf(LOBE_FAMILY, sp.lobe_weight, sp.lobe_roughness, cosv[s], sin2v[s]);
+            float f = bsdf_eval(FAMILY, base, terms[s]);
+            if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[s]);
             f *= geom[s];
             if (FACTORS) f *= factors[j0[s]] * (1.0f - texel_t[s]) + factors[j1[s]] * texel_t[s];
             sum += f;

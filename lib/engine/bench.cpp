@@ -38,12 +38,19 @@ std::vector<ParamSet> batch_of(int n, const Experiment &e) {
     return b;
 }
 
-// Times simulate() for a batch: repeats until 0.3 s have passed (at least once).
+// Times simulate_into() for a batch: repeats until 0.3 s have passed (at least once).
+// The grids' storage is allocated before the clock starts and reused, as a fitting loop
+// reuses it: the figures are the forward model's, not the page faults of fresh memory.
 double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
+    SimGrids out;
+    const size_t n = batch.size() * size_t(L.steps) * L.cells();
+    out.power.resize(n);
+    out.hits.resize(n);
+    out.missing.resize(n);
     int reps = 0;
     auto t0 = clock_type::now();
     do {
-        engine.simulate(L, batch, nullptr);
+        engine.simulate_into(L, batch, nullptr, out);
         ++reps;
     } while (since(t0) < 0.3);
     return since(t0) / reps;

@@ -45,6 +45,11 @@ public:
     virtual std::string device() const = 0;   // what runs it, in words
     // Simulates every parameter set. `factors` may be null (all factors 1).
     virtual SimGrids simulate(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors) = 0;
+    // The same into `out`, reusing its storage: a loop of calls of one size then
+    // allocates (and zeroes) nothing after the first. The default calls simulate().
+    virtual void simulate_into(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors, SimGrids &out) {
+        out = simulate(layout, params, factors);
+    }
     virtual BeamReturns beams(const Layout &layout, const ParamSet &params, const FactorTable *factors) = 0;
     // Expected power of every active beam before the receiver (no threshold, no
     // ceiling), W: [params][beams].

@@ -18,13 +18,30 @@
 const float FM_PI = 3.14159265358979f;
 const uint FM_NO_CELL = 0xffffffffu;
 
+// e^x, the same on every backend (GLSL's exp may err by 3 + 2|x| ulp, and a vector loop
+// that calls a library exp spills its registers around each call): x = n ln2 + r,
+// |r| <= ln2/2, ln2 in two parts (Cody & Waite; Cephes expf's constants), e^r by its
+// Taylor series to r^7 (truncation < 6e-9), times 2^n built from the exponent bits.
+// x is clamped to [-87, 88]: below -87 it returns e^-87 = 1.6e-38, never a denormal
+// (which GPUs flush), and without a branch, so that vector loops stay vectorised.
+FM_INLINE float fm_exp(float x) {
+    float xc = clamp(x, -87.0f, 88.0f);
+    float y = xc * 1.44269504f;
+    float n = float(int(y + (y < 0.0f ? -0.5f : 0.5f)));  // round to nearest, without floor (a libm call in baseline x86-64)
+    float r = xc - n * 0.693359375f;
+    r = r + n * 2.12194440e-4f;
+    float p = 1.0f + r * (1.0f + r * (0.5f + r * (0.166666667f + r * (0.0416666667f + r * (0.00833333333f + r * (0.00138888889f + r * 0.000198412698f))))));
+    float scale = FM_INT_AS_FLOAT((int(n) + 127) << 23);
+    return p * scale;
+}
+
 // Standard normal CDF. The tail is computed directly as 0.5 erfc(|x|/sqrt 2), with erfc
 // by Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), so that small probabilities keep
 // their relative precision; written out because GLSL has no erf.
 FM_INLINE float fm_phi(float x) {
     float a = abs(x) * 0.70710678f;
     float t = 1.0f / (1.0f + 0.3275911f * a);
-    float q = 0.5f * ((((1.061405429f * t - 1.453152027f) * t + 1.421413741f) * t - 0.284496736f) * t + 0.254829592f) * t * exp(-a * a);
+    float q = 0.5f * ((((1.061405429f * t - 1.453152027f) * t + 1.421413741f) * t - 0.284496736f) * t + 0.254829592f) * t * fm_exp(-a * a);
     return x < 0.0f ? q : 1.0f - q;
 }
 

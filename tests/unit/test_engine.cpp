@@ -10,6 +10,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -37,6 +38,25 @@ SimOptions single_ray() {
 bool vulkan_available() { return !vk::list_devices().empty(); }
 
 } // namespace
+
+TEST_CASE("the shared exp and log are accurate to a few float ulp") {
+    // fm_exp and fm_log (shaders/fm/common.h) replace the backends' own exp and log so
+    // that every backend computes the same; their stated errors are < 1e-8 before float
+    // rounding, so 4e-7 relative (a few ulp) is the bound.
+    double worst_exp = 0, worst_log = 0;
+    for (double x = -86.9; x < 88; x += 0.0137) {
+        const double want = std::exp(double(float(x)));
+        worst_exp = std::max(worst_exp, std::abs(fm_exp(float(x)) - want) / want);
+    }
+    for (double x = 1e-30; x < 1e30; x *= 1.0173) {
+        const double want = std::log(double(float(x)));
+        worst_log = std::max(worst_log, std::abs(fm_log(float(x)) - want) / std::max(std::abs(want), 1.0));
+    }
+    CHECK(worst_exp < 4e-7);
+    CHECK(worst_log < 4e-7);
+    CHECK(fm_exp(-200.0f) == Approx(std::exp(-87.0)).epsilon(1e-6));  // clamped, not a denormal
+    CHECK(fm_exp(0.0f) == 1.0f);
+}
 
 TEST_CASE("Lambert at normal incidence gives K rho/pi / R^2") {
     Experiment e = one_beam();
@@ -109,14 +129,67 @@ TEST_CASE("the detection threshold removes weak returns and the ceiling clips st
 }
 
 TEST_CASE("the scalar baseline and the cpu backend agree") {
+    // The cpu backend evaluates a batch in blocks of 8 parameter sets of one variant
+    // (family, lobe, receiver), a variant's last one or two sets alone; the scalar
+    // baseline evaluates every set alone. Each variant here gets 1 to 19 sets, in a
+    // shuffled batch, so full, padded and single blocks all occur and each lane must land
+    // in its own set's grids.
     Experiment e = turntable_experiment(20);
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    std::mt19937 rng(11);  // fixed seed: the same batch every run
+    std::uniform_real_distribution<float> U(0, 1);
+    const int sizes[] = {1, 2, 3, 7, 8, 9, 16, 19};
+    const uint lobes[] = {FM_SIMPLE_GLOSSY, FM_GGX_SMITH, FM_BECKMANN_SMITH};
     std::vector<ParamSet> batch;
-    for (uint fam = 0; fam < 5; ++fam) batch.push_back(base_params(fam, 0.6f, 0.3f, e));
-    SimGrids a = make_cpu_engine()->simulate(L, batch, nullptr), b = make_scalar_engine()->simulate(L, batch, nullptr);
-    for (size_t i = 0; i < a.power.size(); ++i) {
-        if (std::isnan(b.power[i])) { CHECK(std::isnan(a.power[i])); continue; }
-        CHECK(a.power[i] == Approx(b.power[i]).epsilon(1e-5));
+    for (uint fam = 0; fam < 5; ++fam)
+        for (int variant = 0; variant < 4; ++variant)
+            for (int i = 0; i < sizes[(fam * 4 + variant) % 8]; ++i) {
+                ParamSet p = base_params(fam, 0.05f + 0.9f * U(rng), 0.05f + 0.9f * U(rng), e, 1200.0f + 200 * U(rng));
+                p.albedo_scale = 0.8f + 0.4f * U(rng);
+                if (variant & 1) {
+                    p.lobe_family = lobes[fam % 3];
+                    p.lobe_weight = 0.3f * U(rng) + 0.01f;
+                    p.lobe_roughness = 0.05f + 0.3f * U(rng);
+                }
+                if (variant & 2) {
+                    p.threshold_sigma_digits = 15;
+                    p.speckle_shift_digits = 0.5f;
+                    p.ceiling_digits = 1700;
+                }
+                batch.push_back(p);
+            }
+    std::shuffle(batch.begin(), batch.end(), rng);
+    FactorTable table{L.cells(), 90, std::vector<float>(size_t(L.cells()) * 90)};
+    for (float &x : table.values) x = 0.5f + U(rng);
+    auto cpu = make_cpu_engine(), scalar = make_scalar_engine();
+    for (const FactorTable *f : {static_cast<const FactorTable *>(nullptr), static_cast<const FactorTable *>(&table)}) {
+        SimGrids a = cpu->simulate(L, batch, f), b = scalar->simulate(L, batch, f);
+        REQUIRE(a.power.size() == b.power.size());
+        int compared = 0;
+        for (size_t i = 0; i < a.power.size(); ++i) {
+            const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
+            // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5
+            // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why).
+            const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
+            const double tol = transition ? 1e-3 : 1e-5;
+            CHECK(a.hits[i] == Approx(b.hits[i]).epsilon(tol).margin(1e-6));
+            REQUIRE(std::isnan(a.power[i]) == std::isnan(b.power[i]));
+            if (std::isnan(b.power[i])) continue;
+            CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
+            CHECK(a.missing[i] == Approx(b.missing[i]).epsilon(tol).margin(1e-6));
+            ++compared;
+        }
+        CHECK(compared > 10000);
+        std::vector<float> pa = cpu->beam_power(L, batch, f), pb = scalar->beam_power(L, batch, f);
+        REQUIRE(pa.size() == pb.size());
+        for (size_t i = 0; i < pa.size(); ++i) CHECK(pa[i] == Approx(pb[i]).epsilon(1e-5));
+        for (size_t k = 0; k < batch.size(); k += 17) {
+            BeamReturns ra = cpu->beams(L, batch[k], f), rb = scalar->beams(L, batch[k], f);
+            for (size_t i = 0; i < rb.power.size(); ++i) {
+                CHECK(ra.prob[i] == Approx(rb.prob[i]).epsilon(1e-3).margin(1e-6));
+                CHECK(ra.power[i] == Approx(rb.power[i]).epsilon(1e-3).margin(1e-12));
+            }
+        }
     }
 }
 

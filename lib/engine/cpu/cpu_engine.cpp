@@ -42,6 +42,18 @@ TracedLayout trace(const Layout &L) {
             T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.spec.n));
         }
     }
+    for (auto *v : {&T.theta_deg, &T.st, &T.c2, &T.t2, &T.rt, &T.gm, &T.l1m}) v->resize(n);
+    #pragma omp parallel for schedule(static)
+    for (size_t i = 0; i < n; ++i) {
+        const SubrayTerms t = subray_terms(T.cos_theta[i], T.sin2_theta[i]);
+        T.theta_deg[i] = incidence_deg(T.cos_theta[i], T.sin2_theta[i]);
+        T.st[i] = t.st;
+        T.c2[i] = t.c2;
+        T.t2[i] = t.t2;
+        T.rt[i] = t.rt;
+        T.gm[i] = t.gm;
+        T.l1m[i] = t.l1m;
+    }
     return T;
 }
 
@@ -83,11 +95,14 @@ public:
         return std::to_string(n) + (n == 1 ? " thread" : " threads") + (scalar_ ? ", scalar" : ", SIMD");
     }
     SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
-        check_batch(L, params, f);
         SimGrids out;
+        simulate_into(L, params, f, out);
+        return out;
+    }
+    void simulate_into(const Layout &L, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) override {
+        check_batch(L, params, f);
         if (scalar_) cpu::scalar::simulate(L, cache_.get(L), params, f, out);
         else cpu::simd::simulate(L, cache_.get(L), params, f, out);
-        return out;
     }
     BeamReturns beams(const Layout &L, const ParamSet &p, const FactorTable *f) override {
         check_batch(L, {&p, 1}, f);

@@ -1,22 +1,41 @@
 // Compiled twice (lib/CMakeLists.txt): FITMAT_KERNEL_NS = simd with OpenMP and
 // vectorisation, = scalar without either. The arithmetic is fm/*.h's, shared with
 // the shaders.
+//
+// A batch is evaluated in blocks of FITMAT_KERNEL_LANES parameter sets of one variant
+// (base family, lobe family, receiver model): for each sub-ray, its terms are read once
+// and every lane's BSDF is evaluated from them, so the vector lanes hold parameter sets
+// and nothing is gathered. The grid rows (eqs. 2-3) then sum each beam's lanes with one
+// weight. The scalar baseline is the same code with one lane.
 #include "cpu_kernels.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
+#include <map>
+#include <tuple>
+#include <type_traits>
 #include <vector>
+
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
 
 #ifndef FITMAT_KERNEL_NS
 #error "FITMAT_KERNEL_NS must be defined"
+#endif
+#ifndef FITMAT_KERNEL_LANES
+#define FITMAT_KERNEL_LANES 1
 #endif
 
 #if defined(_OPENMP) && defined(FITMAT_KERNEL_THREADS)
 #define FM_PARALLEL_FOR _Pragma("omp parallel for schedule(dynamic)")
 #define FM_SIMD _Pragma("omp simd")
+#define FM_SIMD_SUM_ACC _Pragma("omp simd reduction(+ : acc)")
 #else
 #define FM_PARALLEL_FOR
 #define FM_SIMD
+#define FM_SIMD_SUM_ACC
 #endif
 
 namespace fitmat::cpu::FITMAT_KERNEL_NS {
@@ -25,91 +44,353 @@ using namespace kernel;
 
 namespace {
 
-// BSDF value times geometry for n sub-rays of one family, in a loop the compiler can
-// vectorise (the family is fixed for the loop).
-template <uint Family>
-void shade(float tint, float rough, const float *c, const float *s2, const float *g, float *out, int n) {
-    FM_SIMD
-    for (int i = 0; i < n; ++i) {
-        float f;
-        if constexpr (Family == FM_DIFFUSE_CLASSIC) f = retro_diffuse_classic(tint, rough, c[i], s2[i]);
-        else if constexpr (Family == FM_DIFFUSE_FUJII) f = retro_diffuse_fujii(tint, rough, c[i], s2[i]);
-        else if constexpr (Family == FM_SIMPLE_GLOSSY) f = retro_simple_glossy(tint, rough, c[i], s2[i]);
-        else if constexpr (Family == FM_GGX_SMITH) f = retro_ggx_smith(tint, rough, c[i], s2[i]);
-        else f = retro_beckmann_smith(tint, rough, c[i], s2[i]);
-        out[i] += f * g[i];
+constexpr int kLanes = FITMAT_KERNEL_LANES;
+// A variant's last block with fewer sets than this runs set by set instead, vectorised
+// over the beam's sub-rays: padding it to kLanes lanes would waste most of them.
+constexpr int kMinWide = 3;
+// Beams per job of raw_power().
+constexpr int kBeamChunk = 512;
+
+// W parameter sets of one variant, by lane: their BSDF constants and receiver fields.
+// Lanes from `count` on repeat the last set and are never written out.
+template <int W>
+struct Lanes {
+    uint family = 0, lobe = FM_NO_LOBE;
+    bool noisy = false, speckled = false;  // receiver: threshold noise; speckle's tilt (any lane)
+    int count = 0;
+    int index[W]{};  // position of each lane's set in the batch
+    float base[3][W]{}, extra[3][W]{};
+    float albedo[W]{}, threshold[W]{}, sigma[W]{}, speckle[W]{}, threshold_power[W]{}, ceiling_power[W]{};
+
+    void set(int l, int at, const ParamSet &p, SensorLaw law) {
+        index[l] = at;
+        const BsdfConsts b = bsdf_consts(p.family, p.value, p.roughness);
+        base[0][l] = b.k0;
+        base[1][l] = b.k1;
+        base[2][l] = b.k2;
+        if (lobe != FM_NO_LOBE) {
+            const BsdfConsts e = bsdf_consts(p.lobe_family, p.lobe_weight, p.lobe_roughness);
+            extra[0][l] = e.k0;
+            extra[1][l] = e.k1;
+            extra[2][l] = e.k2;
+        }
+        albedo[l] = p.albedo_scale;
+        threshold[l] = p.threshold_digits;
+        sigma[l] = p.threshold_sigma_digits;
+        speckle[l] = p.speckle_shift_digits;
+        const Limits lim = sensor_limits(p, law);
+        threshold_power[l] = lim.threshold_power;
+        ceiling_power[l] = lim.ceiling_power;
     }
+    // The receiver's view of lane l: the fields fm/sensor.h reads. Without speckle the
+    // shift is a constant 0, so the compiler drops the clipped-mean branch that a
+    // vector loop would otherwise evaluate for every lane.
+    template <bool Speckled>
+    ParamSet receiver(int l) const {
+        ParamSet p{};
+        p.threshold_digits = threshold[l];
+        p.threshold_sigma_digits = sigma[l];
+        p.speckle_shift_digits = Speckled ? speckle[l] : 0.0f;
+        return p;
+    }
+    Limits limits(int l) const { return Limits{threshold_power[l], ceiling_power[l]}; }
+};
+
+struct Blocks {
+    std::vector<Lanes<kLanes>> wide;
+    std::vector<Lanes<1>> narrow;
+    int size() const { return static_cast<int>(wide.size() + narrow.size()); }
+};
+
+uint lobe_of(const ParamSet &p) { return p.lobe_family != FM_NO_LOBE && p.lobe_weight > 0 ? p.lobe_family : FM_NO_LOBE; }
+
+template <int W>
+Lanes<W> lanes_of(std::span<const ParamSet> params, const std::vector<int> &at, size_t first, int count, SensorLaw law) {
+    Lanes<W> k;
+    const ParamSet &p0 = params[at[first]];
+    k.family = p0.family;
+    k.lobe = lobe_of(p0);
+    k.noisy = p0.threshold_sigma_digits > 0;
+    k.speckled = p0.speckle_shift_digits > 0;
+    k.count = count;
+    for (int l = 0; l < W; ++l) {
+        const int i = at[first + size_t(std::min(l, count - 1))];
+        k.set(l, i, params[i], law);
+    }
+    return k;
 }
 
-void shade(uint family, float tint, float rough, const float *c, const float *s2, const float *g, float *out, int n) {
-    switch (family) {
-    case FM_DIFFUSE_CLASSIC: shade<FM_DIFFUSE_CLASSIC>(tint, rough, c, s2, g, out, n); break;
-    case FM_DIFFUSE_FUJII: shade<FM_DIFFUSE_FUJII>(tint, rough, c, s2, g, out, n); break;
-    case FM_SIMPLE_GLOSSY: shade<FM_SIMPLE_GLOSSY>(tint, rough, c, s2, g, out, n); break;
-    case FM_GGX_SMITH: shade<FM_GGX_SMITH>(tint, rough, c, s2, g, out, n); break;
-    case FM_BECKMANN_SMITH: shade<FM_BECKMANN_SMITH>(tint, rough, c, s2, g, out, n); break;
-    default: break;
+Blocks make_blocks(std::span<const ParamSet> params, SensorLaw law) {
+    std::map<std::tuple<uint, uint, bool, bool>, std::vector<int>> groups;
+    for (int i = 0; i < static_cast<int>(params.size()); ++i) {
+        const ParamSet &p = params[i];
+        groups[{p.family, lobe_of(p), p.threshold_sigma_digits > 0, p.speckle_shift_digits > 0}].push_back(i);
     }
+    Blocks b;
+    for (const auto &[variant, at] : groups)
+        for (size_t first = 0; first < at.size(); first += kLanes) {
+            const int count = static_cast<int>(std::min<size_t>(kLanes, at.size() - first));
+            if (kLanes > 1 && count >= kMinWide) {
+                b.wide.push_back(lanes_of<kLanes>(params, at, first, count, law));
+            } else {
+                for (int l = 0; l < count; ++l) b.narrow.push_back(lanes_of<1>(params, at, first + size_t(l), 1, law));
+            }
+        }
+    return b;
 }
 
-// Expected power before the receiver of the beams [b0, b1) into raw (indexed from b0).
-void beam_raw(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, int b0, int b1,
-              std::vector<float> &scratch, float *raw) {
-    const int S = L.subrays, n = (b1 - b0) * S;
-    scratch.assign(static_cast<size_t>(n), 0.0f);
-    const size_t off = size_t(b0) * S;
-    shade(p.family, p.value, p.roughness, &T.cos_theta[off], &T.sin2_theta[off], &T.geometry[off], scratch.data(), n);
-    if (p.lobe_family != FM_NO_LOBE && p.lobe_weight > 0)
-        shade(p.lobe_family, p.lobe_weight, p.lobe_roughness, &T.cos_theta[off], &T.sin2_theta[off], &T.geometry[off], scratch.data(), n);
-    if (f) {
-        const uint rows = static_cast<uint>(f->rows);
-        for (int i = 0; i < n; ++i) {
-            uint cell = T.cell[off + i];
-            if (cell == FM_NO_CELL) continue;
-            TexelPair tp = texel_pair(incidence_deg(T.cos_theta[off + i], T.sin2_theta[off + i]), rows);
+SubrayTerms terms_at(const TracedLayout &T, size_t i) {
+    SubrayTerms t;
+    t.s2 = T.sin2_theta[i];
+    t.st = T.st[i];
+    t.c2 = T.c2[i];
+    t.t2 = T.t2[i];
+    t.rt = T.rt[i];
+    t.gm = T.gm[i];
+    t.l1m = T.l1m[i];
+    t.pad = 0.0f;
+    return t;
+}
+
+// A sub-ray's received power per unit BSDF, W sr, times its cell's measured factor at
+// its angle (bilinear at texel centres, ../shared/MDL.md) when there are factors.
+template <bool Factors>
+float weight_of(const TracedLayout &T, const FactorTable *f, size_t i) {
+    float g = T.geometry[i];
+    if constexpr (Factors) {
+        const uint cell = T.cell[i];
+        if (cell != FM_NO_CELL) {
+            const uint rows = static_cast<uint>(f->rows);
+            const TexelPair tp = texel_pair(T.theta_deg[i], rows);
             const float *col = &f->values[size_t(cell) * rows];
-            scratch[i] *= col[tp.j0] * (1.0f - tp.t) + col[tp.j1] * tp.t;
+            g *= col[tp.j0] * (1.0f - tp.t) + col[tp.j1] * tp.t;
         }
     }
-    for (int b = 0; b < b1 - b0; ++b) {
-        float sum = 0;
-        for (int s = 0; s < S; ++s) sum += scratch[size_t(b) * S + s];
-        raw[b] = sum * p.albedo_scale;
+    return g;
+}
+
+template <uint F>
+float eval(BsdfConsts k, SubrayTerms t) {
+    if constexpr (F == FM_DIFFUSE_CLASSIC) return diffuse_classic_eval(k, t);
+    else if constexpr (F == FM_DIFFUSE_FUJII) return diffuse_fujii_eval(k, t);
+    else if constexpr (F == FM_SIMPLE_GLOSSY) return simple_glossy_eval(k, t);
+    else if constexpr (F == FM_GGX_SMITH) return ggx_smith_eval(k, t);
+    else return beckmann_smith_eval(k, t);
+}
+
+// Lane l's BSDF (base plus lobe) at a sub-ray.
+template <uint F, uint Lobe, int W>
+float bsdf_at(const Lanes<W> &k, int l, SubrayTerms t) {
+    float v = eval<F>(BsdfConsts{k.base[0][l], k.base[1][l], k.base[2][l]}, t);
+    if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(BsdfConsts{k.extra[0][l], k.extra[1][l], k.extra[2][l]}, t);
+    return v;
+}
+
+// Expected power of beam b before the receiver, W, for every lane: the sum over its
+// sub-rays of BSDF x weight, times the albedo scale.
+template <uint F, uint Lobe, bool Factors, int W>
+void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const Lanes<W> &k, float *raw) {
+    const size_t i0 = size_t(b) * S;
+    if constexpr (W == 1) {
+        float acc = 0;
+        FM_SIMD_SUM_ACC
+        for (int s = 0; s < S; ++s) acc += bsdf_at<F, Lobe>(k, 0, terms_at(T, i0 + s)) * weight_of<Factors>(T, f, i0 + s);
+        raw[0] = acc * k.albedo[0];
+    } else {
+        // The lanes' constants in local arrays: the vectoriser then sees plain
+        // unit-stride accesses it can keep in registers across the sub-rays.
+        float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W];
+        for (int l = 0; l < W; ++l) {
+            b0[l] = k.base[0][l];
+            b1[l] = k.base[1][l];
+            b2[l] = k.base[2][l];
+            e0[l] = k.extra[0][l];
+            e1[l] = k.extra[1][l];
+            e2[l] = k.extra[2][l];
+        }
+        for (int s = 0; s < S; ++s) {
+            const SubrayTerms t = terms_at(T, i0 + s);
+            const float g = weight_of<Factors>(T, f, i0 + s);
+            FM_SIMD
+            for (int l = 0; l < W; ++l) {
+                float v = eval<F>(BsdfConsts{b0[l], b1[l], b2[l]}, t);
+                if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(BsdfConsts{e0[l], e1[l], e2[l]}, t);
+                acc[l] += v * g;
+            }
+        }
+        FM_SIMD
+        for (int l = 0; l < W; ++l) raw[l] = acc[l] * k.albedo[l];
     }
 }
 
-// Expected returns of the beams [b0, b1) into ret_p/ret_q (indexed from b0).
-void beam_returns(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, int b0, int b1,
-                  std::vector<float> &scratch, float *ret_p, float *ret_q) {
-    beam_raw(L, T, p, f, b0, b1, scratch, ret_p);
-    const Limits lim = sensor_limits(p, L.law);
-    for (int b = 0; b < b1 - b0; ++b) {
-        Return r = sensor_response(p, L.law, lim, ret_p[b]);
-        ret_p[b] = r.power;
-        ret_q[b] = r.prob;
+// Calls fn(F, Lobe, Factors) with the block's variant as compile-time constants.
+template <class Fn>
+void with_family(uint family, Fn &&fn) {
+    switch (family) {
+    case FM_DIFFUSE_CLASSIC: fn(std::integral_constant<uint, FM_DIFFUSE_CLASSIC>{}); break;
+    case FM_DIFFUSE_FUJII: fn(std::integral_constant<uint, FM_DIFFUSE_FUJII>{}); break;
+    case FM_SIMPLE_GLOSSY: fn(std::integral_constant<uint, FM_SIMPLE_GLOSSY>{}); break;
+    case FM_GGX_SMITH: fn(std::integral_constant<uint, FM_GGX_SMITH>{}); break;
+    case FM_BECKMANN_SMITH: fn(std::integral_constant<uint, FM_BECKMANN_SMITH>{}); break;
+    default: break;  // an unknown family reflects nothing
     }
 }
 
-// One grid row (eqs. 2-3) from its beams' returns, rp/rq indexed from beam b0.
-void accumulate_row(const Layout &L, int row, const float *rp, const float *rq, int b0, float &power, float &hits, float &missing) {
-    float sw = 0, swp = 0, h = 0;
+template <int W, class Fn>
+void with_variant(const Lanes<W> &k, const FactorTable *f, Fn &&fn) {
+    with_family(k.family, [&](auto family) {
+        auto with_factors = [&](auto lobe) {
+            if (f) fn(family, lobe, std::true_type{});
+            else fn(family, lobe, std::false_type{});
+        };
+        if (k.lobe == FM_NO_LOBE) with_factors(std::integral_constant<uint, FM_NO_LOBE>{});
+        else with_family(k.lobe, with_factors);
+    });
+}
+
+// The receiver (fm/sensor.h) on every lane of one beam.
+template <bool Noisy, bool Speckled, int W>
+void receive_as(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq) {
+    FM_SIMD
+    for (int l = 0; l < W; ++l) {
+        const ParamSet p = k.template receiver<Speckled>(l);
+        const Return r = Noisy ? sensor_noisy(p, law, k.limits(l), raw[l]) : sensor_hard(p, law, k.limits(l), raw[l]);
+        rp[l] = r.power;
+        rq[l] = r.prob;
+    }
+}
+
+template <int W>
+void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq) {
+    if (k.noisy) {
+        if (k.speckled) receive_as<true, true>(k, law, raw, rp, rq);
+        else receive_as<true, false>(k, law, raw, rp, rq);
+    } else {
+        if (k.speckled) receive_as<false, true>(k, law, raw, rp, rq);
+        else receive_as<false, false>(k, law, raw, rp, rq);
+    }
+}
+
+// Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane].
+template <int W>
+void returns_of(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, float *rp, float *rq) {
+    with_variant(k, f, [&](auto family, auto lobe, auto factors) {
+        for (int b = b0; b < b1; ++b) {
+            float raw[W];
+            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, raw);
+            receive(k, L.law, raw, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
+        }
+    });
+}
+
+// Grid row `row` (eqs. 2-3) for every lane from its beams' returns, rp/rq [beam - b0][lane]:
+// the weighted sums of power and probability, and the expected returns.
+template <int W>
+void row_sums(const Layout &L, int row, const float *rp, const float *rq, int b0, float *sw, float *swp, float *h) {
+    float a[W] = {}, ap[W] = {}, n[W] = {};  // local, so that they stay in registers
     const uint e0 = L.row_begin[row], e1 = L.row_begin[row + 1];
     for (uint e = e0; e < e1; ++e) {
-        const int b = static_cast<int>(L.row_beam[e]) - b0;
-        sw += L.row_weight[e] * rq[b];
-        swp += L.row_weight[e] * rp[b];
-        h += rq[b];
+        const float w = L.row_weight[e];
+        const size_t b = size_t(static_cast<int>(L.row_beam[e]) - b0) * W;
+        FM_SIMD
+        for (int l = 0; l < W; ++l) {
+            a[l] += w * rq[b + l];
+            ap[l] += w * rp[b + l];
+            n[l] += rq[b + l];
+        }
     }
-    const float nan = std::numeric_limits<float>::quiet_NaN();
-    power = sw > 0 ? swp / sw : nan;
-    hits = h / float(L.range_samples);  // each beam enters a row once per range sample
-    missing = e1 > e0 ? 1.0f - h / float(e1 - e0) : nan;
+    for (int l = 0; l < W; ++l) {
+        sw[l] = a[l];
+        swp[l] = ap[l];
+        h[l] = n[l];
+    }
 }
 
-// One step's grid rows from its beams' returns (indexed from the step's first beam).
-void accumulate_step(const Layout &L, int st, const float *rp, const float *rq, float *power, float *hits, float *missing) {
-    const int C = L.cells(), b0 = static_cast<int>(L.step_begin[st]);
-    for (int c = 0; c < C; ++c) accumulate_row(L, st * C + c, rp, rq, b0, power[c], hits[c], missing[c]);
+// A grid value from a row's sums: power = weighted mean, hits = expected returns (each
+// beam enters a row once per range sample), missing = share of the row's entries lost.
+template <int W>
+void finish_row(const Layout &L, int row, const float *sw, const float *swp, const float *h, float *power, float *hits, float *missing) {
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    const uint entries = L.row_begin[row + 1] - L.row_begin[row];
+    FM_SIMD
+    for (int l = 0; l < W; ++l) {
+        power[l] = sw[l] > 0 ? swp[l] / sw[l] : nan;
+        hits[l] = h[l] / float(L.range_samples);
+        missing[l] = entries > 0 ? 1.0f - h[l] / float(entries) : nan;
+    }
+}
+
+// Copies lane results buf[c * W + l] (c < C) to dst[l][c] for the first `count` lanes:
+// 8 x 8 transposes in AVX registers where there are 8 lanes, element by element else.
+template <int W>
+void scatter_lanes(const float *buf, int C, int count, float *const *dst) {
+    int c = 0;
+#if defined(__AVX__)
+    if constexpr (W == 8) {
+        for (; c + 8 <= C; c += 8) {
+            __m256 r[8], t[8];
+            for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(buf + size_t(c + i) * 8);
+            for (int i = 0; i < 8; i += 2) {
+                t[i] = _mm256_unpacklo_ps(r[i], r[i + 1]);
+                t[i + 1] = _mm256_unpackhi_ps(r[i], r[i + 1]);
+            }
+            for (int i = 0; i < 8; i += 4) {
+                r[i] = _mm256_shuffle_ps(t[i], t[i + 2], 0x44);
+                r[i + 1] = _mm256_shuffle_ps(t[i], t[i + 2], 0xEE);
+                r[i + 2] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0x44);
+                r[i + 3] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0xEE);
+            }
+            for (int i = 0; i < 4; ++i) {
+                t[i] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x20);
+                t[i + 4] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x31);
+            }
+            for (int l = 0; l < count; ++l) _mm256_storeu_ps(dst[l] + c, t[l]);
+        }
+    }
+#endif
+    for (; c < C; ++c)
+        for (int l = 0; l < count; ++l) dst[l][c] = buf[size_t(c) * W + l];
+}
+
+// One step of one block: its beams' returns, then its grid rows, by lane, then each
+// lane's rows into its own grids.
+template <int W>
+void simulate_step(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int st, SimGrids &out) {
+    const int b0 = static_cast<int>(L.step_begin[st]), b1 = static_cast<int>(L.step_begin[st + 1]), C = L.cells();
+    thread_local std::vector<float> rp, rq, grid;
+    rp.resize(size_t(b1 - b0) * W);
+    rq.resize(rp.size());
+    grid.resize(size_t(3) * C * W);
+    float *power = grid.data(), *hits = power + size_t(C) * W, *missing = hits + size_t(C) * W;
+    returns_of(L, T, f, k, b0, b1, rp.data(), rq.data());
+    for (int c = 0; c < C; ++c) {
+        float sw[W], swp[W], h[W];
+        row_sums<W>(L, st * C + c, rp.data(), rq.data(), b0, sw, swp, h);
+        finish_row<W>(L, st * C + c, sw, swp, h, power + size_t(c) * W, hits + size_t(c) * W, missing + size_t(c) * W);
+    }
+    float *dst[3][W] = {};
+    for (int l = 0; l < k.count; ++l) {
+        const size_t at = out.at(k.index[l], st, 0);
+        dst[0][l] = &out.power[at];
+        dst[1][l] = &out.hits[at];
+        dst[2][l] = &out.missing[at];
+    }
+    scatter_lanes<W>(power, C, k.count, dst[0]);
+    scatter_lanes<W>(hits, C, k.count, dst[1]);
+    scatter_lanes<W>(missing, C, k.count, dst[2]);
+}
+
+// Beams [b0, b1) of one block before the receiver into out[set * beams + beam].
+template <int W>
+void raw_chunk(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, std::vector<float> &out) {
+    const size_t B = size_t(L.beams());
+    with_variant(k, f, [&](auto family, auto lobe, auto factors) {
+        for (int b = b0; b < b1; ++b) {
+            float raw[W];
+            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, raw);
+            for (int l = 0; l < k.count; ++l) out[size_t(k.index[l]) * B + b] = raw[l];
+        }
+    });
 }
 
 } // namespace
@@ -117,8 +398,9 @@ void accumulate_step(const Layout &L, int st, const float *rp, const float *rq, 
 void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out) {
     out.power.resize(L.beams());
     out.prob.resize(L.beams());
-    std::vector<float> scratch;
-    if (L.beams() > 0) beam_returns(L, T, p, f, 0, L.beams(), scratch, out.power.data(), out.prob.data());
+    const std::vector<int> at{0};
+    const Lanes<1> k = lanes_of<1>({&p, 1}, at, 0, 1, L.law);
+    if (L.beams() > 0) returns_of(L, T, f, k, 0, L.beams(), out.power.data(), out.prob.data());
 }
 
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) {
@@ -126,29 +408,31 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     out.params = P;
     out.steps = St;
     out.cells = C;
-    out.power.assign(size_t(P) * St * C, 0.0f);
-    out.hits.assign(out.power.size(), 0.0f);
-    out.missing.assign(out.power.size(), 0.0f);
+    out.power.resize(size_t(P) * St * C);  // every entry is written below; reused storage stays
+    out.hits.resize(out.power.size());
+    out.missing.resize(out.power.size());
+    const Blocks blocks = make_blocks(params, L.law);
+    const int wide = static_cast<int>(blocks.wide.size()), nb = blocks.size(), jobs = nb * St;
+    // Step-major: consecutive jobs share a step, so a core finds that step's sub-ray
+    // terms still in its cache for the next block.
     FM_PARALLEL_FOR
-    for (int job = 0; job < P * St; ++job) {
-        const int p = job / St, st = job % St;
-        const int b0 = static_cast<int>(L.step_begin[st]), b1 = static_cast<int>(L.step_begin[st + 1]);
-        thread_local std::vector<float> scratch, rp, rq;
-        rp.resize(size_t(b1 - b0));
-        rq.resize(size_t(b1 - b0));
-        if (b1 > b0) beam_returns(L, T, params[p], f, b0, b1, scratch, rp.data(), rq.data());
-        const size_t at = out.at(p, st, 0);
-        accumulate_step(L, st, rp.data(), rq.data(), &out.power[at], &out.hits[at], &out.missing[at]);
+    for (int job = 0; job < jobs; ++job) {
+        const int st = job / nb, blk = job % nb;
+        if (blk < wide) simulate_step(L, T, f, blocks.wide[blk], st, out);
+        else simulate_step(L, T, f, blocks.narrow[blk - wide], st, out);
     }
 }
 
 void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out) {
     const int P = static_cast<int>(params.size()), B = L.beams();
     out.assign(size_t(P) * B, 0.0f);
+    const Blocks blocks = make_blocks(params, L.law);
+    const int wide = static_cast<int>(blocks.wide.size()), chunks = (B + kBeamChunk - 1) / kBeamChunk, jobs = blocks.size() * chunks;
     FM_PARALLEL_FOR
-    for (int p = 0; p < P; ++p) {
-        thread_local std::vector<float> scratch;
-        if (B > 0) beam_raw(L, T, params[p], f, 0, B, scratch, &out[size_t(p) * B]);
+    for (int job = 0; job < jobs; ++job) {
+        const int blk = job / chunks, b0 = (job % chunks) * kBeamChunk, b1 = std::min(B, b0 + kBeamChunk);
+        if (blk < wide) raw_chunk(L, T, f, blocks.wide[blk], b0, b1, out);
+        else raw_chunk(L, T, f, blocks.narrow[blk - wide], b0, b1, out);
     }
 }
 
@@ -218,7 +502,9 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
                 }
                 have_returns = true;
             }
-            accumulate_row(L, row, rp.data(), rq.data(), 0, out.power[at], out.hits[at], out.missing[at]);
+            float sw, swp, h;
+            row_sums<1>(L, row, rp.data(), rq.data(), 0, &sw, &swp, &h);
+            finish_row<1>(L, row, &sw, &swp, &h, &out.power[at], &out.hits[at], &out.missing[at]);
         }
     }
 }

@@ -6,8 +6,12 @@
 
 namespace fitmat::cpu {
 
+// The layout's sub-rays traced once, by field, [beam * subrays + s]: the hit, and the
+// BSDFs' per-sub-ray terms (fm/bsdf/terms.h) so that a parameter set costs one eval per
+// sub-ray and reads only the terms its family uses.
 struct TracedLayout {
-    std::vector<float> geometry, cos_theta, sin2_theta;  // per sub-ray, [beam * subrays + s]
+    std::vector<float> geometry, cos_theta, sin2_theta, theta_deg;
+    std::vector<float> st, c2, t2, rt, gm, l1m;  // SubrayTerms' fields
     std::vector<std::uint32_t> cell;
 };
 
