@@ -382,7 +382,7 @@ fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, c
         if (count > fitmat::limits::max_beams_per_step)
             throw fitmat::Error(fitmat::ErrorKind::limit, "fm_material_evaluate: more than " +
                                                               std::to_string(fitmat::limits::max_beams_per_step) + " hits in one call");
-        fitmat::evaluate_hits(material->material, u, v, theta_deg, range_m, count, power_w, digits);
+        fitmat::evaluate_hits(*ctx->engine, material->material, u, v, theta_deg, range_m, count, power_w, digits);
     });
 }
 

@@ -62,6 +62,9 @@ target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITM
 target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math
   $<$<BOOL:${FITMAT_NATIVE}>:-march=native -mprefer-vector-width=256>)
 target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
+# clang (the sanitizer builds) reports each `omp simd` loop it leaves scalar; GCC's
+# -fopt-info-vec is where the vectorisation is checked.
+target_compile_options(fitmat_kernel_simd PRIVATE $<$<CXX_COMPILER_ID:Clang>:-Wno-pass-failed>)
 add_library(fitmat_kernel_scalar OBJECT engine/cpu/cpu_kernels.cpp)
 target_compile_definitions(fitmat_kernel_scalar PRIVATE FITMAT_KERNEL_NS=scalar)
 # The same instruction set as the simd build (FMA, where the machine has it), so that
@@ -73,7 +76,7 @@ foreach(k fitmat_kernel_simd fitmat_kernel_scalar)
   target_link_libraries(${k} PRIVATE nlohmann_json::nlohmann_json glm::glm fitmat_warnings)
 endforeach()
 target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET_OBJECTS:fitmat_kernel_scalar>)
-fitmat_embed_shaders(TARGET fitmat_core SOURCES trace.comp beams.comp grid.comp)
+fitmat_embed_shaders(TARGET fitmat_core SOURCES trace.comp beams.comp grid.comp evaluate.comp)
 add_library(fitmat::core ALIAS fitmat_core)
 set_target_properties(fitmat_core PROPERTIES OUTPUT_NAME fitmat_core EXPORT_NAME core)
 target_include_directories(fitmat_core PUBLIC

@@ -22,9 +22,10 @@ layout(constant_id = 3) const bool FACTORS = false;
 layout(constant_id = 4) const uint SUBRAYS = 8u;   // sub-rays per beam (the layout's)
 layout(constant_id = 5) const bool RAW = false;    // true: the expected power before the receiver
 
-// A run of parameter sets of one variant, in a uniform buffer: a CPU driver then reads
-// them once per workgroup rather than once per lane. 1024 x 48 B, as the host packs it.
-layout(std140, binding = 0) uniform Params { ParamSet params[1024]; };
+// A run of parameter sets of one variant, prepared on the host (their BSDF constants and
+// receiver limits), in a uniform buffer: a CPU driver then reads them once per workgroup
+// rather than once per lane. 1024 x 48 B, as the host packs it.
+layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
 layout(std430, binding = 2) readonly buffer Factors { float factors[]; };
 layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param][beam]
@@ -63,10 +64,22 @@ void main() {
     uint first = gl_WorkGroupID.y * pc.per_invocation;
     uint last = min(first + pc.per_invocation, pc.param_count);
     for (uint q = first; q < last; ++q) {
-        ParamSet sp = params[q];  // uniform across the workgroup
-        Limits lim = sensor_limits(sp, pc.law);
-        BsdfConsts base = bsdf_consts(FAMILY, sp.value, sp.roughness);
-        BsdfConsts lobe = bsdf_consts(LOBE_FAMILY, sp.lobe_weight, sp.lobe_roughness);
+        PreparedParams pp = params[q];  // uniform across the workgroup
+        BsdfConsts base, lobe;
+        base.k0 = pp.base_k0;
+        base.k1 = pp.base_k1;
+        base.k2 = pp.base_k2;
+        lobe.k0 = pp.lobe_k0;
+        lobe.k1 = pp.lobe_k1;
+        lobe.k2 = pp.lobe_k2;
+        Limits lim;
+        lim.threshold_power = pp.threshold_power;
+        lim.ceiling_power = pp.ceiling_power;
+        ParamSet sp;  // the receiver's fields (fm/sensor.h reads no others)
+        sp.threshold_digits = pp.threshold_digits;
+        sp.threshold_sigma_digits = pp.threshold_sigma_digits;
+        sp.speckle_shift_digits = pp.speckle_shift_digits;
+        sp.albedo_scale = pp.albedo_scale;
         float sum = 0.0f;
         for (uint s = 0u; s < SUBRAYS; ++s) {
             float f = bsdf_eval(FAMILY, base, terms[s]);

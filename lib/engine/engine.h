@@ -89,4 +89,21 @@ namespace fitmat {
 // Messages of the Vulkan validation layers an engine has collected (empty for other
 // backends, or without validation).
 std::vector<std::string> vulkan_validation_messages(const Engine &engine);
+
+// What the per-hit evaluation (fm_material_evaluate) needs of a material: its base BSDF,
+// its measured factors [cell * rows + row] over an N x N grid (empty: all 1), and the
+// sensor law of eq. 1.
+struct HitMaterial {
+    std::uint32_t family = 0;
+    float value = 0, roughness = 0;
+    int grid = 1, rows = 90;
+    std::span<const float> factors;
+    double radiometric_constant = 1, power_scale = 1, power_base = 2, max_digits = 0;
+};
+
+// The per-hit evaluation on a Vulkan engine (shaders/evaluate.comp; what it computes is
+// lib/fit/evaluate.h's evaluate_hits). Returns false, doing nothing, when `engine` is not
+// a Vulkan engine. Either output may be null.
+bool vulkan_evaluate_hits(Engine &engine, const HitMaterial &material, const float *u, const float *v, const float *theta_deg,
+                          const float *range_m, std::size_t count, float *power, float *digits);
 } // namespace fitmat

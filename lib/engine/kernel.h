@@ -28,6 +28,7 @@ using uint = std::uint32_t;
 #include <fm/trace.h>
 
 static_assert(sizeof(ParamSet) == 48, "std430 ParamSet");
+static_assert(sizeof(PreparedParams) == 48, "std140 PreparedParams");
 static_assert(sizeof(SensorLaw) == 16, "std430 SensorLaw");
 static_assert(sizeof(SubrayHit) == 16, "std430 SubrayHit");
 static_assert(sizeof(Triangle) == 64, "std430 Triangle");

@@ -46,4 +46,22 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
     }
 }
 
+void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
+                   std::size_t count, float *power, float *digits) {
+    const HitSensor hs = hit_sensor(m);
+    HitMaterial hm;
+    hm.family = m.family;
+    hm.value = m.value;
+    hm.roughness = m.roughness;
+    hm.grid = m.grid;
+    hm.rows = m.factors.rows;
+    hm.factors = m.factors.values;
+    hm.radiometric_constant = hs.radiometric_constant;
+    hm.power_scale = hs.power_scale;
+    hm.power_base = hs.power_base;
+    hm.max_digits = hs.max_digits;
+    if (!vulkan_evaluate_hits(engine, hm, u, v, theta_deg, range_m, count, power, digits))
+        evaluate_hits(m, u, v, theta_deg, range_m, count, power, digits);
+}
+
 } // namespace fitmat

@@ -2,6 +2,7 @@
 // a batch of ray hits, each given by its texture coordinate, incidence angle and range.
 #pragma once
 
+#include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
 
 #include <cstddef>
@@ -21,6 +22,10 @@ HitSensor hit_sensor(const Material &m);
 // A hit outside 0 <= theta < 90 or with range <= 0 returns nothing (0 W, 0 digits).
 // Either output may be null. Runs on the CPU threads (OpenMP).
 void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
+                   std::size_t count, float *power, float *digits);
+// The same on `engine`'s device when it is a Vulkan engine (shaders/evaluate.comp, float
+// arithmetic: power within 1e-5 relative of the CPU path's), else on the CPU threads.
+void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
                    std::size_t count, float *power, float *digits);
 
 } // namespace fitmat

@@ -35,6 +35,28 @@ FM_INLINE float fm_exp(float x) {
     return p * scale;
 }
 
+// cos x and sin x for 0 <= x <= pi/2 (incidence angles), the same on every backend
+// (Vulkan allows GPUs an absolute error of 2^-11 for its own): Taylor series in x^2 to
+// x^14 and x^15 (truncation < 7e-11).
+FM_INLINE float fm_cos(float x) {
+    float z = x * x;
+    return 1.0f + z * (-0.5f + z * (4.16666667e-2f + z * (-1.38888889e-3f + z * (2.48015873e-5f + z * (-2.75573192e-7f + z * (2.08767570e-9f + z * -1.14707456e-11f))))));
+}
+FM_INLINE float fm_sin(float x) {
+    float z = x * x;
+    return x * (1.0f + z * (-0.166666667f + z * (8.33333333e-3f + z * (-1.98412698e-4f + z * (2.75573192e-6f + z * (-2.50521084e-8f + z * (1.60590438e-10f + z * -7.64716373e-13f)))))));
+}
+
+// cos and sin of an angle in degrees, 0..90, each to float precision relative to its own
+// value: beyond 45 deg from the complement, whose 90 - deg is exact in float, so that
+// cos near grazing (what GGX and 1/R^2 cos divide by) does not lose digits.
+FM_INLINE float fm_cos_deg(float deg) {
+    return deg <= 45.0f ? fm_cos(deg * (FM_PI / 180.0f)) : fm_sin((90.0f - deg) * (FM_PI / 180.0f));
+}
+FM_INLINE float fm_sin_deg(float deg) {
+    return deg <= 45.0f ? fm_sin(deg * (FM_PI / 180.0f)) : fm_cos((90.0f - deg) * (FM_PI / 180.0f));
+}
+
 // Standard normal CDF. The tail is computed directly as 0.5 erfc(|x|/sqrt 2), with erfc
 // by Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), so that small probabilities keep
 // their relative precision; written out because GLSL has no erf.

@@ -27,6 +27,24 @@ struct ParamSet {
     float pad;
 };
 
+// A parameter set as beams.comp reads it: its BSDF constants (fm/bsdf/terms.h) and its
+// receiver's limits, computed once per set on the host rather than in every invocation.
+// Flat floats, so that std140 and std430 lay it out alike (48 B).
+struct PreparedParams {
+    float base_k0;
+    float base_k1;
+    float base_k2;
+    float lobe_k0;
+    float lobe_k1;
+    float lobe_k2;
+    float threshold_power;        // W (fm/sensor.h sensor_limits)
+    float ceiling_power;          // W
+    float threshold_digits;
+    float threshold_sigma_digits;
+    float speckle_shift_digits;
+    float albedo_scale;
+};
+
 // Per-experiment constants of the sensor law and batch shape.
 struct SensorLaw {
     float log_scale;       // ln(scale in W), paper eq. 1

@@ -2,6 +2,7 @@
 
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/vulkan/context.h>
+#include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/grid_search.h>
 #include <fitmat/grid/metrics.h>
 #include <fitmat/grid/intensity_grid.h>
@@ -12,6 +13,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 
 using namespace fitmat;
@@ -318,4 +320,56 @@ TEST_CASE("a batch over the caps is refused before anything is allocated") {
     // 90 steps x 4096 cells x 12 B = 4.2 MiB per set: 2000 sets pass 4 GiB.
     std::vector<ParamSet> batch(2000, base_params(FM_DIFFUSE_FUJII, 0.5f, 0.2f, e));
     CHECK_THROWS_WITH(make_cpu_engine()->simulate(L, batch, nullptr), Catch::Contains("split the batch"));
+}
+
+TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every family with and without factors") {
+    if (!vulkan_available()) {
+        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    auto gpu = make_vulkan_engine(-1, true);
+    std::mt19937 rng(5);  // fixed seed: the same hits every run
+    std::uniform_real_distribution<float> U(0, 1);
+    const std::size_t n = 5000;
+    std::vector<float> u(n), v(n), th(n), r(n);
+    for (std::size_t i = 0; i < n; ++i) u[i] = U(rng), v[i] = U(rng), th[i] = 89.9f * U(rng), r[i] = 0.3f + 2 * U(rng);
+    // Hits that return nothing: angle out of range, no range, a non-finite coordinate.
+    th[0] = 90;
+    th[1] = -1;
+    r[2] = 0;
+    u[3] = std::numeric_limits<float>::quiet_NaN();
+    for (uint family = 0; family < 5; ++family)
+        for (bool factors : {false, true}) {
+            Material m;
+            m.grid = 8;
+            m.family = family;
+            m.value = 0.7f;
+            m.roughness = family >= FM_SIMPLE_GLOSSY ? 0.3f : 0.5f;
+            if (factors) {
+                m.factors = FactorTable{64, 360, std::vector<float>(64 * 360)};
+                for (float &x : m.factors.values) x = 0.5f + U(rng);
+            }
+            std::vector<float> pc(n), dc(n), pg(n), dg(n);
+            evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, pc.data(), dc.data());
+            evaluate_hits(*gpu, m, u.data(), v.data(), th.data(), r.data(), n, pg.data(), dg.data());
+            for (std::size_t i = 0; i < n; ++i) {
+                INFO("family " << family << (factors ? " with" : " without") << " factors, hit " << i << " at " << th[i] << " deg");
+                // The device works in float (cos, sin and log are fm/common.h's), the CPU
+                // path in double: 1e-5 relative in power (issue 3's bound), and in digits
+                // 1e-5 of ln P amplified by 1/ln(base) = 237: 0.01 digit. Far down a steep
+                // lobe (exp of -50 or less) float rounding of the exponent exceeds 1e-5
+                // relative; there the margin is 1e-5 of the sensor's lowest reading (eq. 1
+                // at 0 digits), a difference no digit can show.
+                const double floor_w = 1e-5 * hit_sensor(m).power_scale;
+                CHECK(pg[i] == Approx(pc[i]).epsilon(1e-5).margin(floor_w));
+                CHECK(dg[i] == Approx(dc[i]).margin(0.01));
+            }
+            CHECK(pg[0] == 0);
+            CHECK(pg[1] == 0);
+            CHECK(pg[2] == 0);
+            CHECK(pg[3] == 0);
+        }
+    auto messages = vulkan_validation_messages(*gpu);
+    INFO((messages.empty() ? std::string() : messages.front()));
+    CHECK(messages.empty());
 }

@@ -63,18 +63,38 @@ Runner add_bench(CLI::App &app) {
             std::uniform_real_distribution<float> U(0, 1);
             m.factors.values.resize(256 * 360);
             for (auto &x : m.factors.values) x = 0.9f + 0.2f * U(rng);
-            nlohmann::json ev;
-            for (std::size_t n : {std::size_t(1000), std::size_t(10000), std::size_t(100000), std::size_t(1000000)}) {
-                std::vector<float> u(n), v(n), th(n), r(n), p(n), d(n);
-                for (std::size_t i = 0; i < n; ++i) u[i] = U(rng), v[i] = U(rng), th[i] = 89 * U(rng), r[i] = 0.5f + U(rng);
-                int reps = int(std::max<std::size_t>(1, 2000000 / n));
-                auto t0 = std::chrono::steady_clock::now();
-                for (int k = 0; k < reps; ++k) evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
-                double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
-                ev[std::to_string(n)] = {{"seconds", s}, {"hits_per_s", double(n) / s}};
-                std::printf("evaluate cpu %8zu hits: %7.1f M hits/s\n", n, double(n) / s / 1e6);
+            std::unique_ptr<Engine> gpu;
+            if (o->vulkan) {
+                try {
+                    gpu = make_vulkan_engine(-1);
+                } catch (const std::exception &) {
+                    // no device: the backends' section above already says why
+                }
             }
-            j["evaluate"] = {{"cpu", ev}, {"vulkan", "not implemented: the per-hit call runs on the CPU path"}};
+            nlohmann::json evaluate = nlohmann::json::object();
+            for (Engine *engine : {static_cast<Engine *>(nullptr), gpu.get()}) {
+                if (engine == nullptr && !evaluate.empty()) break;  // no Vulkan device
+                const std::string where = engine ? "vulkan" : "cpu";
+                nlohmann::json ev;
+                for (std::size_t n : {std::size_t(1000), std::size_t(10000), std::size_t(100000), std::size_t(1000000)}) {
+                    std::vector<float> u(n), v(n), th(n), r(n), p(n), d(n);
+                    for (std::size_t i = 0; i < n; ++i) u[i] = U(rng), v[i] = U(rng), th[i] = 89 * U(rng), r[i] = 0.5f + U(rng);
+                    auto run = [&] {
+                        if (engine) evaluate_hits(*engine, m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
+                        else evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
+                    };
+                    run();  // the device's first call builds its pipeline
+                    int reps = int(std::max<std::size_t>(1, 2000000 / n));
+                    auto t0 = std::chrono::steady_clock::now();
+                    for (int k = 0; k < reps; ++k) run();
+                    double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps;
+                    ev[std::to_string(n)] = {{"seconds", s}, {"hits_per_s", double(n) / s}};
+                    std::printf("evaluate %-6s %8zu hits: %7.1f M hits/s\n", where.c_str(), n, double(n) / s / 1e6);
+                }
+                if (engine) ev["device"] = engine->device();
+                evaluate[where] = ev;
+            }
+            j["evaluate"] = evaluate;
         }
         if (*diag) {
             std::cerr << "diagnosis of a synth scan (white paint, angle_offset=2, seed 1) on cpu\n";

@@ -171,7 +171,9 @@ FM_API fm_status fm_material_grid(int *n, const fm_material *material);
  * P = K f cos(theta) / R^2 (K the radiometric constant of the scan the material was
  * fitted on, f the BSDF value in retro-reflection times the measured factor, MDL.md's
  * bilinear lookup), and the reading in digits (paper eq. 1 inverted, clipped to
- * 0..max_digits). Either output may be NULL. */
+ * 0..max_digits). Either output may be NULL. It runs on the context's device: a
+ * "vulkan" context (or "auto" that chose one) dispatches shaders/evaluate.comp, whose float
+ * power agrees with the CPU path's to 1e-5 relative; a "cpu" context uses the CPU threads. */
 FM_API fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, const fm_material *material, const float *u,
                                       const float *v, const float *theta_deg, const float *range_m, size_t count);
 

@@ -72,7 +72,7 @@ struct Feature {
     double u = 0, v = 0, width = 0, contrast = 0;
     double log_p = 0;
     int steps = 0;
-    long outliers = 0, returns = 0;
+    long outliers = 0;
     bool found = false;
 };
 

@@ -25,11 +25,22 @@ struct Variant {
     auto operator<=>(const Variant &) const = default;
 };
 
+// What beams.comp reads of a parameter set: its constants and limits, computed here once.
+kernel::PreparedParams prepared_of(const ParamSet &p, const kernel::SensorLaw &law, std::uint32_t lobe) {
+    const kernel::BsdfConsts b = kernel::bsdf_consts(p.family, p.value, p.roughness);
+    kernel::BsdfConsts e{0, 0, 0};
+    if (lobe != kernel::FM_NO_LOBE) e = kernel::bsdf_consts(lobe, p.lobe_weight, p.lobe_roughness);
+    const kernel::Limits lim = kernel::sensor_limits(p, law);
+    return {b.k0, b.k1, b.k2, e.k0, e.k1, e.k2, lim.threshold_power, lim.ceiling_power,
+            p.threshold_digits, p.threshold_sigma_digits, p.speckle_shift_digits, p.albedo_scale};
+}
+
 Variant variant_of(const ParamSet &p, bool factors) {
     bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
     return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
 }
 struct GridPush { std::uint32_t rows, beams, param_count, per_invocation; };
+struct EvaluatePush { std::uint32_t count, family, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
 
 // Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
 // 64 KiB uniform range; beams.comp declares the same size).
@@ -123,6 +134,43 @@ public:
         return out;
     }
 
+    void evaluate(const HitMaterial &m, const float *u, const float *v, const float *theta_deg, const float *range_m, std::size_t count,
+                  float *power, float *digits) {
+        if (count == 0) return;
+        std::lock_guard lock(mutex_);
+        if (!evaluate_) evaluate_ = std::make_unique<vk::Pipeline>(ctx_, vk::shader("evaluate"), 3, sizeof(EvaluatePush));
+        const bool factors = !m.factors.empty();
+        ensure(hit_factors_, std::max<std::size_t>(m.factors.size_bytes(), 16));
+        if (factors) hit_factors_->write(m.factors.data(), m.factors.size_bytes());
+        // Dispatches of at most 2^20 hits: 16 MiB in, 8 MiB out, within any group count.
+        const std::size_t chunk = std::min<std::size_t>(count, std::size_t(1) << 20);
+        ensure(hit_in_, chunk * 16);
+        ensure(hit_out_, chunk * 8);
+        for (std::size_t i0 = 0; i0 < count; i0 += chunk) {
+            const std::size_t n = std::min(chunk, count - i0);
+            auto *in = static_cast<float *>(hit_in_->data());
+            for (std::size_t i = 0; i < n; ++i) {
+                in[4 * i] = u[i0 + i];
+                in[4 * i + 1] = v[i0 + i];
+                in[4 * i + 2] = theta_deg[i0 + i];
+                in[4 * i + 3] = range_m[i0 + i];
+            }
+            EvaluatePush push{static_cast<std::uint32_t>(n), m.family, static_cast<std::uint32_t>(m.grid),
+                              factors ? static_cast<std::uint32_t>(m.rows) : 0u, m.value, m.roughness, float(m.radiometric_constant),
+                              float(std::log(m.power_scale)), float(std::log(m.power_base)), float(m.max_digits)};
+            vk::BufferView b[] = {hit_in_.get(), hit_factors_.get(), hit_out_.get()};
+            VkCommandBuffer cmd = ctx_.begin();
+            evaluate_->reset_sets();
+            evaluate_->record(cmd, b, &push, groups(n), 1);
+            ctx_.submit_and_wait(cmd);
+            const float *r = static_cast<const float *>(hit_out_->data());
+            for (std::size_t i = 0; i < n; ++i) {
+                if (power) power[i0 + i] = r[2 * i];
+                if (digits) digits[i0 + i] = r[2 * i + 1];
+            }
+        }
+    }
+
 private:
     void prepare(const Layout &L, const FactorTable *f) {
         if (f && (f->cells != L.cells() || f->values.size() != std::size_t(f->cells) * f->rows))
@@ -188,7 +236,11 @@ private:
             return variant_of(params[a], use_factors) < variant_of(params[b], use_factors);
         });
         std::vector<ParamSet> sorted(n);
-        for (std::size_t k = 0; k < n; ++k) sorted[k] = params[order[k]];
+        std::vector<kernel::PreparedParams> prepared(n);
+        for (std::size_t k = 0; k < n; ++k) {
+            sorted[k] = params[order[k]];
+            prepared[k] = prepared_of(sorted[k], L.law, variant_of(sorted[k], use_factors).lobe);
+        }
         // Parameter sets reach the shader as uniform buffers (a CPU driver reads them once
         // per workgroup, not per lane): runs of one variant, at most kUniformParams each,
         // packed at the device's uniform-offset alignment.
@@ -200,11 +252,11 @@ private:
             std::size_t k1 = k0 + 1;
             while (k1 < n && k1 - k0 < kUniformParams && variant_of(sorted[k1], use_factors) == v) ++k1;
             runs.push_back({k0, k1 - k0, bytes, v});
-            bytes += ((k1 - k0) * sizeof(ParamSet) + ctx_.uniform_alignment() - 1) / ctx_.uniform_alignment() * ctx_.uniform_alignment();
+            bytes += ((k1 - k0) * sizeof(kernel::PreparedParams) + ctx_.uniform_alignment() - 1) / ctx_.uniform_alignment() * ctx_.uniform_alignment();
             k0 = k1;
         }
-        ensure(params_, bytes + kUniformParams * sizeof(ParamSet));  // every binding sees a full range
-        for (const Run &r : runs) params_->write(&sorted[r.k0], r.count * sizeof(ParamSet), r.offset);
+        ensure(params_, bytes + kUniformParams * sizeof(kernel::PreparedParams));  // every binding sees a full range
+        for (const Run &r : runs) params_->write(&prepared[r.k0], r.count * sizeof(kernel::PreparedParams), r.offset);
         ensure(returns_, std::max<std::size_t>(n * B, 1) * 8);
         ensure(grid_out_, n * rows * 16);
         VkCommandBuffer cmd = ctx_.begin();
@@ -213,7 +265,7 @@ private:
         if (B > 0) {
             for (const Run &r : runs) {
                 const auto count = static_cast<std::uint32_t>(r.count);
-                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(ParamSet)}, hits_.get(), factors_.get(), returns_.get()};
+                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)}, hits_.get(), factors_.get(), returns_.get()};
                 BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), static_cast<std::uint32_t>(r.k0),
                              factor_rows_, L.law, count, per_invocation_};
                 Variant v = r.v;
@@ -240,12 +292,22 @@ private:
     std::uint32_t factor_rows_ = 90;
     std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, row_beam_, row_weight_;
     std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
+    std::unique_ptr<vk::Pipeline> evaluate_;
+    std::unique_ptr<Buffer> hit_in_, hit_out_, hit_factors_;
 };
 
 } // namespace
 
 std::unique_ptr<Engine> make_vulkan_engine(int device_index, bool validation) {
     return std::make_unique<VulkanEngine>(device_index, validation);
+}
+
+bool vulkan_evaluate_hits(Engine &engine, const HitMaterial &material, const float *u, const float *v, const float *theta_deg,
+                          const float *range_m, std::size_t count, float *power, float *digits) {
+    auto *vulkan = dynamic_cast<VulkanEngine *>(&engine);
+    if (!vulkan) return false;
+    vulkan->evaluate(material, u, v, theta_deg, range_m, count, power, digits);
+    return true;
 }
 
 std::vector<std::string> vulkan_validation_messages(const Engine &engine) {

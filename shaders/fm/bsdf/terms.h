@@ -14,7 +14,7 @@ struct SubrayTerms {
     float t2;    // tan^2(theta) = s2 / c2
     float rt;    // 1 / sqrt(max(t2, 1e-12)) = cot(theta)
     float gm;    // min(1, 2 cos^2(theta)): simple_glossy's V-cavity masking
-    float l1m;   // ln(1 - s2) = ln cos^2(theta), without cancellation near 0
+    float l1m;   // ln cos^2(theta): ln(1 - s2) near normal, 2 ln c near grazing (no cancellation in either)
     float pad;
 };
 
@@ -26,7 +26,9 @@ FM_INLINE SubrayTerms subray_terms(float c, float s2) {
     t.t2 = s2 / t.c2;
     t.rt = 1.0f / sqrt(max(t.t2, 1e-12f));
     t.gm = min(1.0f, 2.0f * c * c);
-    t.l1m = fm_log1m(s2);
+    // A steep lobe raises cos^2 to a power (n - 3)/2 in the hundreds, so its relative
+    // error is amplified as much: 1 - s2 cancels near grazing, ln c near normal.
+    t.l1m = s2 < 0.5f ? fm_log1m(s2) : 2.0f * fm_log(max(c, 1e-30f));
     t.pad = 0.0f;
     return t;
 }

@@ -1,0 +1,55 @@
+// The per-frame call of an embedding simulator (fm_material_evaluate, issue 7): a
+// material's expected return for a batch of ray hits, one invocation per hit. The same
+// arithmetic as lib/fit/evaluate.cpp's CPU path:
+//   power  = K f cos(theta) / R^2 (W), f = base BSDF in retro-reflection (fm/bsdf) times
+//            the cell's measured factor at theta (bilinear at texel centres, MDL.md);
+//   digits = (ln power - ln scale) / ln base (paper eq. 1 inverted), clipped to 0..max.
+// A hit outside 0 <= theta < 90 deg, with range <= 0 or a non-finite u, v returns 0, 0.
+#version 450
+#extension GL_GOOGLE_include_directive : require
+layout(local_size_x = 64) in;
+
+#include "fm/common.h"
+#include "fm/types.h"
+#include "fm/bsdf/bsdf.h"
+#include "fm/sensor.h"
+
+layout(std430, binding = 0) readonly buffer Hits { vec4 hits[]; };   // (u, v, theta deg, range m)
+layout(std430, binding = 1) readonly buffer Factors { float factors[]; };  // [cell * rows + row]
+layout(std430, binding = 2) writeonly buffer Out { vec2 results[]; }; // (power W, digits)
+
+layout(push_constant) uniform Push {
+    uint count;
+    uint family;
+    uint grid;
+    uint rows;          // 0: no factors
+    float value;
+    float roughness;
+    float k;            // radiometric constant K, W m^2 sr
+    float log_scale;    // ln(scale in W), eq. 1
+    float log_base;
+    float max_digits;
+} pc;
+
+bool finite(float x) { return !isnan(x) && !isinf(x); }
+
+void main() {
+    uint i = gl_GlobalInvocationID.x;
+    if (i >= pc.count) return;
+    vec4 h = hits[i];
+    float p = 0.0f;
+    if (h.z >= 0.0f && h.z < 90.0f && h.w > 0.0f && finite(h.x) && finite(h.y)) {
+        float c = fm_cos_deg(h.z), s = fm_sin_deg(h.z);
+        float f = retro_bsdf(pc.family, pc.value, pc.roughness, c, s * s);
+        if (pc.rows > 0u) {
+            int n = int(pc.grid);
+            int ju = clamp(int(floor(h.x * float(n))), 0, n - 1), iv = clamp(int(floor(h.y * float(n))), 0, n - 1);
+            uint col = uint(iv * n + ju) * pc.rows;
+            TexelPair tp = texel_pair(h.z, pc.rows);
+            f *= factors[col + tp.j0] * (1.0f - tp.t) + factors[col + tp.j1] * tp.t;
+        }
+        p = pc.k * f * c / (h.w * h.w);
+    }
+    float d = p > 0.0f ? clamp((fm_log(p) - pc.log_scale) / pc.log_base, 0.0f, pc.max_digits) : 0.0f;
+    results[i] = vec2(p, d);
+}
