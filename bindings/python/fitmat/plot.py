@@ -74,3 +74,38 @@ def findings(diagnosis, ax=None):
     ax.set_xticks(range(len(values)), names, rotation=30, ha="right")
     ax.set_ylabel("held-out RMS (noise units)")
     return ax
+
+
+def residuals(diagnosis, covariates=None, axes=None):
+    """Residuals against covariates, from a diagnosis's `covariate_tests["tests"]`: per covariate,
+    the final model's mean relative residual (measured / model - 1, in %) in each of the
+    test's equal-count bins, drawn at the bins' middles. A covariate the diagnosis flags as
+    unexplained is drawn in red. `covariates`: names to draw (default: every test);
+    `axes`: one per covariate (default: a new figure). Returns the axes."""
+    tests = diagnosis.get("covariate_tests", {}).get("tests", [])
+    if covariates is not None:
+        by_name = {t["covariate"]: t for t in tests}
+        missing = [c for c in covariates if c not in by_name]
+        if missing:
+            raise ValueError(f"no covariate test for {', '.join(missing)}; the diagnosis has "
+                             f"{', '.join(by_name) or 'none'}")
+        tests = [by_name[c] for c in covariates]
+    if axes is None:
+        import matplotlib.pyplot as plt
+
+        cols = min(4, max(1, len(tests)))
+        rows = max(1, (len(tests) + cols - 1) // cols)
+        fig, grid = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+        axes = list(grid.ravel())
+        for ax in axes[len(tests):]:
+            ax.set_visible(False)
+    for t, ax in zip(tests, axes):
+        mids = [0.5 * (b["lo"] + b["hi"]) for b in t["bins"]]
+        pct = [100.0 * b["mean_relative_residual"] for b in t["bins"]]
+        colour = "tab:red" if t.get("unexplained") else "tab:blue"
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.plot(mids, pct, "o-", color=colour)
+        ax.set_xlabel(f"{t['covariate']} ({t['unit']})")
+        ax.set_ylabel("measured / model - 1 (%)")
+        ax.set_title(f"p = {t['p_adjusted']:.2g}, {100 * t['share']:.2g}% of variance", fontsize=9)
+    return axes[: len(tests)]

@@ -11,7 +11,7 @@ import pytest
 import fitmat
 
 ROOT = Path(__file__).resolve().parents[3]
-CLI = os.environ.get("FITMAT_CLI", str(next(ROOT.glob("build*/tools/fitmat"))))
+CLI = os.environ.get("FITMAT_CLI") or str(next(ROOT.glob("build*/tools/fitmat")))
 
 
 def run(*args):
@@ -85,6 +85,26 @@ def test_simulate_and_diagnose(scan, tmp_path):
     d = fitmat.diagnose(fitmat.Dataset(scan), grid=8, effects=["saturation"])
     assert d["grid"] == 8 and isinstance(d["findings"], list)
     assert {c["effect"] for c in d["candidates"]} <= {"saturation"}
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fitmat import plot
+
+    axes = plot.residuals(d)
+    assert len(axes) == len(d["covariate_tests"]["tests"]) == 8
+    for ax, t in zip(axes, d["covariate_tests"]["tests"]):
+        line = ax.get_lines()[-1]
+        assert np.allclose(line.get_ydata(), [100 * b["mean_relative_residual"] for b in t["bins"]])
+        assert ax.get_xlabel().startswith(t["covariate"])
+    one = plot.residuals(d, ["time_s"])
+    assert len(one) == 1 and one[0].get_xlabel().startswith("time_s")
+    with pytest.raises(ValueError, match="no covariate test for nope"):
+        plot.residuals(d, ["nope"])
+    plt.savefig(tmp_path / "r.png")
+    assert (tmp_path / "r.png").stat().st_size > 1000
 
 
 def test_errors_raise_with_the_library_message(tmp_path):
