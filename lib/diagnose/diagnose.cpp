@@ -390,7 +390,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
 
     nlohmann::json families_kept = nlohmann::json::array();
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
-    nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array();
+    nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array(), revisions = nlohmann::json::array();
     const double min_bic_drop = o.min_bic_drop;
     for (int stage = 1; stage <= int(candidates.size()); ++stage) {
         const Stage cur = out.stages.back();
@@ -463,6 +463,30 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         }
         timing.push_back({{"stage", "stage " + std::to_string(stage)}, {"seconds", since(ts)}});
         if (!pick) break;
+        // A lobe trial reopens the base family. When its lobe's weight comes out below
+        // what a fit can tell from zero (the 1e-3-of-range floor of the uncertainties
+        // below), the gain belongs to the refitted base, not to a lobe: the revised base
+        // is adopted, reported as a revision, and nothing is named.
+        if (pick->e->name == "specular_lobe") {
+            const Parameter &w = pick->e->parameters[0];
+            if (!(pick->fit.model.lobe_weight > 1e-3 * (w.hi - w.lo))) {
+                FitOut revised = pick->fit;
+                revised.model.lobe_family = kernel::FM_NO_LOBE;
+                revised.model.lobe_weight = 0;
+                out.stages.push_back(make_stage(kBaseRevision, revised, pick->held, 0, ts));
+                revisions.push_back({{"stage", stage},
+                                     {"from", {{"family", bsdf_family(cur.model.family).name}, {"roughness", cur.model.roughness}}},
+                                     {"to", {{"family", bsdf_family(revised.model.family).name}, {"roughness", revised.model.roughness}}},
+                                     {"heldout_rmse_before", cur.heldout_rms},
+                                     {"heldout_rmse_after", out.stages.back().heldout_rms},
+                                     {"gain", pick->gain},
+                                     {"delta_bic", pick->dbic},
+                                     {"why", "the specular_lobe trial, which refits the base family, won with a lobe of weight " +
+                                                 std::to_string(pick->fit.model.lobe_weight) +
+                                                 ": its gain is the base's, so the base is revised and no lobe is named"}});
+                continue;
+            }
+        }
         out.stages.push_back(make_stage(pick->e->name, pick->fit, pick->held, 0, ts));
         const Stage &now = out.stages.back();
         nlohmann::json params, unc;
@@ -548,6 +572,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"families_tried", tried},
                     {"families_kept", families_kept}}},
                   {"findings", findings},
+                  {"base_revisions", revisions},
                   {"unexplained", unexplained_found},
                   {"covariate_tests",
                    {{"tests", covariate_tests},
@@ -602,6 +627,7 @@ Corrections corrections(const Diagnosis &d) {
     if (d.stages.empty()) return c;
     const Model &final = d.stages.back().model;
     for (std::size_t i = 1; i < d.stages.size(); ++i) {
+        if (d.stages[i].effect == kBaseRevision) continue;  // the base is the fit's own to choose
         const Effect &e = find_effect(d.stages[i].effect);
         if (!e.correct) continue;
         e.correct(final, c);

@@ -7,7 +7,10 @@
 // material holds the effect clearly (README, "fitmat diagnose", states the detection
 // limits measured on such scans). Tolerances are a few times the spread the folds and
 // the curvature give on such scans, or the model differences named at each one.
+#include "helpers.h"
+
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
 
 #include <catch2/catch.hpp>
@@ -129,6 +132,36 @@ TEST_CASE("diagnosis names nothing beyond the detection threshold on scans witho
         if (const auto *f = finding(r.report, "detection_threshold"))
             CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) < 15);
     }
+}
+
+TEST_CASE("diagnosis names nothing when a lobe trial wins without a lobe: it revises the base instead", "[diagnose][slow]") {
+    // A regression: on this null scan (scripts/false_alarms.sh, seed 2011) the
+    // specular_lobe trial, which refits the base family, won with a lobe of weight 0, and
+    // a lobe was named for what was the family's gain. Now the base is revised, reported
+    // in base_revisions, and nothing beyond synth's own threshold is named.
+    // Through the files, as the script and `fitmat diagnose` see a scan: PLY's float
+    // coordinates differ from synth's in-memory doubles, and this seed's outcome with them.
+    synth::Options so;
+    so.material = "silica_black";
+    so.seed = 2011;
+    synth::Scan scan = synth::synthesize(so);
+    test::TempDir dir;
+    synth::write_scan(scan, dir / "scan");
+    Dataset d = read_dataset(dir / "scan");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 16;
+    Run r{diagnose::diagnose(d, opts, *engine).report, scan.truth};
+    auto n = named(r.report);
+    n.erase("detection_threshold");
+    INFO(r.report["findings"].dump());
+    CHECK(n.empty());
+    CHECK(r.report["unexplained"].empty());
+    REQUIRE(r.report["base_revisions"].size() >= 1);
+    const auto &v = r.report["base_revisions"][0];
+    CHECK((v["from"]["family"] != v["to"]["family"] || v["from"]["roughness"] != v["to"]["roughness"]));
+    CHECK(double(v["heldout_rmse_after"]) < double(v["heldout_rmse_before"]));
+    CHECK(r.report["model"]["effects"].count("specular_lobe") == 0);
 }
 
 TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample", "[diagnose][slow]") {

@@ -74,6 +74,11 @@ Runner add_diagnose(CLI::App &app) {
             std::fprintf(o, "  found %s: %s; held-out %.2f -> %.2f (gain %.0f%%)\n", f["effect"].get<std::string>().c_str(), ps.c_str(),
                          double(f["heldout_rmse_before"]), double(f["heldout_rmse_after"]), 100 * double(f["gain"]));
         }
+        for (const auto &v : r.report["base_revisions"])
+            std::fprintf(o, "  base revised (not a finding): %s roughness %.3f -> %s roughness %.3f; held-out %.2f -> %.2f\n",
+                         v["from"]["family"].get<std::string>().c_str(), double(v["from"]["roughness"]),
+                         v["to"]["family"].get<std::string>().c_str(), double(v["to"]["roughness"]), double(v["heldout_rmse_before"]),
+                         double(v["heldout_rmse_after"]));
         if (r.report["findings"].empty()) std::fprintf(o, "  no finding: the baseline explains the data\n");
         for (const auto &u : r.report["unexplained"])
             std::fprintf(o, "  unexplained along %s (p = %.2g): %s\n", u["covariate"].get<std::string>().c_str(), double(u["p_value"]),
