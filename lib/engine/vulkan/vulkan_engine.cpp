@@ -72,17 +72,22 @@ public:
     std::vector<std::string> validation_messages() const { return ctx_.messages(); }
 
     SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
+        SimGrids out;
+        simulate_into(L, params, f, out);
+        return out;
+    }
+
+    void simulate_into(const Layout &L, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) override {
         check_batch_size(L, params.size());
         std::lock_guard lock(mutex_);
         prepare(L, f);
         const int P = static_cast<int>(params.size()), rows = L.steps * L.cells();
-        SimGrids out;
         out.params = P;
         out.steps = L.steps;
         out.cells = L.cells();
-        out.power.assign(std::size_t(P) * rows, NAN);
-        out.hits.assign(out.power.size(), 0.0f);
-        out.missing.assign(out.power.size(), NAN);
+        out.power.resize(std::size_t(P) * rows);  // every entry is copied below; reused storage stays
+        out.hits.resize(out.power.size());
+        out.missing.resize(out.power.size());
         const std::size_t B = std::max(L.beams(), 1);
         const int chunk = static_cast<int>(std::clamp<std::size_t>(kChunkBytes / (B * 8 + std::size_t(rows) * 16), 1,
                                                                    std::min<std::size_t>(65535, ctx_.max_groups_y())));
@@ -98,7 +103,6 @@ public:
                     out.missing[at] = g[4 * from + 2];
                 }
         }
-        return out;
     }
 
     BeamReturns beams(const Layout &L, const ParamSet &p, const FactorTable *f) override {
