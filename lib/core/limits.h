@@ -8,6 +8,9 @@
 namespace fitmat::limits {
 
 inline constexpr std::int64_t max_points_per_cloud = 50'000'000;  // vertices in one PLY
+// Points a dataset keeps over all its steps (those near the surface and within reach of
+// the ROI, 20 B each): 4 GB. Without it memory grew with steps x points per cloud.
+inline constexpr std::int64_t max_points_per_dataset = 200'000'000;
 inline constexpr std::size_t max_steps = 1024;                    // steps in one experiment
 inline constexpr int max_raster_axis = 4096;                      // beams along one raster axis
 inline constexpr std::int64_t max_beams_per_step = 1 << 22;       // beams in one step's raster

@@ -31,9 +31,11 @@ namespace {
 // dropped at once, so memory grows with the kept points only.
 class StepSink {
 public:
-    StepSink(const Experiment &e, const Step &step, StepPoints &out)
+    // `kept` counts the points kept over the whole dataset; past `max_points` the sink
+    // throws a limit error naming `source`.
+    StepSink(const Experiment &e, const Step &step, StepPoints &out, std::int64_t &kept, std::int64_t max_points, std::string source)
         : sensor_(e.sensor), roi_(e.roi), out_(out), to_sample_(glm::affineInverse(step.sample_to_sensor)),
-          tol_(surface_tolerance(e.sensor)) {
+          tol_(surface_tolerance(e.sensor)), kept_(kept), max_points_(max_points), source_(std::move(source)) {
         // Points up to one ROI size beyond the ROI can still fall in a grid window
         // (the window half-width is the grid spacing, at most the ROI size).
         reach_lo_ = roi_.lo() - roi_.size;
@@ -49,6 +51,9 @@ public:
             SamplePoint sp{float(m.x), float(m.y), float(m.z), float(sensor_.power(p.intensity)),
                            beam_index(sensor_, p.x, p.y, p.z)};
             if (roi_.contains({m.x, m.y})) ++out_.roi_points;
+            if (++kept_ > max_points_)
+                throw Error(ErrorKind::limit, source_ + ": the dataset keeps more than " + std::to_string(max_points_) +
+                                                  " points over its steps (the cap; README, Limits): use fewer or sparser clouds");
             out_.points.push_back(sp);
         }
     }
@@ -60,6 +65,9 @@ private:
     glm::dmat4 to_sample_;
     double tol_;
     glm::dvec2 reach_lo_, reach_hi_;
+    std::int64_t &kept_;
+    std::int64_t max_points_;
+    std::string source_;
 };
 
 void check_points_in_roi(Dataset &d, const std::string &source) {
@@ -76,34 +84,38 @@ void check_points_in_roi(Dataset &d, const std::string &source) {
 
 } // namespace
 
-Dataset read_dataset(const fs::path &folder) {
+Dataset read_dataset(const fs::path &folder, std::int64_t max_points) {
     Dataset d;
     d.folder = folder;
     if (!fs::is_directory(folder)) fail_input(folder, "not a dataset folder (no such directory)");
     d.experiment = read_experiment(folder / "experiment.json");
     d.steps.resize(d.experiment.steps.size());
+    std::int64_t kept = 0;
     for (size_t i = 0; i < d.steps.size(); ++i) {
-        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i]);
-        read_ply(folder / d.experiment.steps[i].cloud, std::ref(sink));
+        const fs::path cloud = folder / d.experiment.steps[i].cloud;
+        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i], kept, max_points, cloud.string());
+        read_ply(cloud, std::ref(sink));
     }
     check_points_in_roi(d, (folder / "experiment.json").string());
     return d;
 }
 
-Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVertex>> &clouds, const std::string &source) {
+Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVertex>> &clouds, const std::string &source,
+                     std::int64_t max_points) {
     Dataset d;
     d.experiment = std::move(experiment);
     if (clouds.size() != d.experiment.steps.size())
         fail_input(source, "has " + std::to_string(clouds.size()) + " clouds for " +
                    std::to_string(d.experiment.steps.size()) + " steps");
     d.steps.resize(clouds.size());
+    std::int64_t kept = 0;
     for (size_t i = 0; i < clouds.size(); ++i) {
         for (size_t k = 0; k < clouds[i].size(); ++k) {
             const auto &v = clouds[i][k];
             if (!std::isfinite(v.x) || !std::isfinite(v.y) || !std::isfinite(v.z) || !std::isfinite(v.intensity))
                 fail_input(source, "step " + std::to_string(i) + " point " + std::to_string(k) + " is NaN or infinite");
         }
-        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i]);
+        StepSink sink(d.experiment, d.experiment.steps[i], d.steps[i], kept, max_points, source + " step " + std::to_string(i));
         sink(clouds[i]);
     }
     check_points_in_roi(d, source);

@@ -2,6 +2,8 @@
 // on the sample, transformed into the sample frame M.
 #pragma once
 
+#include <fitmat/core/limits.h>
+
 #include <fitmat/scan/experiment.h>
 #include <fitmat/scan/ply.h>
 
@@ -40,12 +42,14 @@ double surface_tolerance(const Sensor &sensor);
 
 // Reads experiment.json and every cloud it lists. Throws fitmat::Error naming the file
 // at fault. A step with no point in the ROI adds a warning; if no step has one, it throws.
-Dataset read_dataset(const std::filesystem::path &folder);
+// More than `max_points` kept points over all steps (limits::max_points_per_dataset by
+// default) is a limit error naming the cloud that passed it.
+Dataset read_dataset(const std::filesystem::path &folder, std::int64_t max_points = limits::max_points_per_dataset);
 
 // Builds a dataset from clouds already in memory (one per step, sensor frame S).
 // `source` only names the data in messages.
 Dataset make_dataset(Experiment experiment, const std::vector<std::vector<PlyVertex>> &clouds,
-                     const std::string &source = "<memory>");
+                     const std::string &source = "<memory>", std::int64_t max_points = limits::max_points_per_dataset);
 
 // Writes a fitmat-scan/1 dataset (experiment.json and every step's cloud, binary PLY) to
 // `folder` atomically: a failure leaves nothing that looks like a dataset.

@@ -1,5 +1,6 @@
 #include "cli.h"
 
+#include <fitmat/core/error.h>
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/synth.h>
@@ -112,4 +113,30 @@ TEST_CASE("synth rejects unknown materials and effects, naming what is known") {
     CliResult r = run_cli("synth /tmp/never-written --material unobtainium");
     CHECK(r.code == 1);
     CHECK(!std::filesystem::exists("/tmp/never-written"));
+}
+
+TEST_CASE("a dataset that keeps more points than the cap is refused naming the cloud that passed it") {
+    // The cap itself (limits::max_points_per_dataset, 200 million) is too large to write
+    // here; the same check runs with a small one. 10 steps of a synth scan keep about
+    // 1,000 points each.
+    TempDir dir;
+    REQUIRE(run_cli("synth '" + (dir / "scan").string() + "' --material white_paint --seed 3 --steps 10").code == 0);
+    Dataset d = read_dataset(dir / "scan");
+    std::int64_t kept = 0;
+    for (const auto &s : d.steps) kept += static_cast<std::int64_t>(s.points.size());
+    REQUIRE(kept > 3000);
+    CHECK_NOTHROW(read_dataset(dir / "scan", kept));
+    try {
+        read_dataset(dir / "scan", kept - 1);
+        FAIL("no error");
+    } catch (const Error &e) {
+        CHECK(e.kind() == ErrorKind::limit);
+        CHECK_THAT(e.what(), Catch::Contains("steps/009.ply") && Catch::Contains("more than " + std::to_string(kept - 1)));
+    }
+    try {
+        read_dataset(dir / "scan", 2500);
+        FAIL("no error");
+    } catch (const Error &e) {
+        CHECK_THAT(e.what(), Catch::Contains("steps/00") && !Catch::Contains("steps/009.ply"));
+    }
 }
