@@ -15,4 +15,4 @@ add_library(fitmat::capi ALIAS fitmat_capi)
 install(TARGETS fitmat_capi EXPORT fitmatTargets
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
-install(FILES include/fitmat/fitmat.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fitmat)
+install(FILES include/fitmat/fitmat.h include/fitmat/fitmat.hpp DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/fitmat)

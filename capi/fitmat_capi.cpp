@@ -3,6 +3,7 @@
 #include <fitmat/fitmat.h>
 
 #include <fitmat/batch/batch.h>
+#include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/limits.h>
 #include <fitmat/diagnose/diagnose.h>
@@ -12,11 +13,18 @@
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/fit/simulate.h>
+#include <fitmat/grid/grid_json.h>
 #include <fitmat/grid/intensity_grid.h>
+#include <fitmat/grid/metrics.h>
+#include <fitmat/model/bsdf.h>
+#include <fitmat/report/diagnosis_report.h>
+#include <fitmat/report/fit_report.h>
+#include <fitmat/report/grid_figures.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat_version.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstddef>
 #include <cstdlib>
@@ -31,6 +39,8 @@ struct fm_context {
     std::string backend, device;
     fm_log_fn log = nullptr;
     void *log_user = nullptr;
+    fm_progress_fn progress = nullptr;
+    void *progress_user = nullptr;
     void say(int level, const std::string &s) const {
         if (log) log(log_user, level, s.c_str());
     }
@@ -69,6 +79,49 @@ struct ArgError {
     std::string message;
 };
 
+// Set on this thread when the host's progress callback asked the current call to stop;
+// the firewall then reports FM_ERR_CANCELLED whatever the stop turned into on its way out
+// (an optimizer's C core may turn it into its own exception).
+thread_local bool cancel_requested = false;
+struct Cancelled {};
+
+// The core's progress callback for a long call on ctx: stage names to the log at level 0
+// (prefixed), every point to the host's progress callback. A nonzero answer stops the call:
+// by throwing Cancelled, or where the core polls a flag of its own (`flag`), by setting it.
+std::function<void(const std::string &, double)> progress_of(const fm_context *ctx, std::string prefix,
+                                                            std::atomic<bool> *flag = nullptr) {
+    auto last = std::make_shared<std::string>();
+    return [ctx, prefix = std::move(prefix), flag, last](const std::string &stage, double share) {
+        if (stage != *last) ctx->say(0, prefix + stage);
+        *last = stage;
+        if (ctx->progress && ctx->progress(ctx->progress_user, stage.c_str(), share) != 0) {
+            cancel_requested = true;
+            if (flag) *flag = true;
+            else throw Cancelled{};
+        }
+    };
+}
+
+// Copies a caller's versioned struct over the defaults: an older caller's struct is
+// shorter, and the fields it lacks keep their defaults.
+template <class T> T versioned(const T *given, T defaults) {
+    if (given) std::memcpy(&defaults, given, std::min<std::size_t>(given->struct_size, sizeof defaults));
+    return defaults;
+}
+
+// Comma-separated names, empty entries skipped.
+std::vector<std::string> split_names(const char *list) {
+    std::vector<std::string> out;
+    if (!list) return out;
+    const std::string l = list;
+    for (std::size_t a = 0; a <= l.size();) {
+        const std::size_t b = std::min(l.find(',', a), l.size());
+        if (b > a) out.push_back(l.substr(a, b - a));
+        a = b + 1;
+    }
+    return out;
+}
+
 void need(bool ok, const char *what) {
     if (!ok) throw ArgError{what};
 }
@@ -91,12 +144,10 @@ fm_status code_of(fitmat::ErrorKind k) {
     return FM_ERR_INTERNAL;
 }
 
-// The firewall: every entry point runs its body here.
-template <class F> fm_status guard(const char *function, F &&body) {
-    last_error.clear();
+// The status and message of the exception being handled.
+fm_status failure(const char *function) {
     try {
-        body();
-        return FM_OK;
+        throw;
     } catch (const ArgError &e) {
         last_error = std::string(function) + ": " + e.message;
         return FM_ERR_INVALID_ARGUMENT;
@@ -115,14 +166,28 @@ template <class F> fm_status guard(const char *function, F &&body) {
     }
 }
 
+// The firewall: every entry point runs its body here.
+template <class F> fm_status guard(const char *function, F &&body) {
+    last_error.clear();
+    cancel_requested = false;
+    try {
+        body();
+        return FM_OK;
+    } catch (...) {
+        if (!cancel_requested) return failure(function);
+        last_error = std::string(function) + ": stopped by the progress callback; nothing was written";
+        return FM_ERR_CANCELLED;
+    }
+}
+
 // The core's fitting options from the C struct (NULL: the defaults).
 fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nullptr) {
-    fm_fit_options o = FM_FIT_OPTIONS_INIT;
-    // Older callers' structs end before `correct`.
-    if (options) std::memcpy(&o, options, std::min<std::size_t>(options->struct_size, sizeof o));
-    if (correct) *correct = o.struct_size >= offsetof(fm_fit_options, correct) + sizeof o.correct && o.correct != 0;
+    const fm_fit_options o = versioned<fm_fit_options>(options, FM_FIT_OPTIONS_INIT);
+    if (correct) *correct = o.correct != 0;
     if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
     if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
+    if (!(o.smoothing_deg <= 45)) throw ArgError{"options.smoothing_deg must be at most 45 (degrees; < 0: the held-out best)"};
+    if (o.smoothing_deg < 0 && o.folds < 2) throw ArgError{"options.smoothing_deg < 0 (the held-out best) needs options.folds of 2 or more"};
     fitmat::FitOptions f;
     f.grid = o.grid;
     f.encoding = o.encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : o.encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
@@ -133,9 +198,36 @@ fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nu
         fitmat::nlopt_algorithm(o.optimizer);
         f.optimizer = o.optimizer;
     }
+    if (o.glossy) {
+        if (!fitmat::bsdf_family(o.glossy).glossy) throw ArgError{"options.glossy must name a glossy family (simple_glossy, ggx, beckmann)"};
+        f.glossy = o.glossy;
+    }
+    f.classic_diffuse = o.classic_diffuse != 0;
     f.folds = o.folds;
     f.smoothing_deg = o.smoothing_deg;
     return f;
+}
+
+void need_grid(int n) {
+    if (n < 1 || n > fitmat::limits::max_grid) throw ArgError{"n must be 1.." + std::to_string(fitmat::limits::max_grid)};
+}
+
+// What fm_fit and fm_fit_folder run: with options.correct a diagnosis first, then the fit
+// under the corrections it found.
+struct FitRun {
+    fitmat::diagnose::ForFit diagnosis;
+    fitmat::FitResult fit;
+};
+FitRun run_fit(fm_context *ctx, const fm_scan *scan, const fm_fit_options *options) {
+    bool correct = false;
+    fitmat::FitOptions f = fit_options(options, &correct);
+    FitRun r;
+    if (correct) {
+        r.diagnosis = fitmat::diagnose::diagnose_for_fit(scan->dataset, f.grid, *ctx->engine, progress_of(ctx, "diagnose: "));
+        f.corrections = fitmat::diagnose::corrections(r.diagnosis.diagnosis);
+    }
+    r.fit = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, progress_of(ctx, ""));
+    return r;
 }
 
 char *copy_string(const std::string &s) {
@@ -172,8 +264,7 @@ fm_status fm_context_create(fm_context **out, const fm_context_options *options)
         need(out, "out is NULL");
         *out = nullptr;
         need_options(options, "options");
-        fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
-        if (options) o = *options;
+        const fm_context_options o = versioned<fm_context_options>(options, FM_CONTEXT_OPTIONS_INIT);
         fitmat::Backend b;
         switch (o.backend) {
         case FM_BACKEND_AUTO: b = fitmat::Backend::automatic; break;
@@ -184,6 +275,8 @@ fm_status fm_context_create(fm_context **out, const fm_context_options *options)
         auto ctx = std::make_unique<fm_context>();
         ctx->log = o.log;
         ctx->log_user = o.log_user;
+        ctx->progress = o.progress;
+        ctx->progress_user = o.progress_user;
         std::string why;
         ctx->engine = fitmat::make_engine(b, &why, o.device_index);
         ctx->backend = ctx->engine->name();
@@ -264,11 +357,41 @@ fm_status fm_scan_steps(size_t *steps, const fm_scan *scan) {
     });
 }
 
+fm_status fm_scan_material(const char **name, const fm_scan *scan) {
+    return guard("fm_scan_material", [&] {
+        need(name, "name is NULL");
+        need_handle(scan, "scan");
+        *name = scan->dataset.experiment.material.c_str();
+    });
+}
+
+fm_status fm_scan_grids_json(char **grids_json, const fm_scan *scan, int n) {
+    return guard("fm_scan_grids_json", [&] {
+        need(grids_json, "grids_json is NULL");
+        *grids_json = nullptr;
+        need_handle(scan, "scan");
+        need_grid(n);
+        *grids_json = copy_string(fitmat::format_grids_json(fitmat::compute_grids(scan->dataset, n)));
+    });
+}
+
+fm_status fm_scan_grid_figures(const fm_scan *scan, int n, const char *folder) {
+    return guard("fm_scan_grid_figures", [&] {
+        need_handle(scan, "scan");
+        need_grid(n);
+        need(folder, "folder is NULL");
+        const fitmat::GridSet g = fitmat::compute_grids(scan->dataset, n);
+        fitmat::AtomicOutput out(folder, true);
+        fitmat::report::write_grid_figures(out.path(), g, scan->dataset.experiment.material);
+        out.commit();
+    });
+}
+
 fm_status fm_scan_grids(fm_grids *grids, const fm_scan *scan, int n, int owned) {
     return guard("fm_scan_grids", [&] {
         need(grids, "grids is NULL");
         need_handle(scan, "scan");
-        if (n < 1 || n > fitmat::limits::max_grid) throw ArgError{"n must be 1.." + std::to_string(fitmat::limits::max_grid)};
+        need_grid(n);
         const size_t S = scan->dataset.steps.size(), cells = size_t(n) * size_t(n);
         if (!owned && (grids->steps != S || grids->n != size_t(n)))
             throw ArgError{"grids->steps and grids->n must be " + std::to_string(S) + " and " + std::to_string(n) +
@@ -311,24 +434,37 @@ fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const f
         need_handle(ctx, "ctx");
         need_handle(scan, "scan");
         need_options(options, "options");
-        bool correct = false;
-        fitmat::FitOptions f = fit_options(options, &correct);
-        std::string last;
-        if (correct)
-            f.corrections = fitmat::diagnose::corrections(
-                fitmat::diagnose::diagnose_for_fit(scan->dataset, f.grid, *ctx->engine, [&](const std::string &stage, double) {
-                    if (stage != last) ctx->say(0, "diagnose: " + stage);
-                    last = stage;
-                }).diagnosis);
-        fitmat::FitResult r = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, [&](const std::string &stage, double) {
-            if (stage != last) ctx->say(0, stage);
-            last = stage;
-        });
-        char *text = report_json ? copy_string(r.report.dump(1)) : nullptr;
+        FitRun r = run_fit(ctx, scan, options);
+        char *text = report_json ? copy_string(r.fit.report.dump(1)) : nullptr;
         auto m = std::make_unique<fm_material>();
-        m->material = std::move(r.material);
+        m->material = std::move(r.fit.material);
         track(m.get());
         *out = m.release();
+        if (report_json) *report_json = text;
+    });
+}
+
+fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options, const char *out_folder) {
+    return guard("fm_fit_folder", [&] {
+        if (report_json) *report_json = nullptr;
+        need_handle(ctx, "ctx");
+        need_handle(scan, "scan");
+        need_options(options, "options");
+        need(out_folder, "out_folder is NULL");
+        const FitRun r = run_fit(ctx, scan, options);
+        std::vector<std::pair<std::string, std::string>> files = {{"fit.json", r.fit.report.dump(1) + "\n"}};
+        if (r.diagnosis.problem) files.emplace_back("diagnosis.json", r.diagnosis.diagnosis.report.dump(1) + "\n");
+        char *text = report_json ? copy_string(r.fit.report.dump(1)) : nullptr;
+        try {
+            fitmat::write_material(out_folder, r.fit.material, files, [&](const std::filesystem::path &dir) {
+                fitmat::report::write_fit_report(dir, r.fit);
+                if (r.diagnosis.problem)
+                    fitmat::report::write_diagnosis_report(dir / "diagnosis", *r.diagnosis.problem, r.diagnosis.diagnosis);
+            });
+        } catch (...) {
+            std::free(text);
+            throw;
+        }
         if (report_json) *report_json = text;
     });
 }
@@ -373,6 +509,14 @@ fm_status fm_material_grid(int *n, const fm_material *material) {
     });
 }
 
+fm_status fm_material_name(const char **name, const fm_material *material) {
+    return guard("fm_material_name", [&] {
+        need(name, "name is NULL");
+        need_handle(material, "material");
+        *name = material->material.name.c_str();
+    });
+}
+
 fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, const fm_material *material, const float *u,
                                const float *v, const float *theta_deg, const float *range_m, size_t count) {
     return guard("fm_material_evaluate", [&] {
@@ -386,52 +530,97 @@ fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, c
     });
 }
 
-fm_status fm_simulate(fm_context *ctx, const fm_material *material, const char *experiment_json, const char *out_folder, int noise,
-                      uint64_t seed) {
+fm_status fm_simulate(size_t *returns, fm_context *ctx, const fm_material *material, const char *experiment_json,
+                      const char *out_folder, const fm_simulate_options *options) {
     return guard("fm_simulate", [&] {
         need_handle(ctx, "ctx");
         need_handle(material, "material");
         need(experiment_json, "experiment_json is NULL");
         need(out_folder, "out_folder is NULL");
-        need(noise == 0 || noise == 1, "noise must be 0 or 1");
-        fitmat::Experiment e = fitmat::parse_experiment(experiment_json, "<experiment_json>");
+        need_options(options, "options");
+        const fm_simulate_options so = versioned<fm_simulate_options>(options, FM_SIMULATE_OPTIONS_INIT);
+        need(so.noise == 0 || so.noise == 1, "options.noise must be 0 or 1");
+        need(!std::isnan(so.threshold_digits), "options.threshold_digits is NaN (< 0: every hit returns)");
+        fitmat::Experiment e =
+            fitmat::parse_experiment(experiment_json, so.experiment_name ? so.experiment_name : "<experiment_json>");
         fitmat::ScanOptions o;
-        o.noise = noise == 1;
-        o.seed = seed;
+        o.noise = so.noise == 1;
+        o.seed = so.seed;
+        if (so.threshold_digits >= 0) o.threshold_digits = so.threshold_digits;
         auto clouds = fitmat::scan_material(*ctx->engine, material->material, e, o);
         fitmat::write_dataset(out_folder, e, clouds);
+        if (returns) {
+            size_t n = 0;
+            for (const auto &c : clouds) n += c.size();
+            *returns = n;
+        }
+    });
+}
+
+fm_status fm_compare(char **comparison_json, const fm_material *material, const fm_scan *measured, const fm_scan *simulated) {
+    return guard("fm_compare", [&] {
+        need(comparison_json, "comparison_json is NULL");
+        *comparison_json = nullptr;
+        need_handle(material, "material");
+        need_handle(measured, "measured");
+        need_handle(simulated, "simulated");
+        const fitmat::Material &m = material->material;
+        if (measured->dataset.steps.size() != simulated->dataset.steps.size())
+            throw fitmat::Error(fitmat::ErrorKind::bad_input, "fm_compare: the measured scan has " + std::to_string(measured->dataset.steps.size()) +
+                                                                  " steps and the simulated one " +
+                                                                  std::to_string(simulated->dataset.steps.size()));
+        const fitmat::GridSet ref = fitmat::compute_grids(measured->dataset, m.grid), sim = fitmat::compute_grids(simulated->dataset, m.grid);
+        const fitmat::GridMetrics gm = fitmat::compare_power(ref.power, std::span<const double>(sim.power), ref.cells(), ref.step_limit);
+        const nlohmann::json j = {{"grid", m.grid}, {"step_limit", gm.step_limit}, {"mre", gm.mean_mre}, {"rmse_w", gm.mean_rmse},
+                                  {"mae_w", gm.mean_mae}, {"corrections", m.metadata.value("corrections", nlohmann::json::object())}};
+        *comparison_json = copy_string(j.dump(1));
     });
 }
 
 fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan, const fm_diagnose_options *options) {
     return guard("fm_diagnose", [&] {
         need(findings_json, "findings_json is NULL");
+        *findings_json = nullptr;
         need_handle(ctx, "ctx");
         need_handle(scan, "scan");
         need_options(options, "options");
-        fm_diagnose_options o = FM_DIAGNOSE_OPTIONS_INIT;
-        if (options) o = *options;
+        const fm_diagnose_options o = versioned<fm_diagnose_options>(options, FM_DIAGNOSE_OPTIONS_INIT);
         if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
-        if (o.folds < 2) throw ArgError{"options.folds must be 2 or more"};
+        if (o.folds < 2 || o.folds > 30) throw ArgError{"options.folds must be 2..30"};
+        if (!(o.min_gain >= 0 && o.min_gain < 1)) throw ArgError{"options.min_gain must be 0..1"};
         fitmat::diagnose::Options d;
         d.grid = o.grid;
         d.folds = o.folds;
-        // Older callers' structs end before `effects`.
-        if (o.struct_size >= offsetof(fm_diagnose_options, effects) + sizeof(o.effects) && o.effects) {
-            std::string list = o.effects;
-            for (std::size_t a = 0; a <= list.size();) {
-                std::size_t b = std::min(list.find(',', a), list.size());
-                const std::string name = list.substr(a, b - a);
-                if (b > a) d.candidates.push_back(name == fitmat::diagnose::kSubcellFeature ? name : fitmat::diagnose::find_effect(name).name);
-                a = b + 1;
-            }
+        d.min_gain = o.min_gain;
+        for (const auto &name : split_names(o.effects))
+            d.candidates.push_back(name == fitmat::diagnose::kSubcellFeature ? name : fitmat::diagnose::find_effect(name).name);
+        for (const auto &name : split_names(o.families)) d.families.push_back(fitmat::bsdf_family(name).id);
+        fitmat::diagnose::Problem problem(scan->dataset, d.grid, *ctx->engine, d.simulation);
+        const auto r = fitmat::diagnose::diagnose(problem, d, progress_of(ctx, ""));
+        std::string text = r.report.dump(1);
+        if (o.report_folder) fitmat::report::write_diagnosis_report(o.report_folder, problem, r);
+        *findings_json = copy_string(text);
+    });
+}
+
+fm_status fm_diagnose_effects(char **effects_json) {
+    return guard("fm_diagnose_effects", [&] {
+        need(effects_json, "effects_json is NULL");
+        *effects_json = nullptr;
+        nlohmann::json list = nlohmann::json::array();
+        for (const auto &e : fitmat::diagnose::effects()) {
+            nlohmann::json ps = nlohmann::json::array();
+            for (const auto &p : e.parameters) ps.push_back({{"name", p.name}, {"unit", p.unit}});
+            list.push_back({{"name", e.name}, {"meaning", e.meaning}, {"parameters", ps}});
         }
-        std::string last;
-        auto r = fitmat::diagnose::diagnose(scan->dataset, d, *ctx->engine, [&](const std::string &stage, double) {
-            if (stage != last) ctx->say(0, stage);
-            last = stage;
-        });
-        *findings_json = copy_string(r.report.dump(1));
+        list.push_back({{"name", fitmat::diagnose::kSubcellFeature},
+                        {"meaning", "structure smaller than a grid cell, found in the returns that land on it; the finding gives its "
+                                    "place and the grid that would resolve it"},
+                        {"parameters", {{{"name", "u_m"}, {"unit", "m"}},
+                                        {{"name", "v_m"}, {"unit", "m"}},
+                                        {{"name", "width_m"}, {"unit", "m"}},
+                                        {{"name", "contrast"}, {"unit", "1"}}}}});
+        *effects_json = copy_string(list.dump());
     });
 }
 
@@ -465,11 +654,9 @@ fm_status fm_batch_fit(char **outcome_json, fm_context *ctx, const char *dataset
         o.fit = fit_options(options, &correct);
         o.diagnose = diagnose != 0;
         o.correct = correct;
-        std::string last;
-        auto r = fitmat::batch::fit_one({name, dataset}, out_root, o, *ctx->engine, [&](const std::string &stage, double) {
-            if (stage != last) ctx->say(0, std::string(name) + ": " + stage);
-            last = stage;
-        });
+        std::atomic<bool> stop{false};
+        auto r = fitmat::batch::fit_one({name, dataset}, out_root, o, *ctx->engine, progress_of(ctx, std::string(name) + ": ", &stop), &stop);
+        cancel_requested = false;   // an interrupted fit is an outcome, not a failed call
         *outcome_json = copy_string(fitmat::batch::outcome_json(r).dump());
     });
 }

@@ -7,5 +7,7 @@ add_executable(fitmat
   fitmat/cmd_simulate.cpp
   fitmat/cmd_diagnose.cpp
   fitmat/cmd_batch.cpp)
-target_link_libraries(fitmat PRIVATE fitmat::core CLI11::CLI11 OpenMP::OpenMP_CXX fitmat_warnings)
+# Every command but synth and bench goes through the C API (libfitmat.so) by fitmat.hpp.
+target_link_libraries(fitmat PRIVATE fitmat::capi fitmat::core CLI11::CLI11 OpenMP::OpenMP_CXX fitmat_warnings)
+set_target_properties(fitmat PROPERTIES INSTALL_RPATH "$ORIGIN/../${CMAKE_INSTALL_LIBDIR}")
 install(TARGETS fitmat RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

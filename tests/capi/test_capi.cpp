@@ -1,12 +1,16 @@
 // The C API (issue 7) through libfitmat.so alone: its error paths (NULL handles, wrong
 // sizes, dead handles, bad paths), scans from folders and from memory, fits, materials,
-// per-hit evaluation and diagnosis. Scans come from the CLI's synth.
+// per-hit evaluation and diagnosis; and the C++ wrapper (fitmat.hpp) the CLI is built on.
+// Scans come from the CLI's synth.
 #include <fitmat/fitmat.h>
+#include <fitmat/fitmat.hpp>
 
 #include <catch2/catch.hpp>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -108,8 +112,16 @@ TEST_CASE("C API: NULL everywhere returns a status and a message, never crashes"
     invalid(fm_material_mdl(nullptr, nullptr));
     invalid(fm_material_grid(nullptr, nullptr));
     invalid(fm_material_evaluate(nullptr, nullptr, c.ctx, nullptr, nullptr, nullptr, nullptr, nullptr, 1));
-    invalid(fm_simulate(c.ctx, nullptr, "{}", "x", 0, 1));
+    invalid(fm_simulate(nullptr, c.ctx, nullptr, "{}", "x", nullptr));
+    invalid(fm_fit_folder(nullptr, c.ctx, nullptr, nullptr, "x"));
+    const char *name = nullptr;
+    invalid(fm_scan_material(&name, nullptr));
+    invalid(fm_material_name(nullptr, nullptr));
     char *json = nullptr;
+    invalid(fm_scan_grids_json(&json, nullptr, 4));
+    invalid(fm_scan_grid_figures(nullptr, 4, "x"));
+    invalid(fm_compare(&json, nullptr, nullptr, nullptr));
+    invalid(fm_diagnose_effects(nullptr));
     invalid(fm_diagnose(&json, c.ctx, nullptr, nullptr));
     invalid(fm_diagnose(nullptr, nullptr, nullptr, nullptr));
     // Destroying NULL does nothing; freeing NULL does nothing.
@@ -367,4 +379,244 @@ TEST_CASE("C API: separate contexts work from several threads at once") {
             if (!std::isnan(power[0][k])) CHECK(power[size_t(i)][k] == power[0][k]);
     for (int i = 1; i < threads; ++i) CHECK(evaluated[size_t(i)] == evaluated[0]);
     CHECK(evaluated[0][10] > 0);
+}
+
+namespace {
+
+// Counts the progress points and stops the call at the `stop_at`-th (0: never).
+struct Stopper {
+    int calls = 0, stop_at = 0;
+    std::vector<std::string> stages;
+    static int on_progress(void *user, const char *stage, double fraction) {
+        auto *s = static_cast<Stopper *>(user);
+        ++s->calls;
+        if (s->stages.empty() || s->stages.back() != stage) s->stages.emplace_back(stage);
+        CHECK(fraction >= 0);
+        CHECK(fraction <= 1);
+        return s->stop_at > 0 && s->calls >= s->stop_at;
+    }
+};
+
+fm_context *progress_context(Stopper &s) {
+    fm_context_options o = FM_CONTEXT_OPTIONS_INIT;
+    o.backend = FM_BACKEND_CPU;
+    o.progress = &Stopper::on_progress;
+    o.progress_user = &s;
+    fm_context *ctx = nullptr;
+    REQUIRE(fm_context_create(&ctx, &o) == FM_OK);
+    return ctx;
+}
+
+} // namespace
+
+TEST_CASE("C API: the progress callback sees the stages and stops a fit that then writes nothing") {
+    Stopper go;
+    fm_context *ctx = progress_context(go);
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 4;
+    fo.folds = 0;
+    const fs::path whole = scan_dir() / "progress-whole", stopped = scan_dir() / "progress-stopped";
+    char *report = nullptr;
+    REQUIRE(fm_fit_folder(&report, ctx, scan, &fo, whole.string().c_str()) == FM_OK);
+    CHECK(nlohmann::json::parse(report)["grid"] == 4);
+    fm_free(report);
+    CHECK(fs::exists(whole / "fit.json"));
+    CHECK(fs::exists(whole / "report.html"));
+    CHECK(go.calls > 3);
+    CHECK(go.stages.front() == "grid search");
+
+    // Stopped halfway: FM_ERR_CANCELLED, no folder, no temporary beside it.
+    Stopper halfway;
+    halfway.stop_at = go.calls / 2;
+    fm_context *ctx2 = progress_context(halfway);
+    report = reinterpret_cast<char *>(1);
+    CHECK(fm_fit_folder(&report, ctx2, scan, &fo, stopped.string().c_str()) == FM_ERR_CANCELLED);
+    CHECK(report == nullptr);
+    CHECK_THAT(fm_last_error(), Catch::Contains("progress callback"));
+    CHECK(halfway.calls == halfway.stop_at);   // it stopped at that point, not later
+    CHECK(!fs::exists(stopped));
+    for (const auto &e : fs::directory_iterator(scan_dir())) CHECK(e.path().filename().string().find(".tmp-") == std::string::npos);
+
+    // A batch fit stopped is an outcome, "interrupted", and writes nothing either.
+    Stopper at_once;
+    at_once.stop_at = 1;
+    fm_context *ctx3 = progress_context(at_once);
+    char *outcome = nullptr;
+    const std::string dir = (scan_dir() / "scan").string(), root = (scan_dir() / "progress-batch").string();
+    REQUIRE(fm_batch_fit(&outcome, ctx3, dir.c_str(), root.c_str(), "scan", &fo, 0) == FM_OK);
+    CHECK(nlohmann::json::parse(outcome)["status"] == "interrupted");
+    fm_free(outcome);
+    CHECK(!fs::exists(fs::path(root) / "scan"));
+    fm_scan_destroy(scan);
+    fm_context_destroy(ctx3);
+    fm_context_destroy(ctx2);
+    fm_context_destroy(ctx);
+}
+
+TEST_CASE("C API: an older caller's shorter option struct keeps the defaults of the fields it lacks") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 2;
+    fo.folds = 0;
+    fo.glossy = "not a family";   // beyond the size the caller states: never read
+    fm_material *m = nullptr;
+    fo.struct_size = offsetof(fm_fit_options, glossy);
+    REQUIRE(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_OK);
+    fm_material_destroy(m);
+    fo.struct_size = sizeof fo;   // now it is read, and refused
+    CHECK(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("'not a family'"));
+    fo.glossy = "diffuse";   // a family, but not a glossy one
+    CHECK(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("options.glossy"));
+    fm_scan_destroy(scan);
+}
+
+TEST_CASE("C API: grids as JSON agree with the arrays; simulate with a threshold; compare a simulation with its scan") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    const char *sample = nullptr;
+    REQUIRE(fm_scan_material(&sample, scan) == FM_OK);
+    CHECK(std::string(sample) == "white_paint");   // synth's default sample
+    char *text = nullptr;
+    REQUIRE(fm_scan_grids_json(&text, scan, 4) == FM_OK);
+    const auto j = nlohmann::json::parse(text);
+    fm_free(text);
+    fm_grids g{};
+    REQUIRE(fm_scan_grids(&g, scan, 4, 1) == FM_OK);
+    REQUIRE(j["steps"].size() == g.steps);
+    CHECK(j["step_limit"] == g.step_limit);
+    for (std::size_t s = 0; s < g.steps; ++s)
+        for (std::size_t i = 0; i < 4; ++i)
+            for (std::size_t k = 0; k < 4; ++k) {
+                const double p = g.power[(s * 4 + i) * 4 + k];
+                const auto &x = j["steps"][s]["power"][i][k];
+                if (std::isnan(p)) CHECK(x.is_null());
+                else CHECK(x.get<double>() == p);
+            }
+    fm_grids_release(&g);
+    CHECK(fm_scan_grids_json(&text, scan, 0) == FM_ERR_INVALID_ARGUMENT);
+
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 4;
+    fo.folds = 0;
+    fm_material *m = nullptr;
+    REQUIRE(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_OK);
+    const char *name = nullptr;
+    REQUIRE(fm_material_name(&name, m) == FM_OK);
+    CHECK(std::string(name) == "white_paint");
+    const std::string exp = slurp(scan_dir() / "scan" / "experiment.json");
+    const fs::path all = scan_dir() / "sim-all", some = scan_dir() / "sim-threshold";
+    std::size_t n_all = 0, n_some = 0;
+    fm_simulate_options so = FM_SIMULATE_OPTIONS_INIT;
+    REQUIRE(fm_simulate(&n_all, c.ctx, m, exp.c_str(), all.string().c_str(), &so) == FM_OK);
+    // A threshold at the mean reading of normal incidence (eq. 1 inverted) drops the
+    // weaker returns of the later steps (cos theta) but keeps the stronger ones.
+    double mean = 0;
+    int cells = 0;
+    for (const auto &row : j["steps"][0]["power"])
+        for (const auto &x : row)
+            if (x.is_number()) {
+                mean += x.get<double>();
+                ++cells;
+            }
+    REQUIRE(cells > 0);
+    so.threshold_digits = std::log(mean / cells / 1.0042e-6) / std::log(1.00422);
+    REQUIRE(fm_simulate(&n_some, c.ctx, m, exp.c_str(), some.string().c_str(), &so) == FM_OK);
+    CHECK(n_all > 20000);
+    CHECK(n_some > 0);
+    CHECK(n_some < n_all);
+    so.experiment_name = "my/experiment.json";
+    CHECK(fm_simulate(nullptr, c.ctx, m, "{ not json", some.string().c_str(), &so) == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("my/experiment.json"));
+
+    // The noise-free simulation of a material fitted on this scan predicts it within the
+    // scan's own noise: synth's 5% speckle averages over ~70 returns per cell to ~0.6%.
+    fm_scan *sim = nullptr;
+    REQUIRE(fm_scan_open(&sim, c.ctx, all.string().c_str()) == FM_OK);
+    REQUIRE(fm_compare(&text, m, scan, sim) == FM_OK);
+    const auto cmp = nlohmann::json::parse(text);
+    fm_free(text);
+    CHECK(cmp["grid"] == 4);
+    CHECK(cmp["step_limit"] == 20);
+    CHECK(cmp["mre"].get<double>() < 0.02);
+    CHECK(cmp["corrections"]["effects"].empty());
+    fm_scan_destroy(sim);
+    fm_material_destroy(m);
+    fm_scan_destroy(scan);
+}
+
+TEST_CASE("C API: the effects diagnosis knows, as JSON") {
+    char *text = nullptr;
+    REQUIRE(fm_diagnose_effects(&text) == FM_OK);
+    const auto j = nlohmann::json::parse(text);
+    fm_free(text);
+    std::vector<std::string> names;
+    for (const auto &e : j) {
+        names.push_back(e["name"]);
+        CHECK(!e["meaning"].get<std::string>().empty());
+        CHECK(e["parameters"].is_array());
+    }
+    for (const char *expected : {"saturation", "specular_lobe", "subcell_feature"})
+        CHECK(std::find(names.begin(), names.end(), expected) != names.end());
+}
+
+TEST_CASE("C++ wrapper: failures throw fm::Error with the status and the message") {
+    fm::Context ctx(FM_BACKEND_CPU);
+    CHECK(ctx.backend() == "cpu");
+    const std::string missing = (scan_dir() / "no-such-scan").string();
+    try {
+        fm::Scan::open(ctx, missing);
+        FAIL("no error");
+    } catch (const fm::Error &e) {
+        CHECK((e.status() == FM_ERR_BAD_INPUT || e.status() == FM_ERR_IO));
+        CHECK_THAT(e.what(), Catch::Contains("no-such-scan"));
+    }
+    CHECK_THROWS_AS(fm::Material::load(missing), fm::Error);
+    fm::Scan scan = fm::Scan::open(ctx, (scan_dir() / "scan").string());
+    try {
+        scan.grids_json(0);
+        FAIL("no error");
+    } catch (const fm::Error &e) {
+        CHECK(e.status() == FM_ERR_INVALID_ARGUMENT);
+        CHECK_THAT(e.what(), Catch::Contains("fm_scan_grids_json"));
+    }
+    // Handles move; the moved-to one owns them.
+    fm::Scan moved = std::move(scan);
+    CHECK(moved.steps() == 20);
+    CHECK(moved.material() == "white_paint");
+    fm::Grids g = moved.grids(4);
+    CHECK(g->n == 4);
+    CHECK(g->steps == 20);
+}
+
+TEST_CASE("C++ wrapper: progress stops a fit, and an exception thrown in a callback comes out of the call") {
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 2;
+    fo.folds = 0;
+    int calls = 0;
+    fm::Context stop(FM_BACKEND_CPU, -1, {}, [&](const std::string &, double) { return ++calls < 3; });
+    fm::Scan scan = fm::Scan::open(stop, (scan_dir() / "scan").string());
+    try {
+        fm::fit(stop, scan, fo);
+        FAIL("no error");
+    } catch (const fm::Error &e) {
+        CHECK(e.status() == FM_ERR_CANCELLED);
+    }
+    CHECK(calls == 3);
+    fm::Context thrower(FM_BACKEND_CPU, -1, {}, [](const std::string &stage, double) -> bool { throw std::runtime_error("host: " + stage); });
+    CHECK_THROWS_WITH(fm::fit(thrower, scan, fo), "host: grid search");
+    // Afterwards the context works as before.
+    std::string report;
+    fm::Context plain(FM_BACKEND_CPU);
+    fm::Material m = fm::fit(plain, scan, fo, &report);
+    CHECK(nlohmann::json::parse(report)["grid"] == 2);
+    CHECK(m.grid() == 2);
+    CHECK(m.name() == "white_paint");
+    CHECK_THAT(m.mdl(), Catch::Contains("df::measured_factor"));
 }

@@ -1,7 +1,6 @@
 #include "commands.h"
 
-#include <fitmat/batch/batch.h>
-#include <fitmat/core/error.h>
+#include <nlohmann/json.hpp>
 
 #include <omp.h>
 #include <unistd.h>
@@ -65,20 +64,23 @@ public:
         stages_[slot] = stage + (share > 0 && share < 1 ? b : "");
         draw(false);
     }
-    void finished(int slot, const batch::Outcome &o) {
+    // `o`: an outcome of fm_batch_fit, {"name", "dataset", "status", "error", "seconds"}.
+    void finished(int slot, const nlohmann::json &o) {
         std::lock_guard lock(m_);
         ++done_;
-        if (o.status == batch::Status::fitted) {
+        const std::string status = o["status"], error = o.value("error", "");
+        const double seconds = o.value("seconds", 0.0);
+        if (status == "fitted") {
             ++fitted_;
-            fitted_seconds_ += o.seconds;
+            fitted_seconds_ += seconds;
         }
         names_[slot].clear();
-        std::string what = batch::status_name(o.status);
-        if (o.status == batch::Status::fitted) what += " in " + duration(o.seconds);
-        if (o.status == batch::Status::skipped) what += " (unchanged since its last fit)";
-        if (!o.error.empty()) what += ": " + o.error;
+        std::string what = status;
+        if (status == "fitted") what += " in " + duration(seconds);
+        if (status == "skipped") what += " (unchanged since its last fit)";
+        if (!error.empty()) what += ": " + error;
         if (tty_) std::fprintf(stderr, "\r\033[K");
-        std::fprintf(stderr, "fitmat: [%zu/%zu] %s: %s%s\n", done_, total_, o.item.name.c_str(), what.c_str(),
+        std::fprintf(stderr, "fitmat: [%zu/%zu] %s: %s%s\n", done_, total_, o["name"].get<std::string>().c_str(), what.c_str(),
                      tty_ ? "" : ("; ETA " + duration(eta())).c_str());
         draw(true);
     }
@@ -152,18 +154,30 @@ Runner add_batch(CLI::App &app) {
                 "reported and the batch goes on. Ctrl-C or SIGTERM stops the running fits without writing them.\n"
                 "Exit status: 0 when every dataset has a material, 1 when any failed, 130/143 when interrupted.");
     return [a]() {
-        batch::Options o;
-        o.fit = fit_options(a->f);
-        o.diagnose = !a->no_diagnose;
-        o.correct = !a->no_correct;
-        const std::vector<batch::Item> items = batch::plan({a->datasets.begin(), a->datasets.end()});
+        const fm_fit_options o = fit_options(a->f, !a->no_correct);
+        const fm_backend backend = backend_option(a->backend);
+        const nlohmann::json items = nlohmann::json::parse(fm::batch_plan(a->datasets));
         const int jobs = std::min<int>(a->jobs, int(items.size()));
-        // Check the backend once, up front, and say which one runs; the first job keeps it.
-        std::unique_ptr<Engine> first = open_engine(a->backend);
         const bool tty = a->progress == "bar" || (a->progress == "auto" && ::isatty(STDERR_FILENO));
         Display display(items.size(), jobs, tty);
-        std::vector<batch::Outcome> outcomes(items.size());
-        for (std::size_t i = 0; i < items.size(); ++i) outcomes[i] = {items[i], batch::Status::interrupted, "not started", 0};
+        // One context per job, each relaying its fit's stages to its line of the display
+        // and stopping it once asked to.
+        auto context = [&](int slot, bool say_backend) {
+            auto log = [say_backend](int level, const std::string &message) {
+                if (level == 2 || (level == 1 && say_backend)) std::cerr << "fitmat: " << (level == 2 ? "warning: " : "") << message << "\n";
+            };
+            auto progress = [&display, slot](const std::string &stage, double share) {
+                display.stage(slot, stage, share);
+                return !g_stop;
+            };
+            return std::make_unique<fm::Context>(backend, -1, log, progress);
+        };
+        // Check the backend once, up front, and say which one runs; the first job keeps it.
+        std::unique_ptr<fm::Context> first = context(0, true);
+        std::vector<nlohmann::json> outcomes(items.size());
+        for (std::size_t i = 0; i < items.size(); ++i)
+            outcomes[i] = {{"name", items[i]["name"]}, {"dataset", items[i]["dataset"]}, {"status", "interrupted"}, {"error", "not started"},
+                           {"seconds", 0}};
 
         struct sigaction sa {};
         sa.sa_handler = on_signal;
@@ -176,20 +190,17 @@ Runner add_batch(CLI::App &app) {
         const int threads = std::max(1, omp_get_num_procs() / jobs);
         auto worker = [&](int slot) {
             omp_set_num_threads(threads);   // this thread's OpenMP teams
-            std::unique_ptr<Engine> engine;
+            std::unique_ptr<fm::Context> ctx;
             for (std::size_t i; !g_stop && (i = next++) < items.size();) {
-                display.started(slot, items[i].name, i);
-                if (!engine) {
-                    try {
-                        engine = slot == 0 && first ? std::move(first) : make_engine(parse_backend(a->backend));
-                    } catch (const Error &e) {
-                        outcomes[i] = {items[i], batch::Status::failed, e.what(), 0};
-                        display.finished(slot, outcomes[i]);
-                        continue;
-                    }
+                const std::string name = items[i]["name"], dataset = items[i]["dataset"];
+                display.started(slot, name, i);
+                try {
+                    if (!ctx) ctx = slot == 0 && first ? std::move(first) : context(slot, false);
+                    outcomes[i] = nlohmann::json::parse(fm::batch_fit(*ctx, dataset, a->out, name, o, !a->no_diagnose));
+                } catch (const fm::Error &e) {
+                    outcomes[i]["status"] = "failed";
+                    outcomes[i]["error"] = e.what();
                 }
-                outcomes[i] = batch::fit_one(items[i], a->out, o, *engine,
-                                             [&](const std::string &s, double x) { display.stage(slot, s, x); }, &g_stop);
                 display.finished(slot, outcomes[i]);
             }
         };
@@ -197,18 +208,22 @@ Runner add_batch(CLI::App &app) {
         for (int j = 0; j < jobs; ++j) pool.emplace_back(worker, j);
         for (auto &t : pool) t.join();
         display.close();
-        batch::write_index(a->out, outcomes);
+        fm::batch_index(a->out, nlohmann::json(outcomes).dump());
         sigaction(SIGINT, &old_int, nullptr);
         sigaction(SIGTERM, &old_term, nullptr);
 
-        std::size_t n[4] = {0, 0, 0, 0};
-        for (const auto &r : outcomes) ++n[int(r.status)];
-        std::printf("%zu datasets: %zu fitted, %zu unchanged, %zu failed, %zu not finished -> %s/index.html\n", items.size(), n[0], n[1],
-                    n[2], n[3], a->out.c_str());
+        std::size_t fitted = 0, skipped = 0, failed = 0, unfinished = 0;
+        for (const auto &r : outcomes) {
+            const std::string status = r["status"];
+            ++(status == "fitted" ? fitted : status == "skipped" ? skipped : status == "failed" ? failed : unfinished);
+        }
+        std::printf("%zu datasets: %zu fitted, %zu unchanged, %zu failed, %zu not finished -> %s/index.html\n", items.size(), fitted, skipped,
+                    failed, unfinished, a->out.c_str());
         for (const auto &r : outcomes)
-            if (r.status == batch::Status::failed) std::fprintf(stderr, "fitmat: error: %s: %s\n", r.item.name.c_str(), r.error.c_str());
+            if (r["status"] == "failed")
+                std::fprintf(stderr, "fitmat: error: %s: %s\n", r["name"].get<std::string>().c_str(), r["error"].get<std::string>().c_str());
         if (g_stop) return 128 + (g_signal ? int(g_signal) : SIGINT);
-        return n[2] ? kExitBadInput : kExitOk;
+        return failed ? kExitBadInput : kExitOk;
     };
 }
 

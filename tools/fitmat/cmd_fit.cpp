@@ -1,11 +1,6 @@
 #include "commands.h"
 
-#include <fitmat/core/error.h>
-#include <fitmat/diagnose/diagnose.h>
-#include <fitmat/fit/fit.h>
-#include <fitmat/report/diagnosis_report.h>
-#include <fitmat/model/bsdf.h>
-#include <fitmat/report/fit_report.h>
+#include <nlohmann/json.hpp>
 
 #include <cstdio>
 #include <iostream>
@@ -14,34 +9,43 @@
 namespace fitmat::cli {
 
 void add_fit_options(CLI::App *cmd, FitArgs &a) {
-    cmd->add_option("--grid", a.o.grid, "grid size N, 1..64")->capture_default_str();
+    cmd->add_option("--grid", a.grid, "grid size N, 1..64")->capture_default_str();
     cmd->add_option("--encoding", a.encoding, "factor textures: u8 (PNG, the paper's), u16 (PNG), float (EXR)")->capture_default_str();
-    cmd->add_option("--optimizer", a.o.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
-    cmd->add_option("--glossy", a.o.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
+    cmd->add_option("--optimizer", a.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
+    cmd->add_option("--glossy", a.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
     cmd->add_option("--diffuse-model", a.diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
-    cmd->add_option("--folds", a.o.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
+    cmd->add_option("--folds", a.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
     cmd->add_option("--smoothing", a.smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")
         ->capture_default_str();
 }
 
-FitOptions fit_options(FitArgs &a) {
-    if (a.o.grid < 1 || a.o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
-    a.o.encoding = parse_encoding(a.encoding);
-    nlopt_algorithm(a.o.optimizer);
+fm_fit_options fit_options(const FitArgs &a, bool correct) {
+    fm_fit_options o = FM_FIT_OPTIONS_INIT;
+    if (a.grid < 1 || a.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+    o.grid = a.grid;
+    if (a.encoding == "u8") o.encoding = FM_ENCODING_U8;
+    else if (a.encoding == "u16") o.encoding = FM_ENCODING_U16;
+    else if (a.encoding == "float") o.encoding = FM_ENCODING_FLOAT;
+    else throw CLI::ValidationError("--encoding", "u8, u16 or float");
+    o.optimizer = a.optimizer.c_str();
+    o.glossy = a.glossy.c_str();
     if (a.diffuse != "fujii" && a.diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
-    a.o.classic_diffuse = a.diffuse == "classic";
-    if (a.smoothing == "off") a.o.smoothing_deg = 0;
-    else if (a.smoothing == "auto") a.o.smoothing_deg = -1;
+    o.classic_diffuse = a.diffuse == "classic";
+    if (a.folds < 0 || a.folds == 1) throw CLI::ValidationError("--folds", "0 (skip) or 2 and more");
+    o.folds = a.folds;
+    if (a.smoothing == "off") o.smoothing_deg = 0;
+    else if (a.smoothing == "auto") o.smoothing_deg = -1;
     else {
         try {
-            a.o.smoothing_deg = std::stod(a.smoothing);
+            o.smoothing_deg = std::stod(a.smoothing);
         } catch (const std::exception &) {
             throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
         }
-        if (!(a.o.smoothing_deg >= 0 && a.o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
+        if (!(o.smoothing_deg >= 0 && o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
     }
-    if (a.smoothing == "auto" && a.o.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
-    return a.o;
+    if (a.smoothing == "auto" && a.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
+    o.correct = correct ? 1 : 0;
+    return o;
 }
 
 Runner add_fit(CLI::App &app) {
@@ -62,31 +66,21 @@ Runner add_fit(CLI::App &app) {
                 "their clipping and quantisation, and the held-out (k-fold over steps) error per smoothing width.\n"
                 "DIR/report.html shows curves, error maps, reward maps and the optimizer and encoding tables.");
     return [a]() {
-        FitOptions o = fit_options(a->f);
-        Dataset d = load_dataset(a->dataset);
-        auto engine = open_engine(a->backend);
-        diagnose::ForFit dg;
-        std::vector<std::pair<std::string, std::string>> files;
-        if (!a->no_correct) {
-            auto say = stage_printer();
-            dg = diagnose::diagnose_for_fit(d, o.grid, *engine, [&](const std::string &s, double x) { say("diagnose: " + s, x); });
-            o.corrections = diagnose::corrections(dg.diagnosis);
-            files.emplace_back("diagnosis.json", dg.diagnosis.report.dump(1) + "\n");
-        }
-        FitResult r = fit_dataset(d, o, *engine, stage_printer());
-        files.emplace_back("fit.json", r.report.dump(1) + "\n");
-        write_material(a->out, r.material, files, [&](const std::filesystem::path &dir) {
-            report::write_fit_report(dir, r);
-            if (dg.problem) report::write_diagnosis_report(dir / "diagnosis", *dg.problem, dg.diagnosis);
-        });
-        if (o.corrections.any()) std::fprintf(stderr, "fitmat: corrected for %s\n", o.corrections.json().dump().c_str());
-        const auto &m = r.report["metrics"]["in_sample"];
-        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r.material.name.c_str(),
-                    bsdf_family(r.material.family).name.c_str(), r.material.value, r.material.roughness,
-                    r.report["base"]["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]));
-        if (!r.report["held_out"].is_null())
-            std::printf("; held-out MRE %.2f%% (smoothing %.1f deg would gain %.0f%% RMSE)", 100 * double(r.report["held_out"]["unsmoothed_mre"]),
-                        double(r.report["held_out"]["best_smoothing_deg"]), 100 * double(r.report["held_out"]["smoothing_gain"]));
+        const fm_fit_options o = fit_options(a->f, !a->no_correct);
+        fm::Context ctx = open_context(a->backend);
+        fm::Scan scan = fm::Scan::open(ctx, a->dataset);
+        const nlohmann::json r = nlohmann::json::parse(fm::fit_folder(ctx, scan, o, a->out));
+        const auto &c = r["corrections"];
+        if (c.is_object() && !c.value("effects", nlohmann::json::array()).empty())
+            std::fprintf(stderr, "fitmat: corrected for %s\n", c.dump().c_str());
+        const auto &b = r["base"];
+        const auto &m = r["metrics"]["in_sample"];
+        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r["material"].get<std::string>().c_str(),
+                    b["family"].get<std::string>().c_str(), double(b["value"]), double(b["roughness"]),
+                    b["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]));
+        if (!r["held_out"].is_null())
+            std::printf("; held-out MRE %.2f%% (smoothing %.1f deg would gain %.0f%% RMSE)", 100 * double(r["held_out"]["unsmoothed_mre"]),
+                        double(r["held_out"]["best_smoothing_deg"]), 100 * double(r["held_out"]["smoothing_gain"]));
         std::printf(" -> %s\n", a->out.c_str());
         return kExitOk;
     };

@@ -1,11 +1,8 @@
 #include "commands.h"
 
 #include <fitmat/core/atomic_output.h>
-#include <fitmat/core/error.h>
-#include <fitmat/grid/grid_json.h>
-#include <fitmat/grid/intensity_grid.h>
-#include <fitmat/report/grid_figures.h>
-#include <fitmat/scan/dataset.h>
+
+#include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -17,20 +14,33 @@ namespace fitmat::cli {
 
 namespace {
 
-void print_summary(const GridSet &g, std::ostream &os) {
+double number(const nlohmann::json &x) { return x.is_number() ? x.get<double>() : NAN; }
+
+// One line per step from the grids' JSON (fm_scan_grids_json), so the summary and the
+// file say the same.
+void print_summary(const nlohmann::json &g, std::ostream &os) {
     os << "step  angle  returns/cell  mean power (W)  missing\n";
-    for (int s = 0; s < g.steps(); ++s) {
+    const int limit = g["step_limit"].get<int>();
+    int s = 0;
+    for (const auto &step : g["steps"]) {
         double sum = 0, hits = 0;
-        int n = 0;
-        for (int k = 0; k < g.cells(); ++k) {
-            hits += g.hits[g.at(s, k)];
-            double p = g.power[g.at(s, k)];
-            if (!std::isnan(p)) { sum += p; ++n; }
-        }
+        int n = 0, cells = 0;
+        for (const auto &row : step["hits"])
+            for (const auto &h : row) {
+                hits += number(h);
+                ++cells;
+            }
+        for (const auto &row : step["power"])
+            for (const auto &p : row)
+                if (p.is_number()) {
+                    sum += p.get<double>();
+                    ++n;
+                }
         char line[128];
-        std::snprintf(line, sizeof line, "%4d %6.1f %13.1f %15.4g %7.1f%%%s\n", s, g.angle_deg[s], hits / g.cells(),
-                      n ? sum / n : NAN, 100 * g.roi_missing_fraction[s], s == g.step_limit ? "  <- step limit" : "");
+        std::snprintf(line, sizeof line, "%4d %6.1f %13.1f %15.4g %7.1f%%%s\n", s, number(step["angle_deg"]), cells ? hits / cells : NAN,
+                      n ? sum / n : NAN, 100 * number(step["roi_missing_fraction"]), s == limit ? "  <- step limit" : "");
         os << line;
+        ++s;
     }
 }
 
@@ -51,18 +61,14 @@ Runner add_grids(CLI::App &app) {
                 "misses more than 40% of its beams; it and all later steps are ignored by the metrics.");
     return [a]() {
         if (a->n < 1 || a->n > 64) throw CLI::ValidationError("--grid", "must be 1..64");
-        Dataset d = read_dataset(a->dataset);
-        for (const auto &w : d.warnings) warn(w);
-        GridSet g = compute_grids(d, a->n);
-        if (!a->json.empty()) {
-            write_file_atomically(a->json, format_grids_json(g));
+        fm::Context ctx = open_context("cpu", true);   // grids need no device
+        fm::Scan scan = fm::Scan::open(ctx, a->dataset);
+        if (!a->json.empty() || !a->quiet) {
+            const std::string text = scan.grids_json(a->n);
+            if (!a->json.empty()) write_file_atomically(a->json, text);
+            if (!a->quiet) print_summary(nlohmann::json::parse(text), std::cout);
         }
-        if (!a->png.empty()) {
-            AtomicOutput out(a->png, true);
-            report::write_grid_figures(out.path(), g, d.experiment.material);
-            out.commit();
-        }
-        if (!a->quiet) print_summary(g, std::cout);
+        if (!a->png.empty()) scan.grid_figures(a->n, a->png);
         return kExitOk;
     };
 }

@@ -3,32 +3,38 @@
 #include <fitmat/core/error.h>
 #include <fitmat_version.h>
 
+#include <fstream>
 #include <iostream>
+#include <sstream>
 #include <vector>
 
 using namespace fitmat::cli;
 
 void fitmat::cli::warn(const std::string &message) { std::cerr << "fitmat: warning: " << message << "\n"; }
 
-fitmat::Dataset fitmat::cli::load_dataset(const std::string &folder) {
-    Dataset d = read_dataset(folder);
-    for (const auto &w : d.warnings) warn(w);
-    return d;
+fm_backend fitmat::cli::backend_option(const std::string &name) {
+    if (name == "auto") return FM_BACKEND_AUTO;
+    if (name == "cpu") return FM_BACKEND_CPU;
+    if (name == "vulkan") return FM_BACKEND_VULKAN;
+    throw CLI::ValidationError("--backend", "auto, cpu or vulkan");
 }
 
-std::unique_ptr<fitmat::Engine> fitmat::cli::open_engine(const std::string &backend) {
-    std::string why;
-    auto engine = make_engine(parse_backend(backend), &why);
-    std::cerr << "fitmat: backend " << engine->name() << " (" << why << ")\n";
-    return engine;
-}
-
-std::function<void(const std::string &, double)> fitmat::cli::stage_printer() {
-    auto last = std::make_shared<std::string>();
-    return [last](const std::string &stage, double) {
-        if (stage != *last) std::cerr << "fitmat: " << stage << "\n";
-        *last = stage;
+fm::Context fitmat::cli::open_context(const std::string &backend, bool quiet, fm::Context::Progress progress) {
+    const fm_backend b = backend_option(backend);
+    auto log = [quiet](int level, const std::string &message) {
+        if (level == 2) warn(message);
+        else if (!quiet) std::cerr << "fitmat: " << message << "\n";
     };
+    return fm::Context(b, -1, log, std::move(progress));
+}
+
+std::string fitmat::cli::read_text(const std::string &file) {
+    std::ifstream in(file, std::ios::binary);
+    if (!in) throw fm::Error(FM_ERR_BAD_INPUT, file + ": cannot open file");
+    std::ostringstream ss;
+    ss << in.rdbuf();
+    if (in.bad()) throw fm::Error(FM_ERR_BAD_INPUT, file + ": cannot read file");
+    return ss.str();
 }
 
 int main(int argc, char **argv) {
@@ -59,6 +65,11 @@ int main(int argc, char **argv) {
     } catch (const CLI::Error &e) {
         std::cerr << "fitmat: usage: " << e.what() << "\n";
         return kExitUsage;
+    } catch (const fm::Error &e) {
+        // A C API call failed; its message names the file or argument at fault.
+        if (e.status() == FM_ERR_INTERNAL) std::cerr << "fitmat: internal error: " << e.what() << "\n";
+        else std::cerr << "fitmat: error: " << e.what() << "\n";
+        return kExitBadInput;
     } catch (const fitmat::Error &e) {
         std::cerr << "fitmat: error: " << e.what() << "\n";
         return kExitBadInput;

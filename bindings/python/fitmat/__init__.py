@@ -21,9 +21,10 @@ import numpy as np
 from . import _lib
 from ._lib import lib
 
-__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "diagnose", "batch", "version"]
+__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "compare", "diagnose", "effects", "batch", "version"]
 
-STATUS = {0: "ok", -1: "invalid argument", -2: "bad input", -3: "io", -4: "limit", -5: "device", -6: "out of memory", -7: "internal"}
+STATUS = {0: "ok", -1: "invalid argument", -2: "bad input", -3: "io", -4: "limit", -5: "device", -6: "out of memory", -7: "internal",
+          -8: "cancelled"}
 
 
 class Error(RuntimeError):
@@ -85,12 +86,25 @@ class Context(_Handle):
     _destroy = staticmethod(lib.fm_context_destroy)
     _default = None
 
-    def __init__(self, backend="auto", device_index=-1, log=None):
+    def __init__(self, backend="auto", device_index=-1, log=None, progress=None):
+        """`log(level, message)`: 0 progress, 1 info, 2 warning. `progress(stage, fraction)`
+        is called as fit, diagnose and batch fits go on; returning False stops the call,
+        which then raises Error with status -8 (cancelled) and writes nothing. An exception
+        raised in it stops the call too."""
         backends = {"auto": 0, "cpu": 1, "vulkan": 2}
         if backend not in backends:
             raise ValueError(f"backend must be one of {sorted(backends)}")
         self._log = _lib.LOG_FN(lambda user, level, msg: log(level, msg.decode())) if log else _lib.LOG_FN()
-        opts = _lib.ContextOptions(ctypes.sizeof(_lib.ContextOptions), backends[backend], device_index, self._log, None)
+
+        def relay(user, stage, fraction):
+            try:
+                return 0 if progress(stage.decode(), fraction) is not False else 1
+            except BaseException:  # an exception may not cross into C: it stops the call
+                return 1
+
+        self._progress = _lib.PROGRESS_FN(relay) if progress else _lib.PROGRESS_FN()
+        opts = _lib.ContextOptions(ctypes.sizeof(_lib.ContextOptions), backends[backend], device_index, self._log, None, self._progress,
+                                   None)
         ptr = ctypes.c_void_p()
         _check(lib.fm_context_create(ctypes.byref(ptr), ctypes.byref(opts)))
         super().__init__(ptr)
@@ -189,6 +203,13 @@ class Material(_Handle):
         _check(lib.fm_material_grid(ctypes.byref(n), self.handle))
         return n.value
 
+    @property
+    def name(self):
+        """The material's MDL name."""
+        n = ctypes.c_char_p()
+        _check(lib.fm_material_name(ctypes.byref(n), self.handle))
+        return n.value.decode()
+
     def evaluate(self, u, v, theta_deg, range_m, context=None):
         """Expected power (W) and reading (digits) for hits at texture coordinates u, v
         (0..1), incidence angles (deg) and ranges (m); arrays broadcast to one shape."""
@@ -203,24 +224,30 @@ class Material(_Handle):
         return power.reshape(shape), digits.reshape(shape)
 
 
-def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False):
+def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False, glossy="simple_glossy",
+        diffuse_model="fujii"):
     """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict).
     correct=True diagnoses first and fits under the sensor and geometry corrections found,
-    as `fitmat fit` does by default."""
+    as `fitmat fit` does by default. glossy: simple_glossy, ggx or beckmann; diffuse_model:
+    fujii (MDL SDK 2024.1+) or classic (up to 2024.0)."""
     encodings = {"float": 0, "u8": 1, "u16": 2}
     if encoding not in encodings:
         raise ValueError(f"encoding must be one of {sorted(encodings)}")
+    if diffuse_model not in ("fujii", "classic"):
+        raise ValueError("diffuse_model must be fujii or classic")
     o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg,
-                        1 if correct else 0)
+                        1 if correct else 0, glossy.encode(), 1 if diffuse_model == "classic" else 0)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
     _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)))
     return Material(ptr), json.loads(_take_string(rep))
 
 
-def simulate(material, experiment, out, noise=False, seed=1, context=None):
+def simulate(material, experiment, out, noise=False, seed=1, threshold_digits=None, context=None):
     """Scans the material under `experiment` (experiment.json's text, a dict or a path)
-    and writes a fitmat-scan/1 dataset to `out`; returns Dataset(out)."""
+    and writes a fitmat-scan/1 dataset to `out`; returns Dataset(out). threshold_digits:
+    the detection threshold (None: every hit returns)."""
     context = context or Context.default()
+    name = None
     if isinstance(experiment, dict):
         text = json.dumps(experiment)
     elif isinstance(experiment, str) and experiment.lstrip().startswith("{"):
@@ -228,17 +255,38 @@ def simulate(material, experiment, out, noise=False, seed=1, context=None):
     else:
         with open(experiment, encoding="utf-8") as f:
             text = f.read()
-    _check(lib.fm_simulate(context.handle, material.handle, text.encode(), _path(out), 1 if noise else 0, seed))
+        name = _path(experiment)
+    o = _lib.SimulateOptions(ctypes.sizeof(_lib.SimulateOptions), 1 if noise else 0, seed,
+                             -1.0 if threshold_digits is None else float(threshold_digits), name)
+    _check(lib.fm_simulate(None, context.handle, material.handle, text.encode(), _path(out), ctypes.byref(o)))
     return Dataset(out, context)
 
 
-def diagnose(dataset, grid=16, folds=5, effects=None):
+def compare(material, measured, simulated):
+    """How well the material's simulation `simulated` (a Dataset) predicts the Dataset
+    `measured` of the same experiment, as `fitmat simulate --compare` reports it: a dict
+    of grid, step_limit, mre, rmse_w (W), mae_w (W) and the material's corrections."""
+    p = ctypes.c_void_p()
+    _check(lib.fm_compare(ctypes.byref(p), material.handle, measured.handle, simulated.handle))
+    return json.loads(_take_string(p))
+
+
+def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.0, report=None):
     """What the simulation gets wrong (README, "fitmat diagnose"), as a dict. `effects`:
-    the candidate effects to try (default: all)."""
+    the candidate effects to try (default: all, see effects()); `families`: the base
+    families the baseline tries (default: all five); `report`: a folder for report.html."""
     names = ",".join(effects).encode() if effects else None
-    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names)
+    fams = ",".join(families).encode() if families else None
+    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names, fams, min_gain, _path(report) if report else None)
     p = ctypes.c_void_p()
     _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)))
+    return json.loads(_take_string(p))
+
+
+def effects():
+    """The candidate effects diagnose() knows: a list of {"name", "meaning", "parameters"}."""
+    p = ctypes.c_void_p()
+    _check(lib.fm_diagnose_effects(ctypes.byref(p)))
     return json.loads(_take_string(p))
 
 

@@ -2,6 +2,7 @@
 import json
 import math
 import os
+import re
 import subprocess
 from pathlib import Path
 
@@ -105,6 +106,38 @@ def test_simulate_and_diagnose(scan, tmp_path):
         plot.residuals(d, ["nope"])
     plt.savefig(tmp_path / "r.png")
     assert (tmp_path / "r.png").stat().st_size > 1000
+
+
+def test_compare_and_threshold_agree_with_the_cli(scan, tmp_path):
+    run("fit", scan, "--out", tmp_path / "m", "--grid", "4", "--folds", "0", "--no-correct")
+    run("simulate", "--material", tmp_path / "m", "--experiment", scan / "experiment.json", "--out", tmp_path / "cli",
+        "--compare", scan, "--json", tmp_path / "cmp.json")
+    cli = json.loads((tmp_path / "cmp.json").read_text())
+    m = fitmat.Material.load(tmp_path / "m")
+    assert m.name == "kapton"
+    sim = fitmat.simulate(m, scan / "experiment.json", tmp_path / "py")
+    py = fitmat.compare(m, fitmat.Dataset(scan), sim)
+    for key in ("grid", "step_limit", "mre", "rmse_w", "mae_w", "corrections"):
+        assert py[key] == cli[key], key
+    # A threshold above every reading leaves no return in any step: the scan is refused.
+    with pytest.raises(fitmat.Error, match="no step has any point in the ROI"):
+        fitmat.simulate(m, scan / "experiment.json", tmp_path / "none", threshold_digits=1e9)
+    with pytest.raises(fitmat.Error, match=re.escape(str(tmp_path / "cmp.json"))):
+        fitmat.simulate(m, tmp_path / "cmp.json", tmp_path / "bad")  # not an experiment: named by its path
+    assert {"saturation", "specular_lobe"} <= {e["name"] for e in fitmat.effects()}
+
+
+def test_progress_stops_a_fit(scan, tmp_path):
+    seen = []
+
+    def progress(stage, fraction):
+        seen.append(stage)
+        return len(seen) < 2
+
+    ctx = fitmat.Context("cpu", progress=progress)
+    with pytest.raises(fitmat.Error) as e:
+        fitmat.fit(fitmat.Dataset(scan, ctx), grid=2, folds=0)
+    assert e.value.status == -8 and len(seen) == 2 and seen[0] == "grid search"
 
 
 def test_errors_raise_with_the_library_message(tmp_path):

@@ -55,7 +55,8 @@ typedef enum fm_status {
     FM_ERR_LIMIT = -4,            /* a documented cap was passed (README, "Limits") */
     FM_ERR_DEVICE = -5,           /* no usable Vulkan device, or the device failed */
     FM_ERR_OUT_OF_MEMORY = -6,
-    FM_ERR_INTERNAL = -7          /* a bug: please report it with fm_last_error() */
+    FM_ERR_INTERNAL = -7,         /* a bug: please report it with fm_last_error() */
+    FM_ERR_CANCELLED = -8         /* the progress callback asked the call to stop; it wrote nothing */
 } fm_status;
 
 /* Library version at run time. Any out-parameter may be NULL. */
@@ -79,14 +80,23 @@ typedef enum fm_backend { FM_BACKEND_AUTO = 0, FM_BACKEND_CPU = 1, FM_BACKEND_VU
 /* level: 0 progress, 1 info, 2 warning. `message` is valid during the call only. */
 typedef void (*fm_log_fn)(void *user, int level, const char *message);
 
+/* Progress of the long calls (fm_fit, fm_fit_folder, fm_diagnose, fm_batch_fit): the stage
+ * in words and the share of it done, 0..1, called on the calling thread as the work goes on.
+ * Return 0 to go on, nonzero to stop: the call ends at its next progress point with
+ * FM_ERR_CANCELLED (fm_batch_fit: FM_OK and the outcome "interrupted") and writes nothing.
+ * `stage` is valid during the call only. */
+typedef int (*fm_progress_fn)(void *user, const char *stage, double fraction);
+
 typedef struct fm_context_options {
     uint32_t struct_size;
     fm_backend backend;   /* AUTO: a hardware GPU if there is one, else the faster of cpu and lavapipe */
     int device_index;     /* VULKAN: the physical device, -1 for the first */
     fm_log_fn log;        /* may be NULL */
     void *log_user;
+    fm_progress_fn progress; /* may be NULL */
+    void *progress_user;
 } fm_context_options;
-#define FM_CONTEXT_OPTIONS_INIT {sizeof(fm_context_options), FM_BACKEND_AUTO, -1, NULL, NULL}
+#define FM_CONTEXT_OPTIONS_INIT {sizeof(fm_context_options), FM_BACKEND_AUTO, -1, NULL, NULL, NULL, NULL}
 
 /* `options` may be NULL (FM_CONTEXT_OPTIONS_INIT). */
 FM_API fm_status fm_context_create(fm_context **out, const fm_context_options *options);
@@ -114,6 +124,8 @@ FM_API fm_status fm_scan_from_memory(fm_scan **out, fm_context *ctx, const char 
                                      size_t step_count);
 FM_API void fm_scan_destroy(fm_scan *scan);
 FM_API fm_status fm_scan_steps(size_t *steps, const fm_scan *scan);
+/* The sample's name (experiment.json's "material"). Valid while scan lives. */
+FM_API fm_status fm_scan_material(const char **name, const fm_scan *scan);
 
 /* Intensity grids (paper section 4.1, eqs. 2-3) of n x n positions, each array
  * [steps][n][n] row-major with row i along +v: power in W, incidence angle in degrees,
@@ -132,6 +144,12 @@ typedef struct fm_grids {
  * allocates every array, to be released with fm_grids_release(). */
 FM_API fm_status fm_scan_grids(fm_grids *grids, const fm_scan *scan, int n, int owned);
 FM_API void fm_grids_release(fm_grids *grids);
+/* The same grids as the JSON `fitmat grids --json` writes ({"grid", "step_limit", "steps":
+ * [{"angle_deg", "time_s", "power", "theta_deg", "hits", "missing_fraction",
+ * "roi_missing_fraction"}]}, null for no value), released with fm_free(). */
+FM_API fm_status fm_scan_grids_json(char **grids_json, const fm_scan *scan, int n);
+/* Writes heat maps and curves of the grids as PNG into `folder` (atomically, replaced whole). */
+FM_API fm_status fm_scan_grid_figures(const fm_scan *scan, int n, const char *folder);
 
 /* ---------------------------------------------------------------------------- */
 /* Materials: base BSDF times per-cell, per-degree measured factors.            */
@@ -149,13 +167,20 @@ typedef struct fm_fit_options {
     double smoothing_deg;    /* Gaussian smoothing of the factor curves; < 0: the held-out best */
     int correct;             /* 1: diagnose first and fit under the sensor and geometry corrections
                                 found, as `fitmat fit` does (a minute or more); 0: not (the default here) */
+    const char *glossy;      /* the glossy base family: "simple_glossy", "ggx", "beckmann"; NULL: simple_glossy */
+    int classic_diffuse;     /* 1: fit for MDL SDKs up to 2024.0 (classic Oren-Nayar); 0: fujii (2024.1+) */
 } fm_fit_options;
-#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0}
+#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0, NULL, 0}
 
 /* Fits a material to the scan (paper sections 4.2-4.3), with options.correct under the
  * corrections of a diagnosis first. `report_json` (may be NULL) receives fit.json's text,
  * to be released with fm_free(). */
 FM_API fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options);
+/* Fits as fm_fit and writes what `fitmat fit` writes to `out_folder` (atomically, replaced
+ * whole): the material folder of fm_material_save, fit.json, report.html and, with
+ * options.correct, diagnosis.json and diagnosis/report.html. `report_json` as fm_fit's. */
+FM_API fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options,
+                               const char *out_folder);
 /* A material folder written by fm_material_save or `fitmat fit`. */
 FM_API fm_status fm_material_load(fm_material **out, const char *folder);
 /* Writes the folder atomically: <name>.mdl, textures/, material.json. */
@@ -164,6 +189,8 @@ FM_API fm_status fm_material_save(const fm_material *material, const char *folde
 FM_API fm_status fm_material_mdl(char **mdl_source, const fm_material *material);
 FM_API void fm_material_destroy(fm_material *material);
 FM_API fm_status fm_material_grid(int *n, const fm_material *material);
+/* The material's MDL name. Valid while material lives. */
+FM_API fm_status fm_material_name(const char **name, const fm_material *material);
 
 /* The per-frame call of an embedding simulator: the material's expected return for each
  * of `count` hits. Per hit: texture coordinates u, v in [0, 1] (the material's cells over
@@ -177,11 +204,25 @@ FM_API fm_status fm_material_grid(int *n, const fm_material *material);
 FM_API fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, const fm_material *material, const float *u,
                                       const float *v, const float *theta_deg, const float *range_m, size_t count);
 
+typedef struct fm_simulate_options {
+    uint32_t struct_size;
+    int noise;                   /* 0: each return carries its expected value; 1: speckle and range noise */
+    uint64_t seed;               /* for noise */
+    double threshold_digits;     /* detection threshold in digits; < 0: every hit returns */
+    const char *experiment_name; /* names experiment_json in error messages (its path); NULL: "<experiment_json>" */
+} fm_simulate_options;
+#define FM_SIMULATE_OPTIONS_INIT {sizeof(fm_simulate_options), 0, 1, -1.0, NULL}
+
 /* Scans the material under `experiment_json`'s poses, raster and sensor and writes a
- * fitmat-scan/1 dataset to `out_folder` (atomically). noise: 0 expected values, 1 speckle
- * and range noise from `seed`. */
-FM_API fm_status fm_simulate(fm_context *ctx, const fm_material *material, const char *experiment_json, const char *out_folder,
-                             int noise, uint64_t seed);
+ * fitmat-scan/1 dataset to `out_folder` (atomically). `returns` (may be NULL) receives the
+ * number of returns written over all steps. `options` may be NULL (FM_SIMULATE_OPTIONS_INIT). */
+FM_API fm_status fm_simulate(size_t *returns, fm_context *ctx, const fm_material *material, const char *experiment_json,
+                             const char *out_folder, const fm_simulate_options *options);
+/* How well a material's simulation predicts a measured scan of the same experiment: both
+ * gridded alike (eqs. 2-3, the material's grid) and compared over the measured scan's step
+ * limit. JSON {"grid", "step_limit", "mre", "rmse_w" (W), "mae_w" (W), "corrections" (the
+ * material's)}, released with fm_free(). */
+FM_API fm_status fm_compare(char **comparison_json, const fm_material *material, const fm_scan *measured, const fm_scan *simulated);
 
 /* ---------------------------------------------------------------------------- */
 /* Diagnosis: what the simulation gets wrong, named (README, "fitmat diagnose").  */
@@ -190,12 +231,18 @@ typedef struct fm_diagnose_options {
     uint32_t struct_size;
     int grid;
     int folds;
-    const char *effects; /* comma-separated candidate effects to try; NULL: all */
+    const char *effects;       /* comma-separated candidate effects to try; NULL: all */
+    const char *families;      /* comma-separated base families the baseline tries; NULL: all five */
+    double min_gain;           /* smallest held-out gain a finding needs, 0..1 */
+    const char *report_folder; /* where to write report.html with residual plots (replaced whole); NULL: none */
 } fm_diagnose_options;
-#define FM_DIAGNOSE_OPTIONS_INIT {sizeof(fm_diagnose_options), 16, 5, NULL}
+#define FM_DIAGNOSE_OPTIONS_INIT {sizeof(fm_diagnose_options), 16, 5, NULL, NULL, 0.0, NULL}
 
 /* The findings as the JSON `fitmat diagnose --json` writes, released with fm_free(). */
 FM_API fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan, const fm_diagnose_options *options);
+/* The candidate effects fm_diagnose knows: a JSON array of {"name", "meaning",
+ * "parameters": [{"name", "unit"}]}, released with fm_free(). */
+FM_API fm_status fm_diagnose_effects(char **effects_json);
 
 /* ---------------------------------------------------------------------------- */
 /* Batch fitting: what `fitmat batch` runs (README, "fitmat batch"). A cluster   */
