@@ -52,6 +52,13 @@ struct fm_scan {
 
 struct fm_material {
     fitmat::Material material;
+    // Unique per handle; its factors never change, so a device keeps them between
+    // fm_material_evaluate calls on the same material.
+    std::uint64_t id = next_id();
+    static std::uint64_t next_id() {
+        static std::atomic<std::uint64_t> n{0};
+        return ++n;
+    }
 };
 
 namespace {
@@ -526,7 +533,7 @@ fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, c
         if (count > fitmat::limits::max_beams_per_step)
             throw fitmat::Error(fitmat::ErrorKind::limit, "fm_material_evaluate: more than " +
                                                               std::to_string(fitmat::limits::max_beams_per_step) + " hits in one call");
-        fitmat::evaluate_hits(*ctx->engine, material->material, u, v, theta_deg, range_m, count, power_w, digits);
+        fitmat::evaluate_hits(*ctx->engine, material->material, u, v, theta_deg, range_m, count, power_w, digits, material->id);
     });
 }
 

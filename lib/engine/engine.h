@@ -98,6 +98,9 @@ struct HitMaterial {
     float value = 0, roughness = 0;
     int grid = 1, rows = 90;
     std::span<const float> factors;
+    // Names the factor table's content: the engine keeps its device copy while calls pass
+    // the same nonzero id. 0: copied on every call.
+    std::uint64_t factors_id = 0;
     double radiometric_constant = 1, power_scale = 1, power_base = 2, max_digits = 0;
 };
 

@@ -33,6 +33,18 @@ static_assert(sizeof(SensorLaw) == 16, "std430 SensorLaw");
 static_assert(sizeof(SubrayHit) == 16, "std430 SubrayHit");
 static_assert(sizeof(Triangle) == 64, "std430 Triangle");
 static_assert(offsetof(Triangle, v_terms) == 48, "std430 Triangle");
+
+// What both backends' kernels read of a parameter set: its BSDF constants (fm/bsdf/terms.h)
+// and its receiver's limits (fm/sensor.h), computed once per set. `lobe`: the extra lobe's
+// family, FM_NO_LOBE for none (its constants are then 0).
+inline PreparedParams prepare_params(const ParamSet &p, const SensorLaw &law, uint lobe) {
+    const BsdfConsts b = bsdf_consts(p.family, p.value, p.roughness);
+    BsdfConsts e{0, 0, 0};
+    if (lobe != FM_NO_LOBE) e = bsdf_consts(lobe, p.lobe_weight, p.lobe_roughness);
+    const Limits lim = sensor_limits(p, law);
+    return {b.k0, b.k1, b.k2, e.k0, e.k1, e.k2, lim.threshold_power, lim.ceiling_power,
+            p.threshold_digits, p.threshold_sigma_digits, p.speckle_shift_digits, p.albedo_scale};
+}
 } // namespace fitmat::kernel
 
 #undef FM_INLINE

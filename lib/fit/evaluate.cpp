@@ -47,7 +47,7 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
 }
 
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
-                   std::size_t count, float *power, float *digits) {
+                   std::size_t count, float *power, float *digits, std::uint64_t factors_id) {
     const HitSensor hs = hit_sensor(m);
     HitMaterial hm;
     hm.family = m.family;
@@ -56,6 +56,7 @@ void evaluate_hits(Engine &engine, const Material &m, const float *u, const floa
     hm.grid = m.grid;
     hm.rows = m.factors.rows;
     hm.factors = m.factors.values;
+    hm.factors_id = factors_id;
     hm.radiometric_constant = hs.radiometric_constant;
     hm.power_scale = hs.power_scale;
     hm.power_base = hs.power_base;

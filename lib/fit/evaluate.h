@@ -6,6 +6,7 @@
 #include <fitmat/export/mdl_writer.h>
 
 #include <cstddef>
+#include <cstdint>
 
 namespace fitmat {
 
@@ -25,7 +26,9 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
                    std::size_t count, float *power, float *digits);
 // The same on `engine`'s device when it is a Vulkan engine (shaders/evaluate.comp, float
 // arithmetic: power within 1e-5 relative of the CPU path's), else on the CPU threads.
+// `factors_id` (HitMaterial::factors_id): nonzero and the same for calls with the same
+// factor table keeps it on the device between calls.
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
-                   std::size_t count, float *power, float *digits);
+                   std::size_t count, float *power, float *digits, std::uint64_t factors_id = 0);
 
 } // namespace fitmat

@@ -373,3 +373,47 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
     INFO((messages.empty() ? std::string() : messages.front()));
     CHECK(messages.empty());
 }
+
+TEST_CASE("factor tables kept on the device under an id give each material its own values") {
+    if (!vulkan_available()) {
+        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    }
+    auto gpu = make_vulkan_engine(-1, true);
+    std::mt19937 rng(9);  // fixed seed: the same factors every run
+    std::uniform_real_distribution<float> U(0.5f, 1.5f);
+    auto material = [&] {
+        Material m;
+        m.grid = 4;
+        m.family = FM_DIFFUSE_FUJII;
+        m.value = 0.6f;
+        m.roughness = 0.4f;
+        m.factors = FactorTable{16, 90, std::vector<float>(16 * 90)};
+        for (float &x : m.factors.values) x = U(rng);
+        return m;
+    };
+    const Material a = material(), b = material();
+    const std::size_t n = 64;
+    std::vector<float> u(n), v(n), th(n), r(n, 1.0f);
+    for (std::size_t i = 0; i < n; ++i) u[i] = (float(i % 8) + 0.5f) / 8, v[i] = (float(i / 8) + 0.5f) / 8, th[i] = float(i);
+    auto run = [&](const Material &m, std::uint64_t id) {
+        std::vector<float> p(n);
+        evaluate_hits(*gpu, m, u.data(), v.data(), th.data(), r.data(), n, p.data(), nullptr, id);
+        return p;
+    };
+    auto cpu = [&](const Material &m) {
+        std::vector<float> p(n);
+        evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, p.data(), nullptr);
+        return p;
+    };
+    auto agree = [&](const std::vector<float> &g, const std::vector<float> &c) {
+        for (std::size_t i = 0; i < n; ++i) CHECK(g[i] == Approx(c[i]).epsilon(1e-5));
+    };
+    const auto first = run(a, 1);
+    agree(first, cpu(a));
+    CHECK(run(a, 1) == first);   // kept: the same values without a copy
+    agree(run(b, 2), cpu(b));    // another id: b's own factors
+    CHECK(run(a, 1) == first);   // and a's again after b's
+    agree(run(b, 0), cpu(b));    // id 0: always copied
+    agree(run(a, 0), cpu(a));
+}

@@ -80,7 +80,7 @@ Runner add_bench(CLI::App &app) {
                     std::vector<float> u(n), v(n), th(n), r(n), p(n), d(n);
                     for (std::size_t i = 0; i < n; ++i) u[i] = U(rng), v[i] = U(rng), th[i] = 89 * U(rng), r[i] = 0.5f + U(rng);
                     auto run = [&] {
-                        if (engine) evaluate_hits(*engine, m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
+                        if (engine) evaluate_hits(*engine, m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data(), 1);  // one material: its factors stay on the device
                         else evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, p.data(), d.data());
                     };
                     run();  // the device's first call builds its pipeline

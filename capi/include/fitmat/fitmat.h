@@ -200,7 +200,8 @@ FM_API fm_status fm_material_name(const char **name, const fm_material *material
  * bilinear lookup), and the reading in digits (paper eq. 1 inverted, clipped to
  * 0..max_digits). Either output may be NULL. It runs on the context's device: a
  * "vulkan" context (or "auto" that chose one) dispatches shaders/evaluate.comp, whose float
- * power agrees with the CPU path's to 1e-5 relative; a "cpu" context uses the CPU threads. */
+ * power agrees with the CPU path's to 1e-5 relative, and the device keeps the factor table of
+ * the last material evaluated for the next call on it; a "cpu" context uses the CPU threads. */
 FM_API fm_status fm_material_evaluate(float *power_w, float *digits, fm_context *ctx, const fm_material *material, const float *u,
                                       const float *v, const float *theta_deg, const float *range_m, size_t count);
 

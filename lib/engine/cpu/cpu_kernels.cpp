@@ -64,23 +64,19 @@ struct Lanes {
 
     void set(int l, int at, const ParamSet &p, SensorLaw law) {
         index[l] = at;
-        const BsdfConsts b = bsdf_consts(p.family, p.value, p.roughness);
-        base[0][l] = b.k0;
-        base[1][l] = b.k1;
-        base[2][l] = b.k2;
-        if (lobe != FM_NO_LOBE) {
-            const BsdfConsts e = bsdf_consts(p.lobe_family, p.lobe_weight, p.lobe_roughness);
-            extra[0][l] = e.k0;
-            extra[1][l] = e.k1;
-            extra[2][l] = e.k2;
-        }
-        albedo[l] = p.albedo_scale;
-        threshold[l] = p.threshold_digits;
-        sigma[l] = p.threshold_sigma_digits;
-        speckle[l] = p.speckle_shift_digits;
-        const Limits lim = sensor_limits(p, law);
-        threshold_power[l] = lim.threshold_power;
-        ceiling_power[l] = lim.ceiling_power;
+        const PreparedParams q = prepare_params(p, law, lobe);
+        base[0][l] = q.base_k0;
+        base[1][l] = q.base_k1;
+        base[2][l] = q.base_k2;
+        extra[0][l] = q.lobe_k0;
+        extra[1][l] = q.lobe_k1;
+        extra[2][l] = q.lobe_k2;
+        albedo[l] = q.albedo_scale;
+        threshold[l] = q.threshold_digits;
+        sigma[l] = q.threshold_sigma_digits;
+        speckle[l] = q.speckle_shift_digits;
+        threshold_power[l] = q.threshold_power;
+        ceiling_power[l] = q.ceiling_power;
     }
     // The receiver's view of lane l: the fields fm/sensor.h reads. Without speckle the
     // shift is a constant 0, so the compiler drops the clipped-mean branch that a

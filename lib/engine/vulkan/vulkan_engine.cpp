@@ -25,16 +25,6 @@ struct Variant {
     auto operator<=>(const Variant &) const = default;
 };
 
-// What beams.comp reads of a parameter set: its constants and limits, computed here once.
-kernel::PreparedParams prepared_of(const ParamSet &p, const kernel::SensorLaw &law, std::uint32_t lobe) {
-    const kernel::BsdfConsts b = kernel::bsdf_consts(p.family, p.value, p.roughness);
-    kernel::BsdfConsts e{0, 0, 0};
-    if (lobe != kernel::FM_NO_LOBE) e = kernel::bsdf_consts(lobe, p.lobe_weight, p.lobe_roughness);
-    const kernel::Limits lim = kernel::sensor_limits(p, law);
-    return {b.k0, b.k1, b.k2, e.k0, e.k1, e.k2, lim.threshold_power, lim.ceiling_power,
-            p.threshold_digits, p.threshold_sigma_digits, p.speckle_shift_digits, p.albedo_scale};
-}
-
 Variant variant_of(const ParamSet &p, bool factors) {
     bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
     return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
@@ -144,8 +134,13 @@ public:
         std::lock_guard lock(mutex_);
         if (!evaluate_) evaluate_ = std::make_unique<vk::Pipeline>(ctx_, vk::shader("evaluate"), 3, sizeof(EvaluatePush));
         const bool factors = !m.factors.empty();
+        // The factor table stays on the device while the same material is evaluated again,
+        // as an embedding simulator does every frame.
+        const Buffer *before = hit_factors_.get();
         ensure(hit_factors_, std::max<std::size_t>(m.factors.size_bytes(), 16));
-        if (factors) hit_factors_->write(m.factors.data(), m.factors.size_bytes());
+        const bool same = m.factors_id != 0 && m.factors_id == hit_factors_id_ && hit_factors_.get() == before;
+        if (factors && !same) hit_factors_->write(m.factors.data(), m.factors.size_bytes());
+        hit_factors_id_ = factors ? m.factors_id : 0;
         // Dispatches of at most 2^20 hits: 16 MiB in, 8 MiB out, within any group count.
         const std::size_t chunk = std::min<std::size_t>(count, std::size_t(1) << 20);
         ensure(hit_in_, chunk * 16);
@@ -243,7 +238,7 @@ private:
         std::vector<kernel::PreparedParams> prepared(n);
         for (std::size_t k = 0; k < n; ++k) {
             sorted[k] = params[order[k]];
-            prepared[k] = prepared_of(sorted[k], L.law, variant_of(sorted[k], use_factors).lobe);
+            prepared[k] = kernel::prepare_params(sorted[k], L.law, variant_of(sorted[k], use_factors).lobe);
         }
         // Parameter sets reach the shader as uniform buffers (a CPU driver reads them once
         // per workgroup, not per lane): runs of one variant, at most kUniformParams each,
@@ -298,6 +293,7 @@ private:
     std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
     std::unique_ptr<vk::Pipeline> evaluate_;
     std::unique_ptr<Buffer> hit_in_, hit_out_, hit_factors_;
+    std::uint64_t hit_factors_id_ = 0;   // HitMaterial::factors_id of what hit_factors_ holds
 };
 
 } // namespace
