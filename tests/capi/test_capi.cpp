@@ -34,17 +34,25 @@ std::string slurp(const fs::path &p) {
     return ss.str();
 }
 
-// A small synth scan written once per test run: 20 steps, 4 sub-rays.
+// A small synth scan written once per test process (20 steps, 4 sub-rays) in a folder
+// removed when the process exits.
 const fs::path &scan_dir() {
-    static fs::path dir = [] {
-        std::random_device rd;
-        fs::path d = fs::temp_directory_path() / ("fitmat-capi-" + std::to_string(rd()));
-        fs::create_directories(d);
-        std::string cmd = std::string(FITMAT_CLI) + " synth '" + (d / "scan").string() + "' --steps 20 --subrays 4 --seed 5 > /dev/null";
-        REQUIRE(std::system(cmd.c_str()) == 0);
-        return d;
-    }();
-    return dir;
+    struct Dir {
+        fs::path path;
+        Dir() {
+            std::random_device rd;
+            path = fs::temp_directory_path() / ("fitmat-capi-" + std::to_string(rd()));
+            fs::create_directories(path);
+            std::string cmd = std::string(FITMAT_CLI) + " synth '" + (path / "scan").string() + "' --steps 20 --subrays 4 --seed 5 > /dev/null";
+            REQUIRE(std::system(cmd.c_str()) == 0);
+        }
+        ~Dir() {
+            std::error_code ec;
+            fs::remove_all(path, ec);
+        }
+    };
+    static const Dir dir;
+    return dir.path;
 }
 
 struct Ctx {

@@ -13,13 +13,20 @@
 
 namespace fitmat::fuzz {
 
-// A folder of its own for this process, emptied per input.
+// A folder of its own for this process, emptied per input and removed when it exits.
 inline std::filesystem::path scratch() {
-    static const std::filesystem::path dir = std::filesystem::temp_directory_path() / ("fitmat-fuzz-" + std::to_string(::getpid()));
+    struct Dir {
+        std::filesystem::path path = std::filesystem::temp_directory_path() / ("fitmat-fuzz-" + std::to_string(::getpid()));
+        ~Dir() {
+            std::error_code ec;
+            std::filesystem::remove_all(path, ec);
+        }
+    };
+    static const Dir dir;
     std::error_code ec;
-    std::filesystem::remove_all(dir, ec);
-    std::filesystem::create_directories(dir);
-    return dir;
+    std::filesystem::remove_all(dir.path, ec);
+    std::filesystem::create_directories(dir.path);
+    return dir.path;
 }
 
 inline void write(const std::filesystem::path &file, std::string_view bytes) {

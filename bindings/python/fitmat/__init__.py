@@ -35,7 +35,12 @@ class Error(RuntimeError):
         self.status = status
 
 
-def _check(status):
+def _check(status, context=None):
+    """Raises for a failed call; first what a callback of `context` raised during it."""
+    pending = getattr(context, "_pending", None)
+    if pending is not None:
+        context._pending = None
+        raise pending
     if status != 0:
         raise Error(status, lib.fm_last_error().decode("utf-8", "replace") or STATUS.get(status, "error"))
 
@@ -90,16 +95,19 @@ class Context(_Handle):
         """`log(level, message)`: 0 progress, 1 info, 2 warning. `progress(stage, fraction)`
         is called as fit, diagnose and batch fits go on; returning False stops the call,
         which then raises Error with status -8 (cancelled) and writes nothing. An exception
-        raised in it stops the call too."""
+        raised in it stops the call too, and the call raises that exception."""
         backends = {"auto": 0, "cpu": 1, "vulkan": 2}
         if backend not in backends:
             raise ValueError(f"backend must be one of {sorted(backends)}")
         self._log = _lib.LOG_FN(lambda user, level, msg: log(level, msg.decode())) if log else _lib.LOG_FN()
 
+        self._pending = None
+
         def relay(user, stage, fraction):
             try:
                 return 0 if progress(stage.decode(), fraction) is not False else 1
-            except BaseException:  # an exception may not cross into C: it stops the call
+            except BaseException as e:  # it may not cross into C: it stops the call, which raises it
+                self._pending = self._pending or e
                 return 1
 
         self._progress = _lib.PROGRESS_FN(relay) if progress else _lib.PROGRESS_FN()
@@ -238,7 +246,7 @@ def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smo
     o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg,
                         1 if correct else 0, glossy.encode(), 1 if diffuse_model == "classic" else 0)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
-    _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)))
+    _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
     return Material(ptr), json.loads(_take_string(rep))
 
 
@@ -279,7 +287,7 @@ def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.
     fams = ",".join(families).encode() if families else None
     o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names, fams, min_gain, _path(report) if report else None)
     p = ctypes.c_void_p()
-    _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)))
+    _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
     return json.loads(_take_string(p))
 
 

@@ -139,6 +139,12 @@ def test_progress_stops_a_fit(scan, tmp_path):
         fitmat.fit(fitmat.Dataset(scan, ctx), grid=2, folds=0)
     assert e.value.status == -8 and len(seen) == 2 and seen[0] == "grid search"
 
+    def raises(stage, fraction):
+        raise KeyError(stage)
+
+    with pytest.raises(KeyError, match="grid search"):
+        fitmat.fit(fitmat.Dataset(scan, fitmat.Context("cpu", progress=raises)), grid=2, folds=0)
+
 
 def test_errors_raise_with_the_library_message(tmp_path):
     with pytest.raises(fitmat.Error) as e:
