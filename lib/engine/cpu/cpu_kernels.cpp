@@ -174,11 +174,11 @@ float eval(BsdfConsts k, SubrayTerms t) {
     else return beckmann_smith_eval(k, t);
 }
 
-// Lane l's BSDF (base plus lobe) at a sub-ray.
-template <uint F, uint Lobe, int W>
-float bsdf_at(const Lanes<W> &k, int l, SubrayTerms t) {
-    float v = eval<F>(BsdfConsts{k.base[0][l], k.base[1][l], k.base[2][l]}, t);
-    if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(BsdfConsts{k.extra[0][l], k.extra[1][l], k.extra[2][l]}, t);
+// A set's BSDF at a sub-ray: its base plus its lobe, from their constants.
+template <uint F, uint Lobe>
+float bsdf_of(BsdfConsts base, BsdfConsts lobe, SubrayTerms t) {
+    float v = eval<F>(base, t);
+    if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(lobe, t);
     return v;
 }
 
@@ -188,9 +188,10 @@ template <uint F, uint Lobe, bool Factors, int W>
 void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const Lanes<W> &k, float *raw) {
     const size_t i0 = size_t(b) * S;
     if constexpr (W == 1) {
+        const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]};
         float acc = 0;
         FM_SIMD_SUM_ACC
-        for (int s = 0; s < S; ++s) acc += bsdf_at<F, Lobe>(k, 0, terms_at(T, i0 + s)) * weight_of<Factors>(T, f, i0 + s);
+        for (int s = 0; s < S; ++s) acc += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + s)) * weight_of<Factors>(T, f, i0 + s);
         raw[0] = acc * k.albedo[0];
     } else {
         // The lanes' constants in local arrays: the vectoriser then sees plain
@@ -208,11 +209,7 @@ void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const
             const SubrayTerms t = terms_at(T, i0 + s);
             const float g = weight_of<Factors>(T, f, i0 + s);
             FM_SIMD
-            for (int l = 0; l < W; ++l) {
-                float v = eval<F>(BsdfConsts{b0[l], b1[l], b2[l]}, t);
-                if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(BsdfConsts{e0[l], e1[l], e2[l]}, t);
-                acc[l] += v * g;
-            }
+            for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, t) * g;
         }
         FM_SIMD
         for (int l = 0; l < W; ++l) raw[l] = acc[l] * k.albedo[l];
