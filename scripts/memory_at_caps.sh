@@ -62,7 +62,7 @@ measure() {
   local rc=0
   /usr/bin/time -v -o "$out/$name.time" "$F" "$@" >"$out/$name.out" 2>"$out/$name.err" || rc=$?
   local rss wall
-  rss=$(awk -F': ' '/Maximum resident set size/ {printf "%.2f", $2 / 1048576}' "$out/$name.time")
+  rss=$(awk -F': ' '/Maximum resident set size/ {printf "%.2f", $2 / 1e6}' "$out/$name.time")   # kB to GB
   wall=$(awk -F': ' '/Elapsed \(wall clock\)/ {print $2}' "$out/$name.time")
   printf '%-22s peak %6s GB  wall %8s  exit %d\n' "$name" "$rss" "$wall" "$rc"
 }

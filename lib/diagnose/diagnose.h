@@ -69,7 +69,7 @@ using Progress = std::function<void(const std::string &stage, double share)>;
 
 Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
 // The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
-// with the problem it was made on (for its report).
+// with the problem it was made on (for its report), which reads `dataset`: keep it alive.
 struct ForFit {
     std::unique_ptr<Problem> problem;
     Diagnosis diagnosis;

@@ -45,6 +45,8 @@ struct Score {
 
 class Problem {
 public:
+    // The dataset and the engine must outlive the problem: it reads the dataset's returns
+    // in place (a copy would double the memory of a scan near the caps, README "Limits").
     Problem(const Dataset &dataset, int grid, Engine &engine, SimOptions simulation);
 
     const GridSet &reference() const { return ref_; }
@@ -75,7 +77,7 @@ private:
     SimOptions simulation_;
     NoiseModel noise_;
     Evidence evidence_;
-    std::vector<StepPoints> returns_;
+    const std::vector<StepPoints> &returns_;   // the dataset's
     // Per model geometry: its layout, and for every beam the reader counts in a window
     // (nominal_beam_), the cell its hit falls in under that geometry (-1: no return
     // within the ROI grown by a grid spacing, which the reader would count as missing).

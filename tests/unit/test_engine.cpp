@@ -39,6 +39,14 @@ SimOptions single_ray() {
 
 bool vulkan_available() { return !vk::list_devices().empty(); }
 
+// A Vulkan engine with the validation layers on, or null with a note that the test is
+// skipped where there is no device.
+std::unique_ptr<Engine> validated_vulkan() {
+    if (vulkan_available()) return make_vulkan_engine(-1, true);
+    WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
+    return nullptr;
+}
+
 } // namespace
 
 TEST_CASE("the shared exp and log are accurate to a few float ulp") {
@@ -196,11 +204,8 @@ TEST_CASE("the scalar baseline and the cpu backend agree") {
 }
 
 TEST_CASE("vulkan grids match the cpu reference for every family and encoding") {
-    if (!vulkan_available()) {
-        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
-        return;
-    }
-    auto gpu = make_vulkan_engine(-1, true);
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
     auto cpu = make_cpu_engine();
     Experiment e = turntable_experiment(90);
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
@@ -323,11 +328,8 @@ TEST_CASE("a batch over the caps is refused before anything is allocated") {
 }
 
 TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every family with and without factors") {
-    if (!vulkan_available()) {
-        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
-        return;
-    }
-    auto gpu = make_vulkan_engine(-1, true);
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
     std::mt19937 rng(5);  // fixed seed: the same hits every run
     std::uniform_real_distribution<float> U(0, 1);
     const std::size_t n = 5000;
@@ -375,11 +377,8 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
 }
 
 TEST_CASE("factor tables kept on the device under an id give each material its own values") {
-    if (!vulkan_available()) {
-        WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
-        return;
-    }
-    auto gpu = make_vulkan_engine(-1, true);
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
     std::mt19937 rng(9);  // fixed seed: the same factors every run
     std::uniform_real_distribution<float> U(0.5f, 1.5f);
     auto material = [&] {
