@@ -559,6 +559,41 @@ TEST_CASE("C API: grids as JSON agree with the arrays; simulate with a threshold
     fm_scan_destroy(scan);
 }
 
+TEST_CASE("C API: the new calls' bad paths and dead handles give one clear error and write nothing") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
+    // A folder whose parent is a file: nothing can be written there.
+    const fs::path file = scan_dir() / "a-file";
+    std::ofstream(file) << "x";
+    const std::string bad = (file / "out").string();
+    CHECK(fm_scan_grid_figures(scan, 4, bad.c_str()) == FM_ERR_IO);
+    CHECK_THAT(fm_last_error(), Catch::Contains("a-file"));
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 2;
+    fo.folds = 0;
+    char *report = nullptr;
+    CHECK(fm_fit_folder(&report, c.ctx, scan, &fo, bad.c_str()) == FM_ERR_IO);
+    CHECK(report == nullptr);
+    CHECK_THAT(fm_last_error(), Catch::Contains("a-file"));
+    fm_material *m = nullptr;
+    REQUIRE(fm_fit(&m, nullptr, c.ctx, scan, &fo) == FM_OK);
+    const std::string exp = slurp(scan_dir() / "scan" / "experiment.json");
+    CHECK(fm_simulate(nullptr, c.ctx, m, exp.c_str(), bad.c_str(), nullptr) == FM_ERR_IO);
+    CHECK(fs::is_regular_file(file));
+    // Dead handles.
+    fm_material_destroy(m);
+    const char *name = nullptr;
+    CHECK(fm_material_name(&name, m) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("not a live handle"));
+    char *text = nullptr;
+    CHECK(fm_compare(&text, m, scan, scan) == FM_ERR_INVALID_ARGUMENT);
+    fm_scan_destroy(scan);
+    CHECK(fm_scan_material(&name, scan) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(fm_scan_grids_json(&text, scan, 4) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(text == nullptr);
+}
+
 TEST_CASE("C API: the effects diagnosis knows, as JSON") {
     char *text = nullptr;
     REQUIRE(fm_diagnose_effects(&text) == FM_OK);

@@ -165,6 +165,13 @@ class Dataset(_Handle):
         _check(lib.fm_scan_steps(ctypes.byref(n), self.handle))
         return n.value
 
+    @property
+    def material(self):
+        """The sample's name (experiment.json's "material")."""
+        name = ctypes.c_char_p()
+        _check(lib.fm_scan_material(ctypes.byref(name), self.handle))
+        return name.value.decode()
+
     def grids(self, n=16):
         """Intensity grids (eqs. 2-3) keyed as the CLI's JSON: power (W), theta_deg,
         hits, missing_fraction, each [steps, n, n] with NaN for no value; angle_deg per

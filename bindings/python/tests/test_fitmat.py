@@ -114,7 +114,7 @@ def test_compare_and_threshold_agree_with_the_cli(scan, tmp_path):
         "--compare", scan, "--json", tmp_path / "cmp.json")
     cli = json.loads((tmp_path / "cmp.json").read_text())
     m = fitmat.Material.load(tmp_path / "m")
-    assert m.name == "kapton"
+    assert m.name == "kapton" and fitmat.Dataset(scan).material == "kapton"
     sim = fitmat.simulate(m, scan / "experiment.json", tmp_path / "py")
     py = fitmat.compare(m, fitmat.Dataset(scan), sim)
     for key in ("grid", "step_limit", "mre", "rmse_w", "mae_w", "corrections"):
