@@ -164,21 +164,33 @@ TEST_CASE("diagnosis names nothing when a lobe trial wins without a lobe: it rev
     CHECK(r.report["model"]["effects"].count("specular_lobe") == 0);
 }
 
-TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample", "[diagnose][slow]") {
+TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample and not on the same sample without it",
+          "[diagnose][slow][!shouldfail]") {
     // An open weave: structure at the grid's spacing, which a wider footprint mixes.
     // On fine, low-contrast textures (paints) 8 mrad changes the cells' power by
     // under 0.5%, which no scan can show (README, "fitmat diagnose", limits).
-    Run r = diagnose_synth("kapton_netting", 5, {"beam_divergence=8"});
+    //
+    // A KNOWN DEFECT, hence [!shouldfail]: the same scan without the effect names a beam
+    // of 3.8 mrad too (seed 5), and the 8 mrad one is found at 3.5. The model's cells are
+    // uniform, so the weave inside a cell, which the footprint samples differently at
+    // every angle, is fitted by a wider beam whatever the true one is. This test passes
+    // once the diagnosis tells the two scans apart; Catch2 then reports the tag as wrong.
+    // Both run the same three candidates: the others do not change what is named here,
+    // and cost minutes.
+    const std::vector<std::string> candidates = {"specular_lobe", "detection_threshold", "beam_divergence"};
+    Run r = diagnose_synth("kapton_netting", 5, {"beam_divergence=8"}, candidates);
+    Run none = diagnose_synth("kapton_netting", 5, {}, candidates);
     const auto *f = finding(r.report, "beam_divergence");
     REQUIRE(f);
-    // Found low: the model mixes neighbouring cells' albedo, but the weave's blur within
-    // a cell, which also moves the cells' eq. 2 means, is below its resolution. The test
-    // asks for what the finding is good for: a beam clearly wider than the datasheet's
-    // 1 mrad, and not wider than the truth.
+    // A beam clearly wider than the datasheet's 1 mrad, and not wider than the truth.
     const double found = double((*f)["parameters"]["divergence_mrad"]);
     CHECK(found > 2);
     CHECK(found < 10);
     check_gain(*f);
+    // Without the effect, no wider beam.
+    const auto *g = finding(none.report, "beam_divergence");
+    CHECK(g == nullptr);
+    if (g) CHECK(double((*g)["parameters"]["divergence_mrad"]) + 1 < found);
 }
 
 TEST_CASE("a drifting receiver gain, which no candidate describes, is reported as unexplained along time", "[diagnose][slow]") {
