@@ -559,7 +559,7 @@ TEST_CASE("C API: grids as JSON agree with the arrays; simulate with a threshold
     fm_scan_destroy(scan);
 }
 
-TEST_CASE("C API: the new calls' bad paths and dead handles give one clear error and write nothing") {
+TEST_CASE("C API: bad paths and dead handles and out-of-range values of the remaining calls give one clear error") {
     Ctx c;
     fm_scan *scan = nullptr;
     REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").string().c_str()) == FM_OK);
@@ -581,6 +581,31 @@ TEST_CASE("C API: the new calls' bad paths and dead handles give one clear error
     const std::string exp = slurp(scan_dir() / "scan" / "experiment.json");
     CHECK(fm_simulate(nullptr, c.ctx, m, exp.c_str(), bad.c_str(), nullptr) == FM_ERR_IO);
     CHECK(fs::is_regular_file(file));
+    CHECK(fm_material_save(m, bad.c_str()) == FM_ERR_IO);
+    CHECK_THAT(fm_last_error(), Catch::Contains("a-file"));
+    // Wrong sizes and values: more hits than one call takes (checked before the arrays are
+    // read), an unknown backend, diagnosis options out of range.
+    float one = 0.5f;
+    CHECK(fm_material_evaluate(nullptr, nullptr, c.ctx, m, &one, &one, &one, &one, std::size_t(1) << 40) == FM_ERR_LIMIT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("hits in one call"));
+    fm_context_options co = FM_CONTEXT_OPTIONS_INIT;
+    co.backend = static_cast<fm_backend>(7);
+    fm_context *ctx = reinterpret_cast<fm_context *>(1);
+    CHECK(fm_context_create(&ctx, &co) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(ctx == nullptr);
+    fm_diagnose_options dop = FM_DIAGNOSE_OPTIONS_INIT;
+    char *findings = nullptr;
+    dop.folds = 1;
+    CHECK(fm_diagnose(&findings, c.ctx, scan, &dop) == FM_ERR_INVALID_ARGUMENT);
+    dop = FM_DIAGNOSE_OPTIONS_INIT;
+    dop.min_gain = 1.5;
+    CHECK(fm_diagnose(&findings, c.ctx, scan, &dop) == FM_ERR_INVALID_ARGUMENT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("min_gain"));
+    dop = FM_DIAGNOSE_OPTIONS_INIT;
+    dop.families = "diffuse,velvet";
+    CHECK(fm_diagnose(&findings, c.ctx, scan, &dop) == FM_ERR_BAD_INPUT);
+    CHECK_THAT(fm_last_error(), Catch::Contains("velvet"));
+    CHECK(findings == nullptr);
     // Dead handles.
     fm_material_destroy(m);
     const char *name = nullptr;
