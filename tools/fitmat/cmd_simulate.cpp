@@ -41,10 +41,12 @@ Runner add_simulate(CLI::App &app) {
         const std::string experiment = read_text(a->experiment);
         fm::Context ctx = open_context(a->backend, true);
         const std::size_t n = fm::simulate(ctx, m, experiment, a->out, o);
-        const fm::Context silent(FM_BACKEND_CPU);   // the scan just written: its warnings are not the user's input's
-        fm::Scan simulated = fm::Scan::open(silent, a->out);
-        std::cout << "wrote " << a->out << ": " << simulated.steps() << " steps, " << n << " returns of " << m.name() << "\n";
+        // The library has read and checked the experiment; its step count is all this needs.
+        const std::size_t steps = nlohmann::json::parse(experiment)["steps"].size();
+        std::cout << "wrote " << a->out << ": " << steps << " steps, " << n << " returns of " << m.name() << "\n";
         if (!a->compare.empty()) {
+            const fm::Context silent(FM_BACKEND_CPU);   // the scan just written: its warnings are not the user's input's
+            fm::Scan simulated = fm::Scan::open(silent, a->out);
             fm::Scan measured = fm::Scan::open(ctx, a->compare);
             nlohmann::json j = nlohmann::json::parse(fm::compare(m, measured, simulated));
             j["material"] = a->material;
