@@ -106,8 +106,12 @@ std::string findings_text(const nlohmann::json &findings) {
     std::string s;
     for (const auto &f : findings) {
         if (!s.empty()) s += "; ";
-        s += f.value("effect", "?") + "(";
+        s += (f.is_object() && f.contains("effect") && f["effect"].is_string() ? f["effect"].get<std::string>() : std::string("?")) + "(";
         bool first = true;
+        if (!f.is_object() || !f.contains("parameters") || !f["parameters"].is_object()) {
+            s += ")";
+            continue;
+        }
         for (const auto &[k, v] : f["parameters"].items()) {
             if (!v.is_number()) continue;
             s += (first ? "" : ", ") + k + "=" + report::fmt(double(v), "%.4g");
@@ -150,6 +154,7 @@ Outcome outcome_from_json(const nlohmann::json &j) {
     if (it == std::end(all)) throw Error(ErrorKind::bad_input, "batch outcome: unknown status '" + s + "'");
     o.status = *it;
     o.error = j.contains("error") ? text("error") : "";
+    if (j.contains("seconds") && !j["seconds"].is_number()) throw Error(ErrorKind::bad_input, "batch outcome: 'seconds' must be a number");
     o.seconds = j.value("seconds", 0.0);
     return o;
 }
@@ -211,7 +216,10 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
         say("hashing", 0);
         const std::string hash = input_hash(item.dataset, options);
         nlohmann::json done = read_json(folder / "batch.json");
-        if (done.is_object() && done.value("format", "") == kFormat && done.value("input_hash", "") == hash) {
+        // A record that is not this one's (another format, another hash, or not readable as
+        // one) means fit again.
+        if (done.is_object() && done.contains("format") && done["format"] == kFormat && done.contains("input_hash") &&
+            done["input_hash"] == hash) {
             r.status = Status::skipped;
             return r;
         }
@@ -261,7 +269,10 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
     return r;
 }
 
-nlohmann::json summarize(const fs::path &folder) {
+namespace {
+
+// The index row of a material folder; throws nlohmann's exceptions on files of another shape.
+nlohmann::json summary_of(const fs::path &folder) {
     nlohmann::json rec = read_json(folder / "batch.json");
     nlohmann::json fit = read_json(folder / "fit.json");
     if (!rec.is_object() || !fit.is_object()) return nullptr;
@@ -284,6 +295,16 @@ nlohmann::json summarize(const fs::path &folder) {
     nlohmann::json dg = read_json(folder / "diagnosis.json");
     if (dg.is_object()) s["findings"] = dg["findings"];
     return s;
+}
+
+} // namespace
+
+nlohmann::json summarize(const fs::path &folder) {
+    try {
+        return summary_of(folder);
+    } catch (const nlohmann::json::exception &) {
+        return nullptr;   // files of another shape than fitmat writes: no complete material
+    }
 }
 
 void write_index(const fs::path &out_root, const std::vector<Outcome> &outcomes) {

@@ -162,7 +162,7 @@ Material read_material(const fs::path &dir) {
     if (!f) fail_input(file, "cannot open file (not a material folder?)");
     nlohmann::json j = nlohmann::json::parse(f, nullptr, false);
     if (j.is_discarded() || !j.is_object()) fail_input(file, "not valid JSON");
-    if (j.value("format", "") != "fitmat-material/1") fail_input(file, "unsupported format (expected 'fitmat-material/1')");
+    if (!j.contains("format") || j["format"] != "fitmat-material/1") fail_input(file, "unsupported format (expected 'fitmat-material/1')");
     Material m;
     try {
         m.name = j.at("name").get<std::string>();

@@ -108,6 +108,22 @@ TEST_CASE("factor textures hold the curve bottom-up and read back exactly") {
     }
 }
 
+TEST_CASE("a material.json whose keys have the wrong types is refused naming the file") {
+    // Found by fuzz_material: a number where the format string belongs escaped as a JSON
+    // type error (tests/fuzz/regressions/material/format-is-a-number).
+    TempDir dir;
+    write_material(dir / "mat", small_material("paint", Encoding::floating));
+    const auto file = dir / "mat" / "material.json";
+    nlohmann::json j = nlohmann::json::parse(std::ifstream(file));
+    for (const char *key : {"format", "name", "grid", "family", "texture_rows"}) {
+        nlohmann::json bad = j;
+        bad[key] = bad[key].is_string() ? nlohmann::json(8) : nlohmann::json("eight");
+        std::ofstream(file) << bad.dump();
+        CAPTURE(key);
+        CHECK_THROWS_WITH(read_material(dir / "mat"), Catch::Contains(file.string()));
+    }
+}
+
 TEST_CASE("encodings clip and quantise as stated") {
     FactorTable t{1, 4, {0.5f, 1.5f, -0.2f, 0.123456f}};
     EncodingCost c8, cf;
