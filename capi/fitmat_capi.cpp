@@ -116,6 +116,15 @@ template <class T> T versioned(const T *given, T defaults) {
     return defaults;
 }
 
+// An enum field as the int a C caller may have stored in it: C allows any int there, while
+// C++ may not load an enumerator outside the enum's range (UBSan's -fsanitize=enum).
+template <class E> int raw_enum(const E &field) {
+    static_assert(sizeof(E) == sizeof(int), "C enums are int-sized here");
+    int v;
+    std::memcpy(&v, &field, sizeof v);
+    return v;
+}
+
 // Comma-separated names, empty entries skipped.
 std::vector<std::string> split_names(const char *list) {
     std::vector<std::string> out;
@@ -197,10 +206,11 @@ fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nu
     if (o.smoothing_deg < 0 && o.folds < 2) throw ArgError{"options.smoothing_deg < 0 (the held-out best) needs options.folds of 2 or more"};
     fitmat::FitOptions f;
     f.grid = o.grid;
-    f.encoding = o.encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : o.encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
-                                                     : fitmat::Encoding::floating;
-    if (o.encoding != FM_ENCODING_FLOAT && o.encoding != FM_ENCODING_U8 && o.encoding != FM_ENCODING_U16)
+    const int encoding = raw_enum(o.encoding);
+    if (encoding != FM_ENCODING_FLOAT && encoding != FM_ENCODING_U8 && encoding != FM_ENCODING_U16)
         throw ArgError{"options.encoding is not an fm_encoding"};
+    f.encoding = encoding == FM_ENCODING_U8 ? fitmat::Encoding::u8 : encoding == FM_ENCODING_U16 ? fitmat::Encoding::u16
+                                                 : fitmat::Encoding::floating;
     if (o.optimizer) {
         fitmat::nlopt_algorithm(o.optimizer);
         f.optimizer = o.optimizer;
@@ -273,7 +283,7 @@ fm_status fm_context_create(fm_context **out, const fm_context_options *options)
         need_options(options, "options");
         const fm_context_options o = versioned<fm_context_options>(options, FM_CONTEXT_OPTIONS_INIT);
         fitmat::Backend b;
-        switch (o.backend) {
+        switch (raw_enum(o.backend)) {
         case FM_BACKEND_AUTO: b = fitmat::Backend::automatic; break;
         case FM_BACKEND_CPU: b = fitmat::Backend::cpu; break;
         case FM_BACKEND_VULKAN: b = fitmat::Backend::vulkan; break;

@@ -589,10 +589,17 @@ TEST_CASE("C API: bad paths and dead handles and out-of-range values of the rema
     CHECK(fm_material_evaluate(nullptr, nullptr, c.ctx, m, &one, &one, &one, &one, std::size_t(1) << 40) == FM_ERR_LIMIT);
     CHECK_THAT(fm_last_error(), Catch::Contains("hits in one call"));
     fm_context_options co = FM_CONTEXT_OPTIONS_INIT;
-    co.backend = static_cast<fm_backend>(7);
+    const int seven = 7;   // stored as a C caller may: C++ may not form the enum value itself
+    std::memcpy(&co.backend, &seven, sizeof seven);
     fm_context *ctx = reinterpret_cast<fm_context *>(1);
     CHECK(fm_context_create(&ctx, &co) == FM_ERR_INVALID_ARGUMENT);
     CHECK(ctx == nullptr);
+    fm_fit_options wrong = fo;
+    std::memcpy(&wrong.encoding, &seven, sizeof seven);
+    fm_material *none = nullptr;
+    CHECK(fm_fit(&none, nullptr, c.ctx, scan, &wrong) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(none == nullptr);
+    CHECK_THAT(fm_last_error(), Catch::Contains("options.encoding"));
     fm_diagnose_options dop = FM_DIAGNOSE_OPTIONS_INIT;
     char *findings = nullptr;
     dop.folds = 1;
