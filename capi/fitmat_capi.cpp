@@ -31,6 +31,7 @@
 #include <cstring>
 #include <mutex>
 #include <new>
+#include <optional>
 #include <string>
 #include <unordered_set>
 
@@ -48,6 +49,14 @@ struct fm_context {
 
 struct fm_scan {
     fitmat::Dataset dataset;
+    // The last grids computed, so that the arrays, the JSON and the figures of one size
+    // (as `fitmat grids --json --png` asks) grid the dataset once. A scan is used by one
+    // thread at a time (fitmat.h).
+    mutable std::optional<fitmat::GridSet> grids;
+    const fitmat::GridSet &grids_at(int n) const {
+        if (!grids || grids->spec.n != n) grids = fitmat::compute_grids(dataset, n);
+        return *grids;
+    }
 };
 
 struct fm_material {
@@ -388,7 +397,7 @@ fm_status fm_scan_grids_json(char **grids_json, const fm_scan *scan, int n) {
         *grids_json = nullptr;
         need_handle(scan, "scan");
         need_grid(n);
-        *grids_json = copy_string(fitmat::format_grids_json(fitmat::compute_grids(scan->dataset, n)));
+        *grids_json = copy_string(fitmat::format_grids_json(scan->grids_at(n)));
     });
 }
 
@@ -397,7 +406,7 @@ fm_status fm_scan_grid_figures(const fm_scan *scan, int n, const char *folder) {
         need_handle(scan, "scan");
         need_grid(n);
         need(folder, "folder is NULL");
-        const fitmat::GridSet g = fitmat::compute_grids(scan->dataset, n);
+        const fitmat::GridSet &g = scan->grids_at(n);
         fitmat::AtomicOutput out(folder, true);
         fitmat::report::write_grid_figures(out.path(), g, scan->dataset.experiment.material);
         out.commit();
@@ -413,7 +422,7 @@ fm_status fm_scan_grids(fm_grids *grids, const fm_scan *scan, int n, int owned) 
         if (!owned && (grids->steps != S || grids->n != size_t(n)))
             throw ArgError{"grids->steps and grids->n must be " + std::to_string(S) + " and " + std::to_string(n) +
                            " for caller-provided buffers"};
-        fitmat::GridSet g = fitmat::compute_grids(scan->dataset, n);
+        const fitmat::GridSet &g = scan->grids_at(n);
         if (owned) {
             fm_grids o{};
             o.power = alloc_array<double>(S * cells);
@@ -469,15 +478,9 @@ fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan
         need_options(options, "options");
         need(out_folder, "out_folder is NULL");
         const FitRun r = run_fit(ctx, scan, options);
-        std::vector<std::pair<std::string, std::string>> files = {{"fit.json", r.fit.report.dump(1) + "\n"}};
-        if (r.diagnosis.problem) files.emplace_back("diagnosis.json", r.diagnosis.diagnosis.report.dump(1) + "\n");
         char *text = report_json ? copy_string(r.fit.report.dump(1)) : nullptr;
         try {
-            fitmat::write_material(out_folder, r.fit.material, files, [&](const std::filesystem::path &dir) {
-                fitmat::report::write_fit_report(dir, r.fit);
-                if (r.diagnosis.problem)
-                    fitmat::report::write_diagnosis_report(dir / "diagnosis", *r.diagnosis.problem, r.diagnosis.diagnosis);
-            });
+            fitmat::report::write_fit_folder(out_folder, r.fit, &r.diagnosis);
         } catch (...) {
             std::free(text);
             throw;

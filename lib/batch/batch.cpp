@@ -241,12 +241,8 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
                                  {"options", options},
                                  {"warnings", d.warnings},
                                  {"seconds", since(t0)}};
-        std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit.report.dump(1) + "\n"}};
-        if (o.diagnose) files.emplace_back("diagnosis.json", dg.diagnosis.report.dump(1) + "\n");
-        write_material(folder, fit.material, files, [&](const fs::path &dir) {
-            report::write_fit_report(dir, fit);
+        report::write_fit_folder(folder, fit, o.diagnose ? &dg : nullptr, [&](const fs::path &dir) {
             report::write_fit_thumbnail(dir / "thumbnail.png", fit);
-            if (o.diagnose) report::write_diagnosis_report(dir / "diagnosis", *dg.problem, dg.diagnosis);
             write_file(dir / "batch.json", record.dump(1) + "\n");   // last: the folder is whole
         });
         r.status = Status::fitted;

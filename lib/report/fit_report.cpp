@@ -1,4 +1,6 @@
 #include <fitmat/report/fit_report.h>
+#include <fitmat/report/diagnosis_report.h>
+#include <fitmat/export/mdl_writer.h>
 #include <fitmat/report/html.h>
 #include <fitmat/report/plot.h>
 #include <fitmat/core/error.h>
@@ -145,5 +147,17 @@ void write_fit_report(const fs::path &folder, const FitResult &r) {
 }
 
 void write_fit_thumbnail(const fs::path &file, const FitResult &r) { curves(file, r, r.material_grids, "material", 240); }
+
+void write_fit_folder(const fs::path &dir, const FitResult &fit, const diagnose::ForFit *diagnosis,
+                      const std::function<void(const fs::path &)> &also) {
+    const bool diagnosed = diagnosis && diagnosis->problem;
+    std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit.report.dump(1) + "\n"}};
+    if (diagnosed) files.emplace_back("diagnosis.json", diagnosis->diagnosis.report.dump(1) + "\n");
+    write_material(dir, fit.material, files, [&](const fs::path &d) {
+        write_fit_report(d, fit);
+        if (diagnosed) write_diagnosis_report(d / "diagnosis", *diagnosis->problem, diagnosis->diagnosis);
+        if (also) also(d);
+    });
+}
 
 } // namespace fitmat::report
