@@ -117,12 +117,48 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
     if (std::isfinite(ctx.best_f)) x = ctx.best;
 }
 
+// The search of the geometric knobs `geo` of x through `profile` (which keeps the best
+// point in x). A geometric knob's chi^2 is a staircase: the reader's missing fractions
+// change a beam at a time as the geometry moves each beam's hit across a window's edge
+// (Problem::score), and the power terms between the stairs are smooth and shallow
+// (white paint, a 1 deg offset: the stair at the truth is 200 below the one at 0, the power
+// part 20). Nelder-Mead stalls on whichever flat it starts on, so each knob is searched by
+// grids: with `whole`, 13 points over its range (1 deg for an offset), then twice a
+// finer grid of a quarter of the spacing, +-3 points around the best; without (another
+// round, or a fold's refit from the full fit), the finest grid alone.
+void geometry_search(const std::function<double(const std::vector<double> &)> &profile, std::vector<double> &x,
+                     const std::vector<Knob> &knobs, const std::vector<std::size_t> &geo, bool whole) {
+    constexpr int kCoarse = 12;
+    for (std::size_t gi = 0; gi < geo.size(); ++gi) {
+        const std::size_t i = geo[gi];
+        const Knob &k = knobs[i];
+        double step = (k.hi - k.lo) / kCoarse;
+        if (whole && gi == 0)
+            for (int j = 0; j <= kCoarse; ++j) {
+                std::vector<double> y = x;
+                y[i] = k.lo + j * step;
+                profile(y);
+            }
+        if (!whole) step /= 4;   // a refit starts at a point the finer grid has placed
+        for (int level = whole ? 0 : 1; level < 2; ++level) {
+            step /= 4;
+            const double c = x[i];
+            for (int j = -3; j <= 3; ++j) {
+                if (j == 0) continue;
+                std::vector<double> y = x;
+                y[i] = std::clamp(c + j * step, k.lo, k.hi);
+                profile(y);
+            }
+        }
+    }
+}
+
 // Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
 // Nelder-Mead from the best of them, for `rounds` rounds, the albedo profiled after each.
-// Knobs that change the rays (a layout per value) are searched by their profile: the
-// coarse starts one by one, then an outer Nelder-Mead, the others refitted at each point
-// on that one layout. `budget` bounds the evaluations of a flat search, and so the outer
-// one's (16 points, 8 when small).
+// Knobs that change the rays (a layout per value) are searched by their profile, the
+// others refitted at each point on that one layout: a grid over the range, then finer
+// grids around the best point (geometry_search). `budget` bounds the evaluations of a
+// flat search.
 FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::vector<Knob> &knobs,
            const std::vector<std::vector<double>> &starts, const std::vector<char> &mask, int budget, int rounds,
            double initial_step = 0.03) {
@@ -155,10 +191,9 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 return f;
             };
             if (round == 0)
-                for (const auto &st : starts) profile(st);
+                for (const auto &st : starts) profile(st);   // the effect's own guesses
             profile(x);
-            std::vector<double> xg = inner_best;
-            nelder_mead(profile, xg, knobs, geo, initial_step, budget >= 40 ? 12 : 6);
+            geometry_search(profile, inner_best, knobs, geo, round == 0 && !starts.empty());
             x = inner_best;
             best = model_of(m0, knobs, x);
             albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;

@@ -70,6 +70,21 @@ TEST_CASE("diagnosis finds a hidden turntable offset", "[diagnose][slow]") {
     check_gain(*f);
 }
 
+TEST_CASE("diagnosis finds the stair of a 1 deg offset in its fit even where it does not name it", "[diagnose][slow]") {
+    // A regression. A geometric knob's chi^2 is a staircase (the missing fractions change a
+    // beam at a time), and the Nelder-Mead search it had stalled on the flat it started
+    // on: this scan's offset came out at 0.09 deg. Over -1..2 deg its chi^2 has a flat at
+    // 0.62-1.25 deg, 200 below the one around 0, so the fit must land on it: 0.4 deg.
+    // Naming it is another matter (README, limits): its held-out z is about 2.
+    Run r = diagnose_synth("white_paint", 21, {"angle_offset=1.0"}, {"angle_offset"});
+    const nlohmann::json *trial = nullptr;
+    for (const auto &c : r.report["candidates"])
+        if (c["effect"] == "angle_offset" && c["stage"] == 1) trial = &c;
+    REQUIRE(trial);
+    CHECK(std::abs(double((*trial)["parameters"]["offset_deg"]) - 1.0) < 0.4);
+    CHECK(double((*trial)["gain"]) > 0);
+}
+
 TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
     Run r = diagnose_synth("white_paint", 22, {"holder_tilt=4.0"});
     const auto *f = finding(r.report, "holder_tilt");
