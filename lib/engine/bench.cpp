@@ -56,6 +56,18 @@ double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &
     return since(t0) / reps;
 }
 
+// Times beam_power() for a batch, the same way: every beam's expected return, read back,
+// without the grid accumulation (which is what simulate_into adds).
+double time_beams(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
+    int reps = 0;
+    auto t0 = clock_type::now();
+    do {
+        engine.beam_power(L, batch, nullptr);
+        ++reps;
+    } while (since(t0) < 0.3);
+    return since(t0) / reps;
+}
+
 nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &e, const BenchOptions &o, double budget_s,
                              const std::function<void(const std::string &)> &log) {
     const double rays = double(L.beams()) * L.subrays;
@@ -77,7 +89,15 @@ nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &
         last_rate = rate;
         best = std::max(best, rate);
         batches[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rate}};
-        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": " + std::to_string(rate / 1e6) + " M rays/s");
+        std::string also;
+        // Up to P = 1024 (8192 beams' returns alone are 760 MB read back): how much of
+        // the time the grids take.
+        if (P <= 1024) {
+            double tb = time_beams(engine, L, batch_of(P, e));
+            batches[std::to_string(P)]["beams_only_rays_per_s"] = rays * P / tb;
+            also = " (" + std::to_string(rays * P / tb / 1e6) + " M rays/s without the grids)";
+        }
+        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": " + std::to_string(rate / 1e6) + " M rays/s" + also);
     }
     j["batches"] = batches;
     j["best_rays_per_s"] = best;

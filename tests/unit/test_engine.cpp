@@ -1,5 +1,6 @@
 #include "helpers.h"
 
+#include <fitmat/engine/bench.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/vulkan/context.h>
 #include <fitmat/fit/evaluate.h>
@@ -415,4 +416,35 @@ TEST_CASE("factor tables kept on the device under an id give each material its o
     CHECK(run(a, 1) == first);   // and a's again after b's
     agree(run(b, 0), cpu(b));    // id 0: always copied
     agree(run(a, 0), cpu(a));
+}
+
+TEST_CASE("the benchmark reports every backend's rates and its ratios to the scalar baseline of the same run") {
+    // Two small batch sizes keep it to seconds; `fitmat bench` runs 1 to 8192.
+    BenchOptions o;
+    o.batches = {1, 64};
+    o.grid_search = false;
+    o.scalar_budget_s = 5;
+    const nlohmann::json j = run_bench(o);
+    REQUIRE(j["machine"].is_string());
+    CHECK(double(j["experiment"]["rays_per_parameter_set"]) == double(j["experiment"]["beams"]) * double(j["experiment"]["subrays"]));
+    for (const char *name : {"scalar", "cpu", "vulkan"}) {
+        CAPTURE(name);
+        const auto &b = j["backends"][name];
+        REQUIRE(b.contains("batches"));
+        CHECK(b["device"].is_string());
+        CHECK(double(b["first_call_s"]) > 0);
+        CHECK(double(b["per_call_s_at_p1"]) > 0);
+        double best = 0;
+        for (const char *p : {"1", "64"}) {
+            const auto &r = b["batches"][p];
+            const double rate = r["rays_per_s"], scalar = j["backends"]["scalar"]["batches"][p]["rays_per_s"];
+            CHECK(rate > 0);
+            CHECK(double(r["ratio_to_scalar"]) == Approx(rate / scalar).epsilon(1e-9));
+            // Up to P = 1024, the rate of the beams alone, before the grids.
+            CHECK(double(r["beams_only_rays_per_s"]) > 0);
+            best = std::max(best, rate);
+        }
+        CHECK(double(b["best_rays_per_s"]) == Approx(best));
+    }
+    CHECK(double(j["backends"]["scalar"]["best_ratio_to_scalar"]) == Approx(1.0));
 }

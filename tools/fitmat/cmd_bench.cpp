@@ -7,6 +7,7 @@
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/synth/synth.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <fstream>
@@ -19,14 +20,21 @@ namespace fitmat::cli {
 namespace {
 void print_table(const nlohmann::json &j) {
     std::printf("machine: %s\n", j["machine"].get<std::string>().c_str());
-    std::printf("%-8s %8s %14s %10s\n", "backend", "P", "M rays/s", "x scalar");
+    std::printf("%-8s %8s %14s %10s %18s\n", "backend", "P", "M rays/s", "x scalar", "without grids");
     for (auto &[name, b] : j["backends"].items()) {
         if (!b.contains("batches")) {
             std::printf("%-8s unavailable: %s\n", name.c_str(), b.value("error", "").c_str());
             continue;
         }
-        for (auto &[p, r] : b["batches"].items())
-            std::printf("%-8s %8s %14.1f %10.1f\n", name.c_str(), p.c_str(), double(r["rays_per_s"]) / 1e6, double(r.value("ratio_to_scalar", 0.0)));
+        // JSON keeps its keys sorted as text; the table goes by batch size.
+        std::vector<std::pair<int, std::string>> sizes;
+        for (auto &[p, r] : b["batches"].items()) sizes.emplace_back(std::stoi(p), p);
+        std::sort(sizes.begin(), sizes.end());
+        for (auto &[n, p] : sizes) {
+            const auto &r = b["batches"][p];
+            std::printf("%-8s %8s %14.1f %10.1f %18s\n", name.c_str(), p.c_str(), double(r["rays_per_s"]) / 1e6, double(r.value("ratio_to_scalar", 0.0)),
+                        r.contains("beams_only_rays_per_s") ? std::to_string(int(double(r["beams_only_rays_per_s"]) / 1e6 + 0.5)).c_str() : "-");
+        }
         std::printf("%-8s first call %.3f s, per call at P=1 %.4f s (%s)\n", name.c_str(), double(b["first_call_s"]),
                     double(b["per_call_s_at_p1"]), b["device"].get<std::string>().c_str());
     }
@@ -47,7 +55,8 @@ Runner add_bench(CLI::App &app) {
     cmd->add_flag("--no-diagnose", [diag](std::int64_t) { *diag = false; },
                   "skip timing a diagnosis (synth white paint with a 2 deg offset, 90 steps, 16 x 16, cpu backend)");
     cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
-                "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included.");
+                "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included;\n"
+                "'without grids' times every beam's expected return alone (up to P = 1024), to show what the grids cost.");
     return [json, o, diag]() {
         nlohmann::json j = run_bench(*o, [](const std::string &s) { std::cerr << s << "\n"; });
         {
