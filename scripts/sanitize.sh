@@ -41,7 +41,7 @@ case "$what" in
     # Leak checking stays with the fuzz runs (cpu backend). Here `auto` often picks lavapipe
     # (ASan slows the cpu path more), whose JIT-compiled shaders allocate from code LSan
     # cannot name ("<unknown module>"), so no suppression can single them out.
-    # The thirteen statistical hidden-effect cases (Catch2 tag [slow]) are left out: they run the
+    # The fifteen statistical hidden-effect cases (Catch2 tag [slow]) are left out: they run the
     # code of the fast diagnosis tests for minutes each, ten times slower under ASan, which
     # would not fit CI's 90 minutes. scripts/test.sh runs them without sanitizers.
     slow="^(diagnosis finds |diagnosis names nothing |a material corrected for |without a hidden effect|a drifting receiver gain)"
