@@ -123,9 +123,10 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
 // (Problem::score), and the power terms between the stairs are smooth and shallow
 // (white paint, a 1 deg offset: the stair at the truth is 200 below the one at 0, the power
 // part 20). Nelder-Mead stalls on whichever flat it starts on, so each knob is searched by
-// grids: with `whole`, 13 points over its range (1 deg for an offset), then twice a
-// finer grid of a quarter of the spacing, +-3 points around the best; without (another
-// round, or a fold's refit from the full fit), the finest grid alone.
+// grids: with `whole`, 13 points over its range (1 deg for an offset), then twice a grid of
+// a quarter of the spacing, +-2 points around the best, which reach half way to the
+// neighbours of the coarser grid; without (another round, or a fold's refit from the full
+// fit), the finest grid alone.
 void geometry_search(const std::function<double(const std::vector<double> &)> &profile, std::vector<double> &x,
                      const std::vector<Knob> &knobs, const std::vector<std::size_t> &geo, bool whole) {
     constexpr int kCoarse = 12;
@@ -143,7 +144,7 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
         for (int level = whole ? 0 : 1; level < 2; ++level) {
             step /= 4;
             const double c = x[i];
-            for (int j = -3; j <= 3; ++j) {
+            for (int j = -2; j <= 2; ++j) {
                 if (j == 0) continue;
                 std::vector<double> y = x;
                 y[i] = std::clamp(c + j * step, k.lo, k.hi);
@@ -190,9 +191,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 if (f < best_f) best_f = f, inner_best = y;
                 return f;
             };
-            if (round == 0)
-                for (const auto &st : starts) profile(st);   // the effect's own guesses
-            profile(x);
+            profile(x);   // the grid spans the effect's own starts
             geometry_search(profile, inner_best, knobs, geo, round == 0 && !starts.empty());
             x = inner_best;
             best = model_of(m0, knobs, x);
