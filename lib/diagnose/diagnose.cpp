@@ -23,6 +23,9 @@ double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 // so the residuals carry about a quarter as many independent values as there are terms.
 constexpr double kTermsPerIndependentValue = 4;
 
+// The intervals of geometry_search's first grid over a geometric knob's range.
+constexpr int kGeometryCoarse = 12;
+
 // One continuous parameter the optimizer moves.
 struct Knob {
     std::string name;
@@ -67,6 +70,9 @@ struct FitOut {
     Model model;
     std::vector<float> albedo;
     Score score;
+    // Every point of a geometric search (the knobs, its profile chi^2), for the finding's
+    // profile interval.
+    std::vector<std::pair<std::vector<double>, double>> profile = {};
 };
 
 Model model_of(const Model &m0, const std::vector<Knob> &knobs, const std::vector<double> &x) {
@@ -129,13 +135,12 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
 // fit), the finest grid alone.
 void geometry_search(const std::function<double(const std::vector<double> &)> &profile, std::vector<double> &x,
                      const std::vector<Knob> &knobs, const std::vector<std::size_t> &geo, bool whole) {
-    constexpr int kCoarse = 12;
     for (std::size_t gi = 0; gi < geo.size(); ++gi) {
         const std::size_t i = geo[gi];
         const Knob &k = knobs[i];
-        double step = (k.hi - k.lo) / kCoarse;
+        double step = (k.hi - k.lo) / kGeometryCoarse;
         if (whole && gi == 0)
-            for (int j = 0; j <= kCoarse; ++j) {
+            for (int j = 0; j <= kGeometryCoarse; ++j) {
                 std::vector<double> y = x;
                 y[i] = k.lo + j * step;
                 profile(y);
@@ -172,6 +177,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
     std::vector<double> x(n);
     for (std::size_t i = 0; i < n; ++i) x[i] = knobs[i].get(m0);
     Model best = m0;
+    std::vector<std::pair<std::vector<double>, double>> seen;
     for (int round = 0; round < rounds; ++round) {
         auto chi2 = [&](const std::vector<double> &xx) {
             Model m = model_of(m0, knobs, xx);
@@ -188,6 +194,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 for (std::size_t i : geo) y[i] = xx[i];
                 nelder_mead(chi2, y, knobs, flat, initial_step, inner);
                 double f = chi2(y);
+                seen.emplace_back(y, f);
                 if (f < best_f) best_f = f, inner_best = y;
                 return f;
             };
@@ -213,7 +220,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
         albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
     }
     Score s = P.evaluate({&best, 1}, albedo, mask, mask)[0];
-    return {best, s.albedo, s};
+    return {best, s.albedo, s, std::move(seen)};
 }
 
 struct HeldOut {
@@ -298,6 +305,20 @@ double paired_z(const std::vector<float> &before, const std::vector<float> &afte
     double sd = std::sqrt(std::max(0.0, m2 / n - m * m) * n / (n - 1));
     if (sd == 0) return m > 0 ? 1e9 : 0.0;
     return m / (sd / std::sqrt(n / kTermsPerIndependentValue));
+}
+
+// The profile interval of knob i from a geometric search's points: half the span of the
+// values whose profile chi^2 lies within 4 phi of the best (-2 ln L = chi^2 / (4 phi), so a
+// rise of 1 in -2 ln L, one standard error), and at least half the search's finest
+// spacing. Over a staircase chi^2 the curvature reads a stair's edge as sharp, and the
+// folds' refits land on the same grid point; this interval spans the flat instead.
+double profile_halfwidth(const std::vector<std::pair<std::vector<double>, double>> &seen, std::size_t i, double phi, double finest) {
+    double best = std::numeric_limits<double>::infinity();
+    for (const auto &[x, f] : seen) best = std::min(best, f);
+    double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+    for (const auto &[x, f] : seen)
+        if (f <= best + 4 * phi) lo = std::min(lo, x[i]), hi = std::max(hi, x[i]);
+    return hi >= lo ? std::max(0.5 * (hi - lo), 0.5 * finest) : 0.5 * finest;
 }
 
 // Standard errors from the curvature of the chi^2 at the fit: chi^2 ~ min + d^T H d / 2
@@ -535,6 +556,8 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             // Floored at a thousandth of the range: the folds' fits stop at a tenth of that.
             const Parameter &pp = pick->e->parameters[i];
             double u = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
+            // geometry_search's finest spacing: a 16th of its coarse grid's.
+            if (pick->e->geometric) u = std::max(u, profile_halfwidth(pick->fit.profile, i, phi, (pp.hi - pp.lo) / (kGeometryCoarse * 16.0)));
             unc[pp.name] = std::max(u, 1e-3 * (pp.hi - pp.lo));
         }
         nlohmann::json fnd = {{"effect", pick->e->name},
