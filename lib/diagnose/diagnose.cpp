@@ -23,8 +23,10 @@ double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::
 // so the residuals carry about a quarter as many independent values as there are terms.
 constexpr double kTermsPerIndependentValue = 4;
 
-// The intervals of geometry_search's first grid over a geometric knob's range.
+// The intervals of geometry_search's first grid over a geometric knob's range, and those
+// of its finest (two refinements of a quarter each).
 constexpr int kGeometryCoarse = 12;
+constexpr int kGeometryFinest = kGeometryCoarse * 4 * 4;
 
 // One continuous parameter the optimizer moves.
 struct Knob {
@@ -556,8 +558,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             // Floored at a thousandth of the range: the folds' fits stop at a tenth of that.
             const Parameter &pp = pick->e->parameters[i];
             double u = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
-            // geometry_search's finest spacing: a 16th of its coarse grid's.
-            if (pick->e->geometric) u = std::max(u, profile_halfwidth(pick->fit.profile, i, phi, (pp.hi - pp.lo) / (kGeometryCoarse * 16.0)));
+            if (pick->e->geometric) u = std::max(u, profile_halfwidth(pick->fit.profile, i, phi, (pp.hi - pp.lo) / kGeometryFinest));
             unc[pp.name] = std::max(u, 1e-3 * (pp.hi - pp.lo));
         }
         nlohmann::json fnd = {{"effect", pick->e->name},

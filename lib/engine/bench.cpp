@@ -1,4 +1,6 @@
 #include <fitmat/engine/bench.h>
+
+#include <functional>
 #include <fitmat/engine/engine.h>
 #include <fitmat/fit/grid_search.h>
 #include <fitmat/scan/turntable.h>
@@ -38,34 +40,33 @@ std::vector<ParamSet> batch_of(int n, const Experiment &e) {
     return b;
 }
 
-// Times simulate_into() for a batch: repeats until 0.3 s have passed (at least once).
-// The grids' storage is allocated before the clock starts and reused, as a fitting loop
-// reuses it: the figures are the forward model's, not the page faults of fresh memory.
+// Seconds per call of `call`: repeated until 0.3 s have passed (at least once).
+double seconds_per_call(const std::function<void()> &call) {
+    int reps = 0;
+    auto t0 = clock_type::now();
+    do {
+        call();
+        ++reps;
+    } while (since(t0) < 0.3);
+    return since(t0) / reps;
+}
+
+// Times simulate_into() for a batch. The grids' storage is allocated before the clock
+// starts and reused, as a fitting loop reuses it: the figures are the forward model's, not
+// the page faults of fresh memory.
 double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
     SimGrids out;
     const size_t n = batch.size() * size_t(L.steps) * L.cells();
     out.power.resize(n);
     out.hits.resize(n);
     out.missing.resize(n);
-    int reps = 0;
-    auto t0 = clock_type::now();
-    do {
-        engine.simulate_into(L, batch, nullptr, out);
-        ++reps;
-    } while (since(t0) < 0.3);
-    return since(t0) / reps;
+    return seconds_per_call([&] { engine.simulate_into(L, batch, nullptr, out); });
 }
 
-// Times beam_power() for a batch, the same way: every beam's expected return, read back,
-// without the grid accumulation (which is what simulate_into adds).
+// Times beam_power() for a batch: every beam's expected return, read back, without the
+// grid accumulation (which is what simulate_into adds).
 double time_beams(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
-    int reps = 0;
-    auto t0 = clock_type::now();
-    do {
-        engine.beam_power(L, batch, nullptr);
-        ++reps;
-    } while (since(t0) < 0.3);
-    return since(t0) / reps;
+    return seconds_per_call([&] { engine.beam_power(L, batch, nullptr); });
 }
 
 nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &e, const BenchOptions &o, double budget_s,
@@ -84,7 +85,8 @@ nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &
             if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": skipped (over the time budget)");
             continue;
         }
-        double t = time_batch(engine, L, batch_of(P, e));
+        const std::vector<ParamSet> batch = batch_of(P, e);
+        double t = time_batch(engine, L, batch);
         double rate = rays * P / t;
         last_rate = rate;
         best = std::max(best, rate);
@@ -93,7 +95,7 @@ nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &
         // Up to P = 1024 (8192 beams' returns alone are 760 MB read back): how much of
         // the time the grids take.
         if (P <= 1024) {
-            double tb = time_beams(engine, L, batch_of(P, e));
+            double tb = time_beams(engine, L, batch);
             batches[std::to_string(P)]["beams_only_rays_per_s"] = rays * P / tb;
             also = " (" + std::to_string(rays * P / tb / 1e6) + " M rays/s without the grids)";
         }
