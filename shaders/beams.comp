@@ -28,7 +28,7 @@ layout(constant_id = 5) const bool RAW = false;    // true: the expected power b
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
 layout(std430, binding = 2) readonly buffer Factors { float factors[]; };
-layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param][beam]
+layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param / 8][beam][param % 8]
 
 layout(push_constant) uniform Push {
     uint beams;
@@ -88,7 +88,8 @@ void main() {
             if (FACTORS) f *= factors[j0[s]] * (1.0f - texel_t[s]) + factors[j1[s]] * texel_t[s];
             sum += f;
         }
-        uint at = (q + pc.param_offset) * pc.beams + b;
+        uint qb = q + pc.param_offset;
+        uint at = ((qb >> 3u) * pc.beams + b) * 8u + (qb & 7u);  // blocks of 8 sets: see Returns
         if (RAW) {
             returns[at] = vec2(sum * sp.albedo_scale, 1.0f);
         } else {

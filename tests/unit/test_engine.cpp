@@ -272,6 +272,48 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
     CHECK(messages.empty());
 }
 
+TEST_CASE("vulkan grids of a batch that is no multiple of 8 and of range samples match the cpu") {
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
+    auto cpu = make_cpu_engine();
+    Experiment e = turntable_experiment(90);
+    // Three range samples per beam: every beam enters the weights three times, and hits
+    // are counted per sample (grid.comp's sums, the host's scale).
+    SimOptions o;
+    o.range_samples = 3;
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8), o);
+    std::vector<ParamSet> batch;
+    for (int k = 0; k < 13; ++k)  // the returns and grids are stored in blocks of 8 sets
+        batch.push_back(base_params(uint(k % 3), 0.1f + 0.06f * k, 0.05f + 0.07f * k, e, 1200.0f + 30 * k));
+    SimGrids a = gpu->simulate(L, batch, nullptr), b = cpu->simulate(L, batch, nullptr);
+    REQUIRE(a.power.size() == b.power.size());
+    int compared = 0, flips = 0;
+    for (size_t i = 0; i < a.power.size(); ++i) {
+        // Edge flips as in the test above: a return rounded into the neighbouring cell.
+        if (std::isnan(a.power[i]) != std::isnan(b.power[i]) || std::abs(a.hits[i] - b.hits[i]) > 1e-4 + 1e-5 * b.hits[i]) {
+            ++flips;
+            continue;
+        }
+        CHECK(std::isnan(a.missing[i]) == std::isnan(b.missing[i]));  // NaN: a cell no beam reaches
+        if (!std::isnan(b.missing[i])) CHECK(a.missing[i] == Approx(b.missing[i]).margin(1e-5));
+        if (std::isnan(b.power[i])) continue;
+        CHECK(a.power[i] == Approx(b.power[i]).epsilon(1e-5));
+        ++compared;
+    }
+    INFO(flips << " edge flips in " << compared << " cells");
+    CHECK(flips * 1000 <= compared);
+    CHECK(compared > 1000);
+    // The last set, alone in its block of 8, is the same simulated alone.
+    SimGrids last = gpu->simulate(L, std::span(batch).last(1), nullptr);
+    const size_t rows = size_t(L.steps) * L.cells();
+    for (size_t i = 0; i < rows; i += 7) {
+        CHECK(std::isnan(last.power[i]) == std::isnan(a.power[12 * rows + i]));
+        if (!std::isnan(last.power[i])) CHECK(last.power[i] == a.power[12 * rows + i]);
+        CHECK(last.hits[i] == a.hits[12 * rows + i]);
+    }
+    CHECK(vulkan_validation_messages(*gpu).empty());
+}
+
 TEST_CASE("simulated grids of a flat textureless material match noiseless synth scans") {
     synth::Options o;
     o.material = "white_paint";

@@ -155,6 +155,7 @@ void Context::init(int device_index, bool validation) {
     std::copy(props.limits.maxComputeWorkGroupCount, props.limits.maxComputeWorkGroupCount + 3, max_groups_);
     uniform_alignment_ = std::max<std::size_t>(16, props.limits.minUniformBufferOffsetAlignment);
     max_uniform_range_ = props.limits.maxUniformBufferRange;
+    max_texel_elements_ = props.limits.maxTexelBufferElements;
     vkGetPhysicalDeviceMemoryProperties(physical_, &memory_);
 
     std::uint32_t qn = 0;
@@ -257,7 +258,7 @@ void Context::add_message(std::string m) {
 Buffer::Buffer(Context &ctx, std::size_t bytes) : ctx_(ctx), bytes_(std::max<std::size_t>(bytes, 16)) {
     VkBufferCreateInfo bi{VK_STRUCTURE_TYPE_BUFFER_CREATE_INFO};
     bi.size = bytes_;
-    bi.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT;
+    bi.usage = VK_BUFFER_USAGE_STORAGE_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_BUFFER_BIT | VK_BUFFER_USAGE_UNIFORM_TEXEL_BUFFER_BIT;
     bi.sharingMode = VK_SHARING_MODE_EXCLUSIVE;
     check(vkCreateBuffer(ctx.device(), &bi, nullptr, &buffer_), "creating a buffer");
     VkMemoryRequirements req;
@@ -288,9 +289,8 @@ void Buffer::write(const void *src, std::size_t bytes, std::size_t offset) {
 }
 
 Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes,
-                   std::span<const std::uint32_t> specialization, std::uint32_t uniform_mask)
-    : ctx_(ctx), bindings_(bindings), push_bytes_(push_bytes), uniform_mask_(uniform_mask) {
-    auto type = [&](int i) { return (uniform_mask >> i) & 1u ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER; };
+                   std::span<const std::uint32_t> specialization, std::uint32_t uniform_mask, std::uint32_t texel_mask)
+    : ctx_(ctx), bindings_(bindings), push_bytes_(push_bytes), uniform_mask_(uniform_mask), texel_mask_(texel_mask) {
     VkDevice dev = ctx.device();
     VkShaderModuleCreateInfo mi{VK_STRUCTURE_TYPE_SHADER_MODULE_CREATE_INFO};
     mi.codeSize = spirv.size_bytes();
@@ -319,11 +319,12 @@ Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindi
     ci.layout = layout_;
     check(vkCreateComputePipelines(dev, VK_NULL_HANDLE, 1, &ci, nullptr, &pipeline_), "creating a compute pipeline");
     constexpr std::uint32_t kSets = 64;
-    VkDescriptorPoolSize ps[2] = {{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, std::uint32_t(bindings) * kSets},
-                                  {VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, std::uint32_t(bindings) * kSets}};
+    VkDescriptorPoolSize ps[3] = {{VK_DESCRIPTOR_TYPE_STORAGE_BUFFER, std::uint32_t(bindings) * kSets},
+                                  {VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER, std::uint32_t(bindings) * kSets},
+                                  {VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER, std::uint32_t(bindings) * kSets}};
     VkDescriptorPoolCreateInfo dpi{VK_STRUCTURE_TYPE_DESCRIPTOR_POOL_CREATE_INFO};
     dpi.maxSets = kSets;
-    dpi.poolSizeCount = 2;
+    dpi.poolSizeCount = 3;
     dpi.pPoolSizes = ps;
     check(vkCreateDescriptorPool(dev, &dpi, nullptr, &pool_), "creating a descriptor pool");
     std::vector<VkDescriptorSetLayout> layouts(kSets, set_layout_);
@@ -332,11 +333,23 @@ Pipeline::Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindi
     ai.descriptorSetCount = kSets;
     ai.pSetLayouts = layouts.data();
     sets_.resize(kSets);
+    views_.resize(kSets);
     check(vkAllocateDescriptorSets(dev, &ai, sets_.data()), "allocating descriptor sets");
+}
+
+VkDescriptorType Pipeline::type(int i) const {
+    if ((texel_mask_ >> i) & 1u) return VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER;
+    return (uniform_mask_ >> i) & 1u ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+}
+
+void Pipeline::release_views(std::size_t set) {
+    for (VkBufferView v : views_[set]) vkDestroyBufferView(ctx_.device(), v, nullptr);
+    views_[set].clear();
 }
 
 Pipeline::~Pipeline() {
     VkDevice dev = ctx_.device();
+    for (std::size_t s = 0; s < views_.size(); ++s) release_views(s);
     if (pool_) vkDestroyDescriptorPool(dev, pool_, nullptr);
     if (pipeline_) vkDestroyPipeline(dev, pipeline_, nullptr);
     if (layout_) vkDestroyPipelineLayout(dev, layout_, nullptr);
@@ -350,14 +363,29 @@ void Pipeline::record(VkCommandBuffer cmd, std::span<const BufferView> buffers, 
     if (gx > ctx_.max_groups_x() || gy > ctx_.max_groups_y())
         throw Error(ErrorKind::device, "Vulkan: dispatch of " + std::to_string(gx) + " x " + std::to_string(gy) +
                                        " groups exceeds the device's limit");
-    VkDescriptorSet set = sets_[next_set_++];
+    // A set is reused only after the submission that used it has completed (reset_sets
+    // follows submit_and_wait), so its old texel views can go now.
+    const std::size_t index = next_set_++;
+    VkDescriptorSet set = sets_[index];
+    release_views(index);
     std::vector<VkDescriptorBufferInfo> infos(bindings_);
+    std::vector<VkBufferView> views(bindings_, VK_NULL_HANDLE);
     std::vector<VkWriteDescriptorSet> writes(bindings_);
     for (int i = 0; i < bindings_; ++i) {
         infos[i] = {buffers[i].buffer->handle(), buffers[i].offset, buffers[i].range};
-        VkDescriptorType t = (uniform_mask_ >> i) & 1u ? VK_DESCRIPTOR_TYPE_UNIFORM_BUFFER : VK_DESCRIPTOR_TYPE_STORAGE_BUFFER;
+        const VkDescriptorType t = type(i);
+        if (t == VK_DESCRIPTOR_TYPE_UNIFORM_TEXEL_BUFFER) {
+            if (buffers[i].format == VK_FORMAT_UNDEFINED) throw Error(ErrorKind::internal, "Vulkan pipeline: texel binding without a format");
+            VkBufferViewCreateInfo vi{VK_STRUCTURE_TYPE_BUFFER_VIEW_CREATE_INFO};
+            vi.buffer = buffers[i].buffer->handle();
+            vi.format = buffers[i].format;
+            vi.offset = buffers[i].offset;
+            vi.range = buffers[i].range;
+            check(vkCreateBufferView(ctx_.device(), &vi, nullptr, &views[i]), "creating a texel buffer view");
+            views_[index].push_back(views[i]);
+        }
         writes[i] = {VK_STRUCTURE_TYPE_WRITE_DESCRIPTOR_SET, nullptr, set, std::uint32_t(i), 0, 1, t,
-                     nullptr, &infos[i], nullptr};
+                     nullptr, &infos[i], views[i] ? &views[i] : nullptr};
     }
     vkUpdateDescriptorSets(ctx_.device(), std::uint32_t(bindings_), writes.data(), 0, nullptr);
     vkCmdBindPipeline(cmd, VK_PIPELINE_BIND_POINT_COMPUTE, pipeline_);

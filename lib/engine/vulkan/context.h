@@ -46,20 +46,23 @@ private:
 };
 
 // A buffer, or a range of one, bound to a descriptor.
+// `format` is the texel format where the binding is a uniform texel buffer.
 struct BufferView {
     BufferView(Buffer *b) : buffer(b) {}
     BufferView(Buffer *b, std::size_t off, std::size_t len) : buffer(b), offset(off), range(len) {}
+    BufferView(Buffer *b, VkFormat f, std::size_t len) : buffer(b), range(len), format(f) {}
     Buffer *buffer;
     std::size_t offset = 0, range = VK_WHOLE_SIZE;
+    VkFormat format = VK_FORMAT_UNDEFINED;
 };
 
 // A compute pipeline with `bindings` buffers (storage buffers, except those whose bit is
-// set in `uniform_mask`: uniform buffers), push constants, and optional 32-bit
-// specialisation constants (constant_id 0, 1, ...).
+// set in `uniform_mask`: uniform buffers, or in `texel_mask`: uniform texel buffers), push
+// constants, and optional 32-bit specialisation constants (constant_id 0, 1, ...).
 class Pipeline {
 public:
     Pipeline(Context &ctx, std::span<const std::uint32_t> spirv, int bindings, std::uint32_t push_bytes,
-             std::span<const std::uint32_t> specialization = {}, std::uint32_t uniform_mask = 0);
+             std::span<const std::uint32_t> specialization = {}, std::uint32_t uniform_mask = 0, std::uint32_t texel_mask = 0);
     ~Pipeline();
     Pipeline(const Pipeline &) = delete;
     Pipeline &operator=(const Pipeline &) = delete;
@@ -67,16 +70,19 @@ public:
     void record(VkCommandBuffer cmd, std::span<const BufferView> buffers, const void *push, std::uint32_t gx, std::uint32_t gy);
 
 private:
+    VkDescriptorType type(int binding) const;
+    void release_views(std::size_t set);
     Context &ctx_;
     int bindings_;
     std::uint32_t push_bytes_;
-    std::uint32_t uniform_mask_;
+    std::uint32_t uniform_mask_, texel_mask_;
     VkShaderModule module_ = VK_NULL_HANDLE;
     VkDescriptorSetLayout set_layout_ = VK_NULL_HANDLE;
     VkPipelineLayout layout_ = VK_NULL_HANDLE;
     VkPipeline pipeline_ = VK_NULL_HANDLE;
     VkDescriptorPool pool_ = VK_NULL_HANDLE;
     std::vector<VkDescriptorSet> sets_;  // one per record() since the last reset
+    std::vector<std::vector<VkBufferView>> views_;  // each set's texel-buffer views, kept until the set is reused
     std::size_t next_set_ = 0;
     friend class Context;
 public:
@@ -97,6 +103,7 @@ public:
     std::uint32_t max_groups_x() const { return max_groups_[0]; }
     std::uint32_t max_groups_y() const { return max_groups_[1]; }
     std::size_t uniform_alignment() const { return uniform_alignment_; }
+    std::size_t max_texel_elements() const { return max_texel_elements_; }
     std::size_t max_uniform_range() const { return max_uniform_range_; }
 
     VkCommandBuffer begin();                 // a one-shot command buffer
@@ -119,7 +126,7 @@ private:
     VkFence fence_ = VK_NULL_HANDLE;
     VkPhysicalDeviceMemoryProperties memory_{};
     std::uint32_t max_groups_[3] = {65535, 65535, 65535};
-    std::size_t uniform_alignment_ = 256, max_uniform_range_ = 16384;
+    std::size_t uniform_alignment_ = 256, max_uniform_range_ = 16384, max_texel_elements_ = 65536;
     DeviceInfo info_;
     mutable std::mutex messages_mutex_;
     std::vector<std::string> messages_;

@@ -4,6 +4,8 @@
 #include <fitmat/core/error.h>
 
 #include <algorithm>
+#include <bit>
+#include <limits>
 #include <map>
 #include <numeric>
 #include <cmath>
@@ -29,7 +31,7 @@ Variant variant_of(const ParamSet &p, bool factors) {
     bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
     return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
 }
-struct GridPush { std::uint32_t rows, beams, param_count, per_invocation; };
+struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation; };
 struct EvaluatePush { std::uint32_t count, family, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
 
 // Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
@@ -38,6 +40,13 @@ constexpr std::size_t kUniformParams = 1024;
 
 // Device memory a batch chunk may take for its per-beam and per-cell outputs.
 constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
+
+// Rows of the grid one grid.comp invocation walks.
+constexpr std::uint32_t kGridRows = 64;
+
+// Where beam b's return for parameter set q of a chunk is: blocks of 8 sets, each beam's
+// 8 side by side (beams.comp, grid.comp), so that both passes touch neighbouring memory.
+std::size_t returns_index(std::size_t b, std::size_t q, std::size_t beams) { return ((q / 8) * beams + b) * 8 + q % 8; }
 
 std::uint32_t groups(std::size_t n) { return static_cast<std::uint32_t>((n + 63) / 64); }
 
@@ -55,7 +64,7 @@ public:
           // A CPU driver is fastest when one invocation reuses its reads for many
           // parameter sets; a GPU wants many invocations in flight.
           per_invocation_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 256u : 4u),
-          grid_(ctx_, vk::shader("grid"), 5, sizeof(GridPush)) {}
+          grid_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), {}, 0u, 0b0111u /* texel buffers */) {}
 
     std::string name() const override { return "vulkan"; }
     std::string device() const override { return ctx_.info().name; }
@@ -78,20 +87,25 @@ public:
         out.power.resize(std::size_t(P) * rows);  // every entry is copied below; reused storage stays
         out.hits.resize(out.power.size());
         out.missing.resize(out.power.size());
-        const std::size_t B = std::max(L.beams(), 1);
-        const int chunk = static_cast<int>(std::clamp<std::size_t>(kChunkBytes / (B * 8 + std::size_t(rows) * 16), 1,
-                                                                   std::min<std::size_t>(65535, ctx_.max_groups_y())));
+        const int chunk = static_cast<int>(chunk_size(L));
         for (int p0 = 0; p0 < P; p0 += chunk) {
             const int n = std::min(chunk, P - p0);
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr);
+            // grid.comp writes planes [power, hits][set / 8][row][set % 8].
             const float *g = static_cast<const float *>(grid_out_->data());
-            for (int k = 0; k < n; ++k)
+            const std::size_t plane = std::size_t(n + 7) / 8 * 8 * rows;
+            const float nan = std::numeric_limits<float>::quiet_NaN(), scale = 1.0f / float(L.range_samples);
+            for (int k = 0; k < n; ++k) {
+                const float *from = g + (std::size_t(k / 8) * rows * 8 + k % 8);
+                const std::size_t at = std::size_t(p0 + order[k]) * rows;
                 for (int i = 0; i < rows; ++i) {
-                    std::size_t from = std::size_t(k) * rows + i, at = std::size_t(p0 + order[k]) * rows + i;
-                    out.power[at] = g[4 * from];
-                    out.hits[at] = g[4 * from + 1] / float(L.range_samples);  // one entry per range sample
-                    out.missing[at] = g[4 * from + 2];
+                    const float hits = from[plane + 8 * std::size_t(i)];
+                    const auto entries = float(L.row_begin[i + 1] - L.row_begin[i]);
+                    out.power[at + i] = from[8 * std::size_t(i)];
+                    out.hits[at + i] = hits * scale;  // one entry per range sample
+                    out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
                 }
+            }
         }
     }
 
@@ -105,8 +119,8 @@ public:
         run_chunk(L, {&p, 1}, f != nullptr);
         const float *r = static_cast<const float *>(returns_->data());
         for (int b = 0; b < L.beams(); ++b) {
-            out.power[b] = r[2 * b];
-            out.prob[b] = r[2 * b + 1];
+            out.power[b] = r[2 * returns_index(b, 0, L.beams())];
+            out.prob[b] = r[2 * returns_index(b, 0, L.beams()) + 1];
         }
         return out;
     }
@@ -117,13 +131,13 @@ public:
         const std::size_t B = L.beams(), P = params.size();
         std::vector<float> out(P * B, 0.0f);
         if (B == 0) return out;
-        const std::size_t chunk = std::clamp<std::size_t>(kChunkBytes / (B * 8 + std::size_t(L.steps) * L.cells() * 16), 1, 65535);
+        const std::size_t chunk = chunk_size(L);
         for (std::size_t p0 = 0; p0 < P; p0 += chunk) {
             const std::size_t n = std::min(chunk, P - p0);
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr, true);
             const float *r = static_cast<const float *>(returns_->data());
             for (std::size_t k = 0; k < n; ++k)
-                for (std::size_t b = 0; b < B; ++b) out[(p0 + order[k]) * B + b] = r[2 * (k * B + b)];
+                for (std::size_t b = 0; b < B; ++b) out[(p0 + order[k]) * B + b] = r[2 * returns_index(b, k, B)];
         }
         return out;
     }
@@ -193,8 +207,13 @@ private:
         }
         beam_info_ = upload(ctx_, info);
         row_begin_ = upload(ctx_, L.row_begin);
-        row_beam_ = upload(ctx_, L.row_beam);
-        row_weight_ = upload(ctx_, L.row_weight);
+        // The matrix entries as (beam, weight bits) pairs: one texel fetch each in grid.comp.
+        std::vector<std::uint32_t> entries(2 * L.row_beam.size());
+        for (std::size_t e = 0; e < L.row_beam.size(); ++e) {
+            entries[2 * e] = L.row_beam[e];
+            entries[2 * e + 1] = std::bit_cast<std::uint32_t>(L.row_weight[e]);
+        }
+        entries_ = upload(ctx_, entries);
         const std::size_t total = std::size_t(L.beams()) * L.subrays;
         hits_ = std::make_unique<Buffer>(ctx_, total * sizeof(kernel::SubrayHit));
         if (total > 0) {
@@ -207,6 +226,22 @@ private:
             ctx_.submit_and_wait(cmd);
         }
         layout_id_ = L.id;
+    }
+
+    // Parameter sets per chunk: within kChunkBytes of returns and grids, and within the
+    // device's texel-buffer size for the returns (in blocks of 8 sets, as grid.comp reads them).
+    std::size_t chunk_size(const Layout &L) const {
+        const std::size_t B = std::max(L.beams(), 1), rows = std::size_t(L.steps) * L.cells();
+        if (L.row_beam.size() > ctx_.max_texel_elements())
+            throw Error(ErrorKind::device, "Vulkan: the grid's " + std::to_string(L.row_beam.size()) +
+                                           " weight entries exceed the device's texel-buffer size (" +
+                                           std::to_string(ctx_.max_texel_elements()) + "); use a smaller grid or --backend cpu");
+        std::size_t by_texels = ctx_.max_texel_elements() / B / 8 * 8;
+        if (by_texels == 0)
+            throw Error(ErrorKind::device, "Vulkan: " + std::to_string(B) + " beams exceed the device's texel-buffer size (" +
+                                           std::to_string(ctx_.max_texel_elements()) + "); use --backend cpu");
+        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * 64});
+        return std::max<std::size_t>(n, 1);
     }
 
     void ensure(std::unique_ptr<Buffer> &b, std::size_t bytes) {
@@ -256,8 +291,9 @@ private:
         }
         ensure(params_, bytes + kUniformParams * sizeof(kernel::PreparedParams));  // every binding sees a full range
         for (const Run &r : runs) params_->write(&prepared[r.k0], r.count * sizeof(kernel::PreparedParams), r.offset);
-        ensure(returns_, std::max<std::size_t>(n * B, 1) * 8);
-        ensure(grid_out_, n * rows * 16);
+        const std::size_t slots = std::max<std::size_t>((n + 7) / 8 * 8 * B, 1);
+        ensure(returns_, slots * 8);
+        ensure(grid_out_, (n + 7) / 8 * 8 * rows * 8);
         VkCommandBuffer cmd = ctx_.begin();
         for (auto &[v, p] : beams_) p->reset_sets();
         grid_.reset_sets();
@@ -274,9 +310,17 @@ private:
             }
             ctx_.barrier(cmd);
         }
-        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), per_invocation_};
-        vk::BufferView gb[] = {returns_.get(), row_begin_.get(), row_beam_.get(), row_weight_.get(), grid_out_.get()};
-        if (!raw) grid_.record(cmd, gb, &gp, groups(rows), static_cast<std::uint32_t>((n + per_invocation_ - 1) / per_invocation_));
+        // Lanes over parameter sets, kGridRows rows an invocation: few workgroups (a CPU
+        // driver pays for each), and every row's entries are read once per 64 sets.
+        const std::size_t per = std::max<std::size_t>(kGridRows, (rows + ctx_.max_groups_y() - 1) / ctx_.max_groups_y());
+        const auto row_groups = static_cast<std::uint32_t>((rows + per - 1) / per);
+        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(per)};
+        const std::size_t entries = L.row_beam.size();
+        vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32_SFLOAT, slots * 8},
+                               {row_begin_.get(), VK_FORMAT_R32_UINT, (rows + 1) * 4},
+                               {entries_.get(), VK_FORMAT_R32G32_UINT, std::max<std::size_t>(entries, 1) * 8},
+                               grid_out_.get()};
+        if (!raw) grid_.record(cmd, gb, &gp, groups(n), row_groups);
         ctx_.submit_and_wait(cmd);
         return order;
     }
@@ -289,7 +333,7 @@ private:
     std::map<Variant, std::unique_ptr<vk::Pipeline>> beams_;
     std::uint64_t layout_id_ = 0;
     std::uint32_t factor_rows_ = 90;
-    std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, row_beam_, row_weight_;
+    std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, entries_;
     std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
     std::unique_ptr<vk::Pipeline> evaluate_;
     std::unique_ptr<Buffer> hit_in_, hit_out_, hit_factors_;
