@@ -5,6 +5,9 @@
 //            the cell's measured factor at theta (bilinear at texel centres, MDL.md);
 //   digits = (ln power - ln scale) / ln base (paper eq. 1 inverted), clipped to 0..max.
 // A hit outside 0 <= theta < 90 deg, with range <= 0 or a non-finite u, v returns 0, 0.
+// The family and whether there are factors are specialisation constants, and the inputs
+// uniform texel buffers: a CPU driver (lavapipe) runs every branch it cannot prove uniform
+// and loads a storage buffer lane by lane.
 #version 450
 #extension GL_GOOGLE_include_directive : require
 layout(local_size_x = 64) in;
@@ -14,15 +17,17 @@ layout(local_size_x = 64) in;
 #include "fm/bsdf/bsdf.h"
 #include "fm/sensor.h"
 
-layout(std430, binding = 0) readonly buffer Hits { vec4 hits[]; };   // (u, v, theta deg, range m)
-layout(std430, binding = 1) readonly buffer Factors { float factors[]; };  // [cell * rows + row]
+layout(constant_id = 0) const uint FAMILY = 0u;
+layout(constant_id = 1) const bool FACTORS = false;
+
+layout(binding = 0) uniform samplerBuffer hits;     // (u, v, theta deg, range m), RGBA32F
+layout(binding = 1) uniform samplerBuffer factors;  // [cell * rows + row], R32F
 layout(std430, binding = 2) writeonly buffer Out { vec2 results[]; }; // (power W, digits)
 
 layout(push_constant) uniform Push {
     uint count;
-    uint family;
     uint grid;
-    uint rows;          // 0: no factors
+    uint rows;          // factor rows per cell
     float value;
     float roughness;
     float k;            // radiometric constant K, W m^2 sr
@@ -36,17 +41,17 @@ bool finite(float x) { return !isnan(x) && !isinf(x); }
 void main() {
     uint i = gl_GlobalInvocationID.x;
     if (i >= pc.count) return;
-    vec4 h = hits[i];
+    vec4 h = texelFetch(hits, int(i));
     float p = 0.0f;
     if (h.z >= 0.0f && h.z < 90.0f && h.w > 0.0f && finite(h.x) && finite(h.y)) {
         float c = fm_cos_deg(h.z), s = fm_sin_deg(h.z);
-        float f = retro_bsdf(pc.family, pc.value, pc.roughness, c, s * s);
-        if (pc.rows > 0u) {
+        float f = retro_bsdf(FAMILY, pc.value, pc.roughness, c, s * s);
+        if (FACTORS) {
             int n = int(pc.grid);
             int ju = clamp(int(floor(h.x * float(n))), 0, n - 1), iv = clamp(int(floor(h.y * float(n))), 0, n - 1);
             uint col = uint(iv * n + ju) * pc.rows;
             TexelPair tp = texel_pair(h.z, pc.rows);
-            f *= factors[col + tp.j0] * (1.0f - tp.t) + factors[col + tp.j1] * tp.t;
+            f *= texelFetch(factors, int(col + tp.j0)).x * (1.0f - tp.t) + texelFetch(factors, int(col + tp.j1)).x * tp.t;
         }
         p = pc.k * f * c / (h.w * h.w);
     }

@@ -32,7 +32,7 @@ Variant variant_of(const ParamSet &p, bool factors) {
     return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
 }
 struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation; };
-struct EvaluatePush { std::uint32_t count, family, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
+struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
 
 // Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
 // 64 KiB uniform range; beams.comp declares the same size).
@@ -146,8 +146,16 @@ public:
                   float *power, float *digits) {
         if (count == 0) return;
         std::lock_guard lock(mutex_);
-        if (!evaluate_) evaluate_ = std::make_unique<vk::Pipeline>(ctx_, vk::shader("evaluate"), 3, sizeof(EvaluatePush));
         const bool factors = !m.factors.empty();
+        if (m.factors.size() > ctx_.max_texel_elements())
+            throw Error(ErrorKind::device, "Vulkan: the material's " + std::to_string(m.factors.size()) +
+                                           " factor values exceed the device's texel-buffer size (" +
+                                           std::to_string(ctx_.max_texel_elements()) + "); use the cpu backend");
+        auto &pipeline = evaluate_[{m.family, factors ? 1u : 0u}];
+        if (!pipeline) {
+            std::uint32_t spec[] = {m.family, factors ? 1u : 0u};
+            pipeline = std::make_unique<vk::Pipeline>(ctx_, vk::shader("evaluate"), 3, sizeof(EvaluatePush), spec, 0u, 0b011u /* texel buffers */);
+        }
         // The factor table stays on the device while the same material is evaluated again,
         // as an embedding simulator does every frame.
         const Buffer *before = hit_factors_.get();
@@ -155,8 +163,9 @@ public:
         const bool same = m.factors_id != 0 && m.factors_id == hit_factors_id_ && hit_factors_.get() == before;
         if (factors && !same) hit_factors_->write(m.factors.data(), m.factors.size_bytes());
         hit_factors_id_ = factors ? m.factors_id : 0;
-        // Dispatches of at most 2^20 hits: 16 MiB in, 8 MiB out, within any group count.
-        const std::size_t chunk = std::min<std::size_t>(count, std::size_t(1) << 20);
+        // Dispatches of at most 2^20 hits: 16 MiB in, 8 MiB out, within any group count (and
+        // within the device's texel-buffer size, which may be as small as 65,536).
+        const std::size_t chunk = std::min({count, std::size_t(1) << 20, ctx_.max_texel_elements()});
         ensure(hit_in_, chunk * 16);
         ensure(hit_out_, chunk * 8);
         for (std::size_t i0 = 0; i0 < count; i0 += chunk) {
@@ -168,13 +177,15 @@ public:
                 in[4 * i + 2] = theta_deg[i0 + i];
                 in[4 * i + 3] = range_m[i0 + i];
             }
-            EvaluatePush push{static_cast<std::uint32_t>(n), m.family, static_cast<std::uint32_t>(m.grid),
+            EvaluatePush push{static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(m.grid),
                               factors ? static_cast<std::uint32_t>(m.rows) : 0u, m.value, m.roughness, float(m.radiometric_constant),
                               float(std::log(m.power_scale)), float(std::log(m.power_base)), float(m.max_digits)};
-            vk::BufferView b[] = {hit_in_.get(), hit_factors_.get(), hit_out_.get()};
+            vk::BufferView b[] = {{hit_in_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, n * 16},
+                                  {hit_factors_.get(), VK_FORMAT_R32_SFLOAT, factors ? m.factors.size_bytes() : 16},
+                                  hit_out_.get()};
             VkCommandBuffer cmd = ctx_.begin();
-            evaluate_->reset_sets();
-            evaluate_->record(cmd, b, &push, groups(n), 1);
+            pipeline->reset_sets();
+            pipeline->record(cmd, b, &push, groups(n), 1);
             ctx_.submit_and_wait(cmd);
             const float *r = static_cast<const float *>(hit_out_->data());
             for (std::size_t i = 0; i < n; ++i) {
@@ -335,7 +346,7 @@ private:
     std::uint32_t factor_rows_ = 90;
     std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, entries_;
     std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
-    std::unique_ptr<vk::Pipeline> evaluate_;
+    std::map<std::pair<std::uint32_t, std::uint32_t>, std::unique_ptr<vk::Pipeline>> evaluate_;  // by (family, factors)
     std::unique_ptr<Buffer> hit_in_, hit_out_, hit_factors_;
     std::uint64_t hit_factors_id_ = 0;   // HitMaterial::factors_id of what hit_factors_ holds
 };
