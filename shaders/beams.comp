@@ -27,7 +27,7 @@ layout(constant_id = 5) const bool RAW = false;    // true: the expected power b
 // rather than once per lane. 1024 x 48 B, as the host packs it.
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
-layout(std430, binding = 2) readonly buffer Factors { float factors[]; };
+layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
 layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param / 8][beam][param % 8]
 
 layout(push_constant) uniform Push {
@@ -85,7 +85,7 @@ void main() {
             float f = bsdf_eval(FAMILY, base, terms[s]);
             if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[s]);
             f *= geom[s];
-            if (FACTORS) f *= factors[j0[s]] * (1.0f - texel_t[s]) + factors[j1[s]] * texel_t[s];
+            if (FACTORS) f *= texelFetch(factors, int(j0[s])).x * (1.0f - texel_t[s]) + texelFetch(factors, int(j1[s])).x * texel_t[s];
             sum += f;
         }
         uint qb = q + pc.param_offset;

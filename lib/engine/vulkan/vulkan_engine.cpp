@@ -199,6 +199,10 @@ private:
     void prepare(const Layout &L, const FactorTable *f) {
         if (f && (f->cells != L.cells() || f->values.size() != std::size_t(f->cells) * f->rows))
             throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid");
+        if (f && f->values.size() > ctx_.max_texel_elements())
+            throw Error(ErrorKind::device, "Vulkan: the factor table's " + std::to_string(f->values.size()) +
+                                           " values exceed the device's texel-buffer size (" +
+                                           std::to_string(ctx_.max_texel_elements()) + "); use the cpu backend");
         if (f) {
             factors_ = upload(ctx_, f->values);
             factor_rows_ = static_cast<std::uint32_t>(f->rows);
@@ -266,7 +270,8 @@ private:
         auto &p = beams_[v];
         if (!p) {
             std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw};
-            p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */);
+            p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */,
+                                               0b0100u /* factors: texel buffer */);
         }
         return *p;
     }
@@ -311,7 +316,8 @@ private:
         if (B > 0) {
             for (const Run &r : runs) {
                 const auto count = static_cast<std::uint32_t>(r.count);
-                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)}, hits_.get(), factors_.get(), returns_.get()};
+                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)}, hits_.get(),
+                                       {factors_.get(), VK_FORMAT_R32_SFLOAT, factors_->size() / 4 * 4}, returns_.get()};
                 BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), static_cast<std::uint32_t>(r.k0),
                              factor_rows_, L.law, count, per_invocation_};
                 Variant v = r.v;
