@@ -76,6 +76,10 @@ foreach(k fitmat_kernel_simd fitmat_kernel_scalar)
   target_link_libraries(${k} PRIVATE nlohmann_json::nlohmann_json glm::glm fitmat_warnings)
 endforeach()
 target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET_OBJECTS:fitmat_kernel_scalar>)
+# The per-hit evaluation's CPU path is vectorised over hits like the kernels (without
+# -ffast-math: it tests its inputs for NaN and infinity).
+set_source_files_properties(fit/evaluate.cpp PROPERTIES COMPILE_OPTIONS
+  "-fno-trapping-math;-fno-math-errno;-ffp-contract=off;$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
 fitmat_embed_shaders(TARGET fitmat_core SOURCES trace.comp beams.comp grid.comp evaluate.comp)
 add_library(fitmat::core ALIAS fitmat_core)
 set_target_properties(fitmat_core PROPERTIES OUTPUT_NAME fitmat_core EXPORT_NAME core)

@@ -18,32 +18,108 @@ HitSensor hit_sensor(const Material &m) {
             get("max_digits", s.max_digits)};
 }
 
+namespace {
+
+// What one hit's evaluation reads of the material and the sensor, computed once per call.
+struct HitConstants {
+    kernel::BsdfConsts k;      // the BSDF's per-material constants (fm/bsdf/terms.h)
+    float K, ln_scale, ln_base, max_digits;
+    int grid, rows;
+    const float *table;        // the factors, [cell * rows + row]; null without
+};
+
+constexpr int kBlock = 256;  // hits per vector loop
+
+// A block of kBlock hits, the same float arithmetic as shaders/evaluate.comp (fm_cos_deg,
+// fm_log), with the family and the factor lookup fixed so that the compiler vectorises it
+// (SIMD lanes over hits, no branch). The inputs come sanitised: an invalid hit (ok 0) is
+// evaluated at 0 deg, 1 m and the cell (0, 0), and dropped.
+// Not inlined: inside the OpenMP region GCC 12 leaves some families' loops scalar.
+template <kernel::uint Family, bool Factors>
+[[gnu::noinline]] void evaluate_block(const HitConstants &hc, const float *tb, const float *rb, const float *ub, const float *vb, const float *ok,
+                    float *pw, float *dg) {
+    const kernel::BsdfConsts k = hc.k;
+    const float K = hc.K, ln_scale = hc.ln_scale, ln_base = hc.ln_base, max_digits = hc.max_digits;
+    const int N = hc.grid, rows = hc.rows;
+    const float *table = hc.table;
+    #pragma omp simd
+    for (int j = 0; j < kBlock; ++j) {
+        const float t = tb[j], r = rb[j];
+        const float c = kernel::fm_cos_deg(t), s = kernel::fm_sin_deg(t);
+        float f = kernel::bsdf_eval(Family, k, kernel::subray_terms(c, s * s));
+        if constexpr (Factors) {
+            const int ju = std::clamp(int(std::floor(ub[j] * float(N))), 0, N - 1);
+            const int iv = std::clamp(int(std::floor(vb[j] * float(N))), 0, N - 1);
+            const int col = (iv * N + ju) * rows;
+            const kernel::TexelPair tp = kernel::texel_pair(t, kernel::uint(rows));
+            f *= table[col + int(tp.j0)] * (1 - tp.t) + table[col + int(tp.j1)] * tp.t;
+        }
+        pw[j] = ok[j] * (K * f * c / (r * r));
+    }
+    // Eq. 1 inverted, clipped to 0..max, in a loop of its own: within the loop above GCC 12
+    // gives up vectorising it ("no vectype"), and so it does with std::clamp.
+    #pragma omp simd
+    for (int j = 0; j < kBlock; ++j) {
+        const float p = pw[j];
+        const float d = (kernel::fm_log(p > 1e-38f ? p : 1e-38f) - ln_scale) / ln_base;
+        const float lo = d > 0 ? d : 0.0f;
+        dg[j] = p > 0 ? (lo < max_digits ? lo : max_digits) : 0.0f;
+    }
+}
+
+// One family's call: blocks of hits across the OpenMP threads, each copied into local
+// arrays (a short tail padded with invalid hits), evaluated, then copied to the outputs
+// asked for.
+template <kernel::uint Family, bool Factors>
+void evaluate_family(const Material &m, const HitSensor &hs, const float *u, const float *v, const float *theta_deg,
+                     const float *range_m, std::size_t count, float *power, float *digits) {
+    const HitConstants hc{kernel::bsdf_consts(Family, m.value, m.roughness), float(hs.radiometric_constant),
+                          float(std::log(hs.power_scale)), float(std::log(hs.power_base)), float(hs.max_digits), m.grid,
+                          m.factors.rows, Factors ? m.factors.values.data() : nullptr};
+    const long long blocks = (static_cast<long long>(count) + kBlock - 1) / kBlock;
+    #pragma omp parallel for schedule(static)
+    for (long long blk = 0; blk < blocks; ++blk) {
+        const std::size_t h0 = std::size_t(blk) * kBlock, n = std::min<std::size_t>(kBlock, count - h0);
+        alignas(32) float tb[kBlock], rb[kBlock], ub[kBlock], vb[kBlock], ok[kBlock], pw[kBlock], dg[kBlock];
+        for (int j = 0; j < kBlock; ++j) {
+            const bool in = std::size_t(j) < n;
+            const float th = in ? theta_deg[h0 + j] : -1.0f, r = in ? range_m[h0 + j] : 0.0f;
+            const float uu = in ? u[h0 + j] : 0.0f, vv = in ? v[h0 + j] : 0.0f;
+            const bool valid = th >= 0 && th < 90 && r > 0 && std::isfinite(uu) && std::isfinite(vv);
+            tb[j] = valid ? th : 0.0f;
+            rb[j] = valid ? r : 1.0f;
+            ub[j] = valid ? uu : 0.0f;
+            vb[j] = valid ? vv : 0.0f;
+            ok[j] = valid ? 1.0f : 0.0f;
+        }
+        evaluate_block<Family, Factors>(hc, tb, rb, ub, vb, ok, pw, dg);
+        if (power) std::copy_n(pw, n, power + h0);
+        if (digits) std::copy_n(dg, n, digits + h0);
+    }
+}
+
+template <bool Factors>
+void evaluate_factors(const Material &m, const HitSensor &hs, const float *u, const float *v, const float *theta_deg,
+                      const float *range_m, std::size_t count, float *power, float *digits) {
+    switch (m.family) {
+    case kernel::FM_DIFFUSE_CLASSIC: return evaluate_family<kernel::FM_DIFFUSE_CLASSIC, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    case kernel::FM_DIFFUSE_FUJII: return evaluate_family<kernel::FM_DIFFUSE_FUJII, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    case kernel::FM_SIMPLE_GLOSSY: return evaluate_family<kernel::FM_SIMPLE_GLOSSY, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    case kernel::FM_GGX_SMITH: return evaluate_family<kernel::FM_GGX_SMITH, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    case kernel::FM_BECKMANN_SMITH: return evaluate_family<kernel::FM_BECKMANN_SMITH, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    default:  // no such family: no return, as bsdf_eval gives
+        if (power) std::fill_n(power, count, 0.0f);
+        if (digits) std::fill_n(digits, count, 0.0f);
+    }
+}
+
+} // namespace
+
 void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m, std::size_t count,
                    float *power, float *digits) {
     const HitSensor hs = hit_sensor(m);
-    const double ln_scale = std::log(hs.power_scale), ln_base = std::log(hs.power_base);
-    const int N = m.grid;
-    const auto rows = static_cast<kernel::uint>(m.factors.rows);
-    const bool factors = !m.factors.values.empty();
-    #pragma omp parallel for schedule(static)
-    for (long long h = 0; h < static_cast<long long>(count); ++h) {
-        const std::size_t i = std::size_t(h);
-        float p = 0;
-        if (theta_deg[i] >= 0 && theta_deg[i] < 90 && range_m[i] > 0 && std::isfinite(u[i]) && std::isfinite(v[i])) {
-            const double th = double(theta_deg[i]) * M_PI / 180.0;
-            const float c = float(std::cos(th)), s2 = float(std::sin(th) * std::sin(th));
-            float f = kernel::retro_bsdf(m.family, m.value, m.roughness, c, s2);
-            if (factors) {
-                int ju = std::clamp(int(std::floor(u[i] * float(N))), 0, N - 1), iv = std::clamp(int(std::floor(v[i] * float(N))), 0, N - 1);
-                const float *col = &m.factors.values[std::size_t(iv * N + ju) * rows];
-                kernel::TexelPair tp = kernel::texel_pair(theta_deg[i], rows);
-                f *= col[tp.j0] * (1 - tp.t) + col[tp.j1] * tp.t;
-            }
-            p = float(hs.radiometric_constant * f * c / (double(range_m[i]) * range_m[i]));
-        }
-        if (power) power[i] = p;
-        if (digits) digits[i] = p > 0 ? float(std::clamp((std::log(double(p)) - ln_scale) / ln_base, 0.0, hs.max_digits)) : 0.0f;
-    }
+    if (m.factors.values.empty()) evaluate_factors<false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    else evaluate_factors<true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
 }
 
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,

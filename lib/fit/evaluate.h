@@ -21,11 +21,12 @@ HitSensor hit_sensor(const Material &m);
 // (shaders/fm/bsdf, libbsdf's forms) times the cell's measured factor at theta (MDL.md's
 // bilinear lookup at texel centres); digits[i] = eq. 1 inverted, clipped to 0..max_digits.
 // A hit outside 0 <= theta < 90 or with range <= 0 returns nothing (0 W, 0 digits).
-// Either output may be null. Runs on the CPU threads (OpenMP).
+// Either output may be null. Runs on the CPU threads (OpenMP), vectorised over hits, in
+// the float arithmetic of shaders/evaluate.comp.
 void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
                    std::size_t count, float *power, float *digits);
-// The same on `engine`'s device when it is a Vulkan engine (shaders/evaluate.comp, float
-// arithmetic: power within 1e-5 relative of the CPU path's), else on the CPU threads.
+// The same on `engine`'s device when it is a Vulkan engine (shaders/evaluate.comp: power
+// within 1e-5 relative of the CPU path's), else on the CPU threads.
 // `factors_id` (HitMaterial::factors_id): nonzero and the same for calls with the same
 // factor table keeps it on the device between calls.
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,

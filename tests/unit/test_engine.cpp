@@ -399,8 +399,9 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
             evaluate_hits(*gpu, m, u.data(), v.data(), th.data(), r.data(), n, pg.data(), dg.data());
             for (std::size_t i = 0; i < n; ++i) {
                 INFO("family " << family << (factors ? " with" : " without") << " factors, hit " << i << " at " << th[i] << " deg");
-                // The device works in float (cos, sin and log are fm/common.h's), the CPU
-                // path in double: 1e-5 relative in power (issue 3's bound), and in digits
+                // Both work in float with fm/common.h's cos, sin and log, in the same order
+                // (the CPU path without FMA contraction), but a driver may contract or
+                // reorder: 1e-5 relative in power (issue 3's bound), and in digits
                 // 1e-5 of ln P amplified by 1/ln(base) = 237: 0.01 digit. Far down a steep
                 // lobe (exp of -50 or less) float rounding of the exponent exceeds 1e-5
                 // relative; there the margin is 1e-5 of the sensor's lowest reading (eq. 1
