@@ -41,11 +41,12 @@ Knob roughness_knob() {
     return {"roughness", 0.0, 1.0, false, [](const Model &m) { return m.roughness; }, [](Model &m, double x) { m.roughness = x; }};
 }
 
-std::vector<Knob> effect_knobs(const Effect &e) {
+std::vector<Knob> effect_knobs(const Effect &e, const Evidence &ev) {
     std::vector<Knob> k;
     for (std::size_t i = 0; i < e.parameters.size(); ++i) {
         const Parameter &p = e.parameters[i];
-        k.push_back({p.name, p.lo, p.hi, e.geometric, [&e, i](const Model &m) { return e.get(m)[i]; },
+        const auto [lo, hi] = e.range ? e.range(ev, p, i) : std::pair<double, double>{p.lo, p.hi};
+        k.push_back({p.name, lo, hi, e.geometric, [&e, i](const Model &m) { return e.get(m)[i]; },
                      [&e, i](Model &m, double x) {
                          auto v = e.get(m);
                          v[i] = x;
@@ -57,13 +58,13 @@ std::vector<Knob> effect_knobs(const Effect &e) {
 
 // The knobs of a stage: the candidate's parameters first, then those of the effects the
 // model already has, then the base roughness.
-std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current) {
-    std::vector<Knob> k = effect_knobs(*candidate);
+std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current, const Evidence &ev) {
+    std::vector<Knob> k = effect_knobs(*candidate, ev);
     // Earlier geometry stays where its stage put it unless the candidate is geometry too:
     // each of its values costs a layout. Earlier sensor and material parameters always move.
     for (const auto &e : effects())
         if (&e != candidate && e.active(current) && (!e.geometric || candidate->geometric))
-            for (auto &x : effect_knobs(e)) k.push_back(std::move(x));
+            for (auto &x : effect_knobs(e, ev)) k.push_back(std::move(x));
     k.push_back(roughness_knob());
     return k;
 }
@@ -462,7 +463,12 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             auto tc = Clock::now();
             // The candidate's parameters, the earlier findings' (refitted with it: an effect
             // found first may have absorbed part of this one) and the base roughness.
-            std::vector<Knob> knobs = stage_knobs(e, cur.model);
+            std::vector<Knob> knobs = stage_knobs(e, cur.model, P.evidence());
+            // A candidate whose range the data has closed (a ceiling at the datasheet's
+            // max_digits) cannot change the model.
+            if (std::any_of(knobs.begin(), knobs.begin() + std::ptrdiff_t(e->parameters.size()),
+                            [](const Knob &k) { return !(k.hi > k.lo); }))
+                continue;
             std::vector<std::vector<double>> starts;
             for (auto s : e->starts(P.evidence(), cur.model)) {
                 for (std::size_t i = s.size(); i < knobs.size(); ++i) s.push_back(knobs[i].get(cur.model));
@@ -551,7 +557,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         // The larger of the curvature's and the folds' (jackknife) standard errors: the
         // first misses what the folds disagree on, the second what they all share.
         const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
-        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model), phi);
+        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model, P.evidence()), phi);
         for (std::size_t i = 0; i < v.size(); ++i) {
             params[pick->e->parameters[i].name] = v[i];
             double jk = jackknife(now.fold_params, i);

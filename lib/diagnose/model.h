@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 namespace fitmat::diagnose {
@@ -47,6 +48,7 @@ struct Model {
 // settings, only the reference grids.
 struct Evidence {
     double min_digits = 0, max_digits = 0;   // of the cells' mean readings within the step limit
+    double max_return_digits = 0;            // the highest single reading within the step limit
     double datasheet_max_digits = 4095;
     double datasheet_divergence_mrad = 1;
     double cell_m = 0.005;                   // grid spacing
@@ -71,6 +73,9 @@ struct Effect {
     // What `fitmat fit` corrects for once it is found (the scan's sensor or geometry);
     // null for what belongs to the sample (a lobe), which the measured factors keep.
     void (*correct)(const Model &, Corrections &) = nullptr;
+    // The part of parameter i's range that the data leaves (null: all of it), for what the
+    // data rules out outright rather than merely disfavours.
+    std::pair<double, double> (*range)(const Evidence &, const Parameter &, std::size_t i) = nullptr;
 };
 
 // The candidate extensions, in the issues' order.

@@ -109,6 +109,10 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
             evidence_.max_digits = std::max(evidence_.max_digits, dg);
         }
     if (evidence_.max_digits < evidence_.min_digits) fail_input(d.folder, "no grid position has a return before the step limit");
+    evidence_.max_return_digits = -1e30;
+    for (int k = 0; k < L; ++k)
+        for (const SamplePoint &q : returns_[std::size_t(k)].points)
+            if (q.power > 0) evidence_.max_return_digits = std::max(evidence_.max_return_digits, experiment_.sensor.digits(q.power));
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
     evidence_.cell_m = ref_.spec.spacing().x;

@@ -282,6 +282,34 @@ TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {
         CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - 1700) < 40);
 }
 
+TEST_CASE("a ceiling is searched only at or above the highest recorded reading", "[diagnose]") {
+    // A sensor that clips at C records no reading above C, so the data rules out every
+    // ceiling below its highest reading (less half a digit: readings are whole digits).
+    synth::Options o;
+    o.steps = 40;
+    o.subrays = 4;
+    synth::add_effect(o, "saturation=1700");
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth");
+    auto engine = make_cpu_engine();
+    diagnose::Problem P(d, 8, *engine, diagnose::Options::default_simulation());
+    double highest = -1e30;
+    for (int k = 0; k < P.reference().step_limit; ++k)
+        for (const SamplePoint &q : d.steps[std::size_t(k)].points) highest = std::max(highest, d.experiment.sensor.digits(q.power));
+    CHECK(P.evidence().max_return_digits == Approx(highest).margin(1e-6));
+    // The clipped readings pile up at the ceiling: the truth stays inside the range.
+    CHECK(highest <= 1700.5);
+    CHECK(highest > 1690);
+    const auto &e = diagnose::find_effect("saturation");
+    REQUIRE(e.range);
+    auto [lo, hi] = e.range(P.evidence(), e.parameters[0], 0);
+    CHECK(lo == Approx(highest - 0.5));
+    CHECK(hi == e.parameters[0].hi);
+    // The other effects keep their whole ranges.
+    for (const auto &x : diagnose::effects())
+        if (x.name != "saturation") CHECK(!x.range);
+}
+
 TEST_CASE("each candidate effect names its parameters, keeps them in range and changes the forward model", "[diagnose]") {
     synth::Options o;
     o.steps = 40;

@@ -2,6 +2,8 @@
 // max_digits; detection still sees the true reading (fm/sensor.h).
 #include <fitmat/diagnose/model.h>
 
+#include <algorithm>
+
 namespace fitmat::diagnose {
 
 Effect saturation_effect() {
@@ -16,6 +18,13 @@ Effect saturation_effect() {
         c.speckle_shift_digits = m.speckle_shift_digits;
     };
     e.active = [](const Model &m) { return m.ceiling_digits < 4095 - 1e-9; };
+    // A sensor that clips at C records no reading above C: the ceiling lies at or above the
+    // highest single reading, less half a digit (readings are whole digits). Without this a
+    // ceiling inside the spread of the readings could stand in for a misfit of the cell means
+    // (silica black, whose readings sit just above the threshold: README, false alarms).
+    e.range = [](const Evidence &ev, const Parameter &p, std::size_t) {
+        return std::pair<double, double>{std::clamp(ev.max_return_digits - 0.5, p.lo, p.hi), p.hi};
+    };
     // A clipped sensor's brightest cell means sit at or just below the ceiling.
     e.starts = [](const Evidence &ev, const Model &) {
         std::vector<std::vector<double>> s;
