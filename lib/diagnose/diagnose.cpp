@@ -45,7 +45,7 @@ std::vector<Knob> effect_knobs(const Effect &e, const Evidence &ev) {
     std::vector<Knob> k;
     for (std::size_t i = 0; i < e.parameters.size(); ++i) {
         const Parameter &p = e.parameters[i];
-        const auto [lo, hi] = e.range ? e.range(ev, p, i) : std::pair<double, double>{p.lo, p.hi};
+        const auto [lo, hi] = e.range ? e.range(ev, p) : std::pair<double, double>{p.lo, p.hi};
         k.push_back({p.name, lo, hi, e.geometric, [&e, i](const Model &m) { return e.get(m)[i]; },
                      [&e, i](Model &m, double x) {
                          auto v = e.get(m);

@@ -73,9 +73,9 @@ struct Effect {
     // What `fitmat fit` corrects for once it is found (the scan's sensor or geometry);
     // null for what belongs to the sample (a lobe), which the measured factors keep.
     void (*correct)(const Model &, Corrections &) = nullptr;
-    // The part of parameter i's range that the data leaves (null: all of it), for what the
+    // The part of a parameter's range that the data leaves (null: all of it), for what the
     // data rules out outright rather than merely disfavours.
-    std::pair<double, double> (*range)(const Evidence &, const Parameter &, std::size_t i) = nullptr;
+    std::pair<double, double> (*range)(const Evidence &, const Parameter &) = nullptr;
 };
 
 // The candidate extensions, in the issues' order.

@@ -17,6 +17,7 @@
 #include <bit>
 #include <cmath>
 #include <cstdint>
+#include <type_traits>
 
 namespace fitmat::kernel {
 using namespace glm;
@@ -44,6 +45,19 @@ inline PreparedParams prepare_params(const ParamSet &p, const SensorLaw &law, ui
     const Limits lim = sensor_limits(p, law);
     return {b.k0, b.k1, b.k2, e.k0, e.k1, e.k2, lim.threshold_power, lim.ceiling_power,
             p.threshold_digits, p.threshold_sigma_digits, p.speckle_shift_digits, p.albedo_scale};
+}
+// Calls fn(std::integral_constant<uint, F>) for the family id, so that a loop can be
+// compiled once per family; an unknown family calls nothing (it reflects nothing).
+template <class Fn>
+void with_family(uint family, Fn &&fn) {
+    switch (family) {
+    case FM_DIFFUSE_CLASSIC: fn(std::integral_constant<uint, FM_DIFFUSE_CLASSIC>{}); break;
+    case FM_DIFFUSE_FUJII: fn(std::integral_constant<uint, FM_DIFFUSE_FUJII>{}); break;
+    case FM_SIMPLE_GLOSSY: fn(std::integral_constant<uint, FM_SIMPLE_GLOSSY>{}); break;
+    case FM_GGX_SMITH: fn(std::integral_constant<uint, FM_GGX_SMITH>{}); break;
+    case FM_BECKMANN_SMITH: fn(std::integral_constant<uint, FM_BECKMANN_SMITH>{}); break;
+    default: break;
+    }
 }
 } // namespace fitmat::kernel
 

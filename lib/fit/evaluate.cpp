@@ -98,28 +98,22 @@ void evaluate_family(const Material &m, const HitSensor &hs, const float *u, con
     }
 }
 
-template <bool Factors>
-void evaluate_factors(const Material &m, const HitSensor &hs, const float *u, const float *v, const float *theta_deg,
-                      const float *range_m, std::size_t count, float *power, float *digits) {
-    switch (m.family) {
-    case kernel::FM_DIFFUSE_CLASSIC: return evaluate_family<kernel::FM_DIFFUSE_CLASSIC, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    case kernel::FM_DIFFUSE_FUJII: return evaluate_family<kernel::FM_DIFFUSE_FUJII, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    case kernel::FM_SIMPLE_GLOSSY: return evaluate_family<kernel::FM_SIMPLE_GLOSSY, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    case kernel::FM_GGX_SMITH: return evaluate_family<kernel::FM_GGX_SMITH, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    case kernel::FM_BECKMANN_SMITH: return evaluate_family<kernel::FM_BECKMANN_SMITH, Factors>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    default:  // no such family: no return, as bsdf_eval gives
-        if (power) std::fill_n(power, count, 0.0f);
-        if (digits) std::fill_n(digits, count, 0.0f);
-    }
-}
-
 } // namespace
 
 void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m, std::size_t count,
                    float *power, float *digits) {
     const HitSensor hs = hit_sensor(m);
-    if (m.factors.values.empty()) evaluate_factors<false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-    else evaluate_factors<true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    bool known = false;
+    kernel::with_family(m.family, [&](auto family) {
+        known = true;
+        constexpr kernel::uint F = decltype(family)::value;
+        if (m.factors.values.empty()) evaluate_family<F, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+        else evaluate_family<F, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+    });
+    if (!known) {  // no such family: no return, as bsdf_eval gives
+        if (power) std::fill_n(power, count, 0.0f);
+        if (digits) std::fill_n(digits, count, 0.0f);
+    }
 }
 
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,

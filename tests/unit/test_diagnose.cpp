@@ -302,7 +302,7 @@ TEST_CASE("a ceiling is searched only at or above the highest recorded reading",
     CHECK(highest > 1690);
     const auto &e = diagnose::find_effect("saturation");
     REQUIRE(e.range);
-    auto [lo, hi] = e.range(P.evidence(), e.parameters[0], 0);
+    auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
     CHECK(lo == Approx(highest - 0.5));
     CHECK(hi == e.parameters[0].hi);
     // The other effects keep their whole ranges.

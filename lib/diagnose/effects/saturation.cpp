@@ -22,7 +22,7 @@ Effect saturation_effect() {
     // highest single reading, less half a digit (readings are whole digits). Without this a
     // ceiling inside the spread of the readings could stand in for a misfit of the cell means
     // (silica black, whose readings sit just above the threshold: README, false alarms).
-    e.range = [](const Evidence &ev, const Parameter &p, std::size_t) {
+    e.range = [](const Evidence &ev, const Parameter &p) {
         return std::pair<double, double>{std::clamp(ev.max_return_digits - 0.5, p.lo, p.hi), p.hi};
     };
     // A clipped sensor's brightest cell means sit at or just below the ceiling.

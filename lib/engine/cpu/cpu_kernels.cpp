@@ -217,18 +217,6 @@ void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const
 }
 
 // Calls fn(F, Lobe, Factors) with the block's variant as compile-time constants.
-template <class Fn>
-void with_family(uint family, Fn &&fn) {
-    switch (family) {
-    case FM_DIFFUSE_CLASSIC: fn(std::integral_constant<uint, FM_DIFFUSE_CLASSIC>{}); break;
-    case FM_DIFFUSE_FUJII: fn(std::integral_constant<uint, FM_DIFFUSE_FUJII>{}); break;
-    case FM_SIMPLE_GLOSSY: fn(std::integral_constant<uint, FM_SIMPLE_GLOSSY>{}); break;
-    case FM_GGX_SMITH: fn(std::integral_constant<uint, FM_GGX_SMITH>{}); break;
-    case FM_BECKMANN_SMITH: fn(std::integral_constant<uint, FM_BECKMANN_SMITH>{}); break;
-    default: break;  // an unknown family reflects nothing
-    }
-}
-
 template <int W, class Fn>
 void with_variant(const Lanes<W> &k, const FactorTable *f, Fn &&fn) {
     with_family(k.family, [&](auto family) {
