@@ -57,7 +57,7 @@ float line_at(const std::vector<float> &c, const std::vector<int> &idx, int x) {
     return float(a + b * x);
 }
 
-void fill_curve(std::vector<float> &c) {
+void fill_curve(std::vector<float> &c, Ends ends) {
     const int rows = static_cast<int>(c.size());
     std::vector<int> valid;
     for (int j = 0; j < rows; ++j) if (std::isfinite(c[j])) valid.push_back(j);
@@ -77,6 +77,11 @@ void fill_curve(std::vector<float> &c) {
         cv::inpaint(img, mask, filled, 3.0, cv::INPAINT_NS);
         for (int j = first; j <= last; ++j) if (!std::isfinite(c[j])) c[j] = filled.at<float>(j);
     }
+    if (ends == Ends::hold) {
+        std::fill(c.begin(), c.begin() + first, c[first]);
+        std::fill(c.begin() + last + 1, c.end(), c[last]);
+        return;
+    }
     // Ends: linear extrapolation from the nearest measured texels.
     std::vector<int> head(valid.begin(), valid.begin() + std::min<size_t>(kEndFit, valid.size()));
     std::vector<int> tail(valid.end() - std::min<size_t>(kEndFit, valid.size()), valid.end());
@@ -86,7 +91,7 @@ void fill_curve(std::vector<float> &c) {
 
 } // namespace
 
-Factors compute_factors(const GridSet &ref, const SimGrids &sim, int p, int rows) {
+Factors compute_factors(const GridSet &ref, const SimGrids &sim, int p, int rows, Ends ends) {
     if (ref.steps() != sim.steps || ref.cells() != sim.cells) throw Error(ErrorKind::bad_input, "factors: grids differ in shape");
     if (rows < 2 || rows > 4096) throw Error(ErrorKind::bad_input, "factors: texture rows must be 2..4096");
     Factors f;
@@ -102,7 +107,7 @@ Factors compute_factors(const GridSet &ref, const SimGrids &sim, int p, int rows
         }
         std::vector<float> curve = resample(pts, rows);
         for (int j = 0; j < rows; ++j) f.from_data[std::size_t(k) * rows + j] = std::isfinite(curve[j]);
-        fill_curve(curve);
+        fill_curve(curve, ends);
         std::copy(curve.begin(), curve.end(), f.table.values.begin() + std::size_t(k) * rows);
     }
     return f;

@@ -21,8 +21,15 @@ struct Factors {
     std::vector<char> from_data;    // per texel: 1 where the curve was measured there
 };
 
-// `simulated` holds parameter set `p` of a batch simulated with all factors 1.
-Factors compute_factors(const GridSet &reference, const SimGrids &simulated, int p = 0, int rows = 90);
+// How a curve is continued beyond its first and last measured texel.
+enum class Ends {
+    linear,   // the paper's: a least-squares line through the nearest measured texels
+    hold,     // the nearest measured value: for the ratios that refine factors (fit.cpp)
+};
+
+// `simulated` holds parameter set `p` of a batch simulated with all factors 1, or with
+// the factors that the ratios are to refine (then `ends` is Ends::hold).
+Factors compute_factors(const GridSet &reference, const SimGrids &simulated, int p = 0, int rows = 90, Ends ends = Ends::linear);
 
 struct EncodingCost {
     double clipped_share = 0;       // texels whose factor exceeded what the encoding holds

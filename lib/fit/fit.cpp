@@ -57,14 +57,23 @@ FactorTable smooth(const FactorTable &t, double sigma_deg) {
     return out;
 }
 
-// Factors of `reference` for material `m`'s base, with the window cross-talk corrections.
+// Factors of `reference` for material `m`'s base, with the window cross-talk corrections:
+// each pass multiplies the factors by reference / simulated material. Beyond a curve's
+// measured angles that ratio is held at its last value, not extrapolated: the factors'
+// own ends are already the paper's lines, and a line through ratios feeds on itself under
+// a detection threshold. A window's last steps before its returns vanish are then
+// survivors, and the beams of the window that lie past the last measured angle take the
+// extrapolated factors. A steeper tail makes more of them survive, which raises the
+// window's mean, and the next ratio swings back further (on white paint with a noisy
+// 1700-digit threshold: +5 % at the windows' last steps after three passes, diverging
+// after ten).
 FactorTable fit_factors(Engine &engine, const Layout &L, const GridSet &reference, const Material &m, const SimGrids &base_sim,
                         const Corrections &cr) {
     Factors f = compute_factors(reference, base_sim, 0, kTextureRows);
     for (int it = 0; it < kFactorIterations; ++it) {
         Material trial = m;
         trial.factors = f.table;
-        Factors c = compute_factors(reference, simulate_material(engine, L, trial, cr), 0, kTextureRows);
+        Factors c = compute_factors(reference, simulate_material(engine, L, trial, cr), 0, kTextureRows, Ends::hold);
         for (std::size_t i = 0; i < f.table.values.size(); ++i) f.table.values[i] = std::max(0.0f, f.table.values[i] * c.table.values[i]);
     }
     return f.table;

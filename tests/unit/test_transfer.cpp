@@ -70,3 +70,68 @@ TEST_CASE("without a hidden effect, the corrected material predicts a second sca
     for (const auto &e : t.corrections.effects) CHECK(e == "detection_threshold");
     CHECK(t.corrected_rmse <= 1.01 * t.uncorrected_rmse);
 }
+
+TEST_CASE("a material fitted under a noisy threshold's correction matches the sample where its returns vanish", "[transfer]") {
+    // The fit is given the sensor that made the scan: a 1700-digit threshold with synth's
+    // threshold noise, and synth's speckle as the log-normal of the same spread (fm/sensor.h:
+    // sigma_s = speckle / ln base digits, shift = ln base sigma_s^2). So the material must
+    // describe the sample itself, which the same scan without noise or threshold shows.
+    synth::Options o;
+    o.material = "white_paint";
+    o.seed = 44;
+    synth::add_effect(o, "detection_threshold=1700");
+    synth::Scan s = synth::synthesize(o);
+    const Dataset a = make_dataset(s.experiment, s.clouds, "A");
+    synth::Options clean = o;
+    clean.effects.clear();
+    clean.noise = false;
+    clean.threshold_digits = 0;
+    synth::Scan t = synth::synthesize(clean);
+    const GridSet truth = compute_grids(make_dataset(t.experiment, t.clouds, "truth"), 16);
+
+    const double ln_base = std::log(s.experiment.sensor.power_base), speckle_digits = o.speckle / ln_base;
+    FitOptions fo;
+    fo.grid = 16;
+    fo.folds = 0;
+    fo.compare_encodings = false;
+    fo.values = fo.roughnesses = 16;
+    fo.corrections.effects = {"detection_threshold"};
+    fo.corrections.threshold_digits = 1700;
+    fo.corrections.noise_digits = std::hypot(o.threshold_noise_digits, speckle_digits);
+    fo.corrections.speckle_shift_digits = ln_base * speckle_digits * speckle_digits;
+    auto engine = make_cpu_engine();
+    FitResult r = fit_dataset(a, fo, *engine);
+    const GridSet &ref = r.reference;
+    SimGrids m = simulate_material(*engine, make_layout(a.experiment, ref.spec, fo.simulation), r.material);   // no sensor
+
+    // Mean relative difference to the truth over the windows, at each one's last measured
+    // step (the fewest survivors, the largest bias) and at the three before it.
+    double last = 0, before = 0, measured_bias = 0;
+    int n_last = 0, n_before = 0;
+    for (int k = 0; k < ref.cells(); ++k) {
+        int end = -1;
+        for (int st = 0; st < ref.step_limit; ++st)
+            if (std::isfinite(ref.power[ref.at(st, k)])) end = st;
+        for (int back = 0; back < 4 && end - back >= 0; ++back) {
+            const int st = end - back;
+            const double tv = truth.power[truth.at(st, k)], mv = m.power[m.at(0, st, k)], rv = ref.power[ref.at(st, k)];
+            if (!(std::isfinite(tv) && std::isfinite(mv) && std::isfinite(rv))) continue;
+            if (back == 0) { last += mv / tv - 1; measured_bias += rv / tv - 1; ++n_last; }
+            else { before += mv / tv - 1; ++n_before; }
+        }
+    }
+    REQUIRE(n_last > 100);
+    last /= n_last;
+    before /= n_before;
+    measured_bias /= n_last;
+    INFO("material - truth at the last step " << 100 * last << " %, before it " << 100 * before << " %; the scan's survivors "
+                                              << 100 * measured_bias << " %");
+    // The survivors of the last step are biased high (about 1.5 % here): a correction
+    // must remove bias, not add to it. One window's mean has a relative noise of about
+    // 5 % / sqrt(2 returns) = 3.5 %, so the mean over 100+ windows has a standard error
+    // near 0.3 %: 1 % is three of them. Before the ratios were held at the curves' ends,
+    // the material was 5 % high here.
+    CHECK(measured_bias > 0.005);
+    CHECK(std::abs(last) < 0.01);
+    CHECK(std::abs(before) < 0.01);
+}
