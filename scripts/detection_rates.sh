@@ -1,53 +1,106 @@
 #!/usr/bin/env bash
-# How often does the diagnosis name a hidden geometric effect of a strength drawn from issue
-# 5's ranges (offsets of 0.5-3 deg, tilts of 1-4 deg, either sign)? Synthesizes SCANS scans per
-# effect, white and black paint in turn, each strength drawn uniformly (Python's random,
-# seeded with FIRST_SEED, so a run can be repeated), diagnoses each at 16 x 16, and prints per
-# scan the truth, the fitted value of the effect's trial (the one kept, else the last stage's), its gain and z, and whether it was
-# named; then the rate per effect and per strength band. JOBS scans run at once, one OpenMP
-# thread each (scripts/test.sh says why).
-#   scripts/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS]
+# How often does the diagnosis name a hidden effect of a strength drawn from issue 5's
+# ranges, and how close does it get?
+#   angle_offset         0.5-3 deg, either sign
+#   holder_tilt          1-4 deg, either sign
+#   detection_threshold  the noise-free median reading at a vanishing angle drawn in 30-80 deg
+#   saturation           150-600 digits below the noise-free scan's brightest window mean, on
+#                        white paint and astroQuartz (black paint reads under 150 digits above
+#                        the sensor's threshold, so such a ceiling would lie below it)
+#   specular_lobe        a GGX lobe of weight 0.15-0.5 and roughness 0.05-0.3 on a diffuse paint
+# Synthesizes SCANS scans per effect, white and black paint in turn, each strength drawn
+# uniformly (Python's random, seeded with FIRST_SEED, so a run can be repeated), diagnoses
+# each at 16 x 16, and prints per scan the truth, the fitted value of the effect's trial (the
+# one kept, else the last stage's), its gain and z, and whether it was named; then the rate
+# per effect and per strength band. The threshold and the ceiling are drawn from what a
+# noise-free scan of each material reads (one per material, written once into OUT_DIR).
+# JOBS scans run at once, one OpenMP thread each (scripts/test.sh says why).
+#   scripts/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS] [EFFECT...]
+#   (EFFECT...: only these; default all five)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scans=${1:-6}
 out=${2:-out/detection_rates}
 first=${3:-3001}
 jobs=${4:-2}
+only="${*:5}"
 export F=build/tools/fitmat OUT=$out
 mkdir -p "$out"
-python3 - "$scans" "$first" <<'PY' | OMP_NUM_THREADS=1 xargs -P "$jobs" -L 1 sh -c '
-  d="$OUT/${0}_${1}_$2"
-  "$F" synth "$d" --material "$1" --seed "$2" --effect "$0=$3" >/dev/null && "$F" diagnose "$d" --json "$d.json" >/dev/null 2>&1
+for m in white_paint black_paint astroquartz; do
+  [ -f "$out/$m.profile.json" ] && continue
+  $F synth "$out/$m.profile" --material "$m" --seed "$first" --no-noise --threshold 0 >/dev/null
+  $F grids "$out/$m.profile" --json "$out/$m.profile.tmp" --quiet 2>/dev/null
+  mv "$out/$m.profile.tmp" "$out/$m.profile.json"
+  rm -rf "$out/$m.profile" "$out/$m.profile.truth.json"
+done
+python3 - "$scans" "$first" "$out" "$only" <<'PY' | OMP_NUM_THREADS=1 xargs -P "$jobs" -L 1 sh -c '
+  d="$OUT/${0}_${1}_$2"; m=$1; s=$2; shift 2
+  "$F" synth "$d" --material "$m" --seed "$s" "$@" >/dev/null &&
+    "$F" diagnose "$d" --json "$d.json" >/dev/null 2>&1
   rm -rf "$d"'
-import random, sys
-scans, first = int(sys.argv[1]), int(sys.argv[2])
+import json, math, random, statistics, sys
+scans, first, out, only = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4].split()
 rng = random.Random(first)
-for effect, lo, hi in (("angle_offset", 0.5, 3.0), ("holder_tilt", 1.0, 4.0)):
+sensor = {"scale": 1.0042e-6, "base": 1.00422}   # paper eq. 1; synth's sensor
+
+def digits(p):
+    return math.log(p / sensor["scale"]) / math.log(sensor["base"])
+
+def profile(material):
+    # Per step: the median window mean, and the brightest window mean of the scan, in digits.
+    g = json.load(open(f"{out}/{material}.profile.json"))
+    med, top = [], 0.0
+    for st in g["steps"]:
+        v = [p for row in st["power"] for p in row if p is not None and p > 0]
+        med.append(digits(statistics.median(v)) if v else float("nan"))
+        top = max([top] + [digits(p) for p in v])
+    return med, top
+
+profiles = {m: profile(m) for m in ("white_paint", "black_paint", "astroquartz")}
+for effect in ("angle_offset", "holder_tilt", "detection_threshold", "saturation", "specular_lobe"):
     for i in range(scans):
-        value = rng.choice((-1, 1)) * rng.uniform(lo, hi)
-        print(effect, ("white_paint", "black_paint")[i % 2], first + i, f"{value:.2f}")
+        material = (("white_paint", "astroquartz") if effect == "saturation" else ("white_paint", "black_paint"))[i % 2]
+        med, top = profiles[material]
+        if effect == "angle_offset":
+            args = [f"angle_offset={rng.choice((-1, 1)) * rng.uniform(0.5, 3.0):.2f}"]
+        elif effect == "holder_tilt":
+            args = [f"holder_tilt={rng.choice((-1, 1)) * rng.uniform(1.0, 4.0):.2f}"]
+        elif effect == "detection_threshold":
+            args = [f"detection_threshold={med[round(rng.uniform(30, 80))]:.0f}"]
+        elif effect == "saturation":
+            args = [f"saturation={top - rng.uniform(150, 600):.0f}"]
+        else:
+            args = [f"specular_lobe={rng.uniform(0.15, 0.5):.3f}", f"specular_lobe.roughness={rng.uniform(0.05, 0.3):.3f}"]
+        if only and effect not in only:
+            continue
+        print(effect, material, first + i, " ".join("--effect " + a for a in args))
 PY
 python3 - "$out" <<'PY'
 import glob, json, sys
-param = {"angle_offset": "offset_deg", "holder_tilt": "tilt_deg"}
+# The parameter each effect is judged by, and the edge between its weak and strong bands.
+param = {"angle_offset": ("offset_deg", 1.5), "holder_tilt": ("tilt_deg", 2.5), "detection_threshold": ("threshold_digits", None),
+         "saturation": ("ceiling_digits", None), "specular_lobe": ("weight", 0.3)}
 rates = {}
 for r in sorted(glob.glob(sys.argv[1] + "/*_[0-9]*.json")):
-    if r.endswith(".truth.json"):
+    if r.endswith(".truth.json") or r.endswith(".profile.json"):
         continue
     effect = next(e for e in param if r.split("/")[-1].startswith(e))
+    key, edge = param[effect]
     d = json.load(open(r))
-    truth = json.load(open(r[:-5] + ".truth.json"))["effects"][effect][param[effect]]
+    truth = json.load(open(r[:-5] + ".truth.json"))["effects"][effect]
     # The effect's trial of the last stage that tried it (a threshold is often named first).
     trial = [c for c in d["candidates"] if c["effect"] == effect]
     found = [f for f in d["findings"] if f["effect"] == effect]
     t = max(trial, key=lambda c: (c["kept"], c["stage"])) if trial else None
-    fitted = found[0]["parameters"][param[effect]] if found else (t["parameters"][param[effect]] if t else float("nan"))
-    band = "weak" if abs(truth) < (1.5 if effect == "angle_offset" else 2.5) else "strong"
+    fitted = found[0]["parameters"] if found else (t["parameters"] if t else {})
+    band = "all" if edge is None else ("weak" if abs(truth[key]) < edge else "strong")
     rates.setdefault((effect, band), []).append(bool(found))
-    print(f"{r.split('/')[-1][:-5]:32s} truth {truth:6.2f} fitted {fitted:6.2f} gain {t['gain'] if t else float('nan'):7.4f} "
+    shown = "  ".join(f"{k} {truth[k]:7.2f} fitted {fitted.get(k, float('nan')):7.2f}" for k in truth)
+    print(f"{r.split('/')[-1][:-5]:32s} {shown}  gain {t['gain'] if t else float('nan'):7.4f} "
           f"z {t['z'] if t else float('nan'):6.2f} named: {'yes' if found else 'no':3s} others: "
           f"{','.join(f['effect'] for f in d['findings'] if f['effect'] != effect) or '-'}")
 for (effect, band), hits in sorted(rates.items()):
-    edge = "1.5 deg" if effect == "angle_offset" else "2.5 deg"
-    print(f"{effect} {'below' if band == 'weak' else 'from'} {edge}: named in {sum(hits)} of {len(hits)}")
+    key, edge = param[effect]
+    where = "" if edge is None else f" {'below' if band == 'weak' else 'from'} {key} {edge}"
+    print(f"{effect}{where}: named in {sum(hits)} of {len(hits)}")
 PY
