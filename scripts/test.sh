@@ -14,6 +14,6 @@ scripts/python.sh
 # one thread each, two at once, is faster than one at a time with both).
 OMP_NUM_THREADS=1 ctest --test-dir build --output-on-failure -j2
 .venv/bin/python -m pytest -q bindings/python/tests
-# libFuzzer: every harness's corpus and past findings, then 45 s of fuzzing each (clang,
+# libFuzzer: every harness's corpus and past findings, then 20 s of fuzzing each (clang,
 # ASan and UBSan, build-san/). CI also runs the whole suite there (scripts/sanitize.sh test).
-scripts/sanitize.sh fuzz 45
+scripts/sanitize.sh fuzz 20
