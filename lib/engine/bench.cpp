@@ -54,14 +54,26 @@ double seconds_per_call(const std::function<void()> &call) {
 // Times simulate_into() for a batch. The grids' storage is allocated before the clock
 // starts and reused, as a fitting loop reuses it: the figures are the forward model's, not
 // the page faults of fresh memory.
-double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
+double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch, const FactorTable *factors = nullptr) {
     SimGrids out;
     const size_t n = batch.size() * size_t(L.steps) * L.cells();
     out.power.resize(n);
     out.hits.resize(n);
     out.missing.resize(n);
-    return seconds_per_call([&] { engine.simulate_into(L, batch, nullptr, out); });
+    return seconds_per_call([&] { engine.simulate_into(L, batch, factors, out); });
 }
+
+// A fitted material's factor table: every cell, 360 rows as `fitmat fit` writes them,
+// values that vary by cell and row (0.9-1.1), so that neighbouring lookups differ.
+FactorTable bench_factors(int cells) {
+    FactorTable t;
+    t.cells = cells;
+    t.rows = 360;
+    t.values.resize(std::size_t(cells) * t.rows);
+    for (std::size_t i = 0; i < t.values.size(); ++i) t.values[i] = 0.9f + 0.2f * float((i * 2654435761u) % 1000) / 1000;
+    return t;
+}
+
 
 // Times beam_power() for a batch: every beam's expected return, read back, without the
 // grid accumulation (which is what simulate_into adds).
@@ -103,6 +115,16 @@ nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &
     }
     j["batches"] = batches;
     j["best_rays_per_s"] = best;
+    // The same batches with a fitted material's factor table (`with_factors`).
+    const FactorTable table = bench_factors(L.cells());
+    nlohmann::json with = nlohmann::json::object();
+    for (int P : o.factor_batches) {
+        if (last_rate > 0 && rays * P / last_rate > budget_s) continue;
+        double t = time_batch(engine, L, batch_of(P, e), &table);
+        with[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rays * P / t}};
+        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + " with a factor table: " + std::to_string(rays * P / t / 1e6) + " M rays/s");
+    }
+    j["with_factors"] = with;
     return j;
 }
 
@@ -138,19 +160,22 @@ nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const s
         if (best > fastest_rate) { fastest_rate = best; fastest = eng.get(); }
         backends[eng->name()] = j;
     }
-    // Ratios to the scalar baseline, measured in this run.
-    const auto &sb = backends["scalar"]["batches"];
-    for (auto &[name, j] : backends.items()) {
-        if (!j.contains("batches")) continue;
-        double best_ratio = 0;
-        for (auto &[p, b] : j["batches"].items()) {
-            double base = 0;
-            if (sb.contains(p)) base = sb[p]["rays_per_s"];
-            else for (auto &[q, sbq] : sb.items()) base = sbq["rays_per_s"];  // the largest measured batch
-            b["ratio_to_scalar"] = base > 0 ? double(b["rays_per_s"]) / base : 0.0;
-            best_ratio = std::max(best_ratio, double(b["ratio_to_scalar"]));
+    // Ratios to the scalar baseline, measured in this run: each table against the scalar's
+    // same table (with factors against with factors).
+    for (const char *table : {"batches", "with_factors"}) {
+        const nlohmann::json sb = backends["scalar"][table];
+        for (auto &[name, j] : backends.items()) {
+            if (!j.contains(table)) continue;
+            double best_ratio = 0;
+            for (auto &[p, b] : j[table].items()) {
+                double base = 0;
+                if (sb.contains(p)) base = sb[p]["rays_per_s"];
+                else for (auto &[q, sbq] : sb.items()) base = sbq["rays_per_s"];  // the largest measured batch
+                b["ratio_to_scalar"] = base > 0 ? double(b["rays_per_s"]) / base : 0.0;
+                best_ratio = std::max(best_ratio, double(b["ratio_to_scalar"]));
+            }
+            if (std::string(table) == "batches") j["best_ratio_to_scalar"] = best_ratio;
         }
-        j["best_ratio_to_scalar"] = best_ratio;
     }
     out["backends"] = backends;
     if (o.grid_search && fastest) {

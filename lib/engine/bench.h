@@ -13,13 +13,15 @@ namespace fitmat {
 
 struct BenchOptions {
     std::vector<int> batches = {1, 64, 1024, 8192};
+    std::vector<int> factor_batches = {64, 1024};   // timed again with a fitted material's factor table
     double scalar_budget_s = 20;   // the scalar baseline skips batches that would take longer
     bool vulkan = true;
     bool grid_search = true;
 };
 
 // Returns the JSON of issue 3: {"machine", "experiment", "backends": {"scalar", "cpu",
-// "vulkan": {"device", "batches": {...}, "best_rays_per_s", ...}}, "grid_search_s", ...}.
+// "vulkan": {"device", "batches": {...}, "with_factors": {...}, "best_rays_per_s", ...}},
+// "grid_search_s", ...}.
 nlohmann::json run_bench(const BenchOptions &options, const std::function<void(const std::string &)> &log = {});
 
 } // namespace fitmat

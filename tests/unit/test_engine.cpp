@@ -465,6 +465,7 @@ TEST_CASE("the benchmark reports every backend's rates and its ratios to the sca
     // Two small batch sizes keep it to seconds; `fitmat bench` runs 1 to 8192.
     BenchOptions o;
     o.batches = {1, 64};
+    o.factor_batches = {64};
     o.grid_search = false;
     o.scalar_budget_s = 5;
     const nlohmann::json j = run_bench(o);
@@ -488,6 +489,11 @@ TEST_CASE("the benchmark reports every backend's rates and its ratios to the sca
             best = std::max(best, rate);
         }
         CHECK(double(b["best_rays_per_s"]) == Approx(best));
+        // With a factor table, against the scalar's own rate with it.
+        const auto &f = b["with_factors"]["64"];
+        CHECK(double(f["rays_per_s"]) > 0);
+        CHECK(double(f["ratio_to_scalar"]) ==
+              Approx(double(f["rays_per_s"]) / double(j["backends"]["scalar"]["with_factors"]["64"]["rays_per_s"])).epsilon(1e-9));
     }
     CHECK(double(j["backends"]["scalar"]["best_ratio_to_scalar"]) == Approx(1.0));
 }

@@ -27,14 +27,24 @@ void print_table(const nlohmann::json &j) {
             continue;
         }
         // JSON keeps its keys sorted as text; the table goes by batch size.
-        std::vector<std::pair<int, std::string>> sizes;
-        for (auto &[p, r] : b["batches"].items()) sizes.emplace_back(std::stoi(p), p);
-        std::sort(sizes.begin(), sizes.end());
-        for (auto &[n, p] : sizes) {
+        auto by_size = [](const nlohmann::json &t) {
+            std::vector<std::pair<int, std::string>> sizes;
+            for (auto &[p, r] : t.items()) sizes.emplace_back(std::stoi(p), p);
+            std::sort(sizes.begin(), sizes.end());
+            return sizes;
+        };
+        for (auto &[n, p] : by_size(b["batches"])) {
             const auto &r = b["batches"][p];
             std::printf("%-8s %8s %14.1f %10.1f %18s\n", name.c_str(), p.c_str(), double(r["rays_per_s"]) / 1e6, double(r.value("ratio_to_scalar", 0.0)),
                         r.contains("beams_only_rays_per_s") ? std::to_string(int(double(r["beams_only_rays_per_s"]) / 1e6 + 0.5)).c_str() : "-");
         }
+        // With a fitted material's factor table, against the scalar's own with it.
+        if (b.contains("with_factors"))
+            for (auto &[n, p] : by_size(b["with_factors"])) {
+                const auto &r = b["with_factors"][p];
+                std::printf("%-8s %8s %14.1f %10.1f %18s\n", name.c_str(), (p + "+f").c_str(), double(r["rays_per_s"]) / 1e6,
+                            double(r.value("ratio_to_scalar", 0.0)), "-");
+            }
         std::printf("%-8s first call %.3f s, per call at P=1 %.4f s (%s)\n", name.c_str(), double(b["first_call_s"]),
                     double(b["per_call_s_at_p1"]), b["device"].get<std::string>().c_str());
     }
@@ -56,7 +66,9 @@ Runner add_bench(CLI::App &app) {
                   "skip timing a diagnosis (synth white paint with a 2 deg offset, 90 steps, 16 x 16, cpu backend)");
     cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
                 "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included;\n"
-                "'without grids' times every beam's expected return alone (up to P = 1024), to show what the grids cost.");
+                "'without grids' times every beam's expected return alone (up to P = 1024), to show what the grids cost.\n"
+                "Rows 'P+f' repeat P = 64 and 1024 with a fitted material's factor table (256 cells x 360 rows), each\n"
+                "against the scalar baseline's own rate with the table.");
     return [json, o, diag]() {
         nlohmann::json j = run_bench(*o, [](const std::string &s) { std::cerr << s << "\n"; });
         {
