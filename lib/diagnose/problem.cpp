@@ -183,19 +183,32 @@ std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, c
     // Only where the model's receiver is linear: the reading clear of its ceiling and every
     // return detected, so that scaling the albedo scales what the grids see.
     const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));
+    // A cell none of whose windows the model expects to return (nearly) every beam, the
+    // dimmest beside a threshold, is profiled on the steps where it expects at least half of
+    // them: approximately, since the threshold is not linear there, but the model is then
+    // simulated again with that albedo and scored as it is. Otherwise the cell kept the
+    // albedo it came in with, and a fit's chi^2 depended on the path to it. On silica black
+    // (seed 2021), after the threshold, the next stage's trials of an offset of 0.0, a lobe
+    // of weight 0 and a tilt of 0.5 deg each gained 1.7-1.8 % in-sample, by refitting the
+    // threshold from another albedo, and a 6.4 mrad beam was named that way.
+    constexpr float kAllDetected = 0.02f, kMostDetected = 0.5f;
     std::vector<double> r(std::size_t(C), 1.0);
-    for (int c = 0; c < C; ++c) {
-        double a = 0, b = 0;
-        for (int k = 0; k < L; ++k) {
-            if (!used(fit, k)) continue;
-            std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
-            double sg = noise_.sigma[at], s = g.power[gi];
-            if (!std::isfinite(sg) || !(std::isfinite(s) && s > 0) || s > clip || !(g.missing[gi] < 0.02f)) continue;
-            a += s * s / (sg * sg);
-            b += ref_.power[at] * s / (sg * sg);
+    for (int c = 0; c < C; ++c)
+        for (float missing : {kAllDetected, kMostDetected}) {
+            double a = 0, b = 0;
+            for (int k = 0; k < L; ++k) {
+                if (!used(fit, k)) continue;
+                std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
+                double sg = noise_.sigma[at], s = g.power[gi];
+                if (!std::isfinite(sg) || !(std::isfinite(s) && s > 0) || s > clip || !(g.missing[gi] < missing)) continue;
+                a += s * s / (sg * sg);
+                b += ref_.power[at] * s / (sg * sg);
+            }
+            if (a > 0) {
+                r[std::size_t(c)] = std::clamp(b / a, 0.02, 50.0);
+                break;
+            }
         }
-        if (a > 0) r[std::size_t(c)] = std::clamp(b / a, 0.02, 50.0);
-    }
     return r;
 }
 

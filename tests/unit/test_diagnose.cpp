@@ -149,11 +149,14 @@ TEST_CASE("diagnosis names nothing beyond the detection threshold on scans witho
     }
 }
 
-TEST_CASE("diagnosis names nothing when a lobe trial wins without a lobe: it revises the base instead", "[diagnose][slow]") {
+TEST_CASE("diagnosis names nothing on the null scan where a lobe trial once won without a lobe", "[diagnose][slow]") {
     // A regression: on this null scan (scripts/false_alarms.sh, seed 2011) the
     // specular_lobe trial, which refits the base family, won with a lobe of weight 0, and
-    // a lobe was named for what was the family's gain. Now the base is revised, reported
-    // in base_revisions, and nothing beyond synth's own threshold is named.
+    // a lobe was named for what was the family's gain. The base was then revised instead
+    // (base_revisions). Since the albedo profile also covers the cells that no window
+    // returns every beam of (problem.cpp), the threshold's own stage finds that base, no
+    // lobe trial wins, and nothing beyond synth's own threshold is named. A revision, if
+    // one is made, must still lower the held-out error and leave no lobe in the model.
     // Through the files, as the script and `fitmat diagnose` see a scan: PLY's float
     // coordinates differ from synth's in-memory doubles, and this seed's outcome with them.
     synth::Options so;
@@ -172,10 +175,10 @@ TEST_CASE("diagnosis names nothing when a lobe trial wins without a lobe: it rev
     INFO(r.report["findings"].dump());
     CHECK(n.empty());
     CHECK(r.report["unexplained"].empty());
-    REQUIRE(r.report["base_revisions"].size() >= 1);
-    const auto &v = r.report["base_revisions"][0];
-    CHECK((v["from"]["family"] != v["to"]["family"] || v["from"]["roughness"] != v["to"]["roughness"]));
-    CHECK(double(v["heldout_rmse_after"]) < double(v["heldout_rmse_before"]));
+    for (const auto &v : r.report["base_revisions"]) {
+        CHECK((v["from"]["family"] != v["to"]["family"] || v["from"]["roughness"] != v["to"]["roughness"]));
+        CHECK(double(v["heldout_rmse_after"]) < double(v["heldout_rmse_before"]));
+    }
     CHECK(r.report["model"]["effects"].count("specular_lobe") == 0);
 }
 
