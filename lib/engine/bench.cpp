@@ -14,6 +14,15 @@
 
 namespace fitmat {
 
+FactorTable bench_factors(int cells) {
+    FactorTable t;
+    t.cells = cells;
+    t.rows = 360;
+    t.values.resize(std::size_t(cells) * t.rows);
+    for (std::size_t i = 0; i < t.values.size(); ++i) t.values[i] = 0.9f + 0.2f * float((i * 2654435761u) % 1000) / 1000;
+    return t;
+}
+
 namespace {
 
 using clock_type = std::chrono::steady_clock;
@@ -63,17 +72,6 @@ double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &
     return seconds_per_call([&] { engine.simulate_into(L, batch, factors, out); });
 }
 
-// A fitted material's factor table: every cell, 360 rows as `fitmat fit` writes them,
-// values that vary by cell and row (0.9-1.1), so that neighbouring lookups differ.
-FactorTable bench_factors(int cells) {
-    FactorTable t;
-    t.cells = cells;
-    t.rows = 360;
-    t.values.resize(std::size_t(cells) * t.rows);
-    for (std::size_t i = 0; i < t.values.size(); ++i) t.values[i] = 0.9f + 0.2f * float((i * 2654435761u) % 1000) / 1000;
-    return t;
-}
-
 
 // Times beam_power() for a batch: every beam's expected return, read back, without the
 // grid accumulation (which is what simulate_into adds).
@@ -119,8 +117,14 @@ nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &
     const FactorTable table = bench_factors(L.cells());
     nlohmann::json with = nlohmann::json::object();
     for (int P : o.factor_batches) {
-        if (last_rate > 0 && rays * P / last_rate > budget_s) continue;
+        // The budget from the last rate with the table once there is one: the lookup
+        // slows the scalar build by about 40 %.
+        if (last_rate > 0 && rays * P / last_rate > budget_s) {
+            if (log) log("  " + engine.name() + " P=" + std::to_string(P) + " with a factor table: skipped (over the time budget)");
+            continue;
+        }
         double t = time_batch(engine, L, batch_of(P, e), &table);
+        last_rate = rays * P / t;
         with[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rays * P / t}};
         if (log) log("  " + engine.name() + " P=" + std::to_string(P) + " with a factor table: " + std::to_string(rays * P / t / 1e6) + " M rays/s");
     }

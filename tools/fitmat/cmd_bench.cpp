@@ -78,12 +78,9 @@ Runner add_bench(CLI::App &app) {
             m.grid = 16;
             m.value = 0.8f;
             m.roughness = 0.3f;
-            m.factors.cells = 256;
-            m.factors.rows = 360;
+            m.factors = bench_factors(256);
             std::mt19937 rng(1);
             std::uniform_real_distribution<float> U(0, 1);
-            m.factors.values.resize(256 * 360);
-            for (auto &x : m.factors.values) x = 0.9f + 0.2f * U(rng);
             std::unique_ptr<Engine> gpu;
             if (o->vulkan) {
                 try {
