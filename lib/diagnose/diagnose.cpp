@@ -578,6 +578,54 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                               {"meaning", pick->e->meaning}};
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
         findings.push_back(fnd);
+        // Geometry keeps the family it is found under, but that family was chosen under
+        // the nominal poses: an offset bends every cell's curve along the angle, and a
+        // base picked to follow the bend (white paint with a lobe and a 2 deg offset: a
+        // rough GGX base and a lobe of weight 0.07 instead of the diffuse body's 0.3) is
+        // wrong once the geometry is in the model. So every other family is refitted under
+        // the new geometry, with the sensor and material effects, and one that passes the
+        // candidates' rule (z, quasi-BIC with no added parameter, gain) revises the base.
+        if (pick->e->geometric) {
+            say("stage " + std::to_string(stage) + ": base family under the new geometry", 1.0);
+            auto tr = Clock::now();
+            std::vector<Knob> knobs;
+            for (const auto &e : effects())
+                if (e.active(now.model) && !e.geometric)
+                    for (auto &x : effect_knobs(e, P.evidence())) knobs.push_back(std::move(x));
+            knobs.push_back(roughness_knob());
+            FitOut alt;
+            bool have_alt = false;
+            for (const auto &pf : per_family) {
+                if (pf.model.family == now.model.family) continue;
+                Model start = now.model;
+                start.family = pf.model.family;
+                start.roughness = pf.model.roughness;
+                FitOut g = fit(P, start, now.albedo, knobs, {}, {}, 30 + 15 * int(knobs.size()), 2);
+                if (!have_alt || g.score.chi2() < alt.score.chi2()) alt = std::move(g), have_alt = true;
+            }
+            const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
+            const double dbic = have_alt ? (alt.score.chi2() - now.in_sample.chi2()) / (kTermsPerIndependentValue * phi) : 0.0;
+            if (have_alt && dbic < -min_bic_drop) {
+                HeldOut h = held_out(P, alt, knobs, K, 6 + 4 * int(knobs.size()));
+                const double gain = 1 - h.rms / now.heldout_rms, z = paired_z(now.heldout_terms, h.terms);
+                if (z > o.min_z && gain >= o.min_gain) {
+                    const Stage before = now;
+                    out.stages.push_back(make_stage(kBaseRevision, alt, h, 0, tr));
+                    revisions.push_back({{"stage", stage},
+                                         {"from", {{"family", bsdf_family(before.model.family).name}, {"roughness", before.model.roughness}}},
+                                         {"to", {{"family", bsdf_family(alt.model.family).name}, {"roughness", alt.model.roughness}}},
+                                         {"heldout_rmse_before", before.heldout_rms},
+                                         {"heldout_rmse_after", h.rms},
+                                         {"gain", gain},
+                                         {"delta_bic", dbic},
+                                         {"z", z},
+                                         {"model", model_json(alt.model)},
+                                         {"why", "after the " + pick->e->name + " finding, the " + bsdf_family(alt.model.family).name +
+                                                     " base fits the data better than the one chosen under the nominal geometry"}});
+                }
+            }
+            timing.push_back({{"stage", "stage " + std::to_string(stage) + " base family"}, {"seconds", since(tr)}});
+        }
     }
     if (try_subcell) {
         say("sub-cell features", 0.98);

@@ -285,6 +285,32 @@ TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {
         CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - 1700) < 40);
 }
 
+TEST_CASE("diagnosis finds a turntable offset beside a lobe and the diffuse body under both", "[diagnose][slow]") {
+    // A lobe is found first, under the nominal poses, and there the offset's bend along
+    // the angle made a rough GGX base with a lobe of weight 0.07 fit best; the offset came
+    // next and kept that base (this scan, all candidates: final base GGX 0.86, lobe 0.105,
+    // three covariates unexplained). The base is now refitted under the new geometry.
+    // Only the two hidden candidates are tried, to keep the test short.
+    Run r = diagnose_synth("white_paint", 21, {"specular_lobe=0.3", "specular_lobe.roughness=0.15", "angle_offset=2.0"},
+                           {"specular_lobe", "angle_offset"});
+    const auto *lobe = finding(r.report, "specular_lobe");
+    const auto *offset = finding(r.report, "angle_offset");
+    REQUIRE(lobe);
+    REQUIRE(offset);
+    check_gain(*lobe);
+    check_gain(*offset);
+    // The offset's tolerance as alone (above).
+    CHECK(std::abs(double((*offset)["parameters"]["offset_deg"]) - 2.0) < 0.5);
+    // The final model's lobe, after the revision: 15 %, the single lobe's 10 % widened for
+    // the offset, found 0.4 deg low on this scan, which the lobe's weight follows.
+    REQUIRE(r.report["model"]["effects"].contains("specular_lobe"));
+    CHECK(double(r.report["model"]["effects"]["specular_lobe"]["weight"]) == Approx(0.3).epsilon(0.15));
+    CHECK(double(r.report["model"]["effects"]["specular_lobe"]["roughness"]) == Approx(0.15).epsilon(0.15));
+    CHECK(r.report["model"]["family"].get<std::string>().find("diffuse") == 0);
+    REQUIRE(r.report["base_revisions"].size() == 1);
+    CHECK(double(r.report["base_revisions"][0]["gain"]) > 0);
+}
+
 TEST_CASE("a ceiling is searched only at or above the highest recorded reading", "[diagnose]") {
     // A sensor that clips at C records no reading above C, so the data rules out every
     // ceiling below its highest reading (less half a digit: readings are whole digits).

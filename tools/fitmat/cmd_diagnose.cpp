@@ -93,6 +93,21 @@ Runner add_diagnose(CLI::App &app) {
                          v["from"]["family"].get<std::string>().c_str(), double(v["from"]["roughness"]),
                          v["to"]["family"].get<std::string>().c_str(), double(v["to"]["roughness"]), double(v["heldout_rmse_before"]),
                          double(v["heldout_rmse_after"]));
+        if (!report["base_revisions"].empty()) {
+            // A revision refits the findings' parameters too: the final model's values.
+            const auto &m = report["model"];
+            char base[128];
+            std::snprintf(base, sizeof base, "%s roughness %.3f", m["family"].get<std::string>().c_str(), double(m["roughness"]));
+            std::string ps = base;
+            if (m.contains("effects"))
+                for (auto e = m["effects"].begin(); e != m["effects"].end(); ++e)
+                    for (auto it = e.value().begin(); it != e.value().end(); ++it) {
+                        char buf[128];
+                        std::snprintf(buf, sizeof buf, "; %s.%s %.4g", e.key().c_str(), it.key().c_str(), double(it.value()));
+                        ps += buf;
+                    }
+            std::fprintf(o, "  final model: %s\n", ps.c_str());
+        }
         if (report["findings"].empty()) std::fprintf(o, "  no finding: the baseline explains the data\n");
         for (const auto &u : report["unexplained"])
             std::fprintf(o, "  unexplained along %s (p = %.2g): %s\n", u["covariate"].get<std::string>().c_str(), double(u["p_value"]),
