@@ -17,6 +17,7 @@
 # JOBS scans run at once, one OpenMP thread each (scripts/test.sh says why).
 #   scripts/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS] [EFFECT...]
 #   (EFFECT...: only these; default all five)
+# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scans=${1:-6}
@@ -24,7 +25,7 @@ out=${2:-out/detection_rates}
 first=${3:-3001}
 jobs=${4:-2}
 only="${*:5}"
-export F=build/tools/fitmat OUT=$out
+export F=${FITMAT:-build/tools/fitmat} OUT=$out
 mkdir -p "$out"
 for m in white_paint black_paint astroquartz; do
   [ -f "$out/$m.profile.json" ] && continue

@@ -6,13 +6,14 @@
 # scan what was named and which covariates were unexplained, then the rates. JOBS scans run
 # at once, one OpenMP thread each (scripts/test.sh says why).
 #   scripts/false_alarms.sh [SEEDS_PER_MATERIAL] [OUT_DIR] [FIRST_SEED] [JOBS]
+# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-5}
 out=${2:-out/false_alarms}
 first=${3:-1001}
 jobs=${4:-2}
-export F=build/tools/fitmat OUT=$out
+export F=${FITMAT:-build/tools/fitmat} OUT=$out
 mkdir -p "$out"
 for m in white_paint black_paint silica_black astroquartz; do
   for s in $(seq 0 $((seeds - 1))); do echo "$m $((first + s))"; done

@@ -10,11 +10,12 @@
 # hidden in kapton netting, the one library material with structure at the cells' spacing
 # (README, "fitmat diagnose", limits).
 #   scripts/transfer.sh [OUT_DIR] [GRID] [ROW...]   (rows by their effect name; default all)
+# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/transfer}
 grid=${2:-16}
-F=build/tools/fitmat
+F=${FITMAT:-build/tools/fitmat}
 mkdir -p "$out"
 printf "%-34s %-44s %12s %12s %8s\n" "hidden in scan A" "corrections found" "RMSE corr." "RMSE uncorr." "gain"
 rows=(41:white_paint:none 42:white_paint:angle_offset=2 43:white_paint:holder_tilt=4 44:white_paint:detection_threshold=1700
