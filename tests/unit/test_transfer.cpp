@@ -1,6 +1,7 @@
 // Corrected materials transfer (issue 6): a material fitted on scan A under the corrections
 // of A's diagnosis predicts a second scan B of the same sample better than one fitted
-// without them when A's turntable zero was off, and no worse when A had no effect. B turns
+// without them when A's turntable zero was off, its holder tilted or its sensor clipped,
+// and no worse when A had no effect. B turns
 // the holder about the other axis, has no effect, and shares A's seed and so its texture.
 // The diagnosis sees only A; the truth is not read.
 #include <fitmat/diagnose/diagnose.h>
@@ -30,8 +31,10 @@ struct Transfer {
     double corrected_rmse, uncorrected_rmse;
 };
 
-// RMSE (W) of each material's prediction of B's 16 x 16 grids over B's step limit.
-Transfer transfer(std::uint64_t seed, const std::vector<std::string> &effects) {
+// RMSE (W) of each material's prediction of B's 16 x 16 grids over B's step limit. With
+// `candidates`, the diagnosis tries only those (`fitmat diagnose --effects`), to keep a
+// test short; selection among all of them is tested in test_diagnose.cpp.
+Transfer transfer(std::uint64_t seed, const std::vector<std::string> &effects, const std::vector<std::string> &candidates = {}) {
     const Dataset a = scan(seed, effects, false), b = scan(seed, {}, true);
     auto engine = make_cpu_engine();
     FitOptions o;
@@ -39,7 +42,14 @@ Transfer transfer(std::uint64_t seed, const std::vector<std::string> &effects) {
     o.folds = 0;
     o.compare_encodings = false;
     Transfer t;
-    t.corrections = diagnose::corrections(diagnose::diagnose_for_fit(a, o.grid, *engine).diagnosis);
+    if (candidates.empty()) {
+        t.corrections = diagnose::corrections(diagnose::diagnose_for_fit(a, o.grid, *engine).diagnosis);
+    } else {
+        diagnose::Options d;
+        d.grid = o.grid;
+        d.candidates = candidates;
+        t.corrections = diagnose::corrections(diagnose::diagnose(a, d, *engine));
+    }
     const GridSet ref = compute_grids(b, o.grid);
     const Layout L = make_layout(b.experiment, ref.spec, o.simulation);
     auto predict = [&](const FitOptions &fo) {
@@ -61,6 +71,22 @@ TEST_CASE("a material corrected for a turntable offset predicts a second scan be
     CHECK(t.corrections.offset_deg == Approx(2.0).margin(0.5));   // the diagnosis test's tolerance
     // 5% is well clear of the run-to-run change of an identical fit, which is zero:
     // everything is seeded.
+    CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);
+}
+
+TEST_CASE("a material corrected for a holder tilt predicts a second scan better", "[diagnose][transfer][slow]") {
+    Transfer t = transfer(43, {"holder_tilt=4.0"}, {"holder_tilt"});
+    REQUIRE(t.corrections.effects == std::vector<std::string>{"holder_tilt"});
+    CHECK(t.corrections.tilt_deg == Approx(4.0).margin(0.4));   // the diagnosis test's tolerance
+    CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);       // as for the offset
+}
+
+TEST_CASE("a material corrected for a ceiling predicts a second scan better", "[diagnose][transfer][slow]") {
+    // B's sensor clips at its datasheet's max_digits: the uncorrected material carries A's
+    // clipping into every cell that A's ceiling flattened.
+    Transfer t = transfer(45, {"saturation=1850"}, {"saturation"});
+    REQUIRE(t.corrections.effects == std::vector<std::string>{"saturation"});
+    CHECK(t.corrections.ceiling_digits == Approx(1850).margin(10));   // the diagnosis test's tolerance
     CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);
 }
 
