@@ -1,7 +1,7 @@
 // Intensity grids of a batch (paper eqs. 2-3) from the beams' expected returns through
-// the fixed sparse weight matrix. Lanes run over parameter sets, and one invocation walks
-// `rows_per_invocation` consecutive rows, so a row, its matrix entries and its loop are the
-// same in every lane.
+// the fixed sparse weight matrix. Lanes run over parameter sets, four to an invocation, and
+// one invocation walks `rows_per_invocation` consecutive rows, so a row, its matrix entries
+// and its loop are the same in every lane.
 //
 // What is read comes from uniform texel buffers, not storage buffers: a CPU driver
 // (lavapipe, Mesa 22) loads a storage buffer lane by lane behind a branch, and fetches a
@@ -9,10 +9,10 @@
 #version 450
 layout(local_size_x = 64) in;
 
-layout(binding = 0) uniform samplerBuffer returns;     // (power x prob, prob) [param / 8][beam][param % 8], RG32F
+layout(binding = 0) uniform samplerBuffer returns;     // (power x prob, prob) of two sets [param / 8][beam][param % 8 / 2], RGBA32F
 layout(binding = 1) uniform usamplerBuffer row_begin;  // R32UI, rows + 1
 layout(binding = 2) uniform usamplerBuffer entries;    // (beam, weight bits) RG32UI
-layout(std430, binding = 3) writeonly buffer Grid { float grid[]; };  // [power, hits][param / 8][row][param % 8]
+layout(std430, binding = 3) writeonly buffer Grid { vec4 grid[]; };  // [power, hits][param / 8][row][param % 8], sets by fours
 
 layout(push_constant) uniform Push {
     uint rows;
@@ -21,28 +21,35 @@ layout(push_constant) uniform Push {
     uint rows_per_invocation;
 } pc;
 
+// An invocation takes four neighbouring parameter sets, p to p + 3 (p a multiple of 4):
+// two texel fetches read their returns, and each matrix entry is fetched once for the four.
 void main() {
-    uint p = gl_GlobalInvocationID.x;
+    uint p = 4u * gl_GlobalInvocationID.x;
     if (p >= pc.param_count) return;
-    uint block = (p >> 3u) * pc.beams, lane = p & 7u;
+    uint block = (p >> 3u) * pc.beams, quad = (p & 7u) >> 2u;
     uint row0 = gl_WorkGroupID.y * pc.rows_per_invocation;
     uint row1 = min(row0 + pc.rows_per_invocation, pc.rows);
     uint e0 = texelFetch(row_begin, int(row0)).x;
+    const float nan = uintBitsToFloat(0x7fc00000u);   // no return
     for (uint row = row0; row < row1; ++row) {
         uint e1 = texelFetch(row_begin, int(row + 1u)).x;
-        float sw = 0.0f, swp = 0.0f, hits = 0.0f;
+        vec4 sw = vec4(0.0f), swp = vec4(0.0f), hits = vec4(0.0f);
         for (uint e = e0; e < e1; ++e) {
             uvec2 entry = texelFetch(entries, int(e)).xy;
-            vec2 r = texelFetch(returns, int((block + entry.x) * 8u + lane)).xy;
+            int t = int((block + entry.x) * 4u + 2u * quad);
+            vec4 a = texelFetch(returns, t), b = texelFetch(returns, t + 1);
             float w = uintBitsToFloat(entry.y);
-            sw += w * r.y;
-            swp += w * r.x;
-            hits += r.y;
+            vec4 prob = vec4(a.y, a.w, b.y, b.w);
+            sw += w * prob;
+            swp += w * vec4(a.x, a.z, b.x, b.z);
+            hits += prob;
         }
         // A row's missing fraction follows from its hits and entry count, so the host
-        // derives it: a CPU driver stores lane by lane.
-        uint at = ((p >> 3u) * pc.rows + row) * 8u + lane, plane = (pc.param_count + 7u) / 8u * 8u * pc.rows;
-        grid[at] = sw > 0.0f ? swp / sw : uintBitsToFloat(0x7fc00000u);  // NaN: no return
+        // derives it: a CPU driver stores lane by lane. The padding sets of the last block
+        // of 8 are written too, and never read.
+        uint at = ((p >> 3u) * pc.rows + row) * 2u + quad, plane = (pc.param_count + 7u) / 8u * 2u * pc.rows;
+        grid[at] = vec4(sw.x > 0.0f ? swp.x / sw.x : nan, sw.y > 0.0f ? swp.y / sw.y : nan,
+                        sw.z > 0.0f ? swp.z / sw.z : nan, sw.w > 0.0f ? swp.w / sw.w : nan);
         grid[plane + at] = hits;
         e0 = e1;
     }

@@ -244,18 +244,19 @@ private:
     }
 
     // Parameter sets per chunk: within kChunkBytes of returns and grids, and within the
-    // device's texel-buffer size for the returns (in blocks of 8 sets, as grid.comp reads them).
+    // device's texel-buffer size for the returns (in blocks of 8 sets, two sets a texel, as
+    // grid.comp reads them), and within the dispatch limit (four sets an invocation).
     std::size_t chunk_size(const Layout &L) const {
         const std::size_t B = std::max(L.beams(), 1), rows = std::size_t(L.steps) * L.cells();
         if (L.row_beam.size() > ctx_.max_texel_elements())
             throw Error(ErrorKind::device, "Vulkan: the grid's " + std::to_string(L.row_beam.size()) +
                                            " weight entries exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use a smaller grid or --backend cpu");
-        std::size_t by_texels = ctx_.max_texel_elements() / B / 8 * 8;
+        std::size_t by_texels = 2 * ctx_.max_texel_elements() / B / 8 * 8;
         if (by_texels == 0)
             throw Error(ErrorKind::device, "Vulkan: " + std::to_string(B) + " beams exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use --backend cpu");
-        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * 64});
+        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * 64 * 4});
         return std::max<std::size_t>(n, 1);
     }
 
@@ -333,11 +334,11 @@ private:
         const auto row_groups = static_cast<std::uint32_t>((rows + per - 1) / per);
         GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(per)};
         const std::size_t entries = L.row_beam.size();
-        vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32_SFLOAT, slots * 8},
+        vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, slots * 8},
                                {row_begin_.get(), VK_FORMAT_R32_UINT, (rows + 1) * 4},
                                {entries_.get(), VK_FORMAT_R32G32_UINT, std::max<std::size_t>(entries, 1) * 8},
                                grid_out_.get()};
-        if (!raw) grid_.record(cmd, gb, &gp, groups(n), row_groups);
+        if (!raw) grid_.record(cmd, gb, &gp, groups((n + 3) / 4), row_groups);   // four sets an invocation (grid.comp)
         ctx_.submit_and_wait(cmd);
         return order;
     }
