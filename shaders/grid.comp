@@ -21,6 +21,9 @@ layout(push_constant) uniform Push {
     uint rows_per_invocation;
 } pc;
 
+// Each set's eq. 2 mean, NaN where no return has weight (the quotient there is discarded).
+vec4 means(vec4 swp, vec4 sw) { return mix(vec4(uintBitsToFloat(0x7fc00000u)), swp / sw, greaterThan(sw, vec4(0.0f))); }
+
 // An invocation takes four neighbouring parameter sets, p to p + 3 (p a multiple of 4):
 // two texel fetches read their returns, and each matrix entry is fetched once for the four.
 void main() {
@@ -30,7 +33,6 @@ void main() {
     uint row0 = gl_WorkGroupID.y * pc.rows_per_invocation;
     uint row1 = min(row0 + pc.rows_per_invocation, pc.rows);
     uint e0 = texelFetch(row_begin, int(row0)).x;
-    const float nan = uintBitsToFloat(0x7fc00000u);   // no return
     for (uint row = row0; row < row1; ++row) {
         uint e1 = texelFetch(row_begin, int(row + 1u)).x;
         vec4 sw = vec4(0.0f), swp = vec4(0.0f), hits = vec4(0.0f);
@@ -48,8 +50,7 @@ void main() {
         // derives it: a CPU driver stores lane by lane. The padding sets of the last block
         // of 8 are written too, and never read.
         uint at = ((p >> 3u) * pc.rows + row) * 2u + quad, plane = (pc.param_count + 7u) / 8u * 2u * pc.rows;
-        grid[at] = vec4(sw.x > 0.0f ? swp.x / sw.x : nan, sw.y > 0.0f ? swp.y / sw.y : nan,
-                        sw.z > 0.0f ? swp.z / sw.z : nan, sw.w > 0.0f ? swp.w / sw.w : nan);
+        grid[at] = means(swp, sw);
         grid[plane + at] = hits;
         e0 = e1;
     }

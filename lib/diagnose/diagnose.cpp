@@ -276,6 +276,20 @@ nlohmann::json model_json(const Model &m) {
     return j;
 }
 
+// A `base_revisions` entry: the base family and roughness before and after, with the
+// held-out figures of the revision and why it was made.
+nlohmann::json revision_json(int stage, const Model &from, const Model &to, double heldout_before, double heldout_after, double gain,
+                             double delta_bic, const std::string &why) {
+    return {{"stage", stage},
+            {"from", {{"family", bsdf_family(from.family).name}, {"roughness", from.roughness}}},
+            {"to", {{"family", bsdf_family(to.family).name}, {"roughness", to.roughness}}},
+            {"heldout_rmse_before", heldout_before},
+            {"heldout_rmse_after", heldout_after},
+            {"gain", gain},
+            {"delta_bic", delta_bic},
+            {"why", why}};
+}
+
 Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, std::size_t first_param,
                  Clock::time_point t0) {
     Stage s;
@@ -450,6 +464,8 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
     nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array(), revisions = nlohmann::json::array();
     const double min_bic_drop = o.min_bic_drop;
+    // The significance rule (README, "fitmat diagnose"): held-out z, held-out gain, quasi-BIC.
+    auto significant = [&](double z, double gain, double dbic) { return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop; };
     for (int stage = 1; stage <= int(candidates.size()); ++stage) {
         const Stage cur = out.stages.back();
         auto ts = Clock::now();
@@ -514,7 +530,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         }
         const Trial *pick = nullptr;
         for (const auto &t : trials)
-            if (t.z > o.min_z && t.gain >= o.min_gain && t.dbic < -min_bic_drop && (!pick || t.gain > pick->gain)) pick = &t;
+            if (significant(t.z, t.gain, t.dbic) && (!pick || t.gain > pick->gain)) pick = &t;
         for (const auto &t : trials) {
             nlohmann::json params;
             auto v = t.e->get(t.fit.model);
@@ -538,16 +554,11 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                 revised.model.lobe_family = kernel::FM_NO_LOBE;
                 revised.model.lobe_weight = 0;
                 out.stages.push_back(make_stage(kBaseRevision, revised, pick->held, 0, ts));
-                revisions.push_back({{"stage", stage},
-                                     {"from", {{"family", bsdf_family(cur.model.family).name}, {"roughness", cur.model.roughness}}},
-                                     {"to", {{"family", bsdf_family(revised.model.family).name}, {"roughness", revised.model.roughness}}},
-                                     {"heldout_rmse_before", cur.heldout_rms},
-                                     {"heldout_rmse_after", out.stages.back().heldout_rms},
-                                     {"gain", pick->gain},
-                                     {"delta_bic", pick->dbic},
-                                     {"why", "the specular_lobe trial, which refits the base family, won with a lobe of weight " +
-                                                 std::to_string(pick->fit.model.lobe_weight) +
-                                                 ": its gain is the base's, so the base is revised and no lobe is named"}});
+                revisions.push_back(revision_json(stage, cur.model, revised.model, cur.heldout_rms, out.stages.back().heldout_rms, pick->gain,
+                                                  pick->dbic,
+                                                  "the specular_lobe trial, which refits the base family, won with a lobe of weight " +
+                                                      std::to_string(pick->fit.model.lobe_weight) +
+                                                      ": its gain is the base's, so the base is revised and no lobe is named"));
                 continue;
             }
         }
@@ -608,20 +619,15 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if (have_alt && dbic < -min_bic_drop) {
                 HeldOut h = held_out(P, alt, knobs, K, 6 + 4 * int(knobs.size()));
                 const double gain = 1 - h.rms / now.heldout_rms, z = paired_z(now.heldout_terms, h.terms);
-                if (z > o.min_z && gain >= o.min_gain) {
+                if (significant(z, gain, dbic)) {
                     const Stage before = now;
                     out.stages.push_back(make_stage(kBaseRevision, alt, h, 0, tr));
-                    revisions.push_back({{"stage", stage},
-                                         {"from", {{"family", bsdf_family(before.model.family).name}, {"roughness", before.model.roughness}}},
-                                         {"to", {{"family", bsdf_family(alt.model.family).name}, {"roughness", alt.model.roughness}}},
-                                         {"heldout_rmse_before", before.heldout_rms},
-                                         {"heldout_rmse_after", h.rms},
-                                         {"gain", gain},
-                                         {"delta_bic", dbic},
-                                         {"z", z},
-                                         {"model", model_json(alt.model)},
-                                         {"why", "after the " + pick->e->name + " finding, the " + bsdf_family(alt.model.family).name +
-                                                     " base fits the data better than the one chosen under the nominal geometry"}});
+                    nlohmann::json v = revision_json(stage, before.model, alt.model, before.heldout_rms, h.rms, gain, dbic,
+                                                     "after the " + pick->e->name + " finding, the " + bsdf_family(alt.model.family).name +
+                                                         " base fits the data better than the one chosen under the nominal geometry");
+                    v["z"] = z;
+                    v["model"] = model_json(alt.model);
+                    revisions.push_back(v);
                 }
             }
             timing.push_back({{"stage", "stage " + std::to_string(stage) + " base family"}, {"seconds", since(tr)}});

@@ -72,7 +72,6 @@ double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &
     return seconds_per_call([&] { engine.simulate_into(L, batch, factors, out); });
 }
 
-
 // Times beam_power() for a batch: every beam's expected return, read back, without the
 // grid accumulation (which is what simulate_into adds).
 double time_beams(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {

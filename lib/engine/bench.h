@@ -21,14 +21,14 @@ struct BenchOptions {
     bool grid_search = true;
 };
 
-// Returns the JSON of issue 3: {"machine", "experiment", "backends": {"scalar", "cpu",
-// "vulkan": {"device", "batches": {...}, "with_factors": {...}, "best_rays_per_s", ...}},
-// "grid_search_s", ...}.
 // A fitted material's factor table for `cells` cells: 360 rows as `fitmat fit` writes
 // them, values 0.9-1.1 that vary by cell and row, so that neighbouring lookups differ.
 // The bench's `with_factors` rows and its per-hit evaluation both read it.
 FactorTable bench_factors(int cells);
 
+// Returns the JSON of issue 3: {"machine", "experiment", "backends": {"scalar", "cpu",
+// "vulkan": {"device", "batches": {...}, "with_factors": {...}, "best_rays_per_s", ...}},
+// "grid_search_s", ...}.
 nlohmann::json run_bench(const BenchOptions &options, const std::function<void(const std::string &)> &log = {});
 
 } // namespace fitmat
