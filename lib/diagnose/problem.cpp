@@ -11,7 +11,6 @@ namespace {
 constexpr std::size_t kLayoutCache = 16;
 // The median of chi^2 with one degree of freedom.
 constexpr double kMedianChi2One = 0.45494;
-constexpr double kMaxScatterSpacings = 1.0;
 
 double median(std::vector<double> v) {
     if (v.empty()) return kNoValue;
@@ -73,18 +72,6 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         if (std::isfinite(var[i]))
             noise_.sigma[i] = std::max(noise_.step_scale * std::sqrt(var[i]), quantum * ref_.power[i]);
 
-    // Where the range noise scatters returns along the surface by more than a grid spacing
-    // (sigma_r tan(theta), the datasheet's sigma_r), a cell's eq. 2 mean is set by whichever
-    // scattered return lands nearest, which the expected grids (a ratio of expectations over
-    // the range samples) do not reproduce: its power is left to the missing fraction.
-    const double spacing = std::min(ref_.spec.spacing().x, ref_.spec.spacing().y);
-    for (int k = 0; k < L; ++k)
-        for (int c = 0; c < C; ++c) {
-            std::size_t at = ref_.at(k, c);
-            double th = ref_.theta_deg[at] * M_PI / 180;
-            if (std::isfinite(noise_.sigma[at]) && experiment_.sensor.range_noise_m * std::tan(th) > kMaxScatterSpacings * spacing)
-                noise_.sigma[at] = kNoValue;
-        }
     // The reader's window beams, per (step, cell), from the nominal poses.
     nominal_begin_.assign(std::size_t(S) * C + 1, 0);
     {
@@ -212,6 +199,31 @@ std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, c
     return r;
 }
 
+double Problem::neighbour_power(const SimGrids &g, int p, int k, int c, const std::vector<double> &r) const {
+    // Where the beams lie further apart on the sample than a window is wide (at grazing
+    // incidence), whether a return lands in a window is decided by the range noise: a cell
+    // can hold a return that none of the model's range samples puts there. That return came
+    // from a beam that hit beside the window, so the model's reading there is that of the
+    // nearest cells it expects returns in (each with its own albedo), not zero. Zero only
+    // where the model expects no return anywhere in the step.
+    const int n = ref_.spec.n, i = c / n, j = c % n;
+    for (int ring = 1; ring < n; ++ring) {
+        double sum = 0;
+        int count = 0;
+        for (int a = std::max(0, i - ring); a <= std::min(n - 1, i + ring); ++a)
+            for (int b = std::max(0, j - ring); b <= std::min(n - 1, j + ring); ++b) {
+                if (std::max(std::abs(a - i), std::abs(b - j)) != ring) continue;
+                const int q = a * n + b;
+                const double s = g.power[g.at(p, k, q)];
+                if (!(std::isfinite(s) && s > 0)) continue;
+                sum += s * r[std::size_t(q)];
+                ++count;
+            }
+        if (count > 0) return sum / count;
+    }
+    return 0.0;
+}
+
 void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &r, const std::vector<char> &use,
                     bool keep_terms, Score &out) const {
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
@@ -221,7 +233,7 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
             if (k < L && std::isfinite(noise_.sigma[at])) {
                 double s = g.power[gi];
-                s = std::isfinite(s) ? s * r[std::size_t(c)] : 0.0;
+                s = std::isfinite(s) && s > 0 ? s * r[std::size_t(c)] : neighbour_power(g, p, k, c, r);
                 double m = ref_.power[at], z = (m - s) / noise_.sigma[at];
                 out.chi2_power += z * z;
                 if (keep_terms) out.terms.push_back(float(z * z));

@@ -94,6 +94,8 @@ private:
 
     // Each cell's least-squares albedo scale over the fitted steps where the receiver is linear.
     std::vector<double> profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const;
+    // The model's reading of a cell it expects no return in, from its neighbours.
+    double neighbour_power(const SimGrids &g, int p, int k, int c, const std::vector<double> &scale) const;
     void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
                bool keep_terms, Score &out) const;
     bool nonlinear(const Model &m) const;

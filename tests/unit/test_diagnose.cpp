@@ -70,6 +70,23 @@ TEST_CASE("diagnosis finds a hidden turntable offset", "[diagnose][slow]") {
     check_gain(*f);
 }
 
+TEST_CASE("diagnosis finds a negative turntable offset from the power at the grazing end", "[diagnose][slow]") {
+    // A negative offset leaves every missing fraction as the nominal poses predict (the
+    // sample never turns past 90 deg), so only the power shows it: cos(theta + offset) /
+    // cos(theta) departs from 1 by tan(theta) * offset, 10 % at 70-84 deg for 2 deg. Those
+    // cells have few beams, and the model can expect none in a cell the range noise put a
+    // return in; before such a cell was scored as the neighbours' reading, and not as zero,
+    // they were left out, and -2 deg was fitted at -1.75 deg with a held-out z of 1.4.
+    // Both geometric candidates, so that the test also asks which one it is. 0.5 deg as
+    // for the positive offset above.
+    Run r = diagnose_synth("white_paint", 21, {"angle_offset=-2.0"}, {"angle_offset", "holder_tilt"});
+    const auto *f = finding(r.report, "angle_offset");
+    REQUIRE(f);
+    CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) + 2.0) < 0.5);
+    check_gain(*f);
+    CHECK(named(r.report) == std::set<std::string>{"angle_offset"});
+}
+
 TEST_CASE("diagnosis finds the stair of a 1 deg offset in its fit even where it does not name it", "[diagnose][slow]") {
     // A regression. A geometric knob's chi^2 is a staircase (the missing fractions change a
     // beam at a time), and the Nelder-Mead search it had stalled on the flat it started
@@ -289,7 +306,10 @@ TEST_CASE("diagnosis finds a turntable offset beside a lobe and the diffuse body
     // A lobe is found first, under the nominal poses, and there the offset's bend along
     // the angle made a rough GGX base with a lobe of weight 0.07 fit best; the offset came
     // next and kept that base (this scan, all candidates: final base GGX 0.86, lobe 0.105,
-    // three covariates unexplained). The base is now refitted under the new geometry.
+    // three covariates unexplained). The base is now refitted under the new geometry. Since
+    // the grazing cells' power is scored, the lobe stage itself picks the diffuse base
+    // (lobe 0.19 / 0.13, the offset's bend taking part of it) and the offset's stage refits
+    // the lobe, so no revision is needed on this scan: at most one, and one that gains.
     // Only the two hidden candidates are tried, to keep the test short.
     Run r = diagnose_synth("white_paint", 21, {"specular_lobe=0.3", "specular_lobe.roughness=0.15", "angle_offset=2.0"},
                            {"specular_lobe", "angle_offset"});
@@ -307,8 +327,8 @@ TEST_CASE("diagnosis finds a turntable offset beside a lobe and the diffuse body
     CHECK(double(r.report["model"]["effects"]["specular_lobe"]["weight"]) == Approx(0.3).epsilon(0.15));
     CHECK(double(r.report["model"]["effects"]["specular_lobe"]["roughness"]) == Approx(0.15).epsilon(0.15));
     CHECK(r.report["model"]["family"].get<std::string>().find("diffuse") == 0);
-    REQUIRE(r.report["base_revisions"].size() == 1);
-    CHECK(double(r.report["base_revisions"][0]["gain"]) > 0);
+    CHECK(r.report["base_revisions"].size() <= 1);
+    for (const auto &b : r.report["base_revisions"]) CHECK(double(b["gain"]) > 0);
 }
 
 TEST_CASE("a ceiling is searched only at or above the highest recorded reading", "[diagnose]") {
