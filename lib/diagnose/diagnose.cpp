@@ -464,12 +464,15 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
     nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array(), revisions = nlohmann::json::array();
     const double min_bic_drop = o.min_bic_drop;
-    // The significance rule (README, "fitmat diagnose"): held-out z, held-out gain, quasi-BIC.
-    auto significant = [&](double z, double gain, double dbic) { return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop; };
+    // The significance rule (README, "fitmat diagnose"): held-out z, held-out gain, quasi-BIC,
+    // and a held-out gain that the in-sample gain accounts for.
+    auto significant = [&](double z, double gain, double dbic, double in_gain) {
+        return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop && gain <= o.max_gain_ratio * in_gain;
+    };
     for (int stage = 1; stage <= int(candidates.size()); ++stage) {
         const Stage cur = out.stages.back();
         auto ts = Clock::now();
-        struct Trial { const Effect *e; FitOut fit; HeldOut held; double gain, dbic, z, seconds; };
+        struct Trial { const Effect *e; FitOut fit; HeldOut held; double gain, in_gain, dbic, z, seconds; };
         std::vector<Trial> trials;
         int done = 0;
         for (const Effect *e : candidates) {
@@ -526,18 +529,18 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             double phi = std::max(1.0, cur.in_sample.chi2() / double(cur.in_sample.n()));
             double dbic = (f.score.chi2() - cur.in_sample.chi2()) / (kTermsPerIndependentValue * phi) +
                           double(e->parameters.size()) * std::log(n);
-            trials.push_back({e, f, h, gain, dbic, z, since(tc)});
+            trials.push_back({e, f, h, gain, 1 - f.score.rms() / cur.in_sample.rms(), dbic, z, since(tc)});
         }
         const Trial *pick = nullptr;
         for (const auto &t : trials)
-            if (significant(t.z, t.gain, t.dbic) && (!pick || t.gain > pick->gain)) pick = &t;
+            if (significant(t.z, t.gain, t.dbic, t.in_gain) && (!pick || t.gain > pick->gain)) pick = &t;
         for (const auto &t : trials) {
             nlohmann::json params;
             auto v = t.e->get(t.fit.model);
             for (std::size_t i = 0; i < v.size(); ++i) params[t.e->parameters[i].name] = v[i];
             params["base_roughness"] = t.fit.model.roughness;
             considered.push_back({{"stage", stage}, {"effect", t.e->name}, {"parameters", params}, {"gain", t.gain}, {"delta_bic", t.dbic},
-                                  {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()},
+                                  {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()}, {"in_sample_gain", t.in_gain},
                                   {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
                                   {"kept", &t == pick}});
         }
@@ -614,20 +617,20 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                 FitOut g = fit(P, start, now.albedo, knobs, {}, {}, 30 + 15 * int(knobs.size()), 2);
                 if (!have_alt || g.score.chi2() < alt.score.chi2()) alt = std::move(g), have_alt = true;
             }
-            const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
-            const double dbic = have_alt ? (alt.score.chi2() - now.in_sample.chi2()) / (kTermsPerIndependentValue * phi) : 0.0;
+            const double phi_now = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
+            const double dbic = have_alt ? (alt.score.chi2() - now.in_sample.chi2()) / (kTermsPerIndependentValue * phi_now) : 0.0;
             if (have_alt && dbic < -min_bic_drop) {
                 HeldOut h = held_out(P, alt, knobs, K, 6 + 4 * int(knobs.size()));
                 const double gain = 1 - h.rms / now.heldout_rms, z = paired_z(now.heldout_terms, h.terms);
-                if (significant(z, gain, dbic)) {
+                if (significant(z, gain, dbic, 1 - alt.score.rms() / now.in_sample.rms())) {
                     const Stage before = now;
                     out.stages.push_back(make_stage(kBaseRevision, alt, h, 0, tr));
-                    nlohmann::json v = revision_json(stage, before.model, alt.model, before.heldout_rms, h.rms, gain, dbic,
+                    nlohmann::json rev = revision_json(stage, before.model, alt.model, before.heldout_rms, h.rms, gain, dbic,
                                                      "after the " + pick->e->name + " finding, the " + bsdf_family(alt.model.family).name +
                                                          " base fits the data better than the one chosen under the nominal geometry");
-                    v["z"] = z;
-                    v["model"] = model_json(alt.model);
-                    revisions.push_back(v);
+                    rev["z"] = z;
+                    rev["model"] = model_json(alt.model);
+                    revisions.push_back(rev);
                 }
             }
             timing.push_back({{"stage", "stage " + std::to_string(stage) + " base family"}, {"seconds", since(tr)}});
@@ -715,9 +718,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"min_gain", o.min_gain},
                     {"min_z", o.min_z},
                     {"min_bic_drop", min_bic_drop},
+                    {"max_gain_ratio", o.max_gain_ratio},
                     {"rule", "kept when the paired test of held-out squared residuals against the model before it gives z > min_z, the "
-                             "held-out gain is at least min_gain and the quasi-BIC falls by more than min_bic_drop; the largest "
-                             "gain of those kept is selected"}}},
+                             "held-out gain is at least min_gain, the quasi-BIC falls by more than min_bic_drop and the held-out gain "
+                             "is at most max_gain_ratio times the in-sample gain; the largest gain of those kept is selected"}}},
                   {"rmse_units", "noise-normalised RMS of the power and missing-fraction residuals (1 = at the data's noise)"},
                   {"timing", {{"stages", timing}, {"simulations", P.simulations()}, {"backend", P.engine().name()}, {"seconds", since(t_start)}}}};
     say("done", 1);

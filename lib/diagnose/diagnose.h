@@ -33,10 +33,15 @@ struct Options {
     // held-out steps better than the model before it by a paired test (z > min_z: one-sided
     // p < 0.0013, under 1% over the six candidates of a stage), its held-out gain is at
     // least min_gain, and its quasi-BIC falls by more than min_bic_drop ("very strong"
-    // evidence on Kass and Raftery's scale).
+    // evidence on Kass and Raftery's scale), and its held-out gain is at most
+    // max_gain_ratio times its in-sample gain. For nested models the held-out gain falls
+    // short of the in-sample one (the extra parameters fit some noise); one well above it
+    // comes from how the per-cell albedo, profiled on the training steps, generalises: the
+    // candidate regularises the albedo rather than describing the data.
     double min_z = 3;
     double min_gain = 0;
     double min_bic_drop = 10;
+    double max_gain_ratio = 2;
     SimOptions simulation = default_simulation();
     UnexplainedOptions unexplained;          // the covariate tests after selection (unexplained.h)
 
