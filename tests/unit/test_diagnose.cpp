@@ -134,6 +134,10 @@ TEST_CASE("diagnosis finds a ceiling below max_digits", "[diagnose][slow]") {
     // 10 digits: the ceiling is where the clipped cells' means sit, to a few digits.
     CHECK(std::abs(double((*f)["parameters"]["ceiling_digits"]) - 1850) < 10);
     check_gain(*f);
+    // A regression: a 5.3 mrad beam was named beside it (held-out gain 2.65 %, in-sample
+    // 0.78 %), which white paint cannot show. A held-out gain over twice the in-sample one
+    // is the candidate regularising the albedo of clipped cells, and is not kept.
+    CHECK(named(r.report) == std::set<std::string>{"saturation"});
 }
 
 TEST_CASE("diagnosis finds a lobe a single family lacks", "[diagnose][slow]") {

@@ -47,7 +47,8 @@ Runner add_diagnose(CLI::App &app) {
     }
     cmd->footer("Fits one base BSDF family with shared roughness and a per-cell albedo under the datasheet's sensor\n"
                 "and the nominal poses, then adds, one at a time, the candidate effect with the largest significant\n"
-                "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10).\n"
+                "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10,\n"
+                "held-out gain at most twice the in-sample gain).\n"
                 "Then tests the final model's residuals against incidence angle, u, v, range, time_s, intensity level,\n"
                 "missing fraction and number of returns (binned means, permutation p-value, Holm over the eight);\n"
                 "each that still explains them is an 'unexplained' entry, in words.\n"
