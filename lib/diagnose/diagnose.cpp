@@ -540,8 +540,8 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             for (std::size_t i = 0; i < v.size(); ++i) params[t.e->parameters[i].name] = v[i];
             params["base_roughness"] = t.fit.model.roughness;
             considered.push_back({{"stage", stage}, {"effect", t.e->name}, {"parameters", params}, {"gain", t.gain}, {"delta_bic", t.dbic},
-                                  {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()}, {"in_sample_gain", t.in_gain},
-                                  {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
+                                  {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()},
+                                  {"in_sample_gain", t.in_gain}, {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
                                   {"kept", &t == pick}});
         }
         timing.push_back({{"stage", "stage " + std::to_string(stage)}, {"seconds", since(ts)}});
