@@ -11,7 +11,10 @@ layout(local_size_x = 64) in;
 
 layout(binding = 0) uniform samplerBuffer returns;     // (power x prob, prob) of two sets [param / 8][beam][param % 8 / 2], RGBA32F
 layout(binding = 1) uniform usamplerBuffer row_begin;  // R32UI, rows + 1
-layout(binding = 2) uniform usamplerBuffer entries;    // (beam, weight bits) RG32UI
+layout(binding = 2) uniform usamplerBuffer entries;    // (beam | (range samples - 1) << 28, weight bits) RG32UI
+// 1: entries carry their range samples in the beam's top 4 bits (a layout with range
+// samples); 0: each entry is one sample, and the beam is the whole word.
+layout(constant_id = 0) const uint packed = 0u;
 layout(std430, binding = 3) writeonly buffer Grid { vec4 grid[]; };  // [power, hits][param / 8][row][param % 8], sets by fours
 
 layout(push_constant) uniform Push {
@@ -38,13 +41,13 @@ void main() {
         vec4 sw = vec4(0.0f), swp = vec4(0.0f), hits = vec4(0.0f);
         for (uint e = e0; e < e1; ++e) {
             uvec2 entry = texelFetch(entries, int(e)).xy;
-            int t = int((block + entry.x) * 4u + 2u * quad);
+            int t = int((block + (packed != 0u ? entry.x & 0x0fffffffu : entry.x)) * 4u + 2u * quad);
             vec4 a = texelFetch(returns, t), b = texelFetch(returns, t + 1);
             float w = uintBitsToFloat(entry.y);
             vec4 prob = vec4(a.y, a.w, b.y, b.w);
             sw += w * prob;
             swp += w * vec4(a.x, a.z, b.x, b.z);
-            hits += prob;
+            hits += packed != 0u ? float((entry.x >> 28u) + 1u) * prob : prob;  // once per range sample in the window
         }
         // A row's missing fraction follows from its hits and entry count, so the host
         // derives it: a CPU driver stores lane by lane. The padding sets of the last block

@@ -155,15 +155,29 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
             glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
             bool coincident = false;
             for (auto &[b, uv] : rows[c]) coincident |= glm::length(uv - centre) < kCoincidentDistance;
+            double sum = 0;  // the current entry's weight, summed in double
+            float entries = 0;
             for (auto &[b, uv] : rows[c]) {
                 double d2 = glm::dot(uv - centre, uv - centre);
                 bool here = d2 < kCoincidentDistance * kCoincidentDistance;
                 if (coincident && !here) continue;
                 // eq. 3, scaled by t^4 so that weights stay within float range.
                 double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
-                L.row_beam.push_back(b);
-                L.row_weight.push_back(float(w));
+                // A beam's range samples are adjacent in the row: one entry for all of them.
+                if (L.row_beam.size() > L.row_begin.back() && L.row_beam.back() == b) {
+                    sum += w;
+                    L.row_samples.back() += 1;
+                } else {
+                    if (L.row_beam.size() > L.row_begin.back()) L.row_weight.back() = float(sum);
+                    sum = w;
+                    L.row_beam.push_back(b);
+                    L.row_weight.push_back(float(w));
+                    L.row_samples.push_back(1);
+                }
+                entries += 1;
             }
+            if (L.row_beam.size() > L.row_begin.back()) L.row_weight.back() = float(sum);
+            L.row_entries.push_back(entries);
             L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
         }
     }

@@ -56,8 +56,11 @@ struct Layout {
     std::vector<glm::vec2> beam_hit_uv;        // central ray's hit on the surface plane, m
     // CSR over rows step * cells + cell: the active beams whose central ray hits the
     // window, each with its eq. 3 weight (1/d^4, or 1 for the coincident ones alone).
+    // With range samples, a beam enters a row once, with the sum of its samples' weights
+    // and their number (row_samples); a row's entry count (row_entries, for the missing
+    // fraction) is the number of its (beam, sample) pairs.
     std::vector<std::uint32_t> row_begin, row_beam;
-    std::vector<float> row_weight;
+    std::vector<float> row_weight, row_samples, row_entries;
     std::uint64_t id = 0;                      // unique per layout, for backend caches
 
     int range_samples = 1;                     // grid-weight entries per beam and window (see SimOptions)

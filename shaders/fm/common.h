@@ -6,7 +6,7 @@
 #define FM_COMMON_H
 
 #ifdef __cplusplus
-#define FM_INLINE inline
+#define FM_INLINE inline __attribute__((always_inline))
 #define FM_FLOAT_AS_INT(x) std::bit_cast<int>(x)
 #define FM_INT_AS_FLOAT(x) std::bit_cast<float>(x)
 #else

@@ -39,11 +39,57 @@ FM_INLINE Limits sensor_limits(ParamSet ps, SensorLaw law) {
 //   P Phi((ln(C/P) - s^2/2) / s) + C Phi(-(ln(C/P) + s^2/2) / s),
 // so a mean near the ceiling is clipped in part. s^2 = speckle_shift_digits ln(base)
 // (the shift is s^2 / ln base, see above); without speckle, min(P, C).
+FM_INLINE float speckle_clipped_mean(float s2, Limits l, float power) {
+    float s = sqrt(s2);
+    float lr = fm_log(l.ceiling_power) - fm_log(power);
+    return power * fm_phi((lr - 0.5f * s2) / s) + l.ceiling_power * fm_phi(-(lr + 0.5f * s2) / s);
+}
+
+// The detection probability of a reading d with a noisy threshold, and the survivors'
+// mean power (see the top of this file), before the 1e-12 cut.
+FM_INLINE Return noisy_return(ParamSet ps, float d, float mean) {
+    Return r;
+    r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
+    r.power = mean * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
+    return r;
+}
+
+// The receiver, twice. A GPU skips work by branching (GLSL's ?: evaluates one side only).
+// The C++ kernels run one set over many beams in a vector loop, which GCC vectorises only
+// without branches: there every term is evaluated and the result selected (a zero power
+// is evaluated at the threshold power and discarded); whether a block has speckle is a
+// compile-time constant there, so the speckle terms cost nothing without it.
+#ifdef __cplusplus
+FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power) {
+    bool speckled = ps.speckle_shift_digits > 0.0f;
+    float m = speckle_clipped_mean(speckled ? ps.speckle_shift_digits * law.log_base : 1.0f, l, power);
+    return speckled ? m : min(power, l.ceiling_power);
+}
+
+FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, Limits l, float power) {
+    bool seen = power > 0.0f && power >= l.threshold_power;
+    float mean = clipped_mean(ps, law, l, power);
+    Return r;
+    r.prob = seen ? 1.0f : 0.0f;
+    r.power = seen ? mean : 0.0f;
+    return r;
+}
+
+FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power) {
+    bool positive = power > 0.0f;
+    float p = positive ? power : l.threshold_power;
+    Return r = noisy_return(ps, digits_of(law, p), clipped_mean(ps, law, l, p));
+    // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
+    // flush denormals and CPUs that do not in agreement.
+    bool kept = positive && r.prob >= 1e-12f;
+    r.prob = kept ? r.prob : 0.0f;
+    r.power = kept ? r.power : 0.0f;
+    return r;
+}
+#else
 FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power) {
     if (!(ps.speckle_shift_digits > 0.0f)) return min(power, l.ceiling_power);
-    float s = sqrt(ps.speckle_shift_digits * law.log_base);
-    float lr = fm_log(l.ceiling_power) - fm_log(power);
-    return power * fm_phi((lr - 0.5f * s * s) / s) + l.ceiling_power * fm_phi(-(lr + 0.5f * s * s) / s);
+    return speckle_clipped_mean(ps.speckle_shift_digits * law.log_base, l, power);
 }
 
 // A hard threshold: the return exists iff d >= threshold, i.e. power >= threshold power;
@@ -62,17 +108,15 @@ FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power)
     r.power = 0.0f;
     r.prob = 0.0f;
     if (!(power > 0.0f)) return r;
-    float d = digits_of(law, power);
-    r.prob = fm_phi((d - ps.threshold_digits) / ps.threshold_sigma_digits);
-    r.power = clipped_mean(ps, law, l, power) * fm_phi((d - ps.threshold_digits + ps.speckle_shift_digits) / ps.threshold_sigma_digits);
-    // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
-    // flush denormals and CPUs that do not in agreement.
+    r = noisy_return(ps, digits_of(law, power), clipped_mean(ps, law, l, power));
+    // Below 1e-12 a return is as good as lost (see the C++ twin above).
     if (r.prob < 1e-12f) {
         r.prob = 0.0f;
         r.power = 0.0f;
     }
     return r;
 }
+#endif
 
 FM_INLINE Return sensor_response(ParamSet ps, SensorLaw law, Limits l, float power) {
     if (ps.threshold_sigma_digits > 0.0f) return sensor_noisy(ps, law, l, power);

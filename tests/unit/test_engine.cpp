@@ -314,6 +314,60 @@ TEST_CASE("vulkan grids of a batch that is no multiple of 8 and of range samples
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 
+TEST_CASE("a beam's range samples share one weight entry per window and without range noise give one sample's grids") {
+    Experiment e = turntable_experiment(90);
+    SimOptions o;
+    o.range_samples = 8;
+    // With range noise the samples spread along the beam: a row lists each beam once,
+    // with how many of its samples fell in the window, and the row's sample count is the
+    // sum of those.
+    Layout L = make_layout(e, make_grid_spec(e.roi, 16), o);
+    REQUIRE(L.row_samples.size() == L.row_beam.size());
+    REQUIRE(L.row_entries.size() + 1 == L.row_begin.size());
+    size_t several = 0;
+    for (size_t row = 0; row + 1 < L.row_begin.size(); ++row) {
+        float total = 0;
+        for (uint e0 = L.row_begin[row]; e0 < L.row_begin[row + 1]; ++e0) {
+            total += L.row_samples[e0];
+            several += L.row_samples[e0] > 1;
+            if (e0 > L.row_begin[row]) CHECK(L.row_beam[e0] != L.row_beam[e0 - 1]);
+            CHECK(L.row_samples[e0] >= 1);
+            CHECK(L.row_samples[e0] <= 8);
+        }
+        CHECK(L.row_entries[row] == total);
+    }
+    CHECK(several * 2 > L.row_beam.size());  // most entries hold several samples (2 mm noise, 5 mm cells)
+    // Without range noise all eight samples sit at the central hit: one entry of eight
+    // samples, whose grids are those of one sample (weights and counts scale together).
+    e.sensor.range_noise_m = 0;
+    Layout L8 = make_layout(e, make_grid_spec(e.roi, 8), o), L1 = make_layout(e, make_grid_spec(e.roi, 8));
+    REQUIRE(L8.row_beam == L1.row_beam);
+    std::vector<ParamSet> batch;
+    for (int k = 0; k < 11; ++k) {
+        ParamSet p = base_params(uint(k % 5), 0.1f + 0.07f * k, 0.05f + 0.08f * k, e, 1200.0f + 30 * k);
+        if (k % 2) {
+            p.threshold_sigma_digits = 15;
+            p.speckle_shift_digits = 0.5f;
+        }
+        batch.push_back(p);
+    }
+    std::vector<std::unique_ptr<Engine>> engines;
+    engines.push_back(make_cpu_engine());
+    if (auto gpu = validated_vulkan()) engines.push_back(std::move(gpu));
+    for (auto &engine : engines) {
+        INFO(engine->name());
+        SimGrids a = engine->simulate(L8, batch, nullptr), b = engine->simulate(L1, batch, nullptr);
+        REQUIRE(a.power.size() == b.power.size());
+        for (size_t i = 0; i < a.power.size(); ++i) {
+            REQUIRE(std::isnan(a.power[i]) == std::isnan(b.power[i]));
+            if (!std::isnan(b.power[i])) CHECK(a.power[i] == Approx(b.power[i]).epsilon(1e-6));
+            CHECK(a.hits[i] == Approx(b.hits[i]).epsilon(1e-6));
+            REQUIRE(std::isnan(a.missing[i]) == std::isnan(b.missing[i]));
+            if (!std::isnan(b.missing[i])) CHECK(a.missing[i] == Approx(b.missing[i]).margin(1e-6));
+        }
+    }
+}
+
 TEST_CASE("simulated grids of a flat textureless material match noiseless synth scans") {
     synth::Options o;
     o.material = "white_paint";

@@ -229,39 +229,53 @@ void with_variant(const Lanes<W> &k, const FactorTable *f, Fn &&fn) {
     });
 }
 
-// The receiver (fm/sensor.h) on every lane of one beam.
+// The receiver (fm/sensor.h) into rp/rq: with W lanes on one beam's lanes, raw[l]; with
+// one lane on n beams, raw[i], the loop vectorised across them.
 template <bool Noisy, bool Speckled, int W>
-void receive_as(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq) {
-    FM_SIMD
-    for (int l = 0; l < W; ++l) {
-        const ParamSet p = k.template receiver<Speckled>(l);
-        const Return r = Noisy ? sensor_noisy(p, law, k.limits(l), raw[l]) : sensor_hard(p, law, k.limits(l), raw[l]);
-        rp[l] = r.power;
-        rq[l] = r.prob;
+void receive_as(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq, int n) {
+    if constexpr (W == 1) {
+        const ParamSet p = k.template receiver<Speckled>(0);
+        const Limits lim = k.limits(0);
+        FM_SIMD
+        for (int i = 0; i < n; ++i) {
+            const Return r = Noisy ? sensor_noisy(p, law, lim, raw[i]) : sensor_hard(p, law, lim, raw[i]);
+            rp[i] = r.power;
+            rq[i] = r.prob;
+        }
+    } else {
+        FM_SIMD
+        for (int l = 0; l < W; ++l) {
+            const ParamSet p = k.template receiver<Speckled>(l);
+            const Return r = Noisy ? sensor_noisy(p, law, k.limits(l), raw[l]) : sensor_hard(p, law, k.limits(l), raw[l]);
+            rp[l] = r.power;
+            rq[l] = r.prob;
+        }
     }
 }
 
 template <int W>
-void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq) {
+void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq, int n = W) {
     if (k.noisy) {
-        if (k.speckled) receive_as<true, true>(k, law, raw, rp, rq);
-        else receive_as<true, false>(k, law, raw, rp, rq);
+        if (k.speckled) receive_as<true, true>(k, law, raw, rp, rq, n);
+        else receive_as<true, false>(k, law, raw, rp, rq, n);
     } else {
-        if (k.speckled) receive_as<false, true>(k, law, raw, rp, rq);
-        else receive_as<false, false>(k, law, raw, rp, rq);
+        if (k.speckled) receive_as<false, true>(k, law, raw, rp, rq, n);
+        else receive_as<false, false>(k, law, raw, rp, rq, n);
     }
 }
 
-// Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane].
+// Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane]. With one lane every
+// beam is shaded first (into rq), then the receiver runs across the beams.
 template <int W>
 void returns_of(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, float *rp, float *rq) {
     with_variant(k, f, [&](auto family, auto lobe, auto factors) {
         for (int b = b0; b < b1; ++b) {
             float raw[W];
-            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, raw);
-            receive(k, L.law, raw, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
+            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, W == 1 ? rq + (b - b0) : raw);
+            if constexpr (W > 1) receive(k, L.law, raw, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
         }
     });
+    if constexpr (W == 1) receive(k, L.law, rq, rp, rq, b1 - b0);
 }
 
 // Grid row `row` (eqs. 2-3) for every lane from its beams' returns, rp/rq [beam - b0][lane]:
@@ -271,13 +285,13 @@ void row_sums(const Layout &L, int row, const float *rp, const float *rq, int b0
     float a[W] = {}, ap[W] = {}, n[W] = {};  // local, so that they stay in registers
     const uint e0 = L.row_begin[row], e1 = L.row_begin[row + 1];
     for (uint e = e0; e < e1; ++e) {
-        const float w = L.row_weight[e];
+        const float w = L.row_weight[e], m = L.row_samples[e];
         const size_t b = size_t(static_cast<int>(L.row_beam[e]) - b0) * W;
         FM_SIMD
         for (int l = 0; l < W; ++l) {
             a[l] += w * rq[b + l];
             ap[l] += w * rp[b + l];
-            n[l] += rq[b + l];
+            n[l] += m * rq[b + l];
         }
     }
     for (int l = 0; l < W; ++l) {
@@ -287,17 +301,17 @@ void row_sums(const Layout &L, int row, const float *rp, const float *rq, int b0
     }
 }
 
-// A grid value from a row's sums: power = weighted mean, hits = expected returns (each
-// beam enters a row once per range sample), missing = share of the row's entries lost.
+// A grid value from a row's sums: power = weighted mean, hits = expected returns (a beam
+// counts once per range sample in the row), missing = share of the row's samples lost.
 template <int W>
 void finish_row(const Layout &L, int row, const float *sw, const float *swp, const float *h, float *power, float *hits, float *missing) {
     const float nan = std::numeric_limits<float>::quiet_NaN();
-    const uint entries = L.row_begin[row + 1] - L.row_begin[row];
+    const float entries = L.row_entries[row];
     FM_SIMD
     for (int l = 0; l < W; ++l) {
         power[l] = sw[l] > 0 ? swp[l] / sw[l] : nan;
         hits[l] = h[l] / float(L.range_samples);
-        missing[l] = entries > 0 ? 1.0f - h[l] / float(entries) : nan;
+        missing[l] = entries > 0 ? 1.0f - h[l] / entries : nan;
     }
 }
 
@@ -445,7 +459,7 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
         mean[row] = sw > 0 ? swp / sw : 0.0f;
         lo[row] = mn;
         hi[row] = mx;
-        count[row] = static_cast<int>(e1 - e0);
+        count[row] = static_cast<int>(L.row_entries[row]);
     }
     const float nan = std::numeric_limits<float>::quiet_NaN();
     FM_PARALLEL_FOR

@@ -4,6 +4,7 @@
 #include <fitmat/core/error.h>
 
 #include <algorithm>
+#include <array>
 #include <bit>
 #include <limits>
 #include <map>
@@ -64,7 +65,9 @@ public:
           // A CPU driver is fastest when one invocation reuses its reads for many
           // parameter sets; a GPU wants many invocations in flight.
           per_invocation_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 256u : 4u),
-          grid_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), {}, 0u, 0b0111u /* texel buffers */) {}
+          // grid.comp's specialisations: one range sample per entry, and several packed.
+          grid_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), std::array<std::uint32_t, 1>{0u}, 0u, 0b0111u /* texel buffers */),
+          grid_packed_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), std::array<std::uint32_t, 1>{1u}, 0u, 0b0111u) {}
 
     std::string name() const override { return "vulkan"; }
     std::string device() const override { return ctx_.info().name; }
@@ -100,7 +103,7 @@ public:
                 const std::size_t at = std::size_t(p0 + order[k]) * rows;
                 for (int i = 0; i < rows; ++i) {
                     const float hits = from[plane + 8 * std::size_t(i)];
-                    const auto entries = float(L.row_begin[i + 1] - L.row_begin[i]);
+                    const float entries = L.row_entries[i];
                     out.power[at + i] = from[8 * std::size_t(i)];
                     out.hits[at + i] = hits * scale;  // one entry per range sample
                     out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
@@ -222,10 +225,12 @@ private:
         }
         beam_info_ = upload(ctx_, info);
         row_begin_ = upload(ctx_, L.row_begin);
-        // The matrix entries as (beam, weight bits) pairs: one texel fetch each in grid.comp.
+        // The matrix entries as (beam | (samples - 1) << 28, weight bits) pairs: one texel
+        // fetch each in grid.comp. make_layout allows at most 16 range samples.
+        if (L.beams() >= (1 << 28)) throw Error(ErrorKind::device, "Vulkan: more than 2^28 beams in a layout; use --backend cpu");
         std::vector<std::uint32_t> entries(2 * L.row_beam.size());
         for (std::size_t e = 0; e < L.row_beam.size(); ++e) {
-            entries[2 * e] = L.row_beam[e];
+            entries[2 * e] = L.row_beam[e] | (static_cast<std::uint32_t>(L.row_samples[e]) - 1u) << 28;
             entries[2 * e + 1] = std::bit_cast<std::uint32_t>(L.row_weight[e]);
         }
         entries_ = upload(ctx_, entries);
@@ -313,7 +318,8 @@ private:
         ensure(grid_out_, (n + 7) / 8 * 8 * rows * 8);
         VkCommandBuffer cmd = ctx_.begin();
         for (auto &[v, p] : beams_) p->reset_sets();
-        grid_.reset_sets();
+        vk::Pipeline &grid = L.range_samples > 1 ? grid_packed_ : grid_;
+        grid.reset_sets();
         if (B > 0) {
             for (const Run &r : runs) {
                 const auto count = static_cast<std::uint32_t>(r.count);
@@ -338,7 +344,7 @@ private:
                                {row_begin_.get(), VK_FORMAT_R32_UINT, (rows + 1) * 4},
                                {entries_.get(), VK_FORMAT_R32G32_UINT, std::max<std::size_t>(entries, 1) * 8},
                                grid_out_.get()};
-        if (!raw) grid_.record(cmd, gb, &gp, groups((n + 3) / 4), row_groups);   // four sets an invocation (grid.comp)
+        if (!raw) grid.record(cmd, gb, &gp, groups((n + 3) / 4), row_groups);   // four sets an invocation (grid.comp)
         ctx_.submit_and_wait(cmd);
         return order;
     }
@@ -347,7 +353,7 @@ private:
     vk::Context ctx_;
     vk::Pipeline trace_;
     std::uint32_t per_invocation_;
-    vk::Pipeline grid_;
+    vk::Pipeline grid_, grid_packed_;
     std::map<Variant, std::unique_ptr<vk::Pipeline>> beams_;
     std::uint64_t layout_id_ = 0;
     std::uint32_t factor_rows_ = 90;
