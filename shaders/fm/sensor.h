@@ -58,27 +58,38 @@ FM_INLINE Return noisy_return(ParamSet ps, float d, float mean) {
 // The C++ kernels run one set over many beams in a vector loop, which GCC vectorises only
 // without branches: there every term is evaluated and the result selected (a zero power
 // is evaluated at the threshold power and discarded); whether a block has speckle is a
-// compile-time constant there, so the speckle terms cost nothing without it.
+// compile-time constant there, so the speckle terms cost nothing without it. `clips`
+// false takes min(P, C) for the clipped mean even with speckle: the caller passes it for
+// beams far enough below the ceiling (speckle_clip_floor) that the two agree in float.
 #ifdef __cplusplus
-FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power) {
-    bool speckled = ps.speckle_shift_digits > 0.0f;
+FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power, bool clips = true) {
+    bool speckled = clips && ps.speckle_shift_digits > 0.0f;
     float m = speckle_clipped_mean(speckled ? ps.speckle_shift_digits * law.log_base : 1.0f, l, power);
     return speckled ? m : min(power, l.ceiling_power);
 }
 
-FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, Limits l, float power) {
+// The power below which speckle's clipped mean is the power to float precision: with
+// x = (ln(C/P) - s^2/2)/s >= 6, P Phi(x) falls short of P by Phi(-6) = 1e-9 of P, and the
+// second term C Phi(-(ln(C/P) + s^2/2)/s) = P phi(x)/x' (the log-normal identity
+// e^lr phi(x + s) = phi(x)) is below phi(6)/6 = 1e-9 of P; a float holds 6e-8.
+FM_INLINE float speckle_clip_floor(ParamSet ps, SensorLaw law, Limits l) {
+    float s2 = ps.speckle_shift_digits * law.log_base;
+    return s2 > 0.0f ? l.ceiling_power * fm_exp(-(6.0f * sqrt(s2) + 0.5f * s2)) : l.ceiling_power;
+}
+
+FM_INLINE Return sensor_hard(ParamSet ps, SensorLaw law, Limits l, float power, bool clips = true) {
     bool seen = power > 0.0f && power >= l.threshold_power;
-    float mean = clipped_mean(ps, law, l, power);
+    float mean = clipped_mean(ps, law, l, power, clips);
     Return r;
     r.prob = seen ? 1.0f : 0.0f;
     r.power = seen ? mean : 0.0f;
     return r;
 }
 
-FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power) {
+FM_INLINE Return sensor_noisy(ParamSet ps, SensorLaw law, Limits l, float power, bool clips = true) {
     bool positive = power > 0.0f;
     float p = positive ? power : l.threshold_power;
-    Return r = noisy_return(ps, digits_of(law, p), clipped_mean(ps, law, l, p));
+    Return r = noisy_return(ps, digits_of(law, p), clipped_mean(ps, law, l, p, clips));
     // Below 1e-12 a return is as good as lost; cutting there also keeps GPUs that
     // flush denormals and CPUs that do not in agreement.
     bool kept = positive && r.prob >= 1e-12f;

@@ -139,6 +139,33 @@ TEST_CASE("the detection threshold removes weak returns and the ceiling clips st
     CHECK(engine->simulate(L, {&p, 1}, nullptr).power[0] == Approx(e.sensor.power(d - 100)).epsilon(1e-4));
 }
 
+TEST_CASE("below the clip floor speckle's clipped mean is the power to float precision") {
+    // The cpu backend takes min(P, C) for a block of beams below every set's clip floor
+    // (fm/sensor.h); the GPU evaluates the log-normal formula for every beam. Over speckle
+    // shifts of 0.05-50 digits and powers from 1e-4 of the floor up to it, the two agree
+    // within 3e-7 of P (the formula's own float rounding: two CDFs and two logs, a few
+    // ulp each). Above the floor the formula departs: at the ceiling by far more.
+    const SensorLaw law{float(std::log(1.0042e-6)), float(std::log(1.00422)), 1.0f, 0};
+    ParamSet p{};
+    p.ceiling_digits = 2000;
+    Limits lim{0.0f, 0.0f};
+    lim.ceiling_power = float(1.0042e-6 * std::pow(1.00422, 2000.0));
+    for (float shift : {0.05f, 0.5f, 2.0f, 10.0f, 50.0f}) {
+        p.speckle_shift_digits = shift;
+        const float floor_power = speckle_clip_floor(p, law, lim);
+        INFO("shift " << shift << " digits, floor " << floor_power / lim.ceiling_power << " of the ceiling");
+        CHECK(floor_power < lim.ceiling_power);
+        for (float frac : {1e-4f, 0.01f, 0.3f, 0.9f, 1.0f}) {
+            const float power = floor_power * frac;
+            const float full = clipped_mean(p, law, lim, power), fast = clipped_mean(p, law, lim, power, false);
+            CHECK(fast == power);
+            CHECK(std::abs(full - fast) <= 3e-7f * power);
+        }
+        const float at_ceiling = clipped_mean(p, law, lim, lim.ceiling_power);
+        CHECK(at_ceiling < (1 - 1e-3f) * lim.ceiling_power);
+    }
+}
+
 TEST_CASE("the scalar baseline and the cpu backend agree") {
     // The cpu backend evaluates a batch in blocks of 8 parameter sets of one variant
     // (family, lobe, receiver), a variant's last one or two sets alone; the scalar

@@ -61,6 +61,7 @@ struct Lanes {
     int index[W]{};  // position of each lane's set in the batch
     float base[3][W]{}, extra[3][W]{};
     float albedo[W]{}, threshold[W]{}, sigma[W]{}, speckle[W]{}, threshold_power[W]{}, ceiling_power[W]{};
+    float clip_floor[W]{};  // below it speckle's clipped mean is min(P, C) (fm/sensor.h)
 
     void set(int l, int at, const ParamSet &p, SensorLaw law) {
         index[l] = at;
@@ -77,6 +78,7 @@ struct Lanes {
         speckle[l] = q.speckle_shift_digits;
         threshold_power[l] = q.threshold_power;
         ceiling_power[l] = q.ceiling_power;
+        clip_floor[l] = speckle_clip_floor(p, law, limits(l));
     }
     // The receiver's view of lane l: the fields fm/sensor.h reads. Without speckle the
     // shift is a constant 0, so the compiler drops the clipped-mean branch that a
@@ -230,15 +232,16 @@ void with_variant(const Lanes<W> &k, const FactorTable *f, Fn &&fn) {
 }
 
 // The receiver (fm/sensor.h) into rp/rq: with W lanes on one beam's lanes, raw[l]; with
-// one lane on n beams, raw[i], the loop vectorised across them.
-template <bool Noisy, bool Speckled, int W>
+// one lane on n beams, raw[i], the loop vectorised across them. Clips: speckle's clipped
+// mean is evaluated (else min(P, C), for values below every lane's clip floor).
+template <bool Noisy, bool Speckled, bool Clips, int W>
 void receive_as(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq, int n) {
     if constexpr (W == 1) {
         const ParamSet p = k.template receiver<Speckled>(0);
         const Limits lim = k.limits(0);
         FM_SIMD
         for (int i = 0; i < n; ++i) {
-            const Return r = Noisy ? sensor_noisy(p, law, lim, raw[i]) : sensor_hard(p, law, lim, raw[i]);
+            const Return r = Noisy ? sensor_noisy(p, law, lim, raw[i], Clips) : sensor_hard(p, law, lim, raw[i], Clips);
             rp[i] = r.power;
             rq[i] = r.prob;
         }
@@ -246,22 +249,40 @@ void receive_as(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, f
         FM_SIMD
         for (int l = 0; l < W; ++l) {
             const ParamSet p = k.template receiver<Speckled>(l);
-            const Return r = Noisy ? sensor_noisy(p, law, k.limits(l), raw[l]) : sensor_hard(p, law, k.limits(l), raw[l]);
+            const Return r = Noisy ? sensor_noisy(p, law, k.limits(l), raw[l], Clips) : sensor_hard(p, law, k.limits(l), raw[l], Clips);
             rp[l] = r.power;
             rq[l] = r.prob;
         }
     }
 }
 
+// Whether any of n values (lane i % W's) reaches its set's clip floor.
+template <int W>
+bool near_ceiling(const Lanes<W> &k, const float *raw, int n) {
+    bool any = false;
+    for (int i = 0; i < n; ++i) any |= raw[i] >= k.clip_floor[W == 1 ? 0 : i % W];
+    return any;
+}
+
+// Beams per decision of the one-lane receiver whether speckle's clipped mean is needed.
+constexpr int kClipBlock = 64;
+
+template <bool Noisy, int W>
+void receive_noise(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq, int n) {
+    if (!k.speckled) return receive_as<Noisy, false, false>(k, law, raw, rp, rq, n);
+    // With speckle, the clipped mean (two logs and two normal CDFs a value) only where a
+    // value comes near the ceiling.
+    for (int i = 0; i < n; i += kClipBlock) {
+        const int m = std::min(kClipBlock, n - i);
+        if (near_ceiling(k, raw + i, m)) receive_as<Noisy, true, true>(k, law, raw + i, rp + i, rq + i, m);
+        else receive_as<Noisy, true, false>(k, law, raw + i, rp + i, rq + i, m);
+    }
+}
+
 template <int W>
 void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, float *rq, int n = W) {
-    if (k.noisy) {
-        if (k.speckled) receive_as<true, true>(k, law, raw, rp, rq, n);
-        else receive_as<true, false>(k, law, raw, rp, rq, n);
-    } else {
-        if (k.speckled) receive_as<false, true>(k, law, raw, rp, rq, n);
-        else receive_as<false, false>(k, law, raw, rp, rq, n);
-    }
+    if (k.noisy) receive_noise<true>(k, law, raw, rp, rq, n);
+    else receive_noise<false>(k, law, raw, rp, rq, n);
 }
 
 // Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane]. With one lane every
