@@ -50,6 +50,8 @@ constexpr int kLanes = FITMAT_KERNEL_LANES;
 constexpr int kMinWide = 3;
 // Beams per job of raw_power().
 constexpr int kBeamChunk = 512;
+// Steps per job of simulate().
+constexpr int kStepRun = 8;
 
 // W parameter sets of one variant, by lane: their BSDF constants and receiver fields.
 // Lanes from `count` on repeat the last set and are never written out.
@@ -428,14 +430,19 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     out.hits.resize(out.power.size());
     out.missing.resize(out.power.size());
     const Blocks blocks = make_blocks(params, L.law);
-    const int wide = static_cast<int>(blocks.wide.size()), nb = blocks.size(), jobs = nb * St;
-    // Step-major: consecutive jobs share a step, so a core finds that step's sub-ray
-    // terms still in its cache for the next block.
+    const int wide = static_cast<int>(blocks.wide.size()), nb = blocks.size();
+    // A job is one block over kStepRun consecutive steps, and jobs run step-run-major.
+    // Consecutive jobs share their steps, so a core finds those steps' sub-ray terms
+    // (about 80 KB a step on the standard experiment) still in its cache for the next
+    // block; within a job each lane's grids are written as one contiguous run of steps.
+    const int runs = (St + kStepRun - 1) / kStepRun, jobs = nb * runs;
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
-        const int st = job / nb, blk = job % nb;
-        if (blk < wide) simulate_step(L, T, f, blocks.wide[blk], st, out);
-        else simulate_step(L, T, f, blocks.narrow[blk - wide], st, out);
+        const int run = job / nb, blk = job % nb;
+        for (int st = run * kStepRun; st < std::min(St, (run + 1) * kStepRun); ++st) {
+            if (blk < wide) simulate_step(L, T, f, blocks.wide[blk], st, out);
+            else simulate_step(L, T, f, blocks.narrow[blk - wide], st, out);
+        }
     }
 }
 
