@@ -19,6 +19,7 @@ TracedLayout trace(const Layout &L) {
     TracedLayout T;
     const int S = L.subrays;
     const size_t n = size_t(L.beams()) * S;
+    T.beams = size_t(L.beams());
     T.geometry.assign(n, 0);
     T.cos_theta.assign(n, 1);
     T.sin2_theta.assign(n, 0);
@@ -33,7 +34,7 @@ TracedLayout trace(const Layout &L) {
             glm::vec3 d = glm::mat3(m) * subray_direction(beam, L.pattern[s].x, L.pattern[s].y);
             MeshHit h = no_hit();
             for (const auto &tri : L.mesh.triangles) h = hit_triangle(tri, origin, d, h);
-            size_t i = size_t(b) * S + s;
+            size_t i = T.at(s, b);
             if (h.t < 0 || h.surface != 0) continue;
             // Received power per unit BSDF, W sr: K cos(theta) / R^2, shared by the sub-rays.
             T.geometry[i] = L.law.radiometric_k * h.cos_theta / (h.t * h.t) / float(S);

@@ -190,34 +190,52 @@ float bsdf_of(BsdfConsts base, BsdfConsts lobe, SubrayTerms t) {
 // sub-rays of BSDF x weight, times the albedo scale.
 template <uint F, uint Lobe, bool Factors, int W>
 void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const Lanes<W> &k, float *raw) {
-    const size_t i0 = size_t(b) * S;
-    if constexpr (W == 1) {
-        const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]};
-        float acc = 0;
-        FM_SIMD_SUM_ACC
-        for (int s = 0; s < S; ++s) acc += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + s)) * weight_of<Factors>(T, f, i0 + s);
-        raw[0] = acc * k.albedo[0];
-    } else {
-        // The lanes' constants in local arrays: the vectoriser then sees plain
-        // unit-stride accesses it can keep in registers across the sub-rays.
-        float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W];
-        for (int l = 0; l < W; ++l) {
-            b0[l] = k.base[0][l];
-            b1[l] = k.base[1][l];
-            b2[l] = k.base[2][l];
-            e0[l] = k.extra[0][l];
-            e1[l] = k.extra[1][l];
-            e2[l] = k.extra[2][l];
-        }
-        for (int s = 0; s < S; ++s) {
-            const SubrayTerms t = terms_at(T, i0 + s);
-            const float g = weight_of<Factors>(T, f, i0 + s);
-            FM_SIMD
-            for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, t) * g;
-        }
-        FM_SIMD
-        for (int l = 0; l < W; ++l) raw[l] = acc[l] * k.albedo[l];
+    // The lanes' constants in local arrays: the vectoriser then sees plain unit-stride
+    // accesses it can keep in registers across the sub-rays.
+    float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W];
+    for (int l = 0; l < W; ++l) {
+        b0[l] = k.base[0][l];
+        b1[l] = k.base[1][l];
+        b2[l] = k.base[2][l];
+        e0[l] = k.extra[0][l];
+        e1[l] = k.extra[1][l];
+        e2[l] = k.extra[2][l];
     }
+    for (int s = 0; s < S; ++s) {
+        const size_t i = T.at(s, b);
+        const SubrayTerms t = terms_at(T, i);
+        const float g = weight_of<Factors>(T, f, i);
+        FM_SIMD
+        for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, t) * g;
+    }
+    FM_SIMD
+    for (int l = 0; l < W; ++l) raw[l] = acc[l] * k.albedo[l];
+}
+
+// The same for one set on beams [b0, b1) into raw[b - b0], vectorised across the beams:
+// the traced layout is sub-ray-major, so each sub-ray's terms of consecutive beams are
+// consecutive.
+template <uint F, uint Lobe, bool Factors>
+void shade_beams(const TracedLayout &T, const FactorTable *f, int S, int b0, int b1, const Lanes<1> &k, float *raw) {
+    const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]};
+    const int n = b1 - b0;
+    for (int j = 0; j < n; ++j) raw[j] = 0.0f;
+    for (int s = 0; s < S; ++s) {
+        const size_t i0 = T.at(s, b0);
+        FM_SIMD
+        for (int j = 0; j < n; ++j) raw[j] += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + j)) * weight_of<Factors>(T, f, i0 + j);
+    }
+    const float a = k.albedo[0];
+    FM_SIMD
+    for (int j = 0; j < n; ++j) raw[j] *= a;
+}
+
+// Beams [b0, b1) before the receiver into raw[(b - b0) * W + lane].
+template <uint F, uint Lobe, bool Factors, int W>
+void shade(const TracedLayout &T, const FactorTable *f, int S, int b0, int b1, const Lanes<W> &k, float *raw) {
+    if constexpr (W == 1) shade_beams<F, Lobe, Factors>(T, f, S, b0, b1, k, raw);
+    else
+        for (int b = b0; b < b1; ++b) shade_beam<F, Lobe, Factors>(T, f, S, b, k, raw + size_t(b - b0) * W);
 }
 
 // Calls fn(F, Lobe, Factors) with the block's variant as compile-time constants.
@@ -287,18 +305,16 @@ void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, floa
     else receive_noise<false>(k, law, raw, rp, rq, n);
 }
 
-// Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane]. With one lane every
-// beam is shaded first (into rq), then the receiver runs across the beams.
+// Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane]: every beam shaded
+// (into rq), then the receiver on each beam's lanes, or with one lane across the beams.
 template <int W>
 void returns_of(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, float *rp, float *rq) {
     with_variant(k, f, [&](auto family, auto lobe, auto factors) {
-        for (int b = b0; b < b1; ++b) {
-            float raw[W];
-            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, W == 1 ? rq + (b - b0) : raw);
-            if constexpr (W > 1) receive(k, L.law, raw, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
-        }
+        shade<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b0, b1, k, rq);
     });
     if constexpr (W == 1) receive(k, L.law, rq, rp, rq, b1 - b0);
+    else
+        for (int b = b0; b < b1; ++b) receive(k, L.law, rq + size_t(b - b0) * W, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
 }
 
 // Grid row `row` (eqs. 2-3) for every lane from its beams' returns, rp/rq [beam - b0][lane]:
@@ -402,13 +418,13 @@ void simulate_step(const Layout &L, const TracedLayout &T, const FactorTable *f,
 template <int W>
 void raw_chunk(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, std::vector<float> &out) {
     const size_t B = size_t(L.beams());
+    thread_local std::vector<float> raw;
+    raw.resize(size_t(b1 - b0) * W);
     with_variant(k, f, [&](auto family, auto lobe, auto factors) {
-        for (int b = b0; b < b1; ++b) {
-            float raw[W];
-            shade_beam<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b, k, raw);
-            for (int l = 0; l < k.count; ++l) out[size_t(k.index[l]) * B + b] = raw[l];
-        }
+        shade<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b0, b1, k, raw.data());
     });
+    for (int b = b0; b < b1; ++b)
+        for (int l = 0; l < k.count; ++l) out[size_t(k.index[l]) * B + b] = raw[size_t(b - b0) * W + l];
 }
 
 } // namespace

@@ -6,13 +6,17 @@
 
 namespace fitmat::cpu {
 
-// The layout's sub-rays traced once, by field, [beam * subrays + s]: the hit, and the
-// BSDFs' per-sub-ray terms (fm/bsdf/terms.h) so that a parameter set costs one eval per
-// sub-ray and reads only the terms its family uses.
+// The layout's sub-rays traced once, by field, sub-ray-major ([s * beams + beam], at()):
+// the hit, and the BSDFs' per-sub-ray terms (fm/bsdf/terms.h) so that a parameter set
+// costs one eval per sub-ray and reads only the terms its family uses. Sub-ray-major, one
+// set's beams are consecutive for a vector loop; a block of sets reads a beam's sub-rays
+// one by one either way.
 struct TracedLayout {
+    std::size_t beams = 0;
     std::vector<float> geometry, cos_theta, sin2_theta, theta_deg;
     std::vector<float> st, c2, t2, rt, gm, l1m;  // SubrayTerms' fields
     std::vector<std::uint32_t> cell;
+    std::size_t at(int subray, int beam) const { return std::size_t(subray) * beams + std::size_t(beam); }
 };
 
 TracedLayout trace(const Layout &layout);
