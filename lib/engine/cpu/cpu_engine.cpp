@@ -7,6 +7,7 @@
 
 #include <map>
 #include <memory>
+#include <array>
 #include <mutex>
 #include <thread>
 
@@ -14,16 +15,14 @@ namespace fitmat {
 
 namespace cpu {
 
-TracedLayout trace(const Layout &L) {
+void trace(const Layout &L, TracedLayout &T) {
     using namespace kernel;
-    TracedLayout T;
     const int S = L.subrays;
     const size_t n = size_t(L.beams()) * S;
     T.beams = size_t(L.beams());
-    T.geometry.assign(n, 0);
-    T.cos_theta.assign(n, 1);
-    T.sin2_theta.assign(n, 0);
-    T.cell.assign(n, FM_NO_CELL);
+    // Every entry is written below, in parallel: no serial fill first.
+    for (auto *v : {&T.geometry, &T.cos_theta, &T.sin2_theta, &T.theta_deg, &T.st, &T.c2, &T.t2, &T.rt, &T.gm, &T.l1m}) v->resize(n);
+    T.cell.resize(n);
     #pragma omp parallel for schedule(static)
     for (int b = 0; b < L.beams(); ++b) {
         const int st = L.step_of(b);
@@ -35,7 +34,13 @@ TracedLayout trace(const Layout &L) {
             MeshHit h = no_hit();
             for (const auto &tri : L.mesh.triangles) h = hit_triangle(tri, origin, d, h);
             size_t i = T.at(s, b);
-            if (h.t < 0 || h.surface != 0) continue;
+            if (h.t < 0 || h.surface != 0) {  // no power; the terms of normal incidence
+                T.geometry[i] = 0;
+                T.cos_theta[i] = 1;
+                T.sin2_theta[i] = 0;
+                T.cell[i] = FM_NO_CELL;
+                continue;
+            }
             // Received power per unit BSDF, W sr: K cos(theta) / R^2, shared by the sub-rays.
             T.geometry[i] = L.law.radiometric_k * h.cos_theta / (h.t * h.t) / float(S);
             T.cos_theta[i] = h.cos_theta;
@@ -43,7 +48,6 @@ TracedLayout trace(const Layout &L) {
             T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.spec.n));
         }
     }
-    for (auto *v : {&T.theta_deg, &T.st, &T.c2, &T.t2, &T.rt, &T.gm, &T.l1m}) v->resize(n);
     #pragma omp parallel for schedule(static)
     for (size_t i = 0; i < n; ++i) {
         const SubrayTerms t = subray_terms(T.cos_theta[i], T.sin2_theta[i]);
@@ -55,29 +59,45 @@ TracedLayout trace(const Layout &L) {
         T.gm[i] = t.gm;
         T.l1m[i] = t.l1m;
     }
-    return T;
 }
 
 } // namespace cpu
 
 namespace {
 
-// Traces a layout once and keeps the result for the batches that follow.
+// Traces a layout once and keeps the result for the batches that follow: the last
+// kKept layouts, since a diagnosis alternates between a candidate geometry's layout and
+// the nominal one (half its traces were repeats with one kept). The least recently used
+// is traced over, reusing its storage.
 class TraceCache {
 public:
     const cpu::TracedLayout &get(const Layout &L) {
         std::lock_guard lock(mutex_);
-        if (id_ != L.id) {
-            traced_ = cpu::trace(L);
-            id_ = L.id;
+        ++clock_;
+        Slot *oldest = &slots_[0];
+        for (Slot &s : slots_) {
+            if (s.id == L.id && s.id != 0) {
+                s.used = clock_;
+                return s.traced;
+            }
+            if (s.used < oldest->used) oldest = &s;
         }
-        return traced_;
+        oldest->id = 0;  // not valid until traced
+        cpu::trace(L, oldest->traced);
+        oldest->id = L.id;
+        oldest->used = clock_;
+        return oldest->traced;
     }
 
 private:
+    static constexpr int kKept = 4;
+    struct Slot {
+        std::uint64_t id = 0, used = 0;
+        cpu::TracedLayout traced;
+    };
     std::mutex mutex_;
-    std::uint64_t id_ = 0;
-    cpu::TracedLayout traced_;
+    std::uint64_t clock_ = 0;
+    std::array<Slot, kKept> slots_;
 };
 
 void check_batch(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) {

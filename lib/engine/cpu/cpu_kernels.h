@@ -19,7 +19,9 @@ struct TracedLayout {
     std::size_t at(int subray, int beam) const { return std::size_t(subray) * beams + std::size_t(beam); }
 };
 
-TracedLayout trace(const Layout &layout);
+// Traces a layout into T, reusing T's storage (a diagnosis traces a layout per geometry it
+// tries, and fresh memory is paid for in page faults).
+void trace(const Layout &layout, TracedLayout &T);
 
 namespace simd {
 void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out);
