@@ -485,6 +485,8 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
     out.missing.resize(out.power.size());
     const Limits lim = sensor_limits(sensor, L.law);
     const bool noisy = sensor.threshold_sigma_digits > 0;
+    const std::vector<int> first{0};
+    const Lanes<1> receiver = lanes_of<1>({&sensor, 1}, first, 0, 1, L.law);
     // Per row, the weighted mean, count and range of its beams' powers at scale 1: where
     // every beam of a row is detected and none saturates (hard threshold), the row's
     // grid value at scale v is v times that mean, with no per-beam work.
@@ -533,12 +535,9 @@ void scaled_grids(const Layout &L, std::span<const float> power, std::span<const
                 out.missing[at] = 1;
                 continue;
             }
-            if (!have_returns) {
-                for (int b = 0; b < L.beams(); ++b) {
-                    Return r = noisy ? sensor_noisy(sensor, L.law, lim, scale * power[b]) : sensor_hard(sensor, L.law, lim, scale * power[b]);
-                    rp[b] = r.power;
-                    rq[b] = r.prob;
-                }
+            if (!have_returns) {  // every beam through the receiver, vectorised across them
+                for (int b = 0; b < L.beams(); ++b) rq[b] = scale * power[b];
+                receive(receiver, L.law, rq.data(), rp.data(), rq.data(), L.beams());
                 have_returns = true;
             }
             float sw, swp, h;
