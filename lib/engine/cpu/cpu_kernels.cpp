@@ -451,11 +451,13 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     // Consecutive jobs share their steps, so a core finds those steps' sub-ray terms
     // (about 80 KB a step on the standard experiment) still in its cache for the next
     // block; within a job each lane's grids are written as one contiguous run of steps.
-    const int runs = (St + kStepRun - 1) / kStepRun, jobs = nb * runs;
+    // With fewer blocks than that (a fit's or a diagnosis's single set), a job is one step,
+    // so that the threads share steps of unequal cost evenly.
+    const int len = nb >= kStepRun ? kStepRun : 1, runs = (St + len - 1) / len, jobs = nb * runs;
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
         const int run = job / nb, blk = job % nb;
-        for (int st = run * kStepRun; st < std::min(St, (run + 1) * kStepRun); ++st) {
+        for (int st = run * len; st < std::min(St, (run + 1) * len); ++st) {
             if (blk < wide) simulate_step(L, T, f, blocks.wide[blk], st, out);
             else simulate_step(L, T, f, blocks.narrow[blk - wide], st, out);
         }
