@@ -63,9 +63,11 @@ FM_INLINE Return noisy_return(ParamSet ps, float d, float mean) {
 // beams far enough below the ceiling (speckle_clip_floor) that the two agree in float.
 #ifdef __cplusplus
 FM_INLINE float clipped_mean(ParamSet ps, SensorLaw law, Limits l, float power, bool clips = true) {
-    bool speckled = clips && ps.speckle_shift_digits > 0.0f;
-    float m = speckle_clipped_mean(speckled ? ps.speckle_shift_digits * law.log_base : 1.0f, l, power);
-    return speckled ? m : min(power, l.ceiling_power);
+    // s2 unconditionally, the choice last: with `clips && speckle > 0` inside the select's
+    // argument GCC left the loop over beams scalar.
+    float s2 = ps.speckle_shift_digits * law.log_base;
+    float m = speckle_clipped_mean(s2 > 0.0f ? s2 : 1.0f, l, power);
+    return clips && s2 > 0.0f ? m : min(power, l.ceiling_power);
 }
 
 // The power below which speckle's clipped mean is the power to float precision: with
