@@ -155,7 +155,7 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
             glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
             bool coincident = false;
             for (auto &[b, uv] : rows[c]) coincident |= glm::length(uv - centre) < kCoincidentDistance;
-            double sum = 0;  // the current entry's weight, summed in double
+            double sum = 0;  // the last entry's weight, summed over its samples in double
             float entries = 0;
             for (auto &[b, uv] : rows[c]) {
                 double d2 = glm::dot(uv - centre, uv - centre);
@@ -168,15 +168,14 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
                     sum += w;
                     L.row_samples.back() += 1;
                 } else {
-                    if (L.row_beam.size() > L.row_begin.back()) L.row_weight.back() = float(sum);
                     sum = w;
                     L.row_beam.push_back(b);
-                    L.row_weight.push_back(float(w));
+                    L.row_weight.push_back(0);
                     L.row_samples.push_back(1);
                 }
+                L.row_weight.back() = float(sum);
                 entries += 1;
             }
-            if (L.row_beam.size() > L.row_begin.back()) L.row_weight.back() = float(sum);
             L.row_entries.push_back(entries);
             L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
         }

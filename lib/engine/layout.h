@@ -63,7 +63,7 @@ struct Layout {
     std::vector<float> row_weight, row_samples, row_entries;
     std::uint64_t id = 0;                      // unique per layout, for backend caches
 
-    int range_samples = 1;                     // grid-weight entries per beam and window (see SimOptions)
+    int range_samples = 1;                     // range samples per beam (see SimOptions and row_samples)
 
     int beams() const { return static_cast<int>(beam_raster.size()); }
     int cells() const { return spec.cells(); }

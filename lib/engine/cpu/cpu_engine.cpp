@@ -5,9 +5,9 @@
 
 #include <omp.h>
 
+#include <array>
 #include <map>
 #include <memory>
-#include <array>
 #include <mutex>
 #include <thread>
 
@@ -66,9 +66,9 @@ void trace(const Layout &L, TracedLayout &T) {
 namespace {
 
 // Traces a layout once and keeps the result for the batches that follow: the last
-// kKept layouts, since a diagnosis alternates between a candidate geometry's layout and
-// the nominal one (half its traces were repeats with one kept). The least recently used
-// is traced over, reusing its storage.
+// kKept layouts, since a diagnosis comes back to layouts it has used (with one kept, the
+// bench's diagnosis traced 450 times for 206 layouts; with 4, 360). The least recently
+// used is traced over, reusing its storage.
 class TraceCache {
 public:
     const cpu::TracedLayout &get(const Layout &L) {

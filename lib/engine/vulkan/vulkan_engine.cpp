@@ -105,7 +105,7 @@ public:
                     const float hits = from[plane + 8 * std::size_t(i)];
                     const float entries = L.row_entries[i];
                     out.power[at + i] = from[8 * std::size_t(i)];
-                    out.hits[at + i] = hits * scale;  // one entry per range sample
+                    out.hits[at + i] = hits * scale;  // grid.comp counts each range sample
                     out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
                 }
             }
