@@ -21,6 +21,14 @@ layout(constant_id = 2) const bool NOISY = false;
 layout(constant_id = 3) const bool FACTORS = false;
 layout(constant_id = 4) const uint SUBRAYS = 8u;   // sub-rays per beam (the layout's)
 layout(constant_id = 5) const bool RAW = false;    // true: the expected power before the receiver
+// Whether the sets have speckle: without it the receiver's clipped mean is min(P, C), and
+// the constant lets the compiler drop speckle's terms, which a CPU driver would otherwise
+// evaluate for every set (a branch on a uniform-buffer value is not known to be uniform).
+layout(constant_id = 6) const bool SPECKLE = true;
+// One float a return (constant_id 7), when no set of the batch has a noisy threshold: a
+// hard threshold's probability is 1 exactly where the power is above 0, so grid.comp
+// derives it, and a CPU driver, which stores lane by lane, stores half as much.
+layout(constant_id = 7) const bool SINGLE = false;
 
 // A run of parameter sets of one variant, prepared on the host (their BSDF constants and
 // receiver limits), in a uniform buffer: a CPU driver then reads them once per workgroup
@@ -28,7 +36,11 @@ layout(constant_id = 5) const bool RAW = false;    // true: the expected power b
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
 layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
-layout(std430, binding = 3) writeonly buffer Returns { vec2 returns[]; };  // (power x prob, prob) [param / 8][beam][param % 8]
+// [param / 8][beam][param % 8]: (power x prob, prob), or with SINGLE only power x prob. Two
+// views of one binding: a pair goes out as one vec2 store (two float stores cost a CPU
+// driver nearly twice as much).
+layout(std430, binding = 3) writeonly buffer Returns2 { vec2 returns2[]; };
+layout(std430, binding = 3) writeonly buffer Returns1 { float returns1[]; };
 
 layout(push_constant) uniform Push {
     uint beams;
@@ -78,7 +90,7 @@ void main() {
         ParamSet sp;  // the receiver's fields (fm/sensor.h reads no others)
         sp.threshold_digits = pp.threshold_digits;
         sp.threshold_sigma_digits = pp.threshold_sigma_digits;
-        sp.speckle_shift_digits = pp.speckle_shift_digits;
+        sp.speckle_shift_digits = SPECKLE ? pp.speckle_shift_digits : 0.0f;
         sp.albedo_scale = pp.albedo_scale;
         float sum = 0.0f;
         for (uint s = 0u; s < SUBRAYS; ++s) {
@@ -91,10 +103,13 @@ void main() {
         uint qb = q + pc.param_offset;
         uint at = ((qb >> 3u) * pc.beams + b) * 8u + (qb & 7u);  // blocks of 8 sets: see Returns
         if (RAW) {
-            returns[at] = vec2(sum * sp.albedo_scale, 1.0f);
+            returns2[at] = vec2(sum * sp.albedo_scale, 1.0f);
         } else {
             Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, lim, sum * sp.albedo_scale);
-            returns[at] = vec2(r.power, r.prob);
+            // A detected return's mean is min(P, C) > 0, or speckle's clipped mean; the floor
+            // keeps "above 0 iff detected" exact should that ever underflow.
+            if (SINGLE) returns1[at] = r.prob == 0.0f ? r.power : max(r.power, 1.17549435e-38f);
+            else returns2[at] = vec2(r.power, r.prob);
         }
     }
 }

@@ -252,8 +252,17 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
             p.speckle_shift_digits = 0.5f;
             p.ceiling_digits = 1700;
         }
+        if (k % 4 == 2) {  // speckle under a hard threshold
+            p.speckle_shift_digits = 0.5f;
+            p.ceiling_digits = 1700;
+        }
         batch.push_back(p);
     }
+    // The same without the noisy thresholds: the device then stores one float a return
+    // and derives the detections from it (beams.comp's SINGLE), a path of its own.
+    std::vector<ParamSet> hard;
+    for (const ParamSet &p : batch)
+        if (p.threshold_sigma_digits == 0) hard.push_back(p);
     // Factor tables as each encoding leaves them: u8 (1/255 steps, at most 1), u16, float.
     std::vector<FactorTable> tables(3, FactorTable{64, 90, std::vector<float>(64 * 90)});
     for (size_t i = 0; i < tables[0].values.size(); ++i) {
@@ -263,8 +272,10 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
         tables[2].values[i] = x;
     }
     const FactorTable *cases[] = {nullptr, &tables[0], &tables[1], &tables[2]};
-    for (const FactorTable *f : cases) {
-        SimGrids a = gpu->simulate(L, batch, f), b = cpu->simulate(L, batch, f);
+    for (auto [f, sets] : {std::pair{cases[0], &hard}, std::pair{cases[2], &hard}, std::pair{cases[0], &batch},
+                           std::pair{cases[1], &batch}, std::pair{cases[2], &batch}, std::pair{cases[3], &batch}}) {
+        const std::vector<ParamSet> &run = *sets;
+        SimGrids a = gpu->simulate(L, run, f), b = cpu->simulate(L, run, f);
         REQUIRE(a.power.size() == b.power.size());
         // A ray whose hit lies within float rounding of a cell edge may land in either cell:
         // the two traces round differently (GLSL on the device; C++ built by GCC or clang).
@@ -273,7 +284,7 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
         // below hold.
         int compared = 0, flips = 0;
         for (size_t i = 0; i < a.power.size(); ++i) {
-            const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
+            const ParamSet &p = run[i / (size_t(b.steps) * b.cells)];
             bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
             double tol = transition ? 1e-3 : 1e-5;
             if (std::isnan(a.power[i]) != std::isnan(b.power[i]) ||

@@ -22,15 +22,18 @@ using vk::Buffer;
 struct TracePush { std::uint32_t total, subrays, triangles, grid_n; float k; };
 struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::SensorLaw law; std::uint32_t param_count, per_invocation; };
 
-// The specialisation of beams.comp a parameter set needs (constant_id 0..3).
+// The specialisation of beams.comp a parameter set needs (constant_id 0..7; the sub-ray
+// count, raw and single are the call's).
 struct Variant {
-    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0;
+    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0, speckle = 0, single = 0;
     auto operator<=>(const Variant &) const = default;
 };
 
 Variant variant_of(const ParamSet &p, bool factors) {
     bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
-    return {p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
+    Variant v{p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
+    v.speckle = p.speckle_shift_digits > 0 ? 1u : 0u;
+    return v;
 }
 struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation; };
 struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
@@ -42,12 +45,28 @@ constexpr std::size_t kUniformParams = 1024;
 // Device memory a batch chunk may take for its per-beam and per-cell outputs.
 constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
 
+// Rows (or beams) per piece of the host's copy of a chunk's results, and the blocks of 8
+// sets from which the copy runs on all cores. Below that it stays on one: OpenMP's threads
+// spin after a parallel loop and took the cores from lavapipe's next dispatch (a call at
+// P = 1 went from 5 to 7 ms).
+constexpr int kCopyTile = 1024;
+constexpr int kParallelCopyBlocks = 16;
+
 // Rows of the grid one grid.comp invocation walks.
 constexpr std::uint32_t kGridRows = 64;
 
 // Where beam b's return for parameter set q of a chunk is: blocks of 8 sets, each beam's
 // 8 side by side (beams.comp, grid.comp), so that both passes touch neighbouring memory.
 std::size_t returns_index(std::size_t b, std::size_t q, std::size_t beams) { return ((q / 8) * beams + b) * 8 + q % 8; }
+
+// Sets per chunk for a batch of n when a chunk holds at most `most`: as few chunks, of
+// sizes as equal as blocks of 8 allow (1024 sets were 581 + 443 on the bench's layout;
+// now 512 + 512, whose variant runs of 256 fill beams.comp's invocations).
+std::size_t balanced(std::size_t n, std::size_t most) {
+    if (n <= most) return std::max<std::size_t>(n, 1);
+    const std::size_t chunks = (n + most - 1) / most, even = (n + chunks - 1) / chunks;
+    return std::min(most, (even + 7) / 8 * 8);
+}
 
 std::uint32_t groups(std::size_t n) { return static_cast<std::uint32_t>((n + 63) / 64); }
 
@@ -65,9 +84,8 @@ public:
           // A CPU driver is fastest when one invocation reuses its reads for many
           // parameter sets; a GPU wants many invocations in flight.
           per_invocation_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 256u : 4u),
-          // grid.comp's specialisations: one range sample per entry, and several packed.
-          grid_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), std::array<std::uint32_t, 1>{0u}, 0u, 0b0111u /* texel buffers */),
-          grid_packed_(ctx_, vk::shader("grid"), 4, sizeof(GridPush), std::array<std::uint32_t, 1>{1u}, 0u, 0b0111u) {}
+          // grid.comp's workgroup size; its pipelines are made on first use (grid_pipeline).
+          grid_width_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 8u : 64u) {}
 
     std::string name() const override { return "vulkan"; }
     std::string device() const override { return ctx_.info().name; }
@@ -90,23 +108,30 @@ public:
         out.power.resize(std::size_t(P) * rows);  // every entry is copied below; reused storage stays
         out.hits.resize(out.power.size());
         out.missing.resize(out.power.size());
-        const int chunk = static_cast<int>(chunk_size(L));
+        const int chunk = static_cast<int>(balanced(P, chunk_size(L)));
         for (int p0 = 0; p0 < P; p0 += chunk) {
             const int n = std::min(chunk, P - p0);
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr);
-            // grid.comp writes planes [power, hits][set / 8][row][set % 8].
+            // grid.comp writes planes [power, hits][set / 8][row][set % 8]: each block of 8
+            // sets is read in tiles of rows, contiguously, into the sets' 8 grids, on all
+            // cores (a single-thread copy was a seventh of a call's time on lavapipe).
             const float *g = static_cast<const float *>(grid_out_->data());
             const std::size_t plane = std::size_t(n + 7) / 8 * 8 * rows;
             const float nan = std::numeric_limits<float>::quiet_NaN(), scale = 1.0f / float(L.range_samples);
-            for (int k = 0; k < n; ++k) {
-                const float *from = g + (std::size_t(k / 8) * rows * 8 + k % 8);
-                const std::size_t at = std::size_t(p0 + order[k]) * rows;
-                for (int i = 0; i < rows; ++i) {
-                    const float hits = from[plane + 8 * std::size_t(i)];
-                    const float entries = L.row_entries[i];
-                    out.power[at + i] = from[8 * std::size_t(i)];
-                    out.hits[at + i] = hits * scale;  // grid.comp counts each range sample
-                    out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
+            const int blocks = (n + 7) / 8, tiles = (rows + kCopyTile - 1) / kCopyTile;
+#pragma omp parallel for schedule(static) if (blocks >= kParallelCopyBlocks)
+            for (int job = 0; job < blocks * tiles; ++job) {
+                const int blk = job / tiles, i0 = job % tiles * kCopyTile, i1 = std::min(i0 + kCopyTile, rows);
+                const float *from = g + std::size_t(blk) * rows * 8;
+                for (int k = 0; k < std::min(8, n - 8 * blk); ++k) {
+                    const std::size_t at = std::size_t(p0 + order[8 * blk + k]) * rows;
+                    for (int i = i0; i < i1; ++i) {
+                        const float hits = from[plane + 8 * std::size_t(i) + k];
+                        const float entries = L.row_entries[i];
+                        out.power[at + i] = from[8 * std::size_t(i) + k];
+                        out.hits[at + i] = hits * scale;  // grid.comp counts each range sample
+                        out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
+                    }
                 }
             }
         }
@@ -122,8 +147,9 @@ public:
         run_chunk(L, {&p, 1}, f != nullptr);
         const float *r = static_cast<const float *>(returns_->data());
         for (int b = 0; b < L.beams(); ++b) {
-            out.power[b] = r[2 * returns_index(b, 0, L.beams())];
-            out.prob[b] = r[2 * returns_index(b, 0, L.beams()) + 1];
+            const std::size_t i = returns_index(b, 0, L.beams());
+            out.power[b] = single_ ? r[i] : r[2 * i];
+            out.prob[b] = single_ ? (r[i] > 0 ? 1.0f : 0.0f) : r[2 * i + 1];
         }
         return out;
     }
@@ -134,13 +160,19 @@ public:
         const std::size_t B = L.beams(), P = params.size();
         std::vector<float> out(P * B, 0.0f);
         if (B == 0) return out;
-        const std::size_t chunk = chunk_size(L);
+        const std::size_t chunk = balanced(P, chunk_size(L));
         for (std::size_t p0 = 0; p0 < P; p0 += chunk) {
             const std::size_t n = std::min(chunk, P - p0);
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr, true);
             const float *r = static_cast<const float *>(returns_->data());
-            for (std::size_t k = 0; k < n; ++k)
-                for (std::size_t b = 0; b < B; ++b) out[(p0 + order[k]) * B + b] = r[2 * returns_index(b, k, B)];
+            // Blocks of 8 sets in tiles of beams, as simulate_into copies its grids.
+            const std::size_t blocks = (n + 7) / 8, tiles = (B + kCopyTile - 1) / kCopyTile;
+#pragma omp parallel for schedule(static) if (blocks >= kParallelCopyBlocks)
+            for (std::size_t job = 0; job < blocks * tiles; ++job) {
+                const std::size_t blk = job / tiles, b0 = job % tiles * kCopyTile, b1 = std::min<std::size_t>(b0 + kCopyTile, B);
+                for (std::size_t k = 8 * blk; k < std::min(8 * blk + 8, n); ++k)
+                    for (std::size_t b = b0; b < b1; ++b) out[(p0 + order[k]) * B + b] = r[2 * returns_index(b, k, B)];
+            }
         }
         return out;
     }
@@ -261,7 +293,7 @@ private:
         if (by_texels == 0)
             throw Error(ErrorKind::device, "Vulkan: " + std::to_string(B) + " beams exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use --backend cpu");
-        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * 64 * 4});
+        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * grid_width_ * 8});
         return std::max<std::size_t>(n, 1);
     }
 
@@ -272,10 +304,19 @@ private:
         }
     }
 
+    vk::Pipeline &grid_pipeline(std::uint32_t packed, std::uint32_t single) {
+        auto &p = grid_[{packed, single}];
+        if (!p) {
+            std::uint32_t spec[] = {packed, grid_width_, single};
+            p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("grid"), 4, sizeof(GridPush), spec, 0u, 0b0111u /* texel buffers */);
+        }
+        return *p;
+    }
+
     vk::Pipeline &beams_pipeline(const Variant &v) {
         auto &p = beams_[v];
         if (!p) {
-            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw};
+            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */,
                                                0b0100u /* factors: texel buffer */);
         }
@@ -316,35 +357,43 @@ private:
         const std::size_t slots = std::max<std::size_t>((n + 7) / 8 * 8 * B, 1);
         ensure(returns_, slots * 8);
         ensure(grid_out_, (n + 7) / 8 * 8 * rows * 8);
+        // One float a return when no set has a noisy threshold (beams.comp's SINGLE).
+        single_ = !raw && std::none_of(sorted.begin(), sorted.end(), [&](const ParamSet &p) { return variant_of(p, use_factors).noisy; });
         VkCommandBuffer cmd = ctx_.begin();
         for (auto &[v, p] : beams_) p->reset_sets();
-        vk::Pipeline &grid = L.range_samples > 1 ? grid_packed_ : grid_;
-        grid.reset_sets();
+        for (auto &[k, p] : grid_) p->reset_sets();
+        vk::Pipeline &grid = grid_pipeline(L.range_samples > 1 ? 1u : 0u, single_ ? 1u : 0u);
         if (B > 0) {
             for (const Run &r : runs) {
                 const auto count = static_cast<std::uint32_t>(r.count);
+                // The run's sets split evenly over its rows of workgroups: lavapipe gives
+                // each thread a contiguous range of a dispatch's workgroups, so 256 + 35
+                // sets left one of two threads with nearly all the work.
+                const std::uint32_t rows_y = (count + per_invocation_ - 1) / per_invocation_, per = (count + rows_y - 1) / rows_y;
                 vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)}, hits_.get(),
                                        {factors_.get(), VK_FORMAT_R32_SFLOAT, factors_->size() / 4 * 4}, returns_.get()};
                 BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), static_cast<std::uint32_t>(r.k0),
-                             factor_rows_, L.law, count, per_invocation_};
+                             factor_rows_, L.law, count, per};
                 Variant v = r.v;
                 v.subrays = static_cast<std::uint32_t>(L.subrays);
                 v.raw = raw ? 1u : 0u;
-                beams_pipeline(v).record(cmd, bb, &bp, groups(B), (count + per_invocation_ - 1) / per_invocation_);
+                v.single = single_ ? 1u : 0u;
+                beams_pipeline(v).record(cmd, bb, &bp, groups(B), rows_y);
             }
             ctx_.barrier(cmd);
         }
         // Lanes over parameter sets, kGridRows rows an invocation: few workgroups (a CPU
-        // driver pays for each), and every row's entries are read once per 64 sets.
+        // driver pays for each), and each invocation reads a row's entries once for its 8 sets.
         const std::size_t per = std::max<std::size_t>(kGridRows, (rows + ctx_.max_groups_y() - 1) / ctx_.max_groups_y());
         const auto row_groups = static_cast<std::uint32_t>((rows + per - 1) / per);
         GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(per)};
         const std::size_t entries = L.row_beam.size();
-        vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, slots * 8},
+        vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, slots * (single_ ? 4 : 8)},
                                {row_begin_.get(), VK_FORMAT_R32_UINT, (rows + 1) * 4},
                                {entries_.get(), VK_FORMAT_R32G32_UINT, std::max<std::size_t>(entries, 1) * 8},
                                grid_out_.get()};
-        if (!raw) grid.record(cmd, gb, &gp, groups((n + 3) / 4), row_groups);   // four sets an invocation (grid.comp)
+        if (!raw)  // eight sets an invocation (grid.comp)
+            grid.record(cmd, gb, &gp, static_cast<std::uint32_t>(((n + 7) / 8 + grid_width_ - 1) / grid_width_), row_groups);
         ctx_.submit_and_wait(cmd);
         return order;
     }
@@ -353,8 +402,10 @@ private:
     vk::Context ctx_;
     vk::Pipeline trace_;
     std::uint32_t per_invocation_;
-    vk::Pipeline grid_, grid_packed_;
+    std::uint32_t grid_width_;  // grid.comp's workgroup size (its constant_id 1)
+    std::map<std::pair<std::uint32_t, std::uint32_t>, std::unique_ptr<vk::Pipeline>> grid_;  // by (packed, single)
     std::map<Variant, std::unique_ptr<vk::Pipeline>> beams_;
+    bool single_ = false;  // the last chunk's returns are one float each (beams.comp's SINGLE)
     std::uint64_t layout_id_ = 0;
     std::uint32_t factor_rows_ = 90;
     std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, entries_;
