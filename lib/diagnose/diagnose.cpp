@@ -7,6 +7,7 @@
 #include <opencv2/core.hpp>
 
 #include <algorithm>
+#include <numeric>
 #include <chrono>
 #include <limits>
 #include <cmath>
@@ -162,8 +163,12 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
     }
 }
 
+// Coarse starts refined by Nelder-Mead (fit, below).
+constexpr std::size_t kRefinedStarts = 3;
+
 // Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
-// Nelder-Mead from the best of them, for `rounds` rounds, the albedo profiled after each.
+// Nelder-Mead from the best kRefinedStarts of them, for `rounds` rounds (later rounds from
+// the best so far), the albedo profiled after each.
 // Knobs that change the rays (a layout per value) are searched by their profile, the
 // others refitted at each point on that one layout: a grid over the range, then finer
 // grids around the best point (geometry_search). `budget` bounds the evaluations of a
@@ -213,10 +218,24 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
             for (const auto &s : starts) batch.push_back(model_of(m0, knobs, s));
             batch.push_back(model_of(m0, knobs, x));
             auto scores = P.evaluate(batch, albedo, mask, mask);
-            std::size_t b = 0;
-            for (std::size_t i = 1; i < scores.size(); ++i)
-                if (scores[i].chi2() < scores[b].chi2()) b = i;
-            if (b < starts.size()) x = starts[b];
+            std::vector<std::size_t> rank(scores.size());
+            std::iota(rank.begin(), rank.end(), std::size_t(0));
+            std::stable_sort(rank.begin(), rank.end(), [&](std::size_t a, std::size_t b) { return scores[a].chi2() < scores[b].chi2(); });
+            // Nelder-Mead from the best few, the lowest end kept: from the best coarse
+            // point alone a threshold fit settled in a second valley on silica black
+            // (1293 digits with 25 digits of noise against 1301 and 15, in 4 of 18 null
+            // scans), where a coarse grid step favours the wider noise.
+            double best_f = 1e300;
+            std::vector<double> from = x;
+            for (std::size_t r = 0; r < std::min(kRefinedStarts, rank.size()); ++r) {
+                std::vector<double> y = rank[r] < starts.size() ? starts[rank[r]] : from;
+                nelder_mead(chi2, y, knobs, all, initial_step, budget);
+                const double f = chi2(y);
+                if (f < best_f) best_f = f, x = y;
+            }
+            best = model_of(m0, knobs, x);
+            albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
+            continue;
         }
         nelder_mead(chi2, x, knobs, all, initial_step, budget);
         best = model_of(m0, knobs, x);
