@@ -349,6 +349,44 @@ TEST_CASE("vulkan grids of a batch that is no multiple of 8 and of range samples
         if (!std::isnan(last.power[i])) CHECK(last.power[i] == a.power[12 * rows + i]);
         CHECK(last.hits[i] == a.hits[12 * rows + i]);
     }
+    // Per-beam returns (what `fitmat simulate` writes) of a hard threshold, which the device
+    // stores as one float and derives the detection from, and of a noisy one, stored as pairs.
+    ParamSet hard = batch[4], noisy = batch[5];
+    {
+        // The threshold at the median reading: half the beams lost, half kept.
+        BeamReturns all = cpu->beams(L, hard, nullptr);
+        std::vector<float> seen;
+        for (size_t beam = 0; beam < all.power.size(); ++beam)
+            if (all.prob[beam] > 0.5f) seen.push_back(all.power[beam]);
+        REQUIRE(seen.size() > 2000);
+        std::nth_element(seen.begin(), seen.begin() + std::ptrdiff_t(seen.size() / 2), seen.end());
+        const float median = seen[seen.size() / 2];
+        hard.threshold_digits = noisy.threshold_digits = (std::log(median) - L.law.log_scale) / L.law.log_base;
+    }
+    noisy.threshold_sigma_digits = 15;
+    for (const ParamSet &p : {hard, noisy}) {
+        BeamReturns g = gpu->beams(L, p, nullptr), c = cpu->beams(L, p, nullptr);
+        REQUIRE(g.power.size() == c.power.size());
+        int differ = 0, detected = 0, lost = 0;
+        for (size_t beam = 0; beam < c.power.size(); ++beam) {
+            // A sub-ray within float rounding of the plate's edge may hit on one and miss on
+            // the other (the traces round differently, as above): counted, and rare. Where a
+            // noisy threshold is partly lost, 1e-3 (Phi's tail, as in the test above).
+            const bool transition = c.prob[beam] > 0 && c.prob[beam] < 1 - 1e-3f;
+            const double tol = transition ? 1e-3 : 1e-5;
+            if (std::abs(g.power[beam] - c.power[beam]) > tol * std::abs(c.power[beam]) + 1e-30 ||
+                std::abs(g.prob[beam] - c.prob[beam]) > tol * std::abs(c.prob[beam]) + 1e-6) {
+                ++differ;
+                continue;
+            }
+            detected += c.prob[beam] > 0.5f;
+            lost += c.prob[beam] < 0.5f;
+        }
+        INFO(differ << " of " << c.power.size() << " beams differ");
+        CHECK(differ * 1000 <= int(c.power.size()));
+        CHECK(detected > 1000);
+        CHECK(lost > 1000);
+    }
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 
