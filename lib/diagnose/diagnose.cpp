@@ -38,6 +38,9 @@ struct Knob {
     std::function<void(Model &, double)> set;
 };
 
+// The candidates that belong to the sensor, not to the sample or the geometry.
+bool sensor_effect(const Effect &e) { return e.name == "saturation" || e.name == "detection_threshold"; }
+
 Knob roughness_knob() {
     return {"roughness", 0.0, 1.0, false, [](const Model &m) { return m.roughness; }, [](Model &m, double x) { m.roughness = x; }};
 }
@@ -428,12 +431,20 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     std::vector<const Effect *> candidates;
     // subcell_feature is tested on the returns after the grid model's selection: no
     // expected grid of a per-cell albedo can show it (effects/subcell_feature.cpp).
-    bool try_subcell = o.candidates.empty();
+    // A scan whose every window reads the same, within a digit (a sensor clipped at every
+    // angle), says only that the sample is brighter than the ceiling everywhere. A model
+    // bright enough to be clipped wherever the data are fits it exactly, whatever else it
+    // carries: on the four ceiling scans of scripts/detection_rates.sh, all clipped
+    // throughout, a lobe was named beside the ceiling every time, and with the lobe left
+    // out an offset, a tilt or a sub-cell feature in its place. Only the sensor's candidates
+    // (the ceiling, the threshold) are tried there, and no sub-cell feature is searched.
+    const bool clipped = P.evidence().max_digits - P.evidence().min_digits < 1.0;
+    bool try_subcell = o.candidates.empty() && !clipped;
     if (o.candidates.empty())
         for (const auto &e : effects()) candidates.push_back(&e);
     else
         for (const auto &n : o.candidates)
-            if (n == kSubcellFeature) try_subcell = true;
+            if (n == kSubcellFeature) try_subcell = !clipped;
             else candidates.push_back(&find_effect(n));
     std::vector<std::uint32_t> families = o.families;
     if (families.empty())
@@ -507,6 +518,9 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if (std::any_of(knobs.begin(), knobs.begin() + std::ptrdiff_t(e->parameters.size()),
                             [](const Knob &k) { return !(k.hi > k.lo); }))
                 continue;
+            // On a scan clipped throughout only the sensor's candidates are tried (see
+            // clipped_throughout).
+            if (clipped && !sensor_effect(*e)) continue;
             std::vector<std::vector<double>> starts;
             for (auto s : e->starts(P.evidence(), cur.model)) {
                 for (std::size_t i = s.size(); i < knobs.size(); ++i) s.push_back(knobs[i].get(cur.model));

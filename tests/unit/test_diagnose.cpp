@@ -140,17 +140,19 @@ TEST_CASE("diagnosis finds a ceiling below max_digits", "[diagnose][slow]") {
     CHECK(named(r.report) == std::set<std::string>{"saturation"});
 }
 
-TEST_CASE("a scan clipped throughout names its ceiling and no lobe", "[diagnose][slow]") {
+TEST_CASE("a scan clipped throughout names its ceiling and nothing else", "[diagnose][slow]") {
     // 1565 digits clips every window of white paint (seed 3001 of scripts/detection_rates.sh):
-    // the data then say only that the sample is brighter than the ceiling everywhere, and a
-    // lobe bright enough to be clipped at every angle fitted them exactly (held-out RMS 3e-5
-    // noise units) and was named. Only the two candidates at stake are tried.
-    Run r = diagnose_synth("white_paint", 3001, {"saturation=1565"}, {"saturation", "specular_lobe"});
+    // the data then say only that the sample is brighter than the ceiling everywhere. A lobe
+    // bright enough to be clipped at every angle fitted them exactly (held-out RMS 3e-5 noise
+    // units) and was named, and without it an offset. Every candidate is tried.
+    Run r = diagnose_synth("white_paint", 3001, {"saturation=1565"});
     const auto *f = finding(r.report, "saturation");
     REQUIRE(f);
     // Half a digit: readings are whole digits, and the clipped ones all sit at the ceiling.
     CHECK(std::abs(double((*f)["parameters"]["ceiling_digits"]) - 1565) < 1);
-    CHECK(named(r.report) == std::set<std::string>{"saturation"});
+    // Nothing of the sample or the geometry; synth's own threshold, which every LiDAR has, may
+    // be named beside the ceiling.
+    for (const auto &n : named(r.report)) CHECK((n == "saturation" || n == "detection_threshold"));
 }
 
 TEST_CASE("diagnosis finds a lobe a single family lacks", "[diagnose][slow]") {
@@ -371,25 +373,9 @@ TEST_CASE("a ceiling is searched only at or above the highest recorded reading",
     auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
     CHECK(lo == Approx(highest - 0.5));
     CHECK(hi == e.parameters[0].hi);
-    // This scan is clipped throughout (every cell mean at the ceiling), so the lobe's weight
-    // has no range left (specular_lobe.cpp); with cell means 10 digits apart it has all of it.
     // The other effects keep their whole ranges.
-    CHECK(P.evidence().max_digits - P.evidence().min_digits < 1);
-    diagnose::Evidence spread = P.evidence();
-    spread.min_digits -= 10;
-    for (const auto &x : diagnose::effects()) {
-        if (x.name == "saturation") continue;
-        if (x.name == "specular_lobe") {
-            REQUIRE(x.range);
-            for (const auto &p : x.parameters) {
-                const auto [w_lo, w_hi] = x.range(P.evidence(), p);
-                CHECK((p.name == "weight" ? w_hi == w_lo : (w_lo == p.lo && w_hi == p.hi)));
-                CHECK(x.range(spread, p) == std::pair<double, double>{p.lo, p.hi});
-            }
-            continue;
-        }
-        CHECK(!x.range);
-    }
+    for (const auto &x : diagnose::effects())
+        if (x.name != "saturation") CHECK(!x.range);
 }
 
 TEST_CASE("each candidate effect names its parameters, keeps them in range and changes the forward model", "[diagnose]") {

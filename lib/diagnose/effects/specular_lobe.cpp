@@ -19,16 +19,6 @@ Effect specular_lobe_effect() {
     };
     e.get = [](const Model &m) { return std::vector<double>{m.lobe_weight, m.lobe_roughness}; };
     e.active = [](const Model &m) { return m.lobe_family != kernel::FM_NO_LOBE; };
-    // A scan whose every window reads the same (a sensor clipped throughout: all cell means
-    // within a digit) says only that the sample is brighter than the ceiling at every angle.
-    // A lobe bright enough to be clipped wherever the data are then fits it exactly, and
-    // describes the clipping, not the sample: the weight's range is closed, so the
-    // candidate is not tried. (On the four ceiling scans of scripts/detection_rates.sh, all
-    // clipped throughout, a lobe was named beside the ceiling every time.)
-    e.range = [](const Evidence &ev, const Parameter &p) {
-        const bool clipped_throughout = ev.max_digits - ev.min_digits < 1.0;
-        return clipped_throughout && p.name == "weight" ? std::pair<double, double>{0.0, 0.0} : std::pair<double, double>{p.lo, p.hi};
-    };
     e.starts = [](const Evidence &, const Model &) {
         std::vector<std::vector<double>> s;
         for (double w : {0.02, 0.05, 0.1, 0.2, 0.4, 0.8})
