@@ -441,11 +441,13 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     const bool clipped = P.evidence().max_digits - P.evidence().min_digits < 1.0;
     bool try_subcell = o.candidates.empty() && !clipped;
     if (o.candidates.empty())
-        for (const auto &e : effects()) candidates.push_back(&e);
+        for (const auto &e : effects()) {
+            if (!clipped || sensor_effect(e)) candidates.push_back(&e);
+        }
     else
         for (const auto &n : o.candidates)
             if (n == kSubcellFeature) try_subcell = !clipped;
-            else candidates.push_back(&find_effect(n));
+            else if (!clipped || sensor_effect(find_effect(n))) candidates.push_back(&find_effect(n));
     std::vector<std::uint32_t> families = o.families;
     if (families.empty())
         for (const auto &f : bsdf_families()) families.push_back(f.id);
@@ -518,9 +520,6 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if (std::any_of(knobs.begin(), knobs.begin() + std::ptrdiff_t(e->parameters.size()),
                             [](const Knob &k) { return !(k.hi > k.lo); }))
                 continue;
-            // On a scan clipped throughout only the sensor's candidates are tried (see
-            // clipped_throughout).
-            if (clipped && !sensor_effect(*e)) continue;
             std::vector<std::vector<double>> starts;
             for (auto s : e->starts(P.evidence(), cur.model)) {
                 for (std::size_t i = s.size(); i < knobs.size(); ++i) s.push_back(knobs[i].get(cur.model));

@@ -358,7 +358,7 @@ private:
         ensure(returns_, slots * 8);
         ensure(grid_out_, (n + 7) / 8 * 8 * rows * 8);
         // One float a return when no set has a noisy threshold (beams.comp's SINGLE).
-        single_ = !raw && std::none_of(sorted.begin(), sorted.end(), [&](const ParamSet &p) { return variant_of(p, use_factors).noisy; });
+        single_ = !raw && std::none_of(runs.begin(), runs.end(), [](const Run &r) { return r.v.noisy != 0; });
         VkCommandBuffer cmd = ctx_.begin();
         for (auto &[v, p] : beams_) p->reset_sets();
         for (auto &[k, p] : grid_) p->reset_sets();
