@@ -7,6 +7,7 @@
 #include <opencv2/core.hpp>
 
 #include <algorithm>
+#include <array>
 #include <numeric>
 #include <chrono>
 #include <limits>
@@ -19,10 +20,6 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
-
-// Every return enters the windows of up to four grid positions (two per axis, FORMAT.md),
-// so the residuals carry about a quarter as many independent values as there are terms.
-constexpr double kTermsPerIndependentValue = 4;
 
 // The intervals of geometry_search's first grid over a geometric knob's range, and those
 // of its finest (two refinements of a quarter each).
@@ -139,9 +136,10 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
 // grids: with `whole`, 13 points over its range (1 deg for an offset), then twice a grid of
 // a quarter of the spacing, +-2 points around the best, which reach half way to the
 // neighbours of the coarser grid; without (another round, or a fold's refit from the full
-// fit), the finest grid alone.
-void geometry_search(const std::function<double(const std::vector<double> &)> &profile, std::vector<double> &x,
-                     const std::vector<Knob> &knobs, const std::vector<std::size_t> &geo, bool whole) {
+// fit), the finest grid alone. The returns' range terms (Problem::score) add a smooth
+// parabola to the stairs, which a last point at its vertex reaches.
+void geometry_search(const std::function<double(const std::vector<double> &)> &profile, const std::function<double()> &best,
+                     std::vector<double> &x, const std::vector<Knob> &knobs, const std::vector<std::size_t> &geo, bool whole) {
     for (std::size_t gi = 0; gi < geo.size(); ++gi) {
         const std::size_t i = geo[gi];
         const Knob &k = knobs[i];
@@ -153,15 +151,26 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
                 profile(y);
             }
         if (!whole) step /= 4;   // a refit starts at a point the finer grid has placed
+        std::array<double, 3> near{};   // the finest grid's chi^2 at the best and its neighbours
         for (int level = whole ? 0 : 1; level < 2; ++level) {
             step /= 4;
             const double c = x[i];
             for (int j = -2; j <= 2; ++j) {
-                if (j == 0) continue;
                 std::vector<double> y = x;
                 y[i] = std::clamp(c + j * step, k.lo, k.hi);
-                profile(y);
+                const double f = j == 0 ? best() : profile(y);
+                if (level == 1 && std::abs(j) <= 1) near[std::size_t(j + 1)] = f;
             }
+        }
+        // Between the finest grid's points: the vertex of the parabola through the best
+        // and its neighbours, where the chi^2 curves up on both sides. The range terms make
+        // the profile smooth at this scale (a parabola of 0.027 deg standard error on a
+        // black paint offset, against the grid's 0.0625 deg).
+        const double c = x[i], curv = near[0] - 2 * near[1] + near[2];
+        if (best() == near[1] && curv > 0) {
+            std::vector<double> y = x;
+            y[i] = std::clamp(c + 0.5 * step * (near[0] - near[2]) / curv, k.lo, k.hi);
+            profile(y);
         }
     }
 }
@@ -210,7 +219,7 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
                 return f;
             };
             profile(x);   // the grid spans the effect's own starts
-            geometry_search(profile, inner_best, knobs, geo, round == 0 && !starts.empty());
+            geometry_search(profile, [&] { return best_f; }, inner_best, knobs, geo, round == 0 && !starts.empty());
             x = inner_best;
             best = model_of(m0, knobs, x);
             albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
@@ -272,8 +281,8 @@ HeldOut held_out(Problem &P, const FitOut &full, const std::vector<Knob> &knobs,
         FitOut o = fit(P, full.model, full.albedo, knobs, {}, train, budget, 1, 0.01);
         Score t = P.evaluate({&o.model, 1}, o.albedo, train, test, true)[0];
         h.terms.insert(h.terms.end(), t.terms.begin(), t.terms.end());
-        chi2 += t.chi2();
-        n += t.n();
+        chi2 += t.chi2_terms();
+        n += t.n_terms();
         rel += t.rel_sq;
         np += t.n_power;
         h.fold_rms.push_back(t.rms());
@@ -744,7 +753,8 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"power_rmse_relative", out.stages.back().in_sample.rel_rmse()},
                     {"heldout_power_rmse_relative", out.stages.back().heldout_rel_rmse}}},
                   {"candidates", considered},
-                  {"noise", {{"return_spread", P.noise().return_spread}, {"step_scale", P.noise().step_scale}}},
+                  {"noise", {{"return_spread", P.noise().return_spread}, {"step_scale", P.noise().step_scale},
+                             {"range_sigma_m", P.noise().range_sigma_median}}},
                   {"selection",
                    {{"folds", K},
                     {"min_gain", o.min_gain},
@@ -754,7 +764,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"rule", "kept when the paired test of held-out squared residuals against the model before it gives z > min_z, the "
                              "held-out gain is at least min_gain, the quasi-BIC falls by more than min_bic_drop and the held-out gain "
                              "is at most max_gain_ratio times the in-sample gain; the largest gain of those kept is selected"}}},
-                  {"rmse_units", "noise-normalised RMS of the power and missing-fraction residuals (1 = at the data's noise)"},
+                  {"rmse_units", "noise-normalised RMS of the power, missing-fraction and range residuals (1 = at the data's noise)"},
                   {"timing", {{"stages", timing}, {"simulations", P.simulations()}, {"backend", P.engine().name()}, {"seconds", since(t_start)}}}};
     say("done", 1);
     return out;

@@ -1,6 +1,9 @@
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/core/error.h>
 
+#include <glm/gtc/matrix_inverse.hpp>
+#include <opencv2/core.hpp>
+
 #include <algorithm>
 #include <cmath>
 
@@ -9,11 +12,23 @@ namespace fitmat::diagnose {
 namespace {
 
 constexpr std::size_t kLayoutCache = 16;
+// Range terms: returns up to this nominal incidence, and a step with at least this many
+// of them. Beyond 70 deg a footprint's depth, R tan(theta) times the divergence (2.7 mm a
+// mrad at 1 m and 70 deg, 5.7 mm at 80 deg), is as large as the datasheet's range noise, and
+// where a return's range sits in it depends on how the receiver weighs the footprint, which
+// the model does not know.
+constexpr double kRangeMaxIncidenceDeg = 70;
+constexpr int kRangeMinReturns = 20;
+// A range residual counts at most 5 sigma: a return off the plate's plane (an edge's mixed
+// return) must not outweigh the rest of its step.
+constexpr double kRangeMaxZ2 = 25;
+// 1 sigma of a normal from its median absolute deviation.
+constexpr double kMadToSigma = 1.4826;
 // The median of chi^2 with one degree of freedom.
 constexpr double kMedianChi2One = 0.45494;
 
-double median(std::vector<double> v) {
-    if (v.empty()) return kNoValue;
+template <class T> T median(std::vector<T> v) {
+    if (v.empty()) return T(kNoValue);
     auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
     std::nth_element(v.begin(), mid, v.end());
     return *mid;
@@ -85,6 +100,7 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
             nominal_begin_[r + 1] = std::uint32_t(nominal_beam_.size());
         }
     }
+    range_noise();
     evidence_.min_digits = 1e30;
     evidence_.max_digits = -1e30;
     for (int k = 0; k < L; ++k)
@@ -103,6 +119,63 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
     evidence_.cell_m = ref_.spec.spacing().x;
+}
+
+void Problem::range_noise() {
+    // The range terms: every return inside the ROI up to kRangeMaxIncidenceDeg, where the
+    // reader's nominal pose puts it. Each step's noise comes from its returns' scatter about
+    // their own plane, fitted by least squares (normal equations of n = a + b u + c v):
+    // a point's distance from the plane along its ray is the plane distance over cos(theta).
+    const int S = steps();
+    const double max_cos = std::cos(glm::radians(kRangeMaxIncidenceDeg));
+    noise_.range_sigma.assign(std::size_t(S), kNoValue);
+    range_begin_.assign(std::size_t(S) + 1, 0);
+    std::vector<double> pooled;
+    for (int k = 0; k < S; ++k) {
+        const glm::dmat4 &pose = experiment_.steps[std::size_t(k)].sample_to_sensor;
+        const glm::dvec3 o(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
+        std::vector<glm::dvec3> p;
+        std::vector<double> cos_t;
+        for (const SamplePoint &q : returns_[std::size_t(k)].points) {
+            const glm::dvec3 x(q.u, q.v, q.n), d = glm::normalize(x - o);
+            // Chosen by where the ray meets the nominal plane, which the range noise does not
+            // move: chosen by the point's own (u, v), which the noise moves along the ray
+            // (by sin(theta) of it), a return pushed in across one edge and out across the
+            // other correlates its range error with u, and the plane tilts. That biased a
+            // -1.38 deg offset on black paint (seed 3002) to -1.53 deg, as
+            // 3 sigma_r^2 sin(theta) cos(theta) / L^2 (half-width L) predicts.
+            if (!(d.z < 0)) continue;
+            const double t = -o.z / d.z;
+            if (!ref_.spec.roi.contains({o.x + t * d.x, o.y + t * d.y})) continue;
+            const double c = -d.z;
+            if (c < max_cos) continue;
+            p.push_back(x);
+            cos_t.push_back(c);
+        }
+        if (int(p.size()) >= kRangeMinReturns) {
+            cv::Mat A = cv::Mat::zeros(3, 3, CV_64F), b = cv::Mat::zeros(3, 1, CV_64F), x;
+            for (const auto &q : p) {
+                const double row[3] = {1, q.x, q.y};
+                for (int i = 0; i < 3; ++i) {
+                    b.at<double>(i) += row[i] * q.z;
+                    for (int j = 0; j < 3; ++j) A.at<double>(i, j) += row[i] * row[j];
+                }
+            }
+            if (cv::solve(A, b, x, cv::DECOMP_CHOLESKY)) {
+                std::vector<double> dev;
+                for (std::size_t i = 0; i < p.size(); ++i)
+                    dev.push_back(std::abs(p[i].z - x.at<double>(0) - x.at<double>(1) * p[i].x - x.at<double>(2) * p[i].y) / cos_t[i]);
+                const double sg = kMadToSigma * median(dev);
+                if (sg > 0) {
+                    noise_.range_sigma[std::size_t(k)] = sg;
+                    pooled.push_back(sg);
+                    for (const auto &q : p) range_x_.push_back(glm::vec3(pose * glm::dvec4(q, 1)));
+                }
+            }
+        }
+        range_begin_[std::size_t(k) + 1] = std::uint32_t(range_x_.size());
+    }
+    noise_.range_sigma_median = median(pooled);
 }
 
 const Problem::Geometry &Problem::geometry(const Model &m) {
@@ -133,6 +206,25 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
             int i = std::clamp(int(std::lround((uv.y - spec.roi.lo().y) / t.y - 0.5)), 0, spec.n - 1);
             g.hit_cell[e] = i * spec.n + j;
         }
+    }
+    // Range residuals: the measured range of each return against the range at which its
+    // ray meets this geometry's plane, less the step's median (a range bias per step, which
+    // no candidate describes), over the step's range noise.
+    g.range_z2.assign(range_x_.size(), 0.0f);
+    for (int k = 0; k < steps(); ++k) {
+        const std::uint32_t a = range_begin_[std::size_t(k)], b = range_begin_[std::size_t(k) + 1];
+        if (a == b) continue;
+        const glm::dmat4 to_sample(L.sensor_to_sample[std::size_t(k)]);
+        const glm::dvec3 o(to_sample * glm::dvec4(0, 0, 0, 1));
+        std::vector<double> e(b - a);
+        for (std::uint32_t i = a; i < b; ++i) {
+            const glm::dvec3 x(range_x_[i]);
+            const double r = glm::length(x);
+            const glm::dvec3 d = glm::dmat3(to_sample) * (x / r);
+            e[i - a] = d.z < 0 ? r + o.z / d.z : 1.0;   // 1 m: a ray that misses the plane (capped)
+        }
+        const double bias = median(e), sg = noise_.range_sigma[std::size_t(k)];
+        for (std::uint32_t i = a; i < b; ++i) g.range_z2[i] = float(std::min(kRangeMaxZ2, std::pow((e[i - a] - bias) / sg, 2)));
     }
     order_.push_back(key);
     return layouts_.emplace(key, std::move(g)).first->second;
@@ -261,6 +353,11 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
                 if (keep_terms) out.terms.push_back(float((mo - ms) * (mo - ms) / v));
                 ++out.n_missing;
             }
+        }
+        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
+            out.chi2_range += geo.range_z2[i];
+            ++out.n_range;
+            if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), geo.range_z2[i]);
         }
     }
 }

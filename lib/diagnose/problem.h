@@ -27,19 +27,37 @@ struct NoiseModel {
     double return_spread = 0;      // relative 1 sigma of one return in a window
     double step_scale = 1;         // the across-step calibration factor
     std::vector<double> sigma;     // per (step, cell), W; NaN where the power is not used
+    // The range noise per step, m (NaN: the step has no range terms): 1.4826 times the
+    // median absolute residual, along the ray, of the step's returns about their own
+    // least-squares plane n = a + b u + c v in the nominal sample frame, so that neither
+    // a wrong pose nor a range bias enters it.
+    std::vector<double> range_sigma;
+    double range_sigma_median = kNoValue;
 };
 
+// Every return enters the windows of up to four grid positions (two per axis, FORMAT.md),
+// so the grid terms carry about a quarter as many independent values as there are terms.
+// A return's range term is one independent value, so it weighs as much as four grid
+// terms in the likelihood (Score::chi2, Score::n, and the paired test's terms).
+constexpr double kTermsPerIndependentValue = 4;
+
 struct Score {
-    double chi2_power = 0, chi2_missing = 0;
-    long n_power = 0, n_missing = 0;
+    double chi2_power = 0, chi2_missing = 0, chi2_range = 0;
+    long n_power = 0, n_missing = 0, n_range = 0;
     double rel_sq = 0;             // sum of ((M - S) / M)^2 over the power terms
     std::vector<float> albedo;     // the profiled albedo per cell (absolute)
     // With keep_terms: every squared normalised residual, in an order that depends on the
     // steps scored alone (the same for every model), for paired comparisons.
+    // A range term enters kTermsPerIndependentValue times (copies), so that the paired
+    // test's n / 4 counts it once.
     std::vector<float> terms;
-    double chi2() const { return chi2_power + chi2_missing; }
-    long n() const { return n_power + n_missing; }
-    double rms() const { return n() > 0 ? std::sqrt(chi2() / double(n())) : 0.0; }
+    // The likelihood's sum and count: -2 ln L = chi2() / (kTermsPerIndependentValue phi).
+    double chi2() const { return chi2_power + chi2_missing + kTermsPerIndependentValue * chi2_range; }
+    double n() const { return double(n_power + n_missing) + kTermsPerIndependentValue * double(n_range); }
+    // Every term alike, for the reported RMS and gains.
+    double chi2_terms() const { return chi2_power + chi2_missing + chi2_range; }
+    long n_terms() const { return n_power + n_missing + n_range; }
+    double rms() const { return n_terms() > 0 ? std::sqrt(chi2_terms() / double(n_terms())) : 0.0; }
     double rel_rmse() const { return n_power > 0 ? std::sqrt(rel_sq / double(n_power)) : 0.0; }
 };
 
@@ -84,7 +102,13 @@ private:
     struct Geometry {
         std::shared_ptr<Layout> layout;
         std::vector<int> hit_cell;
+        // Per return of range_x_, its squared noise-normalised range residual under this
+        // geometry, the step's median residual taken off (a range bias per step).
+        std::vector<float> range_z2;
     };
+    // The returns that carry a range term, in S (from the nominal pose), by step (CSR).
+    std::vector<glm::vec3> range_x_;
+    std::vector<std::uint32_t> range_begin_;
     std::map<std::tuple<double, double, double>, Geometry> layouts_;
     std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)
     std::vector<std::int32_t> nominal_beam_;     // raster index
@@ -99,6 +123,8 @@ private:
     void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
                bool keep_terms, Score &out) const;
     bool nonlinear(const Model &m) const;
+    // The range terms' returns and noise (NoiseModel::range_sigma).
+    void range_noise();
 };
 
 } // namespace fitmat::diagnose

@@ -112,6 +112,49 @@ TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
     CHECK(named(r.report).count("angle_offset") == 0);
 }
 
+// The returns' ranges: each return's position along its ray is measured, and a wrong pose
+// puts the plate's plane elsewhere. Black paint's returns vanish at 40-50 deg, so it has no
+// grazing end for the power to show an offset or a tilt on, and before the range terms
+// (lib/diagnose/problem.cpp) neither was named on it from 1.4 deg and 3.8 deg. Tolerances:
+// 0.15 deg, three times the uncertainty such a finding reports (0.03-0.05 deg: the range
+// profile's curvature, at least half the finest search grid's 0.0625 deg).
+TEST_CASE("diagnosis finds a half-degree turntable offset on black paint from the returns' ranges", "[diagnose][slow]") {
+    Run r = diagnose_synth("black_paint", 61, {"angle_offset=0.5"});
+    const auto *f = finding(r.report, "angle_offset");
+    REQUIRE(f);
+    CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) - 0.5) < 0.15);
+    check_gain(*f);
+    auto n = named(r.report);
+    n.erase("detection_threshold");
+    CHECK(n == std::set<std::string>{"angle_offset"});
+}
+
+TEST_CASE("diagnosis finds a one-degree holder tilt on black paint from the returns' ranges", "[diagnose][slow]") {
+    Run r = diagnose_synth("black_paint", 62, {"holder_tilt=-1.0"});
+    const auto *f = finding(r.report, "holder_tilt");
+    REQUIRE(f);
+    CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) + 1.0) < 0.15);
+    check_gain(*f);
+    auto n = named(r.report);
+    n.erase("detection_threshold");
+    CHECK(n == std::set<std::string>{"holder_tilt"});
+}
+
+TEST_CASE("diagnosis finds an offset beside a threshold that removes the grazing end", "[diagnose][slow]") {
+    // A regression: a 1700-digit threshold removes the grazing returns where a positive
+    // offset shows in the power, and the vanishing angle moves with the threshold as much as
+    // with the offset; the offset's trial landed at 0.125 deg. The ranges see it. 0.15 deg
+    // as above; the threshold as in the threshold's own test.
+    Run r = diagnose_synth("white_paint", 30, {"angle_offset=2.5", "detection_threshold=1700"});
+    const auto *f = finding(r.report, "angle_offset");
+    REQUIRE(f);
+    CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) - 2.5) < 0.15);
+    check_gain(*f);
+    const auto *t = finding(r.report, "detection_threshold");
+    REQUIRE(t);
+    CHECK(std::abs(double((*t)["parameters"]["threshold_digits"]) - 1700) < 15);
+}
+
 TEST_CASE("diagnosis finds a raised detection threshold", "[diagnose][slow]") {
     Run r = diagnose_synth("white_paint", 23, {"detection_threshold=1700"});
     const auto *f = finding(r.report, "detection_threshold");
