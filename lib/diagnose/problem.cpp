@@ -136,6 +136,7 @@ void Problem::range_noise() {
         const glm::dvec3 o(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
         std::vector<glm::dvec3> p;
         std::vector<double> cos_t;
+        std::vector<glm::vec2> uv;
         for (const SamplePoint &q : returns_[std::size_t(k)].points) {
             const glm::dvec3 x(q.u, q.v, q.n), d = glm::normalize(x - o);
             // Chosen by where the ray meets the nominal plane, which the range noise does not
@@ -150,6 +151,7 @@ void Problem::range_noise() {
             const double c = -d.z;
             if (c < max_cos) continue;
             p.push_back(x);
+            uv.emplace_back(o.x + t * d.x, o.y + t * d.y);
             cos_t.push_back(c);
         }
         if (int(p.size()) >= kRangeMinReturns) {
@@ -170,6 +172,7 @@ void Problem::range_noise() {
                     noise_.range_sigma[std::size_t(k)] = sg;
                     pooled.push_back(sg);
                     for (const auto &q : p) range_x_.push_back(glm::vec3(pose * glm::dvec4(q, 1)));
+                    range_uv_.insert(range_uv_.end(), uv.begin(), uv.end());
                 }
             }
         }
@@ -210,7 +213,7 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
     // Range residuals: the measured range of each return against the range at which its
     // ray meets this geometry's plane, less the step's median (a range bias per step, which
     // no candidate describes), over the step's range noise.
-    g.range_z2.assign(range_x_.size(), 0.0f);
+    g.range_residual.assign(range_x_.size(), 0.0f);
     for (int k = 0; k < steps(); ++k) {
         const std::uint32_t a = range_begin_[std::size_t(k)], b = range_begin_[std::size_t(k) + 1];
         if (a == b) continue;
@@ -223,8 +226,8 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
             const glm::dvec3 d = glm::dmat3(to_sample) * (x / r);
             e[i - a] = d.z < 0 ? r + o.z / d.z : 1.0;   // 1 m: a ray that misses the plane (capped)
         }
-        const double bias = median(e), sg = noise_.range_sigma[std::size_t(k)];
-        for (std::uint32_t i = a; i < b; ++i) g.range_z2[i] = float(std::min(kRangeMaxZ2, std::pow((e[i - a] - bias) / sg, 2)));
+        const double bias = median(e);
+        for (std::uint32_t i = a; i < b; ++i) g.range_residual[i] = float(e[i - a] - bias);
     }
     order_.push_back(key);
     return layouts_.emplace(key, std::move(g)).first->second;
@@ -255,6 +258,13 @@ SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     ParamSet p = m.params(table_of(albedo, t));
     ++simulations_;
     return engine_.simulate(*geometry(m).layout, {&p, 1}, &t);
+}
+
+std::vector<Problem::RangeResidual> Problem::range_residuals(const Model &m) {
+    const Geometry &g = geometry(m);
+    std::vector<RangeResidual> r(range_x_.size());
+    for (std::size_t i = 0; i < r.size(); ++i) r[i] = {range_uv_[i].x, range_uv_[i].y, g.range_residual[i]};
+    return r;
 }
 
 std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const {
@@ -354,10 +364,12 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
                 ++out.n_missing;
             }
         }
+        const double rs = noise_.range_sigma[std::size_t(k)];
         for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
-            out.chi2_range += geo.range_z2[i];
+            const float z2 = float(std::min(kRangeMaxZ2, std::pow(geo.range_residual[i] / rs, 2)));
+            out.chi2_range += z2;
             ++out.n_range;
-            if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), geo.range_z2[i]);
+            if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), z2);
         }
     }
 }

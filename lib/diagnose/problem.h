@@ -87,6 +87,11 @@ public:
                                 bool keep_terms = false);
     // The model's expected grids with this albedo.
     SimGrids simulate(const Model &model, const std::vector<float> &albedo);
+    // The range terms' returns under the model's geometry: where each ray meets the nominal
+    // plane (u, v in m), and its range residual (measured less the model's, less the step's
+    // median, m).
+    struct RangeResidual { float u, v, residual_m; };
+    std::vector<RangeResidual> range_residuals(const Model &model);
 
 private:
     Experiment experiment_;
@@ -102,12 +107,14 @@ private:
     struct Geometry {
         std::shared_ptr<Layout> layout;
         std::vector<int> hit_cell;
-        // Per return of range_x_, its squared noise-normalised range residual under this
-        // geometry, the step's median residual taken off (a range bias per step).
-        std::vector<float> range_z2;
+        // Per return of range_x_, its range residual under this geometry, m, the step's
+        // median residual taken off (a range bias per step).
+        std::vector<float> range_residual;
     };
-    // The returns that carry a range term, in S (from the nominal pose), by step (CSR).
+    // The returns that carry a range term, in S (from the nominal pose), by step (CSR),
+    // and where their rays meet the nominal plane.
     std::vector<glm::vec3> range_x_;
+    std::vector<glm::vec2> range_uv_;
     std::vector<std::uint32_t> range_begin_;
     std::map<std::tuple<double, double, double>, Geometry> layouts_;
     std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)

@@ -42,6 +42,25 @@ Series binned(const diagnose::Problem &P, const SimGrids &sim, const std::functi
     return s;
 }
 
+// Mean range residual (measured less simulated, the step's median off), mm, in bins of
+// where the returns' rays meet the nominal plane, along u (axis 0) or v (axis 1). A wrong
+// pose tilts the plate's plane: a turntable offset along u, a holder tilt along v.
+Series binned_range(const std::vector<diagnose::Problem::RangeResidual> &r, int axis, double lo, double hi, int bins) {
+    std::vector<double> sum(std::size_t(bins), 0), n(std::size_t(bins), 0);
+    for (const auto &q : r) {
+        int b = int(std::floor(((axis == 0 ? q.u : q.v) - lo) / (hi - lo) * bins));
+        if (b < 0 || b >= bins) continue;
+        sum[std::size_t(b)] += 1e3 * q.residual_m;
+        n[std::size_t(b)] += 1;
+    }
+    Series s;
+    for (int b = 0; b < bins; ++b) {
+        s.x.push_back(lo + (b + 0.5) * (hi - lo) / bins);
+        s.y.push_back(n[std::size_t(b)] >= 3 ? sum[std::size_t(b)] / n[std::size_t(b)] : NAN);
+    }
+    return s;
+}
+
 } // namespace
 
 void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const diagnose::Diagnosis &d) {
@@ -89,6 +108,29 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
         p.series.push_back({{cv.lo, cv.hi}, {0, 0}, 0x000000, 1, 0.5});
         write_png(out.path() / cv.file, p);
     }
+    // The range terms' residuals along u and v, before and after each finding.
+    struct RangeFig { std::string file, label; int axis; };
+    const std::vector<RangeFig> range_figs = {{"report_range_u.png", "u (m)", 0}, {"report_range_v.png", "v (m)", 1}};
+    {
+        std::vector<std::vector<diagnose::Problem::RangeResidual>> rr;
+        for (const auto &st : d.stages) rr.push_back(P.range_residuals(st.model));
+        for (const auto &f : range_figs) {
+            const double lo = f.axis == 0 ? g.spec.roi.lo().x : g.spec.roi.lo().y, hi = f.axis == 0 ? g.spec.roi.hi().x : g.spec.roi.hi().y;
+            LinePlot p;
+            p.title = "mean range residual (measured - simulated, each step's median off), by " + f.label;
+            p.x_label = f.label;
+            p.y_label = "range residual (mm)";
+            for (std::size_t s = 0; s < rr.size(); ++s) {
+                Series ser = binned_range(rr[s], f.axis, lo, hi, n);   // the raster's rows lie 4 mm apart
+                ser.rgb = kColours[s % 7];
+                ser.thickness = s + 1 == rr.size() ? 2 : 1;
+                p.series.push_back(std::move(ser));
+                p.legend.push_back(names[s]);
+            }
+            p.series.push_back({{lo, hi}, {0, 0}, 0x000000, 1, 0.5});
+            write_png(out.path() / f.file, p);
+        }
+    }
     const auto &j = d.report;
     std::ofstream h(out.path() / "report.html");
     h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())
@@ -134,6 +176,10 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
     h << "<h2>Residuals, before and after each finding</h2>\n<p>Mean of (measured - simulated) / noise per bin; grey is the baseline, "
          "the thick line the final model.</p>\n";
     for (const auto &cv : covs) h << "<p><img src=\"" << cv.file << "\" alt=\"residual by " << html(cv.label) << "\"></p>\n";
+    h << "<h2>Range residuals, before and after each finding</h2>\n<p>Mean of each return's measured range less the range at which "
+         "its ray meets the model's plane (each step's median taken off), in mm, by where the ray meets the nominal plane. A "
+         "turntable offset tilts the plane along u, a holder tilt along v.</p>\n";
+    for (const auto &f : range_figs) h << "<p><img src=\"" << f.file << "\" alt=\"range residual by " << html(f.label) << "\"></p>\n";
     h << "<p>Everything above is in <a href=\"diagnosis.json\">diagnosis.json</a>.</p>\n</body></html>\n";
     h.close();
     if (!h) fail(ErrorKind::io, folder / "report.html", "write failed");

@@ -10,12 +10,16 @@
 #include "helpers.h"
 
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/report/diagnosis_report.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
 
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <fstream>
+#include <iterator>
 #include <set>
 
 using namespace fitmat;
@@ -153,6 +157,45 @@ TEST_CASE("diagnosis finds an offset beside a threshold that removes the grazing
     const auto *t = finding(r.report, "detection_threshold");
     REQUIRE(t);
     CHECK(std::abs(double((*t)["parameters"]["threshold_digits"]) - 1700) < 15);
+}
+
+TEST_CASE("the diagnosis report shows the range residuals a tilt leaves and the finding removes", "[diagnose][slow]") {
+    synth::Options so;
+    so.material = "white_paint";
+    so.seed = 63;
+    synth::add_effect(so, "holder_tilt=2.0");
+    synth::Scan scan = synth::synthesize(so);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-white_paint");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 16;
+    opts.candidates = {"holder_tilt"};
+    diagnose::Problem P(d, opts.grid, *engine, opts.simulation);
+    diagnose::Diagnosis r = diagnose::diagnose(P, opts);
+    REQUIRE(r.stages.size() == 2);
+    // A tilt about +u turns the plane along v: the baseline's residuals differ between the
+    // plate's lower and upper halves by about 2 sin(2 deg) 20 mm / cos(theta), about 1.4 mm
+    // near normal incidence; the found tilt leaves the noise, whose mean over some 10,000
+    // returns a half is known to 0.02 mm (2 mm / 100).
+    auto halves = [&](const diagnose::Model &m) {
+        double lo = 0, hi = 0;
+        int nl = 0, nh = 0;
+        for (const auto &q : P.range_residuals(m)) (q.v < 0 ? (lo += q.residual_m, ++nl) : (hi += q.residual_m, ++nh));
+        REQUIRE(nl > 1000);
+        REQUIRE(nh > 1000);
+        return 1e3 * (lo / nl - hi / nh);
+    };
+    CHECK(std::abs(halves(r.stages.front().model)) > 1.0);
+    CHECK(std::abs(halves(r.stages.back().model)) < 0.1);
+    test::TempDir dir;
+    report::write_diagnosis_report(dir / "rep", P, r);
+    std::ifstream in(dir / "rep/report.html");
+    const std::string page((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    for (const char *img : {"report_range_u.png", "report_range_v.png", "report_residual_angle.png"}) {
+        CAPTURE(img);
+        CHECK(page.find(std::string("src=\"") + img + "\"") != std::string::npos);
+        CHECK(std::filesystem::file_size(dir / "rep" / img) > 1000);
+    }
 }
 
 TEST_CASE("diagnosis finds a raised detection threshold", "[diagnose][slow]") {
