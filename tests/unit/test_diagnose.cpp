@@ -120,8 +120,10 @@ TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
 // puts the plate's plane elsewhere. Black paint's returns vanish at 40-50 deg, so it has no
 // grazing end for the power to show an offset or a tilt on, and before the range terms
 // (lib/diagnose/problem.cpp) neither was named on it from 1.4 deg and 3.8 deg. Tolerances:
-// 0.15 deg, three times the uncertainty such a finding reports (0.03-0.05 deg: the range
-// profile's curvature, at least half the finest search grid's 0.0625 deg).
+// 0.15 deg, the largest error over 36 scans of scripts/detection_rates.sh (README): such a
+// finding reports 0.03-0.10 deg (the range profile's curvature, at least half the finest
+// search grid's 0.0625 deg), and on black paint the grid terms near its vanishing angle,
+// where the threshold's model is least exact, pull a positive offset by up to 0.15 deg.
 TEST_CASE("diagnosis finds a half-degree turntable offset on black paint from the returns' ranges", "[diagnose][slow]") {
     Run r = diagnose_synth("black_paint", 61, {"angle_offset=0.5"});
     const auto *f = finding(r.report, "angle_offset");
