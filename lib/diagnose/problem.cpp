@@ -19,6 +19,10 @@ constexpr std::size_t kLayoutCache = 16;
 // the model does not know.
 constexpr double kRangeMaxIncidenceDeg = 70;
 constexpr int kRangeMinReturns = 20;
+// At most this many of a step's returns are read for range terms, evenly strided: ten times
+// what the paper's raster puts in the ROI (about 400), so that a cloud near the caps (README,
+// "Limits") adds tens of MB and not its own size again for each cached geometry.
+constexpr std::size_t kRangeMaxPerStep = 4096;
 // A range residual counts at most 5 sigma: a return off the plate's plane (an edge's mixed
 // return) must not outweigh the rest of its step.
 constexpr double kRangeMaxZ2 = 25;
@@ -137,7 +141,10 @@ void Problem::range_noise() {
         std::vector<glm::dvec3> p;
         std::vector<double> cos_t;
         std::vector<glm::vec2> uv;
-        for (const SamplePoint &q : returns_[std::size_t(k)].points) {
+        const std::vector<SamplePoint> &all = returns_[std::size_t(k)].points;
+        const std::size_t stride = (all.size() + kRangeMaxPerStep - 1) / kRangeMaxPerStep;
+        for (std::size_t i = 0; i < all.size(); i += std::max<std::size_t>(1, stride)) {
+            const SamplePoint &q = all[i];
             const glm::dvec3 x(q.u, q.v, q.n), d = glm::normalize(x - o);
             // Chosen by where the ray meets the nominal plane, which the range noise does not
             // move: chosen by the point's own (u, v), which the noise moves along the ray
