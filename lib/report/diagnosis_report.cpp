@@ -17,6 +17,18 @@ namespace {
 
 const unsigned kColours[] = {0x7f7f7f, 0x1f77b4, 0xd62728, 0x2ca02c, 0x9467bd, 0xff7f0e, 0x8c564b};
 
+// The series of bin means over [lo, hi), each bin's centre against its sum over its count
+// (a gap where a bin holds under 3 values).
+Series bin_means(const std::vector<double> &sum, const std::vector<double> &n, double lo, double hi) {
+    const int bins = int(sum.size());
+    Series s;
+    for (int b = 0; b < bins; ++b) {
+        s.x.push_back(lo + (b + 0.5) * (hi - lo) / bins);
+        s.y.push_back(n[std::size_t(b)] >= 3 ? sum[std::size_t(b)] / n[std::size_t(b)] : NAN);
+    }
+    return s;
+}
+
 // Mean noise-normalised residual (M - S) / sigma in bins of a covariate.
 Series binned(const diagnose::Problem &P, const SimGrids &sim, const std::function<double(int, int)> &covariate, double lo, double hi,
               int bins) {
@@ -34,12 +46,7 @@ Series binned(const diagnose::Problem &P, const SimGrids &sim, const std::functi
             sum[std::size_t(b)] += (g.power[g.at(k, c)] - s) / sg;
             n[std::size_t(b)] += 1;
         }
-    Series s;
-    for (int b = 0; b < bins; ++b) {
-        s.x.push_back(lo + (b + 0.5) * (hi - lo) / bins);
-        s.y.push_back(n[std::size_t(b)] >= 3 ? sum[std::size_t(b)] / n[std::size_t(b)] : NAN);
-    }
-    return s;
+    return bin_means(sum, n, lo, hi);
 }
 
 // Mean range residual (measured less simulated, the step's median off), mm, in bins of
@@ -53,12 +60,7 @@ Series binned_range(const std::vector<diagnose::Problem::RangeResidual> &r, int 
         sum[std::size_t(b)] += 1e3 * q.residual_m;
         n[std::size_t(b)] += 1;
     }
-    Series s;
-    for (int b = 0; b < bins; ++b) {
-        s.x.push_back(lo + (b + 0.5) * (hi - lo) / bins);
-        s.y.push_back(n[std::size_t(b)] >= 3 ? sum[std::size_t(b)] / n[std::size_t(b)] : NAN);
-    }
-    return s;
+    return bin_means(sum, n, lo, hi);
 }
 
 } // namespace

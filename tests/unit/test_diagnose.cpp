@@ -30,19 +30,28 @@ struct Run {
     nlohmann::json report, truth;
 };
 
-Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
-                   const std::vector<std::string> &candidates = {}) {
+// A synth scan of the material with these effects, in memory, and its truth.
+std::pair<Dataset, nlohmann::json> synth_dataset(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
     synth::Options o;
     o.material = material;
     o.seed = seed;
     for (const auto &e : effects) synth::add_effect(o, e);
     synth::Scan scan = synth::synthesize(o);
-    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-" + material);
-    auto engine = make_cpu_engine();
+    return {make_dataset(scan.experiment, scan.clouds, "synth-" + material), scan.truth};
+}
+
+diagnose::Options grid16(const std::vector<std::string> &candidates = {}) {
     diagnose::Options opts;
     opts.grid = 16;
     opts.candidates = candidates;
-    return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
+    return opts;
+}
+
+Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
+                   const std::vector<std::string> &candidates = {}) {
+    auto [d, truth] = synth_dataset(material, seed, effects);
+    auto engine = make_cpu_engine();
+    return {diagnose::diagnose(d, grid16(candidates), *engine).report, truth};
 }
 
 const nlohmann::json *finding(const nlohmann::json &report, const std::string &effect) {
@@ -162,16 +171,9 @@ TEST_CASE("diagnosis finds an offset beside a threshold that removes the grazing
 }
 
 TEST_CASE("the diagnosis report shows the range residuals a tilt leaves and the finding removes", "[diagnose][slow]") {
-    synth::Options so;
-    so.material = "white_paint";
-    so.seed = 63;
-    synth::add_effect(so, "holder_tilt=2.0");
-    synth::Scan scan = synth::synthesize(so);
-    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-white_paint");
+    const auto [d, truth] = synth_dataset("white_paint", 63, {"holder_tilt=2.0"});
     auto engine = make_cpu_engine();
-    diagnose::Options opts;
-    opts.grid = 16;
-    opts.candidates = {"holder_tilt"};
+    const diagnose::Options opts = grid16({"holder_tilt"});
     diagnose::Problem P(d, opts.grid, *engine, opts.simulation);
     diagnose::Diagnosis r = diagnose::diagnose(P, opts);
     REQUIRE(r.stages.size() == 2);
