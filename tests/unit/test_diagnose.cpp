@@ -170,6 +170,23 @@ TEST_CASE("diagnosis finds an offset beside a threshold that removes the grazing
     CHECK(std::abs(double((*t)["parameters"]["threshold_digits"]) - 1700) < 15);
 }
 
+TEST_CASE("diagnosis finds a turntable offset and a holder tilt together", "[diagnose][slow]") {
+    // The two turn the plate's plane about different axes, along u and along v in the sample
+    // frame, so the ranges tell them apart; each is found in its own stage. 0.15 deg as above.
+    Run r = diagnose_synth("white_paint", 64, {"angle_offset=1.0", "holder_tilt=-2.0"});
+    const auto *o = finding(r.report, "angle_offset");
+    const auto *t = finding(r.report, "holder_tilt");
+    REQUIRE(o);
+    REQUIRE(t);
+    CHECK(std::abs(double((*o)["parameters"]["offset_deg"]) - 1.0) < 0.15);
+    CHECK(std::abs(double((*t)["parameters"]["tilt_deg"]) + 2.0) < 0.15);
+    check_gain(*o);
+    check_gain(*t);
+    auto n = named(r.report);
+    n.erase("detection_threshold");
+    CHECK(n == std::set<std::string>{"angle_offset", "holder_tilt"});
+}
+
 TEST_CASE("the diagnosis report shows the range residuals a tilt leaves and the finding removes", "[diagnose][slow]") {
     const auto [d, truth] = synth_dataset("white_paint", 63, {"holder_tilt=2.0"});
     auto engine = make_cpu_engine();
