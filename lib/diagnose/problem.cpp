@@ -23,8 +23,11 @@ constexpr int kRangeMinReturns = 20;
 // what the paper's raster puts in the ROI (about 400), so that a cloud near the caps (README,
 // "Limits") adds tens of MB and not its own size again for each cached geometry.
 constexpr std::size_t kRangeMaxPerStep = 4096;
-// A range residual counts at most 5 sigma: a return off the plate's plane (an edge's mixed
-// return) must not outweigh the rest of its step.
+// A return further than this many sigmas from its step's own plane is left out, and a
+// residual counts at most 5 sigma: a return off the plate's plane (a mount in front of it,
+// an edge's mixed return) must not outweigh the rest of its step. 3 sigma leaves out 0.27 %
+// of normal noise, the same for every model.
+constexpr double kRangeOutlier = 3;
 constexpr double kRangeMaxZ2 = 25;
 // 1 sigma of a normal from its median absolute deviation.
 constexpr double kMadToSigma = 1.4826;
@@ -161,27 +164,44 @@ void Problem::range_noise() {
             uv.emplace_back(o.x + t * d.x, o.y + t * d.y);
             cos_t.push_back(c);
         }
-        if (int(p.size()) >= kRangeMinReturns) {
+        // The plane by least squares, then again without the returns beyond kRangeOutlier
+        // of its noise: a return that far off its step's own plane is not the plate's. On a
+        // sweep about the horizontal axis, the clamps on the plate's top and bottom edges,
+        // 6 mm proud, stand in front of the ROI's edge from about 30 deg; their returns lie
+        // within the reader's surface tolerance, and they put a 2 deg tilt at 2.27 deg.
+        std::vector<char> in(p.size(), 1);
+        double sg = 0;
+        for (int pass = 0; pass < 2 && int(p.size()) >= kRangeMinReturns; ++pass) {
             cv::Mat A = cv::Mat::zeros(3, 3, CV_64F), b = cv::Mat::zeros(3, 1, CV_64F), x;
-            for (const auto &q : p) {
-                const double row[3] = {1, q.x, q.y};
-                for (int i = 0; i < 3; ++i) {
-                    b.at<double>(i) += row[i] * q.z;
-                    for (int j = 0; j < 3; ++j) A.at<double>(i, j) += row[i] * row[j];
+            for (std::size_t i = 0; i < p.size(); ++i) {
+                if (!in[i]) continue;
+                const double row[3] = {1, p[i].x, p[i].y};
+                for (int r = 0; r < 3; ++r) {
+                    b.at<double>(r) += row[r] * p[i].z;
+                    for (int c = 0; c < 3; ++c) A.at<double>(r, c) += row[r] * row[c];
                 }
             }
-            if (cv::solve(A, b, x, cv::DECOMP_CHOLESKY)) {
-                std::vector<double> dev;
-                for (std::size_t i = 0; i < p.size(); ++i)
-                    dev.push_back(std::abs(p[i].z - x.at<double>(0) - x.at<double>(1) * p[i].x - x.at<double>(2) * p[i].y) / cos_t[i]);
-                const double sg = kMadToSigma * median(dev);
-                if (sg > 0) {
-                    noise_.range_sigma[std::size_t(k)] = sg;
-                    pooled.push_back(sg);
-                    for (const auto &q : p) range_x_.push_back(glm::vec3(pose * glm::dvec4(q, 1)));
-                    range_uv_.insert(range_uv_.end(), uv.begin(), uv.end());
-                }
+            if (!cv::solve(A, b, x, cv::DECOMP_CHOLESKY)) {
+                sg = 0;
+                break;
             }
+            std::vector<double> dev(p.size());
+            for (std::size_t i = 0; i < p.size(); ++i)
+                dev[i] = std::abs(p[i].z - x.at<double>(0) - x.at<double>(1) * p[i].x - x.at<double>(2) * p[i].y) / cos_t[i];
+            std::vector<double> kept;
+            for (std::size_t i = 0; i < p.size(); ++i)
+                if (in[i]) kept.push_back(dev[i]);
+            sg = kMadToSigma * median(kept);
+            for (std::size_t i = 0; i < p.size(); ++i) in[i] = char(dev[i] <= kRangeOutlier * sg);
+        }
+        if (int(std::count(in.begin(), in.end(), 1)) >= kRangeMinReturns && sg > 0) {
+            noise_.range_sigma[std::size_t(k)] = sg;
+            pooled.push_back(sg);
+            for (std::size_t i = 0; i < p.size(); ++i)
+                if (in[i]) {
+                    range_x_.push_back(glm::vec3(pose * glm::dvec4(p[i], 1)));
+                    range_uv_.push_back(uv[i]);
+                }
         }
         range_begin_[std::size_t(k) + 1] = std::uint32_t(range_x_.size());
     }

@@ -187,6 +187,29 @@ TEST_CASE("diagnosis finds a turntable offset and a holder tilt together", "[dia
     CHECK(n == std::set<std::string>{"angle_offset", "holder_tilt"});
 }
 
+TEST_CASE("a tilt on a sweep about the horizontal axis is found past the clamps in front of the ROI", "[diagnose][slow]") {
+    // About the horizontal axis the turntable turns the sample about its own +u axis, so a
+    // holder tilt and a turntable offset are the same rotation, and either name is right.
+    // From about 30 deg the clamps on the plate's top and bottom edges, 6 mm proud, stand in
+    // front of the ROI's edge; their returns lie within the reader's surface tolerance. Kept in
+    // the range terms, they put this 2 deg tilt at 2.19 deg; left out where they lie over 3
+    // sigma off their step's own plane, it is found within the 0.15 deg of the tests above.
+    synth::Options so;
+    so.material = "white_paint";
+    so.seed = 65;
+    so.horizontal_axis = true;
+    synth::add_effect(so, "holder_tilt=2.0");
+    synth::Scan scan = synth::synthesize(so);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-white_paint");
+    auto engine = make_cpu_engine();
+    const nlohmann::json report = diagnose::diagnose(d, grid16({"angle_offset", "holder_tilt"}), *engine).report;
+    const auto *o = finding(report, "angle_offset");
+    const auto *t = finding(report, "holder_tilt");
+    REQUIRE((o != nullptr) != (t != nullptr));
+    const double found = o ? double((*o)["parameters"]["offset_deg"]) : double((*t)["parameters"]["tilt_deg"]);
+    CHECK(std::abs(found - 2.0) < 0.15);
+}
+
 TEST_CASE("the diagnosis report shows the range residuals a tilt leaves and the finding removes", "[diagnose][slow]") {
     const auto [d, truth] = synth_dataset("white_paint", 63, {"holder_tilt=2.0"});
     auto engine = make_cpu_engine();
