@@ -168,7 +168,8 @@ void Problem::range_noise() {
         // of its noise: a return that far off its step's own plane is not the plate's. On a
         // sweep about the horizontal axis, the clamps on the plate's top and bottom edges,
         // 6 mm proud, stand in front of the ROI's edge from about 30 deg; their returns lie
-        // within the reader's surface tolerance, and they put a 2 deg tilt at 2.27 deg.
+        // within the reader's surface tolerance, and kept, they put the range terms' best fit of a
+        // 2 deg tilt at 2.27 deg (white paint, seed 65; the diagnosis found 2.19 deg).
         std::vector<char> in(p.size(), 1);
         double sg = 0;
         for (int pass = 0; pass < 2 && int(p.size()) >= kRangeMinReturns; ++pass) {
@@ -239,7 +240,7 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
     }
     // Range residuals: the measured range of each return against the range at which its
     // ray meets this geometry's plane, less the step's median (a range bias per step, which
-    // no candidate describes), over the step's range noise.
+    // no candidate describes), m; score() divides by the step's range noise.
     g.range_residual.assign(range_x_.size(), 0.0f);
     for (int k = 0; k < steps(); ++k) {
         const std::uint32_t a = range_begin_[std::size_t(k)], b = range_begin_[std::size_t(k) + 1];
