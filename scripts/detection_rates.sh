@@ -17,7 +17,8 @@
 # JOBS scans run at once, one OpenMP thread each (scripts/test.sh says why).
 #   scripts/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS] [EFFECT...]
 #   (EFFECT...: only these; default all five)
-# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
+# FITMAT=PATH runs another build of fitmat; scripts/snapshot.sh makes a copy that keeps
+# running while this tree rebuilds (a copy of the binary alone loads this tree's library).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scans=${1:-6}

@@ -6,7 +6,8 @@
 # scan what was named and which covariates were unexplained, then the rates. JOBS scans run
 # at once, one OpenMP thread each (scripts/test.sh says why).
 #   scripts/false_alarms.sh [SEEDS_PER_MATERIAL] [OUT_DIR] [FIRST_SEED] [JOBS]
-# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
+# FITMAT=PATH runs another build of fitmat; scripts/snapshot.sh makes a copy that keeps
+# running while this tree rebuilds (a copy of the binary alone loads this tree's library).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seeds=${1:-5}

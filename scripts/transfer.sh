@@ -10,7 +10,8 @@
 # hidden in kapton netting, the one library material with structure at the cells' spacing
 # (README, "fitmat diagnose", limits).
 #   scripts/transfer.sh [OUT_DIR] [GRID] [ROW...]   (rows by their effect name; default all)
-# FITMAT=PATH runs another build of fitmat (a copy, while this tree rebuilds).
+# FITMAT=PATH runs another build of fitmat; scripts/snapshot.sh makes a copy that keeps
+# running while this tree rebuilds (a copy of the binary alone loads this tree's library).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/transfer}

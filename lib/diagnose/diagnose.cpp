@@ -151,25 +151,30 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
                 profile(y);
             }
         if (!whole) step /= 4;   // a refit starts at a point the finer grid has placed
-        std::array<double, 3> near{};   // the finest grid's chi^2 at the best and its neighbours
+        // The finest grid's centre (the best point when it began) and the chi^2 there and at
+        // its neighbours.
+        std::array<double, 3> near{};
+        double centre = x[i];
         for (int level = whole ? 0 : 1; level < 2; ++level) {
             step /= 4;
-            const double c = x[i];
+            centre = x[i];
+            near[1] = best();
             for (int j = -2; j <= 2; ++j) {
+                if (j == 0) continue;
                 std::vector<double> y = x;
-                y[i] = std::clamp(c + j * step, k.lo, k.hi);
-                const double f = j == 0 ? best() : profile(y);
-                if (level == 1 && std::abs(j) <= 1) near[std::size_t(j + 1)] = f;
+                y[i] = std::clamp(centre + j * step, k.lo, k.hi);
+                const double f = profile(y);
+                if (level == 1 && std::abs(j) == 1) near[std::size_t(j + 1)] = f;
             }
         }
-        // Between the finest grid's points: the vertex of the parabola through the best
-        // and its neighbours, where the chi^2 curves up on both sides. The range terms make
-        // the profile smooth at this scale (a parabola of 0.027 deg standard error on a
-        // black paint offset, against the grid's 0.0625 deg).
-        const double c = x[i], curv = near[0] - 2 * near[1] + near[2];
-        if (best() == near[1] && curv > 0) {
+        // Between the finest grid's points: the vertex of the parabola through the centre and
+        // its neighbours, where the centre stayed the best and the chi^2 curves up on both
+        // sides. The range terms make the profile smooth at this scale (a parabola of
+        // 0.027 deg standard error on a black paint offset, against the grid's 0.0625 deg).
+        const double curv = near[0] - 2 * near[1] + near[2];
+        if (x[i] == centre && curv > 0) {
             std::vector<double> y = x;
-            y[i] = std::clamp(c + 0.5 * step * (near[0] - near[2]) / curv, k.lo, k.hi);
+            y[i] = std::clamp(centre + 0.5 * step * (near[0] - near[2]) / curv, k.lo, k.hi);
             profile(y);
         }
     }
