@@ -105,7 +105,7 @@ TEST_CASE("diagnosis finds the stair of a 1 deg offset in its fit even where it 
     // beam at a time), and the Nelder-Mead search it had stalled on the flat it started
     // on: this scan's offset came out at 0.09 deg. Over -1..2 deg its chi^2 has a flat at
     // 0.62-1.25 deg, 200 below the one around 0, so the fit must land on it: 0.4 deg.
-    // Naming it is another matter (README, limits): its held-out z is about 2.
+    // Before the range terms its held-out z was about 2 and it was not named; it is now.
     Run r = diagnose_synth("white_paint", 21, {"angle_offset=1.0"}, {"angle_offset"});
     const nlohmann::json *trial = nullptr;
     for (const auto &c : r.report["candidates"])
