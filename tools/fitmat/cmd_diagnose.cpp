@@ -49,6 +49,8 @@ Runner add_diagnose(CLI::App &app) {
                 "and the nominal poses, then adds, one at a time, the candidate effect with the largest significant\n"
                 "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10,\n"
                 "held-out gain at most twice the in-sample gain).\n"
+                "The residuals are every window's power and missing fraction, and every return's range against the\n"
+                "range at which its ray meets the model's plane (up to 70 deg), so a wrong pose shows where the plate is.\n"
                 "Then tests the final model's residuals against incidence angle, u, v, range, time_s, intensity level,\n"
                 "missing fraction and number of returns (binned means, permutation p-value, Holm over the eight);\n"
                 "each that still explains them is an 'unexplained' entry, in words.\n"
