@@ -1,5 +1,6 @@
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/diagnose/subcell.h>
+#include <fitmat/engine/layout.h>
 #include <fitmat/core/error.h>
 #include <fitmat/model/bsdf.h>
 
@@ -178,6 +179,15 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
             profile(y);
         }
     }
+}
+
+// Whether the turntable turns about the sample's own +u axis (a sweep about the horizontal
+// axis, FORMAT.md): then turning every step by d about that axis (angle_offset) is the
+// pose times a rotation by d about +u (holder_tilt), and the two are one candidate twice.
+// Within 1 deg of parallel.
+bool offset_is_tilt(const Experiment &e) {
+    const glm::dvec3 u = glm::normalize(glm::dvec3(e.steps[0].sample_to_sensor[0]));
+    return std::abs(glm::dot(turntable_axis(e), u)) > std::cos(glm::radians(1.0));
 }
 
 // Coarse starts refined by Nelder-Mead (fit, below).
@@ -637,6 +647,12 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                               {"delta_bic", pick->dbic},
                               {"meaning", pick->e->meaning}};
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
+        if ((pick->e->name == "angle_offset" || pick->e->name == "holder_tilt") && offset_is_tilt(P.experiment())) {
+            fnd["same_rotation_as"] = pick->e->name == "angle_offset" ? "holder_tilt" : "angle_offset";
+            fnd["note"] = "the turntable turns about the sample's own +u axis on this sweep, so a turntable offset and a holder "
+                          "tilt are the same rotation and no data of this scan can tell them apart; a second scan about the other "
+                          "axis can";
+        }
         findings.push_back(fnd);
         // Geometry keeps the family it is found under, but that family was chosen under
         // the nominal poses: an offset bends every cell's curve along the angle, and a

@@ -40,9 +40,7 @@ int Layout::step_of(int beam) const {
     return static_cast<int>(it - step_begin.begin()) - 1;
 }
 
-glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
-    const glm::dmat4 &pose = e.steps[step].sample_to_sensor;
-    if (extra_deg == 0) return pose;
+glm::dvec3 turntable_axis(const Experiment &e) {
     // Axis: from relative rotations R_k R_0^T of the steps, weighted by their angle.
     glm::dmat3 r0(e.steps[0].sample_to_sensor);
     glm::dvec3 axis(0);
@@ -52,11 +50,15 @@ glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
         double sign = (e.steps[k].angle_deg - e.steps[0].angle_deg) >= 0 ? 1 : -1;
         axis += sign * a;
     }
-    if (glm::length(axis) < 1e-12) {
-        // A single step, or no rotation: the sample's +v axis in S (FORMAT.md's turntable).
-        axis = glm::dvec3(pose[1]);
-    }
-    axis = glm::normalize(axis);
+    // A single step, or no rotation: the sample's +v axis in S (FORMAT.md's turntable).
+    if (glm::length(axis) < 1e-12) axis = glm::dvec3(e.steps[0].sample_to_sensor[1]);
+    return glm::normalize(axis);
+}
+
+glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
+    const glm::dmat4 &pose = e.steps[step].sample_to_sensor;
+    if (extra_deg == 0) return pose;
+    const glm::dvec3 axis = turntable_axis(e);
     glm::dvec3 centre(pose[3]);
     glm::dmat4 turn = glm::translate(glm::dmat4(1), centre) * glm::rotate(glm::dmat4(1), glm::radians(extra_deg), axis) *
                       glm::translate(glm::dmat4(1), -centre);

@@ -76,5 +76,8 @@ Layout make_layout(const Experiment &experiment, const GridSpec &spec, const Sim
 // the rotation axis of pose_k * pose_0^-1 averaged over steps, through the sample
 // centre. Returns M -> S pose of step k turned by extra_deg about that axis.
 glm::dmat4 turned_pose(const Experiment &experiment, int step, double extra_deg);
+// The turntable axis turned_pose turns about, a unit vector in S: from the steps' relative
+// rotations, weighted by their angle, or the sample's +v axis where the steps do not turn.
+glm::dvec3 turntable_axis(const Experiment &experiment);
 
 } // namespace fitmat

@@ -139,6 +139,8 @@ TEST_CASE("diagnosis finds a half-degree turntable offset on black paint from th
     REQUIRE(f);
     CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) - 0.5) < 0.15);
     check_gain(*f);
+    // About the vertical axis an offset and a tilt turn the plate about different axes.
+    CHECK_FALSE(f->contains("same_rotation_as"));
     auto n = named(r.report);
     n.erase("detection_threshold");
     CHECK(n == std::set<std::string>{"angle_offset"});
@@ -208,6 +210,9 @@ TEST_CASE("a tilt on a sweep about the horizontal axis is found past the clamps 
     REQUIRE((o != nullptr) != (t != nullptr));
     const double found = o ? double((*o)["parameters"]["offset_deg"]) : double((*t)["parameters"]["tilt_deg"]);
     CHECK(std::abs(found - 2.0) < 0.15);
+    // And the finding says that the two are one rotation here.
+    const nlohmann::json &f = o ? *o : *t;
+    CHECK(f["same_rotation_as"] == (o ? "holder_tilt" : "angle_offset"));
 }
 
 TEST_CASE("the diagnosis report shows the range residuals a tilt leaves and the finding removes", "[diagnose][slow]") {

@@ -90,6 +90,7 @@ Runner add_diagnose(CLI::App &app) {
             }
             std::fprintf(o, "  found %s: %s; held-out %.2f -> %.2f (gain %.0f%%)\n", f["effect"].get<std::string>().c_str(), ps.c_str(),
                          double(f["heldout_rmse_before"]), double(f["heldout_rmse_after"]), 100 * double(f["gain"]));
+            if (f.contains("note")) std::fprintf(o, "    (%s)\n", f["note"].get<std::string>().c_str());
         }
         for (const auto &v : report["base_revisions"])
             std::fprintf(o, "  base revised (not a finding): %s roughness %.3f -> %s roughness %.3f; held-out %.2f -> %.2f\n",
