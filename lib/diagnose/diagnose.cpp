@@ -170,8 +170,8 @@ void geometry_search(const std::function<double(const std::vector<double> &)> &p
         }
         // Between the finest grid's points: the vertex of the parabola through the centre and
         // its neighbours, where the centre stayed the best and the chi^2 curves up on both
-        // sides. The range terms make the profile smooth at this scale (a parabola of
-        // 0.027 deg standard error on a black paint offset, against the grid's 0.0625 deg).
+        // sides. The range terms make the profile smooth at this scale (the offsets found on
+        // black paint report 0.03-0.10 deg, against the grid's 0.0625 deg).
         const double curv = near[0] - 2 * near[1] + near[2];
         if (x[i] == centre && curv > 0) {
             std::vector<double> y = x;

@@ -107,7 +107,7 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
             nominal_begin_[r + 1] = std::uint32_t(nominal_beam_.size());
         }
     }
-    range_noise();
+    range_terms();
     evidence_.min_digits = 1e30;
     evidence_.max_digits = -1e30;
     for (int k = 0; k < L; ++k)
@@ -128,7 +128,7 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     evidence_.cell_m = ref_.spec.spacing().x;
 }
 
-void Problem::range_noise() {
+void Problem::range_terms() {
     // The range terms: every return inside the ROI up to kRangeMaxIncidenceDeg, where the
     // reader's nominal pose puts it. Each step's noise comes from its returns' scatter about
     // their own plane, fitted by least squares (normal equations of n = a + b u + c v):
@@ -152,9 +152,9 @@ void Problem::range_noise() {
             // Chosen by where the ray meets the nominal plane, which the range noise does not
             // move: chosen by the point's own (u, v), which the noise moves along the ray
             // (by sin(theta) of it), a return pushed in across one edge and out across the
-            // other correlates its range error with u, and the plane tilts. That biased a
-            // -1.38 deg offset on black paint (seed 3002) to -1.53 deg, as
-            // 3 sigma_r^2 sin(theta) cos(theta) / L^2 (half-width L) predicts.
+            // other correlates its range error with u, and the plane tilts. That moved the
+            // range chi^2's lowest point for a -1.38 deg offset on black paint (seed 3002) to
+            // -1.53 deg, as 3 sigma_r^2 sin(theta) cos(theta) / L^2 (half-width L) predicts.
             if (!(d.z < 0)) continue;
             const double t = -o.z / d.z;
             if (!ref_.spec.roi.contains({o.x + t * d.x, o.y + t * d.y})) continue;
