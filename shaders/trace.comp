@@ -19,7 +19,7 @@ layout(push_constant) uniform Push {
     uint total;       // beams * subrays
     uint subrays;
     uint triangles;
-    uint grid_n;
+    uint material_n;
     float radiometric_k;
 } pc;
 
@@ -43,7 +43,7 @@ void main() {
         o.geometry = pc.radiometric_k * h.cos_theta / (h.t * h.t) / float(pc.subrays);
         o.cos_theta = h.cos_theta;
         o.sin2_theta = h.sin2_theta;
-        o.cell = cell_of(h.u, h.v, pc.grid_n);
+        o.cell = cell_of(h.u, h.v, pc.material_n);
     }
     hits[i] = o;
 }

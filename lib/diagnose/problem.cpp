@@ -12,6 +12,14 @@ namespace fitmat::diagnose {
 namespace {
 
 constexpr std::size_t kLayoutCache = 16;
+// The albedo is a field sampled bilinearly between the cells' centres, as MDL samples a
+// texture between texel centres (../shared/MDL.md), on material cells this many to a grid
+// cell along each axis (1.25 mm at 16 x 16 over 80 mm, about the datasheet footprint). A
+// per-cell constant was a staircase: a sample's texture varies within a cell, the beams'
+// hits cross it as the holder turns, and a wider beam, smoothing the staircase's steps,
+// was named on 5 of 18 silica black scans without one. With the texture of those scans
+// made constant within each cell (a throwaway synth build), none was.
+constexpr int kAlbedoSubdivision = 4;
 // Range terms: returns up to this nominal incidence, and a step with at least this many
 // of them. Beyond 70 deg a footprint's depth, R tan(theta) times the divergence (2.7 mm a
 // mrad at 1 m and 70 deg, 5.7 mm at 80 deg), is as large as the datasheet's range noise, and
@@ -47,6 +55,7 @@ bool used(const std::vector<char> &mask, int k) { return mask.empty() || mask[st
 
 Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulation)
     : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation), returns_(d.steps) {
+    simulation_.material_subdivision = kAlbedoSubdivision;
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
     // Within: the returns' relative spread, pooled, away from the brightest readings
@@ -263,27 +272,44 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
 
 namespace {
 // The base value and factor table that put a per-cell albedo into the engine: the tint
-// is the mean albedo (at most 1, libbsdf clamps it), the factors the rest.
-float table_of(const std::vector<float> &albedo, FactorTable &t) {
+// is the mean albedo (at most 1, libbsdf clamps it), the factors the rest, on material
+// cells of k x k to a grid cell, each the bilinear interpolation of the cells' albedos at
+// its centre (held at the outer centres' values beyond them).
+float table_of(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
     double mean = 0;
     for (float a : albedo) mean += a;
     mean /= double(albedo.size());
     float value = float(std::clamp(mean, 1e-6, 1.0));
-    t.cells = int(albedo.size());
+    const int m = n * k;
+    t.cells = m * m;
     t.rows = 1;
-    t.values.resize(albedo.size());
-    for (std::size_t c = 0; c < albedo.size(); ++c) t.values[c] = albedo[c] / value;
+    t.values.resize(std::size_t(t.cells));
+    auto axis = [&](int f, int &a, int &b, double &w) {
+        const double x = std::clamp((f + 0.5) / k - 0.5, 0.0, double(n - 1));
+        a = std::min(int(x), n - 1);
+        b = std::min(a + 1, n - 1);
+        w = x - a;
+    };
+    for (int fi = 0; fi < m; ++fi) {
+        int i0, i1;
+        double wi;
+        axis(fi, i0, i1, wi);
+        for (int fj = 0; fj < m; ++fj) {
+            int j0, j1;
+            double wj;
+            axis(fj, j0, j1, wj);
+            auto at = [&](int i, int j) { return double(albedo[std::size_t(i * n + j)]); };
+            const double a = (at(i0, j0) * (1 - wj) + at(i0, j1) * wj) * (1 - wi) + (at(i1, j0) * (1 - wj) + at(i1, j1) * wj) * wi;
+            t.values[std::size_t(fi * m + fj)] = float(a / value);
+        }
+    }
     return value;
 }
 } // namespace
 
-bool Problem::nonlinear(const Model &m) const {
-    return m.threshold_digits > -1e29 || m.ceiling_digits < experiment_.sensor.max_digits;
-}
-
 SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     FactorTable t;
-    ParamSet p = m.params(table_of(albedo, t));
+    ParamSet p = m.params(table_of(albedo, ref_.spec.n, kAlbedoSubdivision, t));
     ++simulations_;
     return engine_.simulate(*geometry(m).layout, {&p, 1}, &t);
 }
@@ -407,7 +433,7 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
     if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
     std::vector<Score> out(models.size());
     FactorTable t;
-    float value = table_of(albedo, t);
+    float value = table_of(albedo, ref_.spec.n, kAlbedoSubdivision, t);
     std::vector<char> done(models.size(), 0);
     for (std::size_t i = 0; i < models.size(); ++i) {
         if (done[i]) continue;
@@ -425,17 +451,17 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
         std::vector<std::vector<double>> r(group.size());
         #pragma omp parallel for schedule(dynamic)
         for (int q = 0; q < int(group.size()); ++q) r[std::size_t(q)] = profile(g, q, models[group[std::size_t(q)]], fit);
-        // A linear receiver: the profiled albedo scales the grids. A threshold or a ceiling
-        // inside the data's range: the model is simulated again with its profiled albedo.
+        // Each model is simulated again with its profiled albedo: scaling one cell's albedo
+        // changes the field its neighbours' windows see too (table_of), and under a
+        // threshold or a ceiling inside the data's range the receiver is not linear.
         std::vector<SimGrids> again(group.size());
         for (std::size_t q = 0; q < group.size(); ++q) {
             const Model &m = models[group[q]];
             std::vector<float> a = albedo;
             for (int c = 0; c < cells(); ++c) a[std::size_t(c)] *= float(r[q][std::size_t(c)]);
             out[group[q]].albedo = a;
-            if (!nonlinear(m)) continue;
             FactorTable tq;
-            ParamSet pq = m.params(table_of(a, tq));
+            ParamSet pq = m.params(table_of(a, ref_.spec.n, kAlbedoSubdivision, tq));
             ++simulations_;
             again[q] = engine_.simulate(*geo.layout, {&pq, 1}, &tq);
             std::fill(r[q].begin(), r[q].end(), 1.0);

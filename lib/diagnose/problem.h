@@ -129,7 +129,6 @@ private:
     double neighbour_power(const SimGrids &g, int p, int k, int c, const std::vector<double> &scale) const;
     void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
                bool keep_terms, Score &out) const;
-    bool nonlinear(const Model &m) const;
     // The range terms' returns (range_x_, range_uv_) and noise (NoiseModel::range_sigma).
     void range_terms();
 };

@@ -91,6 +91,9 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
     L.steps = static_cast<int>(e.steps.size());
     L.subrays = o.subrays;
     L.range_samples = o.range_samples;
+    if (o.material_subdivision < 1 || o.material_subdivision > 16)
+        throw Error(ErrorKind::bad_input, "material cells per grid cell must be 1..16 along each axis");
+    L.material_n = spec.n * o.material_subdivision;
     // Range offsets in units of sigma: the midpoint quantiles of K equal-probability bins
     // of a standard normal (K = 1: none).
     std::vector<double> offsets;

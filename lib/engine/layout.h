@@ -41,6 +41,10 @@ struct SimOptions {
     // at that many positions along it (fixed normal quantiles of the datasheet's range
     // noise), so the simulated grids are the expected grids of a noisy reader.
     int range_samples = 1;
+    // Material cells per grid cell along each axis: the factor table's cells are a grid
+    // of (n * material_subdivision)^2 over the same ROI, so that a material can vary
+    // within a grid cell (the diagnosis's albedo is a bilinear field, problem.cpp).
+    int material_subdivision = 1;
 };
 
 struct Layout {
@@ -64,9 +68,11 @@ struct Layout {
     std::uint64_t id = 0;                      // unique per layout, for backend caches
 
     int range_samples = 1;                     // range samples per beam (see SimOptions and row_samples)
+    int material_n = 0;                        // material cells per axis (SimOptions::material_subdivision)
 
     int beams() const { return static_cast<int>(beam_raster.size()); }
     int cells() const { return spec.cells(); }
+    int material_cells() const { return material_n * material_n; }
     int step_of(int beam) const;
 };
 

@@ -45,7 +45,7 @@ void trace(const Layout &L, TracedLayout &T) {
             T.geometry[i] = L.law.radiometric_k * h.cos_theta / (h.t * h.t) / float(S);
             T.cos_theta[i] = h.cos_theta;
             T.sin2_theta[i] = h.sin2_theta;
-            T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.spec.n));
+            T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.material_n));
         }
     }
     #pragma omp parallel for schedule(static)
@@ -102,9 +102,9 @@ private:
 
 void check_batch(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) {
     check_batch_size(L, params.size());
-    if (f && (f->cells != L.cells() || f->rows < 1 || f->values.size() != size_t(f->cells) * f->rows))
+    if (f && (f->cells != L.material_cells() || f->rows < 1 || f->values.size() != size_t(f->cells) * f->rows))
         throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f ? f->cells : 0) +
-                    " cells for " + std::to_string(L.cells()) + ")");
+                    " cells for " + std::to_string(L.material_cells()) + ")");
 }
 
 class CpuEngine final : public Engine {

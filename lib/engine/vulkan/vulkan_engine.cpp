@@ -19,7 +19,7 @@ namespace {
 
 using vk::Buffer;
 
-struct TracePush { std::uint32_t total, subrays, triangles, grid_n; float k; };
+struct TracePush { std::uint32_t total, subrays, triangles, material_n; float k; };
 struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::SensorLaw law; std::uint32_t param_count, per_invocation; };
 
 // The specialisation of beams.comp a parameter set needs (constant_id 0..7; the sub-ray
@@ -232,7 +232,7 @@ public:
 
 private:
     void prepare(const Layout &L, const FactorTable *f) {
-        if (f && (f->cells != L.cells() || f->values.size() != std::size_t(f->cells) * f->rows))
+        if (f && (f->cells != L.material_cells() || f->values.size() != std::size_t(f->cells) * f->rows))
             throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid");
         if (f && f->values.size() > ctx_.max_texel_elements())
             throw Error(ErrorKind::device, "Vulkan: the factor table's " + std::to_string(f->values.size()) +
@@ -270,7 +270,7 @@ private:
         hits_ = std::make_unique<Buffer>(ctx_, total * sizeof(kernel::SubrayHit));
         if (total > 0) {
             TracePush push{static_cast<std::uint32_t>(total), static_cast<std::uint32_t>(L.subrays),
-                           static_cast<std::uint32_t>(L.mesh.triangles.size()), static_cast<std::uint32_t>(L.spec.n), L.law.radiometric_k};
+                           static_cast<std::uint32_t>(L.mesh.triangles.size()), static_cast<std::uint32_t>(L.material_n), L.law.radiometric_k};
             vk::BufferView b[] = {tris_.get(), poses_.get(), raster_.get(), pattern_.get(), beam_info_.get(), hits_.get()};
             VkCommandBuffer cmd = ctx_.begin();
             trace_.reset_sets();
