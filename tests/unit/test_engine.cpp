@@ -627,3 +627,57 @@ TEST_CASE("the benchmark reports every backend's rates and its ratios to the sca
     }
     CHECK(double(j["backends"]["scalar"]["best_ratio_to_scalar"]) == Approx(1.0));
 }
+
+TEST_CASE("a factor table on material cells finer than the grid is looked up per sub-ray on both backends") {
+    Experiment e = turntable_experiment(90);
+    const int n = 8, k = 3, m = n * k;
+    SimOptions coarse_o, fine_o;
+    fine_o.material_subdivision = k;
+    Layout coarse = make_layout(e, make_grid_spec(e.roi, n), coarse_o), fine = make_layout(e, make_grid_spec(e.roi, n), fine_o);
+    REQUIRE(fine.material_cells() == m * m);
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<float> u(0.5f, 1.5f);
+    FactorTable c{n * n, 1, std::vector<float>(std::size_t(n * n))};
+    for (float &v : c.values) v = u(rng);
+    // The same values on the fine cells, constant within each grid cell: the same grids.
+    FactorTable same{m * m, 1, std::vector<float>(std::size_t(m * m))};
+    for (int i = 0; i < m; ++i)
+        for (int j = 0; j < m; ++j) same.values[std::size_t(i * m + j)] = c.values[std::size_t((i / k) * n + j / k)];
+    ParamSet p = base_params(FM_DIFFUSE_FUJII, 0.5f, 0.3f, e);
+    auto cpu = make_cpu_engine();
+    SimGrids a = cpu->simulate(coarse, {&p, 1}, &c), b = cpu->simulate(fine, {&p, 1}, &same);
+    int compared = 0, differ = 0;
+    for (std::size_t i = 0; i < a.power.size(); ++i) {
+        if (std::isnan(a.power[i]) || std::isnan(b.power[i])) continue;
+        ++compared;
+        // A sub-ray within float rounding of a cell's edge may fall on either side of it.
+        differ += std::abs(a.power[i] - b.power[i]) > 1e-5f * a.power[i];
+    }
+    INFO(differ << " of " << compared << " cells differ");
+    CHECK(compared > 1000);
+    CHECK(differ * 1000 <= compared);
+    // Values that vary within the grid cells change what the grids see, and the device
+    // agrees with the cpu reference on them.
+    FactorTable varied = same;
+    for (float &v : varied.values) v *= u(rng);
+    SimGrids d = cpu->simulate(fine, {&p, 1}, &varied);
+    int changed = 0;
+    for (std::size_t i = 0; i < b.power.size(); ++i)
+        changed += !std::isnan(b.power[i]) && std::abs(d.power[i] - b.power[i]) > 1e-3f * b.power[i];
+    CHECK(changed * 2 > compared);
+    // A table of the grid's cells on a finer layout is refused, naming both sizes.
+    CHECK_THROWS_WITH(cpu->simulate(fine, {&p, 1}, &c), Catch::Contains("64 cells for 576"));
+    if (auto gpu = validated_vulkan()) {
+        SimGrids g = gpu->simulate(fine, {&p, 1}, &varied);
+        int close = 0, seen = 0;
+        for (std::size_t i = 0; i < d.power.size(); ++i) {
+            if (std::isnan(d.power[i]) || std::isnan(g.power[i])) continue;
+            ++seen;
+            close += std::abs(g.power[i] - d.power[i]) <= 1e-5f * d.power[i];
+        }
+        CHECK(seen > 1000);
+        CHECK(close * 1000 >= seen * 999);
+        CHECK_THROWS(gpu->simulate(fine, {&p, 1}, &c));
+        CHECK(vulkan_validation_messages(*gpu).empty());
+    }
+}
