@@ -533,9 +533,12 @@ TEST_CASE("each candidate effect names its parameters, keeps them in range and c
         for (const auto &p : e.parameters) {
             CHECK(p.lo < p.hi);
             CHECK(!p.unit.empty());
-            x.push_back(p.lo + 0.3 * (p.hi - p.lo));
+            // A threshold or a ceiling midway through the scan's cell readings; the rest 30%
+            // into their range. (30% of a threshold's range, 1228 digits, lies below every
+            // reading of this white paint scan and changes nothing.)
+            const bool level = p.name == "threshold_digits" || p.name == "ceiling_digits";
+            x.push_back(level ? 0.5 * (P.evidence().min_digits + P.evidence().max_digits) : p.lo + 0.3 * (p.hi - p.lo));
         }
-        // A threshold or a ceiling 30% into its range lies inside the scan's readings.
         diagnose::Model m = base;
         e.set(m, x);
         CHECK(e.active(m));
