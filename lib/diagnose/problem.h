@@ -1,7 +1,8 @@
 // The diagnosis's data, noise model and objective (issue 5). The reference grids of a
 // scan, the noise of every value estimated from the data, and the score of any batch of
 // models: the noise-weighted residuals of the grids' power and missing fraction, with
-// each cell's albedo profiled out (its least-squares best for the steps fitted).
+// each cell's albedo profiled out (its least-squares best for the steps fitted). A beam
+// sees the cells' albedos interpolated bilinearly between their centres (problem.cpp).
 #pragma once
 
 #include <fitmat/diagnose/model.h>
@@ -123,7 +124,9 @@ private:
     std::vector<std::tuple<double, double, double>> order_;   // least recently built first
     long simulations_ = 0;
 
-    // Each cell's least-squares albedo scale over the fitted steps where the receiver is linear.
+    // Each cell's least-squares albedo scale over the fitted steps where the receiver is
+    // linear, from its own window: one step towards the field's joint least squares (a
+    // cell's albedo reaches its neighbours' windows too), which the fits' rounds repeat.
     std::vector<double> profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const;
     // The model's reading of a cell it expects no return in, from its neighbours.
     double neighbour_power(const SimGrids &g, int p, int k, int c, const std::vector<double> &scale) const;
