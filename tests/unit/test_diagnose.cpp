@@ -360,10 +360,13 @@ TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structure
     // under 0.5%, which no scan can show (README, "fitmat diagnose", limits).
     //
     // A KNOWN DEFECT, hence [!shouldfail]: the same scan without the effect names a beam
-    // of 3.8 mrad too (seed 5), and the 8 mrad one is found at 3.5. The model's cells are
-    // uniform, so the weave inside a cell, which the footprint samples differently at
-    // every angle, is fitted by a wider beam whatever the true one is. This test passes
-    // once the diagnosis tells the two scans apart; Catch2 then reports the tag as wrong.
+    // of 3.75 mrad too (seed 5), and the 8 mrad one is not named (its trial: 3.4 mrad).
+    // The model's albedo is a field between the cells' centres, 5 mm apart, which cannot
+    // follow a 6 mm weave; the weave inside a cell, which the footprint samples
+    // differently at every angle, is fitted by a wider beam whatever the true one is. (On
+    // silica black's smoother texture the field removed such false beams.) This test
+    // passes once the diagnosis tells the two scans apart; Catch2 then reports the tag as
+    // wrong.
     // Both run the same three candidates: the others do not change what is named here,
     // and cost minutes.
     const std::vector<std::string> candidates = {"specular_lobe", "detection_threshold", "beam_divergence"};
