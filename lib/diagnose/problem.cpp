@@ -307,6 +307,10 @@ float table_of(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
 }
 } // namespace
 
+bool Problem::nonlinear(const Model &m) const {
+    return m.threshold_digits > -1e29 || m.ceiling_digits < experiment_.sensor.max_digits;
+}
+
 SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     FactorTable t;
     ParamSet p = m.params(table_of(albedo, ref_.spec.n, kAlbedoSubdivision, t));
@@ -451,15 +455,19 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
         std::vector<std::vector<double>> r(group.size());
         #pragma omp parallel for schedule(dynamic)
         for (int q = 0; q < int(group.size()); ++q) r[std::size_t(q)] = profile(g, q, models[group[std::size_t(q)]], fit);
-        // Each model is simulated again with its profiled albedo: scaling one cell's albedo
-        // changes the field its neighbours' windows see too (table_of), and under a
-        // threshold or a ceiling inside the data's range the receiver is not linear.
+        // A linear receiver: each window is scored at its own cell's least-squares scale of
+        // the field it was simulated with, whatever albedo the model came in with (a lobe's
+        // trial from a diffuse baseline's albedo, scored on a field simulated again from one
+        // profile step, stalled on a ggx base: black paint, seed 3004). A threshold or a
+        // ceiling inside the data's range: the model is simulated again with its profiled
+        // albedo and scored as it is.
         std::vector<SimGrids> again(group.size());
         for (std::size_t q = 0; q < group.size(); ++q) {
             const Model &m = models[group[q]];
             std::vector<float> a = albedo;
             for (int c = 0; c < cells(); ++c) a[std::size_t(c)] *= float(r[q][std::size_t(c)]);
             out[group[q]].albedo = a;
+            if (!nonlinear(m)) continue;
             FactorTable tq;
             ParamSet pq = m.params(table_of(a, ref_.spec.n, kAlbedoSubdivision, tq));
             ++simulations_;
