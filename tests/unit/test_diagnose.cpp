@@ -360,7 +360,8 @@ TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structure
     // under 0.5%, which no scan can show (README, "fitmat diagnose", limits).
     //
     // A KNOWN DEFECT, hence [!shouldfail]: the same scan without the effect names a beam
-    // of 3.75 mrad too (seed 5), and the 8 mrad one is not named (its trial: 3.4 mrad).
+    // of 3.75 mrad too (seed 5), and the 8 mrad one is not named (its trial: 3.4 mrad; on
+    // the albedo field's first version, README).
     // The model's albedo is a field between the cells' centres, 5 mm apart, which cannot
     // follow a 6 mm weave; the weave inside a cell, which the footprint samples
     // differently at every angle, is fitted by a wider beam whatever the true one is. (On
