@@ -284,23 +284,22 @@ float table_of(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
     t.cells = m * m;
     t.rows = 1;
     t.values.resize(std::size_t(t.cells));
-    auto axis = [&](int f, int &a, int &b, double &w) {
+    // Per material row (or column, the same): the two cells' centres it lies between and
+    // the weight of the second.
+    struct Tap { int a, b; double w; };
+    std::vector<Tap> taps(static_cast<std::size_t>(m));
+    for (int f = 0; f < m; ++f) {
         const double x = std::clamp((f + 0.5) / k - 0.5, 0.0, double(n - 1));
-        a = std::min(int(x), n - 1);
-        b = std::min(a + 1, n - 1);
-        w = x - a;
-    };
+        const int a = std::min(int(x), n - 1);
+        taps[std::size_t(f)] = {a, std::min(a + 1, n - 1), x - a};
+    }
+    auto at = [&](int i, int j) { return double(albedo[std::size_t(i * n + j)]); };
     for (int fi = 0; fi < m; ++fi) {
-        int i0, i1;
-        double wi;
-        axis(fi, i0, i1, wi);
+        const Tap &y = taps[std::size_t(fi)];
         for (int fj = 0; fj < m; ++fj) {
-            int j0, j1;
-            double wj;
-            axis(fj, j0, j1, wj);
-            auto at = [&](int i, int j) { return double(albedo[std::size_t(i * n + j)]); };
-            const double a = (at(i0, j0) * (1 - wj) + at(i0, j1) * wj) * (1 - wi) + (at(i1, j0) * (1 - wj) + at(i1, j1) * wj) * wi;
-            t.values[std::size_t(fi * m + fj)] = float(a / value);
+            const Tap &x = taps[std::size_t(fj)];
+            const double v = (at(y.a, x.a) * (1 - x.w) + at(y.a, x.b) * x.w) * (1 - y.w) + (at(y.b, x.a) * (1 - x.w) + at(y.b, x.b) * x.w) * y.w;
+            t.values[std::size_t(fi * m + fj)] = float(v / value);
         }
     }
     return value;

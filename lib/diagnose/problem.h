@@ -130,9 +130,9 @@ private:
     std::vector<double> profile(const SimGrids &g, int p, const Model &m, const std::vector<char> &fit) const;
     // The model's reading of a cell it expects no return in, from its neighbours.
     double neighbour_power(const SimGrids &g, int p, int k, int c, const std::vector<double> &scale) const;
-    bool nonlinear(const Model &m) const;
     void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
                bool keep_terms, Score &out) const;
+    bool nonlinear(const Model &m) const;
     // The range terms' returns (range_x_, range_uv_) and noise (NoiseModel::range_sigma).
     void range_terms();
 };
