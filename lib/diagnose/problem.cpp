@@ -270,12 +270,7 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
     return layouts_.emplace(key, std::move(g)).first->second;
 }
 
-namespace {
-// The base value and factor table that put a per-cell albedo into the engine: the tint
-// is the mean albedo (at most 1, libbsdf clamps it), the factors the rest, on material
-// cells of k x k to a grid cell, each the bilinear interpolation of the cells' albedos at
-// its centre (held at the outer centres' values beyond them).
-float table_of(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
+float albedo_field(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
     double mean = 0;
     for (float a : albedo) mean += a;
     mean /= double(albedo.size());
@@ -304,7 +299,6 @@ float table_of(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
     }
     return value;
 }
-} // namespace
 
 bool Problem::nonlinear(const Model &m) const {
     return m.threshold_digits > -1e29 || m.ceiling_digits < experiment_.sensor.max_digits;
@@ -312,7 +306,7 @@ bool Problem::nonlinear(const Model &m) const {
 
 SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     FactorTable t;
-    ParamSet p = m.params(table_of(albedo, ref_.spec.n, kAlbedoSubdivision, t));
+    ParamSet p = m.params(albedo_field(albedo, ref_.spec.n, kAlbedoSubdivision, t));
     ++simulations_;
     return engine_.simulate(*geometry(m).layout, {&p, 1}, &t);
 }
@@ -436,7 +430,7 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
     if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
     std::vector<Score> out(models.size());
     FactorTable t;
-    float value = table_of(albedo, ref_.spec.n, kAlbedoSubdivision, t);
+    float value = albedo_field(albedo, ref_.spec.n, kAlbedoSubdivision, t);
     std::vector<char> done(models.size(), 0);
     for (std::size_t i = 0; i < models.size(); ++i) {
         if (done[i]) continue;
@@ -468,7 +462,7 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
             out[group[q]].albedo = a;
             if (!nonlinear(m)) continue;
             FactorTable tq;
-            ParamSet pq = m.params(table_of(a, ref_.spec.n, kAlbedoSubdivision, tq));
+            ParamSet pq = m.params(albedo_field(a, ref_.spec.n, kAlbedoSubdivision, tq));
             ++simulations_;
             again[q] = engine_.simulate(*geo.layout, {&pq, 1}, &tq);
             std::fill(r[q].begin(), r[q].end(), 1.0);

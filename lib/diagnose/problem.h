@@ -62,6 +62,14 @@ struct Score {
     double rel_rmse() const { return n_power > 0 ? std::sqrt(rel_sq / double(n_power)) : 0.0; }
 };
 
+// The base value and factor table that put a per-cell albedo (n x n, row-major, v rows by
+// u columns) into the engine: the value returned is the tint, the mean albedo clamped to
+// [1e-6, 1] (libbsdf clamps a tint at 1); the factors the rest, on material cells of k x k
+// to a grid cell, each the bilinear interpolation of the cells' albedos at its centre,
+// held at the outer centres' values beyond them (MDL's texture lookup between texel
+// centres, ../shared/MDL.md). So tint x factor is the field.
+float albedo_field(const std::vector<float> &albedo, int n, int k, FactorTable &table);
+
 class Problem {
 public:
     // The dataset and the engine must outlive the problem: it reads the dataset's returns

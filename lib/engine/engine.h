@@ -79,6 +79,10 @@ Backend parse_backend(const std::string &name);
 // pass limits::max_batch or limits::max_output_bytes of returned grids.
 void check_batch_size(const Layout &layout, std::size_t params);
 
+// Throws fitmat::Error (bad_input), naming both sizes, when a measured-factor table is not
+// one of layout.material_cells() cells by at least one row; null passes.
+void check_factor_table(const Layout &layout, const FactorTable *table);
+
 // A parameter set with the datasheet sensor and no extra lobe.
 ParamSet base_params(std::uint32_t family, float value, float roughness, const Experiment &experiment,
                      float threshold_digits = -1e30f);

@@ -17,6 +17,7 @@
 
 #include <catch2/catch.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <iterator>
@@ -487,6 +488,58 @@ TEST_CASE("diagnosis finds a turntable offset beside a lobe and the diffuse body
     CHECK(r.report["model"]["family"].get<std::string>().find("diffuse") == 0);
     CHECK(r.report["base_revisions"].size() <= 1);
     for (const auto &b : r.report["base_revisions"]) CHECK(double(b["gain"]) > 0);
+}
+
+TEST_CASE("the diagnosis's albedo field interpolates the cells' albedos bilinearly between their centres", "[diagnose]") {
+    // A 3 x 3 grid at 4 x 4 material cells to a grid cell. A material cell's centre lies at
+    // (f + 0.5) / 4 - 0.5 grid cells from the first cell's centre, along each axis.
+    constexpr int n = 3, k = 4, m = n * k;
+    auto pos = [](int f) { return std::clamp((f + 0.5) / k - 0.5, 0.0, double(n - 1)); };
+    SECTION("a plane is reproduced between the outer centres and held beyond them") {
+        // Rows along v, columns along u, with different slopes so that a transposed
+        // field fails.
+        auto plane = [](double i, double j) { return 0.2 + 0.1 * i + 0.05 * j; };
+        std::vector<float> albedo;
+        for (int i = 0; i < n; ++i)
+            for (int j = 0; j < n; ++j) albedo.push_back(float(plane(i, j)));
+        FactorTable t;
+        const float tint = diagnose::albedo_field(albedo, n, k, t);
+        CHECK(tint == Approx(plane(1, 1)));  // the mean of a plane is its centre's value
+        REQUIRE(t.rows == 1);
+        REQUIRE(t.cells == m * m);
+        REQUIRE(t.values.size() == std::size_t(m * m));
+        for (int fi = 0; fi < m; ++fi)
+            for (int fj = 0; fj < m; ++fj) CHECK(tint * t.values[std::size_t(fi * m + fj)] == Approx(plane(pos(fi), pos(fj))).epsilon(1e-6));
+        // The corner material cells lie outside the outer centres: the corner's own value.
+        CHECK(tint * t.values[0] == Approx(albedo[0]).epsilon(1e-6));
+        CHECK(tint * t.values.back() == Approx(albedo.back()).epsilon(1e-6));
+    }
+    SECTION("an interior cell's albedo keeps its total and spreads symmetrically to its neighbours") {
+        std::vector<float> albedo(n * n, 0.0f);
+        albedo[4] = 0.9f;  // the centre cell
+        FactorTable t;
+        const float tint = diagnose::albedo_field(albedo, n, k, t);
+        CHECK(tint == Approx(0.1));
+        double total = 0;
+        for (float f : t.values) total += tint * f;
+        // Bilinear weights about an interior centre sum to k along each axis.
+        CHECK(total == Approx(0.9 * k * k).epsilon(1e-6));
+        auto at = [&](int fi, int fj) { return tint * t.values[std::size_t(fi * m + fj)]; };
+        // The four material cells about the centre cell's centre (material 6, 6) are its
+        // brightest, 0.875^2 of it; the outer corners see none of it.
+        CHECK(at(5, 5) == Approx(0.9 * 0.875 * 0.875).epsilon(1e-6));
+        CHECK(at(5, 6) == Approx(at(5, 5)));
+        CHECK(at(6, 5) == Approx(at(5, 5)));
+        CHECK(at(6, 6) == Approx(at(5, 5)));
+        CHECK(at(0, 0) == 0.0f);
+        CHECK(at(m - 1, m - 1) == 0.0f);
+    }
+    SECTION("albedos above 1 keep a tint of 1 and carry the rest in the factors") {
+        std::vector<float> albedo(n * n, 1.5f);
+        FactorTable t;
+        CHECK(diagnose::albedo_field(albedo, n, k, t) == 1.0f);
+        for (float f : t.values) CHECK(f == Approx(1.5f));
+    }
 }
 
 TEST_CASE("a ceiling is searched only at or above the highest recorded reading", "[diagnose]") {

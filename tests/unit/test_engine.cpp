@@ -677,7 +677,7 @@ TEST_CASE("a factor table on material cells finer than the grid is looked up per
         }
         CHECK(seen > 1000);
         CHECK(close * 1000 >= seen * 999);
-        CHECK_THROWS(gpu->simulate(fine, {&p, 1}, &c));
+        CHECK_THROWS_WITH(gpu->simulate(fine, {&p, 1}, &c), Catch::Contains("64 cells for 576"));
         CHECK(vulkan_validation_messages(*gpu).empty());
     }
 }

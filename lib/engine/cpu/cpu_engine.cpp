@@ -102,9 +102,7 @@ private:
 
 void check_batch(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) {
     check_batch_size(L, params.size());
-    if (f && (f->cells != L.material_cells() || f->rows < 1 || f->values.size() != size_t(f->cells) * f->rows))
-        throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f ? f->cells : 0) +
-                    " cells for " + std::to_string(L.material_cells()) + ")");
+    check_factor_table(L, f);
 }
 
 class CpuEngine final : public Engine {
@@ -166,6 +164,16 @@ void check_batch_size(const Layout &L, std::size_t params) {
         throw Error(ErrorKind::limit, "a batch of " + std::to_string(params) + " parameter sets would return " +
                                       std::to_string(bytes >> 20) + " MiB of grids; the caps are " + std::to_string(limits::max_batch) +
                                       " sets and " + std::to_string(limits::max_output_bytes >> 20) + " MiB per call: split the batch");
+}
+
+void check_factor_table(const Layout &L, const FactorTable *f) {
+    if (!f) return;
+    if (f->cells != L.material_cells() || f->rows < 1)
+        throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f->cells) + " cells for " +
+                                          std::to_string(L.material_cells()) + ", " + std::to_string(f->rows) + " rows)");
+    if (f->values.size() != std::size_t(f->cells) * std::size_t(f->rows))
+        throw Error(ErrorKind::bad_input, "measured-factor table holds " + std::to_string(f->values.size()) + " values for " +
+                                          std::to_string(f->cells) + " cells by " + std::to_string(f->rows) + " rows");
 }
 
 std::unique_ptr<Engine> make_cpu_engine() { return std::make_unique<CpuEngine>(false); }

@@ -232,8 +232,7 @@ public:
 
 private:
     void prepare(const Layout &L, const FactorTable *f) {
-        if (f && (f->cells != L.material_cells() || f->values.size() != std::size_t(f->cells) * f->rows))
-            throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid");
+        check_factor_table(L, f);
         if (f && f->values.size() > ctx_.max_texel_elements())
             throw Error(ErrorKind::device, "Vulkan: the factor table's " + std::to_string(f->values.size()) +
                                            " values exceed the device's texel-buffer size (" +
