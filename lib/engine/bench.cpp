@@ -49,8 +49,13 @@ std::vector<ParamSet> batch_of(int n, const Experiment &e) {
     return b;
 }
 
-// Seconds per call of `call`: repeated until 0.3 s have passed (at least once).
+// Seconds per call of `call`: repeated until 0.3 s have passed (at least once), after
+// one call that is not timed. A backend's first call with a new mix of variants does work
+// no later one repeats: Vulkan makes each (family, lobe, factors, ...) pipeline on its
+// first use (lavapipe compiles it, tenths of a second) and grows its buffers to the batch.
+// That cost is the first-call overhead, reported on its own; a fit pays it once.
 double seconds_per_call(const std::function<void()> &call) {
+    call();
     int reps = 0;
     auto t0 = clock_type::now();
     do {
