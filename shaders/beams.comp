@@ -55,22 +55,19 @@ layout(push_constant) uniform Push {
 void main() {
     uint b = gl_GlobalInvocationID.x;
     if (b >= pc.beams) return;
-    float geom[SUBRAYS], texel_t[SUBRAYS];
+    // A sub-ray's weight, its received power per unit BSDF times its cell's measured
+    // factor at its angle, depends on no parameter set: looked up once for the group.
+    float geom[SUBRAYS];
     SubrayTerms terms[SUBRAYS];
-    uint j0[SUBRAYS], j1[SUBRAYS];
     for (uint s = 0u; s < SUBRAYS; ++s) {
         SubrayHit h = hits[b * SUBRAYS + s];
         bool hit = h.cell != FM_NO_CELL;
         geom[s] = hit ? h.geometry : 0.0f;
         terms[s] = subray_terms(h.cos_theta, h.sin2_theta);
-        j0[s] = 0u;
-        j1[s] = 0u;
-        texel_t[s] = 0.0f;
         if (FACTORS && hit) {
             TexelPair tp = texel_pair(incidence_deg(h.cos_theta, h.sin2_theta), pc.rows);
-            j0[s] = h.cell * pc.rows + tp.j0;
-            j1[s] = h.cell * pc.rows + tp.j1;
-            texel_t[s] = tp.t;
+            uint col = h.cell * pc.rows;
+            geom[s] *= texelFetch(factors, int(col + tp.j0)).x * (1.0f - tp.t) + texelFetch(factors, int(col + tp.j1)).x * tp.t;
         }
     }
     uint first = gl_WorkGroupID.y * pc.per_invocation;
@@ -96,9 +93,7 @@ void main() {
         for (uint s = 0u; s < SUBRAYS; ++s) {
             float f = bsdf_eval(FAMILY, base, terms[s]);
             if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[s]);
-            f *= geom[s];
-            if (FACTORS) f *= texelFetch(factors, int(j0[s])).x * (1.0f - texel_t[s]) + texelFetch(factors, int(j1[s])).x * texel_t[s];
-            sum += f;
+            sum += f * geom[s];
         }
         uint qb = q + pc.param_offset;
         uint at = ((qb >> 3u) * pc.beams + b) * 8u + (qb & 7u);  // blocks of 8 sets: see Returns

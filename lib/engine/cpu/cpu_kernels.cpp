@@ -30,10 +30,12 @@
 
 #if defined(_OPENMP) && defined(FITMAT_KERNEL_THREADS)
 #define FM_PARALLEL_FOR _Pragma("omp parallel for schedule(dynamic)")
+#define FM_PARALLEL_FOR_STATIC _Pragma("omp parallel for schedule(static)")
 #define FM_SIMD _Pragma("omp simd")
 #define FM_SIMD_SUM_ACC _Pragma("omp simd reduction(+ : acc)")
 #else
 #define FM_PARALLEL_FOR
+#define FM_PARALLEL_FOR_STATIC
 #define FM_SIMD
 #define FM_SIMD_SUM_ACC
 #endif
@@ -152,21 +154,27 @@ SubrayTerms terms_at(const TracedLayout &T, size_t i) {
     return t;
 }
 
-// A sub-ray's received power per unit BSDF, W sr, times its cell's measured factor at
-// its angle (bilinear at texel centres, ../shared/MDL.md) when there are factors.
-template <bool Factors>
-float weight_of(const TracedLayout &T, const FactorTable *f, size_t i) {
-    float g = T.geometry[i];
-    if constexpr (Factors) {
-        const uint cell = T.cell[i];
+// Each sub-ray's received power per unit BSDF, W sr, times its cell's measured factor at
+// its angle (bilinear at texel centres, ../shared/MDL.md): neither depends on the
+// parameter sets, so a call computes them once, into `out`, and every block's sets reuse
+// them. Without factors they are the traced geometry terms themselves.
+const float *subray_weights(const TracedLayout &T, const FactorTable *f, std::vector<float> &out) {
+    if (!f) return T.geometry.data();
+    const std::int64_t n = static_cast<std::int64_t>(T.geometry.size());
+    const uint rows = static_cast<uint>(f->rows);
+    out.resize(T.geometry.size());
+    FM_PARALLEL_FOR_STATIC
+    for (std::int64_t i = 0; i < n; ++i) {
+        float g = T.geometry[size_t(i)];
+        const uint cell = T.cell[size_t(i)];
         if (cell != FM_NO_CELL) {
-            const uint rows = static_cast<uint>(f->rows);
-            const TexelPair tp = texel_pair(T.theta_deg[i], rows);
+            const TexelPair tp = texel_pair(T.theta_deg[size_t(i)], rows);
             const float *col = &f->values[size_t(cell) * rows];
             g *= col[tp.j0] * (1.0f - tp.t) + col[tp.j1] * tp.t;
         }
+        out[size_t(i)] = g;
     }
-    return g;
+    return out.data();
 }
 
 template <uint F>
@@ -188,8 +196,8 @@ float bsdf_of(BsdfConsts base, BsdfConsts lobe, SubrayTerms t) {
 
 // Expected power of beam b before the receiver, W, for every lane: the sum over its
 // sub-rays of BSDF x weight, times the albedo scale.
-template <uint F, uint Lobe, bool Factors, int W>
-void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const Lanes<W> &k, float *raw) {
+template <uint F, uint Lobe, int W>
+void shade_beam(const TracedLayout &T, const float *weight, int S, int b, const Lanes<W> &k, float *raw) {
     // The lanes' constants in local arrays: the vectoriser then sees plain unit-stride
     // accesses it can keep in registers across the sub-rays.
     float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W];
@@ -204,7 +212,7 @@ void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const
     for (int s = 0; s < S; ++s) {
         const size_t i = T.at(s, b);
         const SubrayTerms t = terms_at(T, i);
-        const float g = weight_of<Factors>(T, f, i);
+        const float g = weight[i];
         FM_SIMD
         for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, t) * g;
     }
@@ -215,15 +223,15 @@ void shade_beam(const TracedLayout &T, const FactorTable *f, int S, int b, const
 // The same for one set on beams [b0, b1) into raw[b - b0], vectorised across the beams:
 // the traced layout is sub-ray-major, so each sub-ray's terms of consecutive beams are
 // consecutive.
-template <uint F, uint Lobe, bool Factors>
-void shade_beams(const TracedLayout &T, const FactorTable *f, int S, int b0, int b1, const Lanes<1> &k, float *raw) {
+template <uint F, uint Lobe>
+void shade_beams(const TracedLayout &T, const float *weight, int S, int b0, int b1, const Lanes<1> &k, float *raw) {
     const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]};
     const int n = b1 - b0;
     for (int j = 0; j < n; ++j) raw[j] = 0.0f;
     for (int s = 0; s < S; ++s) {
         const size_t i0 = T.at(s, b0);
         FM_SIMD
-        for (int j = 0; j < n; ++j) raw[j] += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + j)) * weight_of<Factors>(T, f, i0 + j);
+        for (int j = 0; j < n; ++j) raw[j] += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + j)) * weight[i0 + j];
     }
     const float a = k.albedo[0];
     FM_SIMD
@@ -231,23 +239,20 @@ void shade_beams(const TracedLayout &T, const FactorTable *f, int S, int b0, int
 }
 
 // Beams [b0, b1) before the receiver into raw[(b - b0) * W + lane].
-template <uint F, uint Lobe, bool Factors, int W>
-void shade(const TracedLayout &T, const FactorTable *f, int S, int b0, int b1, const Lanes<W> &k, float *raw) {
-    if constexpr (W == 1) shade_beams<F, Lobe, Factors>(T, f, S, b0, b1, k, raw);
+template <uint F, uint Lobe, int W>
+void shade(const TracedLayout &T, const float *weight, int S, int b0, int b1, const Lanes<W> &k, float *raw) {
+    if constexpr (W == 1) shade_beams<F, Lobe>(T, weight, S, b0, b1, k, raw);
     else
-        for (int b = b0; b < b1; ++b) shade_beam<F, Lobe, Factors>(T, f, S, b, k, raw + size_t(b - b0) * W);
+        for (int b = b0; b < b1; ++b) shade_beam<F, Lobe>(T, weight, S, b, k, raw + size_t(b - b0) * W);
 }
 
-// Calls fn(F, Lobe, Factors) with the block's variant as compile-time constants.
-template <int W, class Fn>
-void with_variant(const Lanes<W> &k, const FactorTable *f, Fn &&fn) {
+// Shades beams [b0, b1) with the block's variant (family, lobe) as compile-time constants.
+template <int W>
+void shade_variant(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int b0, int b1, float *raw) {
     with_family(k.family, [&](auto family) {
-        auto with_factors = [&](auto lobe) {
-            if (f) fn(family, lobe, std::true_type{});
-            else fn(family, lobe, std::false_type{});
-        };
-        if (k.lobe == FM_NO_LOBE) with_factors(std::integral_constant<uint, FM_NO_LOBE>{});
-        else with_family(k.lobe, with_factors);
+        auto with_lobe = [&](auto lobe) { shade<decltype(family)::value, decltype(lobe)::value>(T, weight, L.subrays, b0, b1, k, raw); };
+        if (k.lobe == FM_NO_LOBE) with_lobe(std::integral_constant<uint, FM_NO_LOBE>{});
+        else with_family(k.lobe, with_lobe);
     });
 }
 
@@ -308,10 +313,8 @@ void receive(const Lanes<W> &k, SensorLaw law, const float *raw, float *rp, floa
 // Expected returns of beams [b0, b1) into rp/rq, [beam - b0][lane]: every beam shaded
 // (into rq), then the receiver on each beam's lanes, or with one lane across the beams.
 template <int W>
-void returns_of(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, float *rp, float *rq) {
-    with_variant(k, f, [&](auto family, auto lobe, auto factors) {
-        shade<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b0, b1, k, rq);
-    });
+void returns_of(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int b0, int b1, float *rp, float *rq) {
+    shade_variant(L, T, weight, k, b0, b1, rq);
     if constexpr (W == 1) receive(k, L.law, rq, rp, rq, b1 - b0);
     else
         for (int b = b0; b < b1; ++b) receive(k, L.law, rq + size_t(b - b0) * W, rp + size_t(b - b0) * W, rq + size_t(b - b0) * W);
@@ -389,14 +392,14 @@ void scatter_lanes(const float *buf, int C, int count, float *const *dst) {
 // One step of one block: its beams' returns, then its grid rows, by lane, then each
 // lane's rows into its own grids.
 template <int W>
-void simulate_step(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int st, SimGrids &out) {
+void simulate_step(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int st, SimGrids &out) {
     const int b0 = static_cast<int>(L.step_begin[st]), b1 = static_cast<int>(L.step_begin[st + 1]), C = L.cells();
     thread_local std::vector<float> rp, rq, grid;
     rp.resize(size_t(b1 - b0) * W);
     rq.resize(rp.size());
     grid.resize(size_t(3) * C * W);
     float *power = grid.data(), *hits = power + size_t(C) * W, *missing = hits + size_t(C) * W;
-    returns_of(L, T, f, k, b0, b1, rp.data(), rq.data());
+    returns_of(L, T, weight, k, b0, b1, rp.data(), rq.data());
     for (int c = 0; c < C; ++c) {
         float sw[W], swp[W], h[W];
         row_sums<W>(L, st * C + c, rp.data(), rq.data(), b0, sw, swp, h);
@@ -416,13 +419,11 @@ void simulate_step(const Layout &L, const TracedLayout &T, const FactorTable *f,
 
 // Beams [b0, b1) of one block before the receiver into out[set * beams + beam].
 template <int W>
-void raw_chunk(const Layout &L, const TracedLayout &T, const FactorTable *f, const Lanes<W> &k, int b0, int b1, std::vector<float> &out) {
+void raw_chunk(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int b0, int b1, std::vector<float> &out) {
     const size_t B = size_t(L.beams());
     thread_local std::vector<float> raw;
     raw.resize(size_t(b1 - b0) * W);
-    with_variant(k, f, [&](auto family, auto lobe, auto factors) {
-        shade<decltype(family)::value, decltype(lobe)::value, decltype(factors)::value>(T, f, L.subrays, b0, b1, k, raw.data());
-    });
+    shade_variant(L, T, weight, k, b0, b1, raw.data());
     for (int b = b0; b < b1; ++b)
         for (int l = 0; l < k.count; ++l) out[size_t(k.index[l]) * B + b] = raw[size_t(b - b0) * W + l];
 }
@@ -434,7 +435,8 @@ void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const Fact
     out.prob.resize(L.beams());
     const std::vector<int> at{0};
     const Lanes<1> k = lanes_of<1>({&p, 1}, at, 0, 1, L.law);
-    if (L.beams() > 0) returns_of(L, T, f, k, 0, L.beams(), out.power.data(), out.prob.data());
+    thread_local std::vector<float> weights;
+    if (L.beams() > 0) returns_of(L, T, subray_weights(T, f, weights), k, 0, L.beams(), out.power.data(), out.prob.data());
 }
 
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) {
@@ -454,12 +456,14 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     // With fewer blocks than that (a fit's or a diagnosis's single set), a job is one step,
     // so that the threads share steps of unequal cost evenly.
     const int len = nb >= kStepRun ? kStepRun : 1, runs = (St + len - 1) / len, jobs = nb * runs;
+    thread_local std::vector<float> weights;
+    const float *weight = subray_weights(T, f, weights);
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
         const int run = job / nb, blk = job % nb;
         for (int st = run * len; st < std::min(St, (run + 1) * len); ++st) {
-            if (blk < wide) simulate_step(L, T, f, blocks.wide[blk], st, out);
-            else simulate_step(L, T, f, blocks.narrow[blk - wide], st, out);
+            if (blk < wide) simulate_step(L, T, weight, blocks.wide[blk], st, out);
+            else simulate_step(L, T, weight, blocks.narrow[blk - wide], st, out);
         }
     }
 }
@@ -469,11 +473,13 @@ void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet>
     out.assign(size_t(P) * B, 0.0f);
     const Blocks blocks = make_blocks(params, L.law);
     const int wide = static_cast<int>(blocks.wide.size()), chunks = (B + kBeamChunk - 1) / kBeamChunk, jobs = blocks.size() * chunks;
+    thread_local std::vector<float> weights;
+    const float *weight = subray_weights(T, f, weights);
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
         const int blk = job / chunks, b0 = (job % chunks) * kBeamChunk, b1 = std::min(B, b0 + kBeamChunk);
-        if (blk < wide) raw_chunk(L, T, f, blocks.wide[blk], b0, b1, out);
-        else raw_chunk(L, T, f, blocks.narrow[blk - wide], b0, b1, out);
+        if (blk < wide) raw_chunk(L, T, weight, blocks.wide[blk], b0, b1, out);
+        else raw_chunk(L, T, weight, blocks.narrow[blk - wide], b0, b1, out);
     }
 }
 
