@@ -61,6 +61,26 @@ TEST_CASE("usage errors exit 2, --help exits 0") {
     }
 }
 
+TEST_CASE("a repeatable option takes one value an occurrence, so the positional after it stays positional") {
+    // CLI11 lets a vector option take every word after it unless told otherwise; then
+    // `synth --effect X OUT` lost OUT ("OUT is required") and `diagnose --effects a DATASET`
+    // its dataset.
+    TempDir dir;
+    CliResult r = run_cli("synth --steps 2 --subrays 2 --effect angle_offset=1 --effect beam_divergence=3 '" + (dir / "s").string() + "'");
+    INFO(r.err);
+    REQUIRE(r.code == 0);
+    auto truth = nlohmann::json::parse(slurp(dir / "s.truth.json"));
+    CHECK(double(truth["effects"]["angle_offset"]["offset_deg"]) == 1.0);
+    CHECK(double(truth["effects"]["beam_divergence"]["divergence_mrad"]) == 3.0);
+    // A second word after one --effect is an extra positional, not a second effect.
+    CHECK(run_cli("synth --effect angle_offset=1 beam_divergence=3 '" + (dir / "t").string() + "'").code == 2);
+    CHECK(!std::filesystem::exists(dir / "t"));
+    // diagnose's list options: the dataset after them is the dataset (here, not one).
+    r = run_cli("diagnose --effects angle_offset,holder_tilt --families diffuse,ggx '" + (dir / "none").string() + "'");
+    CHECK(r.code == 1);
+    CHECK_THAT(r.err, Catch::Contains("none") && Catch::Contains("not a dataset"));
+}
+
 TEST_CASE("bad input: a missing or unreadable file") {
     TempDir dir;
     write_dataset(dir / "ds");

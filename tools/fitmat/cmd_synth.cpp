@@ -25,7 +25,9 @@ Runner add_synth(CLI::App &app) {
                 "\nThe truth goes to OUT.truth.json, beside the dataset and outside it.");
     cmd->add_option("OUT", *out, "dataset folder to write (replaced whole if it exists)");
     cmd->add_option("--material", o->material, "material of the library (see below)")->capture_default_str();
-    cmd->add_option("--effect", *fx, "hide an effect: NAME=VALUE or NAME.PARAM=VALUE (repeatable)");
+    // One value an occurrence: CLI11 would otherwise let a vector option take the words after
+    // it too, and `--effect X OUT` would lose OUT.
+    cmd->add_option("--effect", *fx, "hide an effect: NAME=VALUE or NAME.PARAM=VALUE (repeatable)")->allow_extra_args(false);
     cmd->add_option("--seed", o->seed, "random seed")->capture_default_str();
     cmd->add_option("--steps", o->steps, "holder angles 0..STEPS-1 degrees")->capture_default_str()->check(CLI::Range(1, 90));
     cmd->add_option("--range", o->range_m, "sensor to sample distance, m")->capture_default_str();
