@@ -33,8 +33,8 @@ Runner add_diagnose(CLI::App &app) {
     cmd->add_option("--json", a->json, "write the findings as JSON to FILE ('-' for standard output)");
     cmd->add_option("--report", a->report, "write report.html with residual plots to this folder (replaced whole)");
     cmd->add_option("--folds", a->o.folds, "k-fold over steps for the held-out error, 2 or more")->capture_default_str();
-    cmd->add_option("--effects", a->effects, "candidate effects to try (default: all)")->delimiter(',')->allow_extra_args(false);
-    cmd->add_option("--families", a->families, "base families the baseline tries (default: all five)")->delimiter(',')->allow_extra_args(false);
+    cmd->add_option("--effects", a->effects, "candidate effects to try, comma-separated (default: all)")->delimiter(',')->allow_extra_args(false);
+    cmd->add_option("--families", a->families, "base families the baseline tries, comma-separated (default: all five)")->delimiter(',')->allow_extra_args(false);
     cmd->add_option("--min-gain", a->o.min_gain, "smallest held-out gain a finding needs, 0..1")->capture_default_str();
     cmd->add_option("--backend", a->backend, "auto, cpu, vulkan")->capture_default_str();
     const nlohmann::json known = nlohmann::json::parse(fm::diagnose_effects());
