@@ -50,12 +50,13 @@ std::vector<ParamSet> batch_of(int n, const Experiment &e) {
 }
 
 // Seconds per call of `call`: repeated until 0.3 s have passed (at least once), after
-// one call that is not timed. A backend's first call with a new mix of variants does work
-// no later one repeats: Vulkan makes each (family, lobe, factors, ...) pipeline on its
-// first use (lavapipe compiles it, tenths of a second) and grows its buffers to the batch.
-// That cost is the first-call overhead, reported on its own; a fit pays it once.
-double seconds_per_call(const std::function<void()> &call) {
-    call();
+// one call that is not timed where `warm` is asked. A backend's first call with a new mix
+// of variants does work no later one repeats: Vulkan makes each (family, lobe, factors,
+// ...) pipeline on its first use (lavapipe compiles it, tenths of a second) and grows its
+// buffers to the batch. That cost is the first-call overhead, reported on its own; a fit
+// pays it once.
+double seconds_per_call(const std::function<void()> &call, bool warm = true) {
+    if (warm) call();
     int reps = 0;
     auto t0 = clock_type::now();
     do {
@@ -68,72 +69,68 @@ double seconds_per_call(const std::function<void()> &call) {
 // Times simulate_into() for a batch. The grids' storage is allocated before the clock
 // starts and reused, as a fitting loop reuses it: the figures are the forward model's, not
 // the page faults of fresh memory.
-double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch, const FactorTable *factors = nullptr) {
+double time_batch(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch, const FactorTable *factors = nullptr,
+                  bool warm = true) {
     SimGrids out;
     const size_t n = batch.size() * size_t(L.steps) * L.cells();
     out.power.resize(n);
     out.hits.resize(n);
     out.missing.resize(n);
-    return seconds_per_call([&] { engine.simulate_into(L, batch, factors, out); });
+    return seconds_per_call([&] { engine.simulate_into(L, batch, factors, out); }, warm);
 }
 
 // Times beam_power() for a batch: every beam's expected return, read back, without the
 // grid accumulation (which is what simulate_into adds).
-double time_beams(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch) {
-    return seconds_per_call([&] { engine.beam_power(L, batch, nullptr); });
+double time_beams(Engine &engine, const Layout &L, const std::vector<ParamSet> &batch, bool warm) {
+    return seconds_per_call([&] { engine.beam_power(L, batch, nullptr); }, warm);
 }
 
-nlohmann::json bench_backend(Engine &engine, const Layout &L, const Experiment &e, const BenchOptions &o, double budget_s,
-                             const std::function<void(const std::string &)> &log) {
+// One backend under test: its engine, its time budget per batch, its JSON so far.
+struct Bench {
+    Engine *engine;
+    double budget_s;
+    nlohmann::json j;
+    double last_rate = 0;  // of its last timed batch, to foresee the next one's time
+};
+
+// One row of the tables (a batch size, with or without the factor table) on every
+// backend: the backends take turns, `rounds` times, and each keeps its fastest round. A
+// shared machine's load changes by tens of percent within a minute; so measured, each
+// ratio compares rates taken seconds apart, and load only ever slows a round.
+void bench_row(std::vector<Bench> &benches, const Layout &L, const Experiment &e, int P, const FactorTable *table, int rounds,
+               const std::function<void(const std::string &)> &log) {
     const double rays = double(L.beams()) * L.subrays;
-    nlohmann::json j = {{"device", engine.device()}};
-    auto one = batch_of(1, e);
-    auto t0 = clock_type::now();
-    engine.simulate(L, one, nullptr);  // traces and uploads the layout
-    j["first_call_s"] = since(t0);
-    j["per_call_s_at_p1"] = time_batch(engine, L, one);
-    nlohmann::json batches = nlohmann::json::object();
-    double best = 0, last_rate = 0;
-    for (int P : o.batches) {
-        if (last_rate > 0 && rays * P / last_rate > budget_s) {
-            if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": skipped (over the time budget)");
-            continue;
+    const std::vector<ParamSet> batch = batch_of(P, e);
+    const std::string what = "P=" + std::to_string(P) + (table ? " with a factor table" : "");
+    // Up to P = 1024 (8192 beams' returns alone are 760 MB read back): how much of the
+    // time the grids take.
+    const bool beams_only = !table && P <= 1024;
+    std::vector<char> run(benches.size(), 0);
+    std::vector<double> best(benches.size(), 1e300), best_beams(benches.size(), 1e300);
+    for (std::size_t i = 0; i < benches.size(); ++i) {
+        run[i] = !(benches[i].last_rate > 0 && rays * P / benches[i].last_rate > benches[i].budget_s);
+        if (!run[i] && log) log("  " + benches[i].engine->name() + " " + what + ": skipped (over the time budget)");
+    }
+    for (int r = 0; r < rounds; ++r)
+        for (std::size_t i = 0; i < benches.size(); ++i) {
+            if (!run[i]) continue;
+            best[i] = std::min(best[i], time_batch(*benches[i].engine, L, batch, table, r == 0));
+            if (beams_only) best_beams[i] = std::min(best_beams[i], time_beams(*benches[i].engine, L, batch, r == 0));
         }
-        const std::vector<ParamSet> batch = batch_of(P, e);
-        double t = time_batch(engine, L, batch);
-        double rate = rays * P / t;
-        last_rate = rate;
-        best = std::max(best, rate);
-        batches[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rate}};
+    for (std::size_t i = 0; i < benches.size(); ++i) {
+        if (!run[i]) continue;
+        Bench &b = benches[i];
+        const double rate = rays * P / best[i];
+        b.last_rate = rate;
+        nlohmann::json row = {{"seconds", best[i]}, {"rays_per_s", rate}};
         std::string also;
-        // Up to P = 1024 (8192 beams' returns alone are 760 MB read back): how much of
-        // the time the grids take.
-        if (P <= 1024) {
-            double tb = time_beams(engine, L, batch);
-            batches[std::to_string(P)]["beams_only_rays_per_s"] = rays * P / tb;
-            also = " (" + std::to_string(rays * P / tb / 1e6) + " M rays/s without the grids)";
+        if (beams_only) {
+            row["beams_only_rays_per_s"] = rays * P / best_beams[i];
+            also = " (" + std::to_string(rays * P / best_beams[i] / 1e6) + " M rays/s without the grids)";
         }
-        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + ": " + std::to_string(rate / 1e6) + " M rays/s" + also);
+        b.j[table ? "with_factors" : "batches"][std::to_string(P)] = row;
+        if (log) log("  " + b.engine->name() + " " + what + ": " + std::to_string(rate / 1e6) + " M rays/s" + also);
     }
-    j["batches"] = batches;
-    j["best_rays_per_s"] = best;
-    // The same batches with a fitted material's factor table (`with_factors`).
-    const FactorTable table = bench_factors(L.cells());
-    nlohmann::json with = nlohmann::json::object();
-    for (int P : o.factor_batches) {
-        // The budget from the last rate with the table once there is one: the lookup
-        // slows the scalar build by about 40 %.
-        if (last_rate > 0 && rays * P / last_rate > budget_s) {
-            if (log) log("  " + engine.name() + " P=" + std::to_string(P) + " with a factor table: skipped (over the time budget)");
-            continue;
-        }
-        double t = time_batch(engine, L, batch_of(P, e), &table);
-        last_rate = rays * P / t;
-        with[std::to_string(P)] = {{"seconds", t}, {"rays_per_s", rays * P / t}};
-        if (log) log("  " + engine.name() + " P=" + std::to_string(P) + " with a factor table: " + std::to_string(rays * P / t / 1e6) + " M rays/s");
-    }
-    j["with_factors"] = with;
-    return j;
 }
 
 } // namespace
@@ -147,9 +144,7 @@ nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const s
                           {"note", "one ray evaluation = one sub-ray, grid accumulation included; ratio_to_scalar divides by "
                                    "the scalar baseline's rate at the same batch size, or at its largest measured one"}};
     nlohmann::json backends = nlohmann::json::object();
-    if (log) log("scalar baseline (1 thread, no SIMD)");
     auto scalar = make_scalar_engine();
-    backends["scalar"] = bench_backend(*scalar, L, e, o, o.scalar_budget_s, log);
     std::vector<std::unique_ptr<Engine>> engines;
     engines.push_back(make_cpu_engine());
     if (o.vulkan) {
@@ -159,14 +154,34 @@ nlohmann::json run_bench(const BenchOptions &o, const std::function<void(const s
             backends["vulkan"] = {{"error", ex.what()}};
         }
     }
+    std::vector<Bench> benches{{scalar.get(), o.scalar_budget_s, {}}};
+    for (auto &eng : engines) benches.push_back({eng.get(), 1e9, {}});
+    const auto one = batch_of(1, e);
+    for (Bench &b : benches) {
+        if (log) log(b.engine->name() + " on " + b.engine->device() + (b.engine == scalar.get() ? " (the scalar baseline)" : ""));
+        b.j = {{"device", b.engine->device()}, {"batches", nlohmann::json::object()}, {"with_factors", nlohmann::json::object()}};
+        auto t0 = clock_type::now();
+        b.engine->simulate(L, one, nullptr);  // traces and uploads the layout
+        b.j["first_call_s"] = since(t0);
+        b.j["per_call_s_at_p1"] = time_batch(*b.engine, L, one);
+    }
+    for (int P : o.batches) bench_row(benches, L, e, P, nullptr, o.rounds, log);
+    // The same batches with a fitted material's factor table (`with_factors`). The budget
+    // goes on from the last rate, with the table once there is one.
+    const FactorTable factors = bench_factors(L.cells());
+    for (int P : o.factor_batches) bench_row(benches, L, e, P, &factors, o.rounds, log);
     Engine *fastest = nullptr;
     double fastest_rate = 0;
-    for (auto &eng : engines) {
-        if (log) log(eng->name() + " on " + eng->device());
-        nlohmann::json j = bench_backend(*eng, L, e, o, 1e9, log);
-        double best = j["best_rays_per_s"];
-        if (best > fastest_rate) { fastest_rate = best; fastest = eng.get(); }
-        backends[eng->name()] = j;
+    for (Bench &b : benches) {
+        double best = 0;
+        for (auto &[p, r] : b.j["batches"].items()) best = std::max(best, double(r["rays_per_s"]));
+        b.j["best_rays_per_s"] = best;
+        b.j["rounds"] = o.rounds;
+        backends[b.engine == scalar.get() ? std::string("scalar") : b.engine->name()] = b.j;
+        if (b.engine != scalar.get() && best > fastest_rate) {
+            fastest_rate = best;
+            fastest = b.engine;
+        }
     }
     // Ratios to the scalar baseline, measured in this run: each table against the scalar's
     // same table (with factors against with factors).

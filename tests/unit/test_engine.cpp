@@ -598,6 +598,7 @@ TEST_CASE("the benchmark reports every backend's rates and its ratios to the sca
     o.factor_batches = {64};
     o.grid_search = false;
     o.scalar_budget_s = 5;
+    o.rounds = 2;
     const nlohmann::json j = run_bench(o);
     REQUIRE(j["machine"].is_string());
     CHECK(double(j["experiment"]["rays_per_parameter_set"]) == double(j["experiment"]["beams"]) * double(j["experiment"]["subrays"]));
@@ -608,6 +609,7 @@ TEST_CASE("the benchmark reports every backend's rates and its ratios to the sca
         CHECK(b["device"].is_string());
         CHECK(double(b["first_call_s"]) > 0);
         CHECK(double(b["per_call_s_at_p1"]) > 0);
+        CHECK(b["rounds"] == 2);
         double best = 0;
         for (const char *p : {"1", "64"}) {
             const auto &r = b["batches"][p];

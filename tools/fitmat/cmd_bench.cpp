@@ -59,13 +59,18 @@ Runner add_bench(CLI::App &app) {
     auto o = std::make_shared<BenchOptions>();
     cmd->add_option("--json", *json, "write the results as JSON to FILE");
     cmd->add_option("--scalar-budget", o->scalar_budget_s, "seconds the scalar baseline may take per batch size")->capture_default_str();
+    cmd->add_option("--rounds", o->rounds, "times each batch size is timed on every backend in turn; each keeps its fastest")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 20));
     cmd->add_flag("--no-vulkan", [o](std::int64_t) { o->vulkan = false; }, "skip the Vulkan backend");
     cmd->add_flag("--no-grid-search", [o](std::int64_t) { o->grid_search = false; }, "skip timing the 2 x 64 x 64 grid search");
     auto diag = std::make_shared<bool>(true);
     cmd->add_flag("--no-diagnose", [diag](std::int64_t) { *diag = false; },
                   "skip timing a diagnosis (synth white paint with a 2 deg offset, 90 steps, 16 x 16, cpu backend)");
     cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
-                "of the same kernels, measured in the same run. One ray evaluation is one sub-ray, grid accumulation included;\n"
+                "of the same kernels, measured in the same run: each batch size is timed on the backends in turn, --rounds\n"
+                "times, and each backend's fastest round counts, so that a ratio compares rates taken seconds apart on a\n"
+                "machine whose load varies. One ray evaluation is one sub-ray, grid accumulation included;\n"
                 "'without grids' times every beam's expected return alone (up to P = 1024), to show what the grids cost.\n"
                 "Rows 'P+f' repeat P = 64 and 1024 with a fitted material's factor table (256 cells x 360 rows), each\n"
                 "against the scalar baseline's own rate with the table.");
