@@ -16,7 +16,7 @@ namespace fitmat {
 struct BenchOptions {
     std::vector<int> batches = {1, 64, 1024, 8192};
     std::vector<int> factor_batches = {64, 1024};   // timed again with a fitted material's factor table
-    double scalar_budget_s = 20;   // the scalar baseline skips batches that would take longer
+    double scalar_budget_s = 20;   // the scalar baseline skips batches whose one call would take longer
     int rounds = 3;                // each row is timed on every backend in turn this often; the fastest counts
     bool vulkan = true;
     bool grid_search = true;

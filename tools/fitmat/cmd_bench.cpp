@@ -58,7 +58,7 @@ Runner add_bench(CLI::App &app) {
     auto json = std::make_shared<std::string>();
     auto o = std::make_shared<BenchOptions>();
     cmd->add_option("--json", *json, "write the results as JSON to FILE");
-    cmd->add_option("--scalar-budget", o->scalar_budget_s, "seconds the scalar baseline may take per batch size")->capture_default_str();
+    cmd->add_option("--scalar-budget", o->scalar_budget_s, "seconds one call of the scalar baseline may take; batches that would take longer are skipped")->capture_default_str();
     cmd->add_option("--rounds", o->rounds, "times each batch size is timed on every backend in turn; each keeps its fastest")
         ->capture_default_str()
         ->check(CLI::Range(1, 20));
