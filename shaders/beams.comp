@@ -2,9 +2,10 @@
 // invocation per (beam, group of `per_invocation` parameter sets). The beam's sub-ray
 // hits are read once, turned into the BSDFs' per-sub-ray terms (fm/bsdf/terms.h) and
 // reused for the whole group (per-lane storage reads are what a CPU driver is slowest
-// at); each parameter set then costs its constants and one eval per sub-ray. The family, the lobe, the noise model, the factor lookup
-// and the sub-ray count are specialisation constants: a CPU driver (lavapipe) runs every
-// branch it cannot prove uniform.
+// at); each parameter set then costs its constants and one eval per sub-ray, and four
+// sets' returns go out in one store. The family, the lobe, the noise model, the factor
+// lookup and the sub-ray count are specialisation constants: a CPU driver (lavapipe) runs
+// every branch it cannot prove uniform.
 #version 450
 #extension GL_GOOGLE_include_directive : require
 layout(local_size_x = 64) in;
@@ -34,13 +35,16 @@ layout(constant_id = 7) const bool SINGLE = false;
 // receiver limits), in a uniform buffer: a CPU driver then reads them once per workgroup
 // rather than once per lane. 1024 x 48 B, as the host packs it.
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
-layout(std430, binding = 1) readonly buffer Hits { SubrayHit hits[]; };
+layout(binding = 1) uniform usamplerBuffer hits;    // SubrayHit as RGBA32UI texels (a texel buffer: see grid.comp)
 layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
 // [param / 8][beam][param % 8]: (power x prob, prob), or with SINGLE only power x prob. Two
 // views of one binding: a pair goes out as one vec2 store (two float stores cost a CPU
 // driver nearly twice as much).
 layout(std430, binding = 3) writeonly buffer Returns2 { vec2 returns2[]; };
 layout(std430, binding = 3) writeonly buffer Returns1 { float returns1[]; };
+// And four floats a store: four sets' single returns, or two sets' pairs. A CPU driver
+// stores lane by lane in a loop of its own, one loop a store whatever its width.
+layout(std430, binding = 3) writeonly buffer Returns4 { vec4 returns4[]; };
 
 layout(push_constant) uniform Push {
     uint beams;
@@ -52,15 +56,67 @@ layout(push_constant) uniform Push {
     uint per_invocation;   // parameter sets one invocation evaluates
 } pc;
 
+// The invocation's beam: its sub-rays' weights and BSDF terms (globals, so that no call
+// of set_return copies them).
+float geom[SUBRAYS];
+SubrayTerms terms[SUBRAYS];
+
+// Parameter set q's return from the beam's sub-rays: (power x prob, prob), or with RAW the
+// expected power and 1, or with SINGLE the power x prob alone in x.
+vec2 set_return(uint q) {
+    PreparedParams pp = params[q];  // uniform across the workgroup
+    BsdfConsts base, lobe;
+    base.k0 = pp.base_k0;
+    base.k1 = pp.base_k1;
+    base.k2 = pp.base_k2;
+    lobe.k0 = pp.lobe_k0;
+    lobe.k1 = pp.lobe_k1;
+    lobe.k2 = pp.lobe_k2;
+    Limits lim;
+    lim.threshold_power = pp.threshold_power;
+    lim.ceiling_power = pp.ceiling_power;
+    ParamSet sp;  // the receiver's fields (fm/sensor.h reads no others)
+    sp.threshold_digits = pp.threshold_digits;
+    sp.threshold_sigma_digits = pp.threshold_sigma_digits;
+    sp.speckle_shift_digits = SPECKLE ? pp.speckle_shift_digits : 0.0f;
+    sp.albedo_scale = pp.albedo_scale;
+    float sum = 0.0f;
+    for (uint s = 0u; s < SUBRAYS; ++s) {
+        float f = bsdf_eval(FAMILY, base, terms[s]);
+        if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[s]);
+        sum += f * geom[s];
+    }
+    if (RAW) return vec2(sum * sp.albedo_scale, 1.0f);
+    Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, lim, sum * sp.albedo_scale);
+    // A detected return's mean is min(P, C) > 0, or speckle's clipped mean; the floor
+    // keeps "above 0 iff detected" exact should that ever underflow.
+    if (SINGLE) return vec2(r.prob == 0.0f ? r.power : max(r.power, 1.17549435e-38f), 0.0f);
+    return vec2(r.power, r.prob);
+}
+
+// Where set q's return for beam b goes, in returns (SINGLE) or pairs: blocks of 8 sets.
+uint slot(uint q, uint b) {
+    uint qb = q + pc.param_offset;
+    return ((qb >> 3u) * pc.beams + b) * 8u + (qb & 7u);
+}
+
+void store1(uint q, uint b, vec2 r) {
+    if (SINGLE) returns1[slot(q, b)] = r.x;
+    else returns2[slot(q, b)] = r;
+}
+
 void main() {
     uint b = gl_GlobalInvocationID.x;
     if (b >= pc.beams) return;
     // A sub-ray's weight, its received power per unit BSDF times its cell's measured
     // factor at its angle, depends on no parameter set: looked up once for the group.
-    float geom[SUBRAYS];
-    SubrayTerms terms[SUBRAYS];
     for (uint s = 0u; s < SUBRAYS; ++s) {
-        SubrayHit h = hits[b * SUBRAYS + s];
+        uvec4 t = texelFetch(hits, int(b * SUBRAYS + s));
+        SubrayHit h;
+        h.geometry = uintBitsToFloat(t.x);
+        h.cos_theta = uintBitsToFloat(t.y);
+        h.sin2_theta = uintBitsToFloat(t.z);
+        h.cell = t.w;
         bool hit = h.cell != FM_NO_CELL;
         geom[s] = hit ? h.geometry : 0.0f;
         terms[s] = subray_terms(h.cos_theta, h.sin2_theta);
@@ -72,39 +128,21 @@ void main() {
     }
     uint first = gl_WorkGroupID.y * pc.per_invocation;
     uint last = min(first + pc.per_invocation, pc.param_count);
-    for (uint q = first; q < last; ++q) {
-        PreparedParams pp = params[q];  // uniform across the workgroup
-        BsdfConsts base, lobe;
-        base.k0 = pp.base_k0;
-        base.k1 = pp.base_k1;
-        base.k2 = pp.base_k2;
-        lobe.k0 = pp.lobe_k0;
-        lobe.k1 = pp.lobe_k1;
-        lobe.k2 = pp.lobe_k2;
-        Limits lim;
-        lim.threshold_power = pp.threshold_power;
-        lim.ceiling_power = pp.ceiling_power;
-        ParamSet sp;  // the receiver's fields (fm/sensor.h reads no others)
-        sp.threshold_digits = pp.threshold_digits;
-        sp.threshold_sigma_digits = pp.threshold_sigma_digits;
-        sp.speckle_shift_digits = SPECKLE ? pp.speckle_shift_digits : 0.0f;
-        sp.albedo_scale = pp.albedo_scale;
-        float sum = 0.0f;
-        for (uint s = 0u; s < SUBRAYS; ++s) {
-            float f = bsdf_eval(FAMILY, base, terms[s]);
-            if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[s]);
-            sum += f * geom[s];
-        }
-        uint qb = q + pc.param_offset;
-        uint at = ((qb >> 3u) * pc.beams + b) * 8u + (qb & 7u);  // blocks of 8 sets: see Returns
-        if (RAW) {
-            returns2[at] = vec2(sum * sp.albedo_scale, 1.0f);
+    // Four sets an iteration, their returns in one or two vec4 stores, from a set whose
+    // place in the batch is a multiple of 4 (so are the four's slots): a CPU driver pays
+    // for each loop iteration and each store about as much as for a set's arithmetic.
+    uint q = first;
+    for (; q < last && ((q + pc.param_offset) & 3u) != 0u; ++q) store1(q, b, set_return(q));
+    for (; q + 4u <= last; q += 4u) {
+        vec2 r0 = set_return(q), r1 = set_return(q + 1u);
+        vec2 r2 = set_return(q + 2u), r3 = set_return(q + 3u);
+        uint at = slot(q, b);
+        if (SINGLE) {
+            returns4[at >> 2u] = vec4(r0.x, r1.x, r2.x, r3.x);
         } else {
-            Return r = NOISY ? sensor_noisy(sp, pc.law, lim, sum * sp.albedo_scale) : sensor_hard(sp, pc.law, lim, sum * sp.albedo_scale);
-            // A detected return's mean is min(P, C) > 0, or speckle's clipped mean; the floor
-            // keeps "above 0 iff detected" exact should that ever underflow.
-            if (SINGLE) returns1[at] = r.prob == 0.0f ? r.power : max(r.power, 1.17549435e-38f);
-            else returns2[at] = vec2(r.power, r.prob);
+            returns4[at >> 1u] = vec4(r0, r1);
+            returns4[(at >> 1u) + 1u] = vec4(r2, r3);
         }
     }
+    for (; q < last; ++q) store1(q, b, set_return(q));
 }

@@ -40,6 +40,36 @@ SimOptions single_ray() {
 
 bool vulkan_available() { return !vk::list_devices().empty(); }
 
+// Every family, with and without a lobe, under a hard and a noisy threshold: 20 variants
+// of 1 to 19 sets each, shuffled. A backend that groups sets by variant then meets runs of
+// every length at every offset: full, padded and single blocks of 8 (the cpu backend),
+// runs that begin and end off its groups of 4 (beams.comp).
+std::vector<ParamSet> variant_runs(const Experiment &e, std::mt19937 &rng) {
+    std::uniform_real_distribution<float> U(0, 1);
+    const int sizes[] = {1, 2, 3, 7, 8, 9, 16, 19};
+    const uint lobes[] = {FM_SIMPLE_GLOSSY, FM_GGX_SMITH, FM_BECKMANN_SMITH};
+    std::vector<ParamSet> batch;
+    for (uint fam = 0; fam < 5; ++fam)
+        for (int variant = 0; variant < 4; ++variant)
+            for (int i = 0; i < sizes[(fam * 4 + variant) % 8]; ++i) {
+                ParamSet p = base_params(fam, 0.05f + 0.9f * U(rng), 0.05f + 0.9f * U(rng), e, 1200.0f + 200 * U(rng));
+                p.albedo_scale = 0.8f + 0.4f * U(rng);
+                if (variant & 1) {
+                    p.lobe_family = lobes[fam % 3];
+                    p.lobe_weight = 0.3f * U(rng) + 0.01f;
+                    p.lobe_roughness = 0.05f + 0.3f * U(rng);
+                }
+                if (variant & 2) {
+                    p.threshold_sigma_digits = 15;
+                    p.speckle_shift_digits = 0.5f;
+                    p.ceiling_digits = 1700;
+                }
+                batch.push_back(p);
+            }
+    std::shuffle(batch.begin(), batch.end(), rng);
+    return batch;
+}
+
 // A Vulkan engine with the validation layers on, or null with a note that the test is
 // skipped where there is no device.
 std::unique_ptr<Engine> validated_vulkan() {
@@ -176,27 +206,7 @@ TEST_CASE("the scalar baseline and the cpu backend agree") {
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
     std::mt19937 rng(11);  // fixed seed: the same batch every run
     std::uniform_real_distribution<float> U(0, 1);
-    const int sizes[] = {1, 2, 3, 7, 8, 9, 16, 19};
-    const uint lobes[] = {FM_SIMPLE_GLOSSY, FM_GGX_SMITH, FM_BECKMANN_SMITH};
-    std::vector<ParamSet> batch;
-    for (uint fam = 0; fam < 5; ++fam)
-        for (int variant = 0; variant < 4; ++variant)
-            for (int i = 0; i < sizes[(fam * 4 + variant) % 8]; ++i) {
-                ParamSet p = base_params(fam, 0.05f + 0.9f * U(rng), 0.05f + 0.9f * U(rng), e, 1200.0f + 200 * U(rng));
-                p.albedo_scale = 0.8f + 0.4f * U(rng);
-                if (variant & 1) {
-                    p.lobe_family = lobes[fam % 3];
-                    p.lobe_weight = 0.3f * U(rng) + 0.01f;
-                    p.lobe_roughness = 0.05f + 0.3f * U(rng);
-                }
-                if (variant & 2) {
-                    p.threshold_sigma_digits = 15;
-                    p.speckle_shift_digits = 0.5f;
-                    p.ceiling_digits = 1700;
-                }
-                batch.push_back(p);
-            }
-    std::shuffle(batch.begin(), batch.end(), rng);
+    std::vector<ParamSet> batch = variant_runs(e, rng);
     FactorTable table{L.cells(), 90, std::vector<float>(size_t(L.cells()) * 90)};
     for (float &x : table.values) x = 0.5f + U(rng);
     auto cpu = make_cpu_engine(), scalar = make_scalar_engine();
@@ -229,6 +239,41 @@ TEST_CASE("the scalar baseline and the cpu backend agree") {
             }
         }
     }
+}
+
+// How the Vulkan backend's grids of a batch agree with the cpu reference's: the cells
+// compared within the bounds (checked here), and the edge flips (below), which the caller
+// bounds.
+struct Agreement {
+    int compared = 0, flips = 0;
+};
+Agreement compare_to_cpu(const SimGrids &a, const SimGrids &b, const std::vector<ParamSet> &run) {
+    REQUIRE(a.power.size() == b.power.size());
+    // A ray whose hit lies within float rounding of a cell edge may land in either cell:
+    // the two traces round differently (GLSL on the device; C++ built by GCC or clang).
+    // Such a flip moves a return to the neighbouring cell. Flips are counted, and they
+    // must stay rare: under one in a thousand compared cells. Everywhere else the bounds
+    // below hold.
+    Agreement g;
+    for (size_t i = 0; i < a.power.size(); ++i) {
+        const ParamSet &p = run[i / (size_t(b.steps) * b.cells)];
+        bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
+        double tol = transition ? 1e-3 : 1e-5;
+        if (std::isnan(a.power[i]) != std::isnan(b.power[i]) ||
+            std::abs(a.hits[i] - b.hits[i]) > 1e-4 + tol * std::abs(b.hits[i])) {
+            ++g.flips;
+            continue;
+        }
+        if (std::isnan(b.power[i])) continue;
+        // Relative 1e-5 (issue 3). One exception, stated: under a noisy threshold a
+        // cell whose beams are partly lost weighs them by Phi((d - thr)/sigma), and
+        // d = ln(P/scale)/ln(base) turns a 1e-6 float difference in P into 2.4e-4
+        // digits, which Phi's tail (phi/Phi ~ 4 at -4 sigma) amplifies ~70-fold. There
+        // the bound is 1e-3.
+        CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
+        ++g.compared;
+    }
+    return g;
 }
 
 TEST_CASE("vulkan grids match the cpu reference for every family and encoding") {
@@ -276,34 +321,10 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
                            std::pair{cases[1], &batch}, std::pair{cases[2], &batch}, std::pair{cases[3], &batch}}) {
         const std::vector<ParamSet> &run = *sets;
         SimGrids a = gpu->simulate(L, run, f), b = cpu->simulate(L, run, f);
-        REQUIRE(a.power.size() == b.power.size());
-        // A ray whose hit lies within float rounding of a cell edge may land in either cell:
-        // the two traces round differently (GLSL on the device; C++ built by GCC or clang).
-        // Such a flip moves a return to the neighbouring cell. Flips are counted, and they
-        // must stay rare: under one in a thousand compared cells. Everywhere else the bounds
-        // below hold.
-        int compared = 0, flips = 0;
-        for (size_t i = 0; i < a.power.size(); ++i) {
-            const ParamSet &p = run[i / (size_t(b.steps) * b.cells)];
-            bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
-            double tol = transition ? 1e-3 : 1e-5;
-            if (std::isnan(a.power[i]) != std::isnan(b.power[i]) ||
-                std::abs(a.hits[i] - b.hits[i]) > 1e-4 + tol * std::abs(b.hits[i])) {
-                ++flips;
-                continue;
-            }
-            if (std::isnan(b.power[i])) continue;
-            // Relative 1e-5 (issue 3). One exception, stated: under a noisy threshold a
-            // cell whose beams are partly lost weighs them by Phi((d - thr)/sigma), and
-            // d = ln(P/scale)/ln(base) turns a 1e-6 float difference in P into 2.4e-4
-            // digits, which Phi's tail (phi/Phi ~ 4 at -4 sigma) amplifies ~70-fold. There
-            // the bound is 1e-3.
-            CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
-            ++compared;
-        }
-        INFO(flips << " edge flips in " << compared << " cells");
-        CHECK(flips * 1000 <= compared);
-        CHECK(compared > 1000);
+        const Agreement g = compare_to_cpu(a, b, run);
+        INFO(g.flips << " edge flips in " << g.compared << " cells");
+        CHECK(g.flips * 1000 <= g.compared);
+        CHECK(g.compared > 1000);
     }
     auto messages = vulkan_validation_messages(*gpu);
     INFO((messages.empty() ? std::string() : messages.front()));
@@ -387,6 +408,43 @@ TEST_CASE("vulkan grids of a batch that is no multiple of 8 and of range samples
         CHECK(detected > 1000);
         CHECK(lost > 1000);
     }
+    CHECK(vulkan_validation_messages(*gpu).empty());
+}
+
+TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and offset match the cpu") {
+    // beams.comp evaluates a run of one variant four sets at a time, from the first set
+    // whose place in the batch is a multiple of 4, one at a time before and after; the
+    // runs here begin and end at every offset, with pairs (a noisy threshold in the
+    // batch), one float a return (hard thresholds only) and the raw powers of beam_power.
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
+    auto cpu = make_cpu_engine();
+    Experiment e = turntable_experiment(20);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    std::mt19937 rng(13);  // fixed seed: the same batch every run
+    const std::vector<ParamSet> batch = variant_runs(e, rng);
+    std::vector<ParamSet> hard;
+    for (const ParamSet &p : batch)
+        if (p.threshold_sigma_digits == 0) hard.push_back(p);
+    for (const std::vector<ParamSet> *run : {&batch, static_cast<const std::vector<ParamSet> *>(&hard)}) {
+        const Agreement g = compare_to_cpu(gpu->simulate(L, *run, nullptr), cpu->simulate(L, *run, nullptr), *run);
+        INFO(run->size() << " sets: " << g.flips << " edge flips in " << g.compared << " cells");
+        CHECK(g.flips * 1000 <= g.compared);
+        CHECK(g.compared > 10000);
+    }
+    // The expected power of every beam for every set, before the receiver: relative 1e-5,
+    // but for beams with a sub-ray within float rounding of the plate's edge (the traces
+    // round differently, see compare_to_cpu), which must stay rare.
+    const std::vector<float> pg = gpu->beam_power(L, batch, nullptr), pc = cpu->beam_power(L, batch, nullptr);
+    REQUIRE(pg.size() == pc.size());
+    int differ = 0, lit = 0;
+    for (size_t i = 0; i < pc.size(); ++i) {
+        if (std::abs(pg[i] - pc[i]) > 1e-5 * std::abs(pc[i]) + 1e-30) ++differ;
+        lit += pc[i] > 0;
+    }
+    INFO(differ << " of " << pc.size() << " beam powers differ");
+    CHECK(differ * 1000 <= int(pc.size()));
+    CHECK(lit * 2 > int(pc.size()));
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 

@@ -266,6 +266,9 @@ private:
         }
         entries_ = upload(ctx_, entries);
         const std::size_t total = std::size_t(L.beams()) * L.subrays;
+        if (total > ctx_.max_texel_elements())  // beams.comp reads the sub-ray hits as texels
+            throw Error(ErrorKind::device, "Vulkan: the layout's " + std::to_string(total) + " sub-rays exceed the device's texel-buffer size (" +
+                                           std::to_string(ctx_.max_texel_elements()) + "); use fewer sub-rays or --backend cpu");
         hits_ = std::make_unique<Buffer>(ctx_, total * sizeof(kernel::SubrayHit));
         if (total > 0) {
             TracePush push{static_cast<std::uint32_t>(total), static_cast<std::uint32_t>(L.subrays),
@@ -317,7 +320,7 @@ private:
         if (!p) {
             std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */,
-                                               0b0100u /* factors: texel buffer */);
+                                               0b0110u /* hits, factors: texel buffers */);
         }
         return *p;
     }
@@ -368,8 +371,12 @@ private:
                 // The run's sets split evenly over its rows of workgroups: lavapipe gives
                 // each thread a contiguous range of a dispatch's workgroups, so 256 + 35
                 // sets left one of two threads with nearly all the work.
-                const std::uint32_t rows_y = (count + per_invocation_ - 1) / per_invocation_, per = (count + rows_y - 1) / rows_y;
-                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)}, hits_.get(),
+                // A multiple of 4 sets each, as beams.comp stores them, but for the run's first.
+                std::uint32_t rows_y = (count + per_invocation_ - 1) / per_invocation_;
+                const std::uint32_t per = ((count + rows_y - 1) / rows_y + 3) / 4 * 4;
+                rows_y = (count + per - 1) / per;
+                vk::BufferView bb[] = {{params_.get(), r.offset, kUniformParams * sizeof(kernel::PreparedParams)},
+                                       {hits_.get(), VK_FORMAT_R32G32B32A32_UINT, B * L.subrays * sizeof(kernel::SubrayHit)},
                                        {factors_.get(), VK_FORMAT_R32_SFLOAT, factors_->size() / 4 * 4}, returns_.get()};
                 BeamsPush bp{static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(L.subrays), static_cast<std::uint32_t>(r.k0),
                              factor_rows_, L.law, count, per};
