@@ -70,6 +70,15 @@ std::vector<ParamSet> variant_runs(const Experiment &e, std::mt19937 &rng) {
     return batch;
 }
 
+// The sets of a batch without a noisy threshold: on them the Vulkan device stores one float
+// a return and derives the detections from it (beams.comp's SINGLE), a path of its own.
+std::vector<ParamSet> hard_thresholds(const std::vector<ParamSet> &batch) {
+    std::vector<ParamSet> hard;
+    for (const ParamSet &p : batch)
+        if (p.threshold_sigma_digits == 0) hard.push_back(p);
+    return hard;
+}
+
 // A Vulkan engine with the validation layers on, or null with a note that the test is
 // skipped where there is no device.
 std::unique_ptr<Engine> validated_vulkan() {
@@ -305,9 +314,7 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
     }
     // The same without the noisy thresholds: the device then stores one float a return
     // and derives the detections from it (beams.comp's SINGLE), a path of its own.
-    std::vector<ParamSet> hard;
-    for (const ParamSet &p : batch)
-        if (p.threshold_sigma_digits == 0) hard.push_back(p);
+    const std::vector<ParamSet> hard = hard_thresholds(batch);
     // Factor tables as each encoding leaves them: u8 (1/255 steps, at most 1), u16, float.
     std::vector<FactorTable> tables(3, FactorTable{64, 90, std::vector<float>(64 * 90)});
     for (size_t i = 0; i < tables[0].values.size(); ++i) {
@@ -317,8 +324,9 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
         tables[2].values[i] = x;
     }
     const FactorTable *cases[] = {nullptr, &tables[0], &tables[1], &tables[2]};
-    for (auto [f, sets] : {std::pair{cases[0], &hard}, std::pair{cases[2], &hard}, std::pair{cases[0], &batch},
-                           std::pair{cases[1], &batch}, std::pair{cases[2], &batch}, std::pair{cases[3], &batch}}) {
+    const std::vector<ParamSet> *all = &batch;
+    for (auto [f, sets] : {std::pair{cases[0], &hard}, std::pair{cases[2], &hard}, std::pair{cases[0], all},
+                           std::pair{cases[1], all}, std::pair{cases[2], all}, std::pair{cases[3], all}}) {
         const std::vector<ParamSet> &run = *sets;
         SimGrids a = gpu->simulate(L, run, f), b = cpu->simulate(L, run, f);
         const Agreement g = compare_to_cpu(a, b, run);
@@ -423,10 +431,8 @@ TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and 
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
     std::mt19937 rng(13);  // fixed seed: the same batch every run
     const std::vector<ParamSet> batch = variant_runs(e, rng);
-    std::vector<ParamSet> hard;
-    for (const ParamSet &p : batch)
-        if (p.threshold_sigma_digits == 0) hard.push_back(p);
-    for (const std::vector<ParamSet> *run : {&batch, static_cast<const std::vector<ParamSet> *>(&hard)}) {
+    const std::vector<ParamSet> hard = hard_thresholds(batch);
+    for (const std::vector<ParamSet> *run : {&batch, &hard}) {
         const Agreement g = compare_to_cpu(gpu->simulate(L, *run, nullptr), cpu->simulate(L, *run, nullptr), *run);
         INFO(run->size() << " sets: " << g.flips << " edge flips in " << g.compared << " cells");
         CHECK(g.flips * 1000 <= g.compared);
