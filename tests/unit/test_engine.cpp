@@ -312,8 +312,7 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding") 
         }
         batch.push_back(p);
     }
-    // The same without the noisy thresholds: the device then stores one float a return
-    // and derives the detections from it (beams.comp's SINGLE), a path of its own.
+    // The same without the noisy thresholds: beams.comp's SINGLE path.
     const std::vector<ParamSet> hard = hard_thresholds(batch);
     // Factor tables as each encoding leaves them: u8 (1/255 steps, at most 1), u16, float.
     std::vector<FactorTable> tables(3, FactorTable{64, 90, std::vector<float>(64 * 90)});
