@@ -371,7 +371,8 @@ private:
                 // The run's sets split evenly over its rows of workgroups: lavapipe gives
                 // each thread a contiguous range of a dispatch's workgroups, so 256 + 35
                 // sets left one of two threads with nearly all the work.
-                // A multiple of 4 sets each, as beams.comp stores them, but for the run's first.
+                // Each row takes a multiple of 4 sets, as beams.comp stores them: sets stored
+                // one at a time then occur only at a run's start and end.
                 std::uint32_t rows_y = (count + per_invocation_ - 1) / per_invocation_;
                 const std::uint32_t per = ((count + rows_y - 1) / rows_y + 3) / 4 * 4;
                 rows_y = (count + per - 1) / per;
