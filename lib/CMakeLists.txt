@@ -41,6 +41,7 @@ add_library(fitmat_core
   diagnose/problem.cpp
   diagnose/diagnose.cpp
   diagnose/unexplained.cpp
+  diagnose/knife_edge.cpp
   diagnose/effects/detection_threshold.cpp
   diagnose/effects/saturation.cpp
   diagnose/effects/angle_offset.cpp

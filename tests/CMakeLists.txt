@@ -10,6 +10,7 @@ add_executable(fitmat_tests
   unit/test_engine.cpp
   unit/test_export.cpp
   unit/test_diagnose.cpp
+  unit/test_knife_edge.cpp
   unit/test_batch.cpp
   unit/test_transfer.cpp)
 add_dependencies(fitmat_tests fitmat)

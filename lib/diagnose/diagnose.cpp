@@ -1,4 +1,5 @@
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/diagnose/subcell.h>
 #include <fitmat/engine/layout.h>
 #include <fitmat/core/error.h>
@@ -58,14 +59,18 @@ std::vector<Knob> effect_knobs(const Effect &e, const Evidence &ev) {
     return k;
 }
 
+// The effect measured outside the grids where it can be (knife_edge.h), and then held.
+constexpr const char *kBeamDivergence = "beam_divergence";
+
 // The knobs of a stage: the candidate's parameters first, then those of the effects the
-// model already has, then the base roughness.
-std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current, const Evidence &ev) {
+// model already has, then the base roughness. `held`: effects measured outside the grids.
+std::vector<Knob> stage_knobs(const Effect *candidate, const Model &current, const Evidence &ev, const std::vector<std::string> &held) {
     std::vector<Knob> k = effect_knobs(*candidate, ev);
     // Earlier geometry stays where its stage put it unless the candidate is geometry too:
     // each of its values costs a layout. Earlier sensor and material parameters always move.
     for (const auto &e : effects())
-        if (&e != candidate && e.active(current) && (!e.geometric || candidate->geometric))
+        if (&e != candidate && e.active(current) && (!e.geometric || candidate->geometric) &&
+            std::find(held.begin(), held.end(), e.name) == held.end())
             for (auto &x : effect_knobs(e, ev)) k.push_back(std::move(x));
     k.push_back(roughness_knob());
     return k;
@@ -472,6 +477,19 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         for (const auto &n : o.candidates)
             if (n == kSubcellFeature) try_subcell = !clipped;
             else if (!clipped || sensor_effect(find_effect(n))) candidates.push_back(&find_effect(n));
+    // The beam's width, measured on the plate's edges where the scan reaches them: there the
+    // beam_divergence candidate is not fitted to the grids, where a wider beam also
+    // describes texture at the grid's spacing (README, "fitmat diagnose", limits). Where no
+    // edge can be measured, the grids' trial runs as before.
+    std::vector<std::string> held;
+    KnifeEdge edge;
+    const auto beam = std::find_if(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kBeamDivergence; });
+    const bool want_beam = beam != candidates.end();
+    if (want_beam) {
+        say("beam width at the plate's edges", 0);
+        edge = measure_knife_edge(P.experiment(), P.returns(), {});
+        if (edge.measured) candidates.erase(beam);
+    }
     std::vector<std::uint32_t> families = o.families;
     if (families.empty())
         for (const auto &f : bsdf_families()) families.push_back(f.id);
@@ -516,9 +534,36 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     out.stages.push_back(make_stage("", best, h0, 1, t0));
     timing.push_back({{"stage", "baseline"}, {"seconds", out.stages.back().seconds}});
 
+    nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array(), revisions = nlohmann::json::array();
+    if (edge.wider()) {
+        // The measured beam enters the model before the selection, held there; the base
+        // is refitted under it. Its gain is the edge's: the grids' own is reported beside it.
+        say("beam width: " + std::to_string(edge.divergence_mrad) + " mrad", 0);
+        auto tb = Clock::now();
+        Model m = best.model;
+        m.divergence_mrad = edge.divergence_mrad;
+        FitOut f = fit(P, m, best.albedo, rough, {{m.roughness}}, {}, 30, 1);
+        HeldOut h = held_out(P, f, rough, K, 16);
+        out.stages.push_back(make_stage(kBeamDivergence, f, h, 1, tb));
+        held.push_back(kBeamDivergence);
+        const Effect &e = find_effect(kBeamDivergence);
+        // The interval on the fit's grid (an eighth of an octave), as a standard error.
+        const double se = std::max((edge.hi_mrad - edge.lo_mrad) / (2 * 1.96), edge.divergence_mrad * (std::exp2(1.0 / 8) - 1) / 2);
+        nlohmann::json ev = edge.json();
+        ev["grid_heldout_rmse_before"] = h0.rms;
+        ev["grid_heldout_rmse_after"] = h.rms;
+        findings.push_back({{"effect", e.name},
+                            {"parameters", {{"divergence_mrad", edge.divergence_mrad}}},
+                            {"uncertainty", {{"divergence_mrad", se}}},
+                            {"heldout_rmse_before", edge.heldout_rmse_datasheet},
+                            {"heldout_rmse_after", edge.heldout_rmse_measured},
+                            {"gain", edge.gain},
+                            {"meaning", e.meaning},
+                            {"evidence", ev}});
+        timing.push_back({{"stage", kBeamDivergence}, {"seconds", out.stages.back().seconds}});
+    }
     nlohmann::json families_kept = nlohmann::json::array();
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
-    nlohmann::json findings = nlohmann::json::array(), considered = nlohmann::json::array(), revisions = nlohmann::json::array();
     const double min_bic_drop = o.min_bic_drop;
     // The significance rule (README, "fitmat diagnose"): held-out z, held-out gain, quasi-BIC,
     // and a held-out gain that the in-sample gain accounts for.
@@ -538,7 +583,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             auto tc = Clock::now();
             // The candidate's parameters, the earlier findings' (refitted with it: an effect
             // found first may have absorbed part of this one) and the base roughness.
-            std::vector<Knob> knobs = stage_knobs(e, cur.model, P.evidence());
+            std::vector<Knob> knobs = stage_knobs(e, cur.model, P.evidence(), held);
             // A candidate whose range the data has closed (a ceiling at the datasheet's
             // max_digits) cannot change the model.
             if (std::any_of(knobs.begin(), knobs.begin() + std::ptrdiff_t(e->parameters.size()),
@@ -628,7 +673,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         // The larger of the curvature's and the folds' (jackknife) standard errors: the
         // first misses what the folds disagree on, the second what they all share.
         const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
-        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model, P.evidence()), phi);
+        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model, P.evidence(), held), phi);
         for (std::size_t i = 0; i < v.size(); ++i) {
             params[pick->e->parameters[i].name] = v[i];
             double jk = jackknife(now.fold_params, i);
@@ -757,6 +802,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"families_kept", families_kept}}},
                   {"findings", findings},
                   {"base_revisions", revisions},
+                  {"beam_width", want_beam ? edge.json() : nlohmann::json(nullptr)},
                   {"unexplained", unexplained_found},
                   {"covariate_tests",
                    {{"tests", covariate_tests},

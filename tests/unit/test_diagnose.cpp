@@ -355,20 +355,11 @@ TEST_CASE("diagnosis names nothing on the null scan where a lobe trial once won 
 }
 
 TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample and not on the same sample without it",
-          "[diagnose][slow][!shouldfail]") {
-    // An open weave: structure at the grid's spacing, which a wider footprint mixes.
-    // On fine, low-contrast textures (paints) 8 mrad changes the cells' power by
-    // under 0.5%, which no scan can show (README, "fitmat diagnose", limits).
-    //
-    // A KNOWN DEFECT, hence [!shouldfail]: the same scan without the effect names a beam
-    // of 3.75 mrad too (seed 5), and the 8 mrad one is not named (its trial: 3.4 mrad; on
-    // the albedo field's first version, README).
-    // The model's albedo is a field between the cells' centres, 5 mm apart, which cannot
-    // follow a 6 mm weave; the weave inside a cell, which the footprint samples
-    // differently at every angle, is fitted by a wider beam whatever the true one is. (On
-    // silica black's smoother texture the field removed such false beams.) This test
-    // passes once the diagnosis tells the two scans apart; Catch2 then reports the tag as
-    // wrong.
+          "[diagnose][slow]") {
+    // An open weave: structure at the grid's spacing, which a wider footprint mixes and
+    // which the grids cannot tell from a wider beam (README, "fitmat diagnose", limits; this
+    // test was [!shouldfail] while the diagnosis fitted the beam to them). The beam is
+    // measured on the plate's edges instead (knife_edge.h), whatever the texture.
     // Both run the same three candidates: the others do not change what is named here,
     // and cost minutes.
     const std::vector<std::string> candidates = {"specular_lobe", "detection_threshold", "beam_divergence"};
@@ -376,10 +367,13 @@ TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structure
     Run none = diagnose_synth("kapton_netting", 5, {}, candidates);
     const auto *f = finding(r.report, "beam_divergence");
     REQUIRE(f);
-    // A beam clearly wider than the datasheet's 1 mrad, and not wider than the truth.
+    // A beam clearly wider than the datasheet's 1 mrad, and not wider than the truth: synth
+    // draws its beam as 16 seeded sub-rays, whose spread is not the nominal's (on this seed
+    // 0.77 of it along the edges' normal), so no tighter bound holds.
     const double found = double((*f)["parameters"]["divergence_mrad"]);
     CHECK(found > 2);
     CHECK(found < 10);
+    CHECK((*f)["evidence"]["wider_than_datasheet"] == true);
     check_gain(*f);
     // Without the effect, no wider beam.
     const auto *g = finding(none.report, "beam_divergence");

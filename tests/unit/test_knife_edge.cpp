@@ -1,0 +1,87 @@
+// The beam's width from the plate's edges (lib/diagnose/knife_edge.h), on synth scans.
+// synth's beam is a fixed seeded pattern of sub-rays; with 256 of them its spread along one
+// axis is the nominal Gaussian's within 1 / sqrt(2 * 256) = 4.4% (one standard error), and
+// the fit's divergence grid is an eighth of an octave (9%) apart: hence 15%. The tests read
+// the truth only to check the answer; 50 steps (0-49 deg) hold every step the measurement
+// uses (its widest candidate footprint fits its window only below about 48 deg).
+#include <fitmat/diagnose/knife_edge.h>
+#include <fitmat/scan/dataset.h>
+#include <fitmat/synth/synth.h>
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+
+using namespace fitmat;
+
+namespace {
+
+Dataset fine_beam_scan(std::uint64_t seed, const std::vector<std::string> &effects) {
+    synth::Options o;
+    o.material = "white_paint";
+    o.seed = seed;
+    o.steps = 50;
+    o.subrays = 256;
+    for (const auto &e : effects) synth::add_effect(o, e);
+    synth::Scan scan = synth::synthesize(o);
+    return make_dataset(scan.experiment, scan.clouds, "synth-white_paint");
+}
+
+} // namespace
+
+TEST_CASE("the knife edge measures a beam wider than the datasheet and the datasheet's own", "[diagnose][knife_edge]") {
+    const Dataset wide = fine_beam_scan(9, {"beam_divergence=6"});
+    const diagnose::KnifeEdge k = diagnose::measure_knife_edge(wide.experiment, wide.steps);
+    REQUIRE(k.measured);
+    CHECK(k.divergence_mrad == Approx(6).epsilon(0.15));
+    CHECK(k.lo_mrad <= k.divergence_mrad);
+    CHECK(k.hi_mrad >= k.divergence_mrad);
+    CHECK(k.wider());
+    CHECK(k.gain > 0);
+    CHECK(k.heldout_rmse_measured < k.heldout_rmse_datasheet);
+    // The plate's two edges across the sweep (synth's plate: 60 mm from the centre), and
+    // not the top and bottom, where the clamps stand.
+    REQUIRE(k.edges.size() == 2);
+    for (const auto &e : k.edges) {
+        CHECK(e.axis == "u");
+        CHECK(std::abs(std::abs(e.position_m) - 0.06) < 5e-4);
+    }
+
+    const Dataset plain = fine_beam_scan(9, {});
+    const diagnose::KnifeEdge n = diagnose::measure_knife_edge(plain.experiment, plain.steps);
+    REQUIRE(n.measured);
+    CHECK(n.divergence_mrad == Approx(plain.experiment.sensor.beam_divergence_mrad).epsilon(0.15));
+    CHECK_FALSE(n.wider());
+}
+
+TEST_CASE("the knife edge measures the beam beside a turntable offset, which it fits as a nuisance", "[diagnose][knife_edge]") {
+    // A 2 deg offset moves the edges across the sample by u tan(theta) per radian (2 mm at
+    // 60 mm and 45 deg), as much as the footprint is wide: under the nominal poses the edge
+    // is in the wrong place at every step.
+    const Dataset d = fine_beam_scan(10, {"beam_divergence=4", "angle_offset=2"});
+    const diagnose::KnifeEdge k = diagnose::measure_knife_edge(d.experiment, d.steps);
+    REQUIRE(k.measured);
+    CHECK(k.divergence_mrad == Approx(4).epsilon(0.15));
+    // The search's step is 0.1 deg; 0.3 deg, as the edges' positions trade against it.
+    CHECK(k.offset_deg == Approx(2).margin(0.3));
+    CHECK(k.wider());
+
+    diagnose::KnifeEdgeOptions nominal;
+    nominal.fit_offset = false;
+    const diagnose::KnifeEdge s = diagnose::measure_knife_edge(d.experiment, d.steps, nominal);
+    REQUIRE(s.measured);
+    // Under the nominal poses the beam comes out further from the truth (3.1 mrad here).
+    CHECK(std::abs(s.divergence_mrad - 4) > std::abs(k.divergence_mrad - 4));
+}
+
+TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knife_edge]") {
+    // Only the returns inside the ROI: the plate's edges lie beyond it.
+    Dataset d = fine_beam_scan(9, {});
+    for (auto &s : d.steps)
+        std::erase_if(s.points, [&](const SamplePoint &p) { return !d.experiment.roi.contains({p.u, p.v}); });
+    const diagnose::KnifeEdge k = diagnose::measure_knife_edge(d.experiment, d.steps);
+    CHECK_FALSE(k.measured);
+    CHECK_FALSE(k.wider());
+    CHECK(k.reason.find("no edge") != std::string::npos);
+    CHECK(k.json()["reason"] == k.reason);
+}
