@@ -43,7 +43,7 @@ for row in "${rows[@]}"; do
 import json, sys
 d, effect = sys.argv[1], sys.argv[2]
 c, u = (json.load(open(f"{d}/{m}.json")) for m in ("corrected", "uncorrected"))
-keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg", "divergence_mrad")
+keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg", "divergence_mrad", "measured_divergence_mrad")
 found = ", ".join(f"{k}={c['corrections'][k]:.4g}" for k in keys if k in c["corrections"]) or "none"
 print(f"{effect:34s} {found[:44]:44s} {c['rmse_w']:12.4g} {u['rmse_w']:12.4g} {100 * (1 - c['rmse_w'] / u['rmse_w']):7.1f}%")
 PY

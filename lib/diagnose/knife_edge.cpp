@@ -17,9 +17,9 @@
 //              beyond it: the position whose step function explains the most of the
 //              windows' variance; kept where it explains at least kMinExplained of it.
 //   fit        the divergence on a log grid (an eighth of an octave) and the edge on a
-//              grid of kFine_m, least squares over the steps; the turntable offset, which
-//              moves the edges across the sample with the angle (x u tan(theta) per
-//              radian), is searched too and then held.
+//              grid of kFine_m, least squares over the steps; the turntable offset and
+//              the holder's tilt, which move the edges across the sample with the angle,
+//              are searched too (kPoseHalfDeg about the model's) and then held.
 //   interval   95% percentile interval of the divergence over kBootstrap resamples of
 //              blocks of kBlock consecutive steps (neighbouring steps see the same texture
 //              at the edge), the edges refitted in each.
@@ -27,6 +27,7 @@
 #include <fitmat/engine/layout.h>
 
 #include <glm/geometric.hpp>
+#include <glm/gtc/matrix_transform.hpp>
 #include <glm/gtc/matrix_inverse.hpp>
 
 #include <algorithm>
@@ -62,6 +63,7 @@ nlohmann::json KnifeEdge::json() const {
               {"gain", gain},
               {"rmse_units", "RMS of the edge windows' power over each step's median beside the edge, held-out steps (k-fold)"},
               {"offset_nuisance_deg", offset_deg},
+              {"tilt_nuisance_deg", tilt_deg},
               {"returns", returns},
               {"edges", edges_j}});
     return j;
@@ -74,7 +76,7 @@ constexpr double kMaxDivergence = 16;       // mrad, beam_divergence's range
 constexpr int kPerOctave = 8;
 constexpr double kBelowDatasheet = 4;        // the grid starts at the datasheet / 4
 constexpr double kCoarse_m = 5e-4, kFine_m = 1e-4, kFineHalf_m = 3e-3;
-constexpr double kOffsetHalfDeg = 3, kOffsetStepDeg = 0.1;
+constexpr double kPoseHalfDeg = 3, kPoseStepDeg = 0.1;
 constexpr double kMinExplained = 0.8;
 constexpr int kMinSteps = 8;
 constexpr int kBootstrap = 400, kBlock = 5;
@@ -99,12 +101,14 @@ struct Hit {
 
 class Geometry {
 public:
-    Geometry(const Experiment &e, const KnifeEdgeOptions &o) : e_(e), o_(o) {}
+    explicit Geometry(const Experiment &e) : e_(e) {}
 
-    void set_offset(double deg) {
+    // The poses turned by a turntable offset, the sample tilted about its own +u axis first
+    // (as fit/corrections.cpp applies a holder tilt), deg.
+    void set_pose(double offset_deg, double tilt_deg) {
         to_sample_.clear();
-        for (int k = 0; k < int(e_.steps.size()); ++k)
-            to_sample_.push_back(glm::affineInverse(turned_pose(e_, k, deg) * o_.sample_correction));
+        const glm::dmat4 tilt = glm::rotate(glm::dmat4(1), glm::radians(tilt_deg), glm::dvec3(1, 0, 0));
+        for (int k = 0; k < int(e_.steps.size()); ++k) to_sample_.push_back(glm::affineInverse(turned_pose(e_, k, offset_deg) * tilt));
     }
 
     Hit hit(int k, glm::dvec3 dir, const Side &side) const {
@@ -130,7 +134,6 @@ public:
 
 private:
     const Experiment &e_;
-    const KnifeEdgeOptions &o_;
     std::vector<glm::dmat4> to_sample_;
 };
 
@@ -241,8 +244,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     const int J = int(grid.size()), j0 = int(std::lround(std::log2(kBelowDatasheet) * kPerOctave));   // the datasheet's
 
     // The returns beyond each of the ROI's four sides, within the reach the reader keeps.
-    Geometry g(e, o);
-    g.set_offset(o.angle_offset_deg);
+    Geometry g(e);
+    g.set_pose(o.angle_offset_deg, o.tilt_deg);
     std::vector<Side> sides;
     for (int axis : {0, 1})
         for (int sign : {-1, 1}) sides.push_back({axis, sign, sign > 0 ? e.roi.hi()[axis] : e.roi.lo()[axis], {}});
@@ -313,18 +316,31 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
     };
     double divergence = 2 * out.datasheet_mrad;
-    // The offset, with the divergence held, then the divergence; twice. Within
-    // kOffsetHalfDeg of the model's: a sweep that moves no edge across the beams (one about
-    // the axis the edges run across) leaves it free, and it must not wander.
-    std::vector<double> offsets;
-    for (double d = -kOffsetHalfDeg; d <= kOffsetHalfDeg + 1e-9; d += kOffsetStepDeg) offsets.push_back(o.angle_offset_deg + d);
-    for (int round = 0; round < (o.fit_offset ? 2 : 0); ++round) {
+    // The offset, then the tilt, each with the rest held, then the divergence; twice. The
+    // offset moves the edges across u by u tan(theta) per radian; the tilt puts the plate's
+    // rows at depths v sin(tilt), which move their hits across u by that times tan(theta), and
+    // either smears a straight edge into a wide one. Within kPoseHalfDeg of the model's: a
+    // sweep that moves no edge across the beams leaves them free, and they must not wander.
+    out.offset_deg = o.angle_offset_deg;
+    out.tilt_deg = o.tilt_deg;
+    auto around = [](double centre) {
+        std::vector<double> v;
+        for (double d = -kPoseHalfDeg; d <= kPoseHalfDeg + 1e-9; d += kPoseStepDeg) v.push_back(centre + d);
+        return v;
+    };
+    const std::vector<double> offsets = around(o.angle_offset_deg), tilts = around(o.tilt_deg);
+    for (int round = 0; round < (o.fit_pose ? 2 : 0); ++round) {
         out.offset_deg = argmin(offsets, [&](double d) {
-            Geometry geo(e, o);
-            geo.set_offset(d);
+            Geometry geo(e);
+            geo.set_pose(d, out.tilt_deg);
             return refine(geo, divergence, nullptr);
         });
-        g.set_offset(out.offset_deg);
+        out.tilt_deg = argmin(tilts, [&](double t) {
+            Geometry geo(e);
+            geo.set_pose(out.offset_deg, t);
+            return refine(geo, divergence, nullptr);
+        });
+        g.set_pose(out.offset_deg, out.tilt_deg);
         divergence = argmin(grid, [&](double d) { return refine(g, d, nullptr); });
     }
 

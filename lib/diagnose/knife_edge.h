@@ -34,7 +34,7 @@ struct KnifeEdge {
     double datasheet_mrad = 0;
     double divergence_mrad = 0;           // 1/e^2 full angle, as beam_divergence's
     double lo_mrad = 0, hi_mrad = 0;      // 95% interval, block bootstrap over steps
-    double offset_deg = 0;                // turntable offset fitted with it (a nuisance), deg
+    double offset_deg = 0, tilt_deg = 0;  // turntable offset and holder tilt fitted with it (nuisances), deg
     // Held-out (steps k-fold, interleaved) RMS of the edge windows' relative power, with the
     // datasheet's beam and with the measured one; each held-out step keeps its own plate and
     // beyond levels (two numbers of that step), the edge and the beam come from the others.
@@ -49,8 +49,8 @@ struct KnifeEdge {
 
 struct KnifeEdgeOptions {
     double angle_offset_deg = 0;          // the model's poses: turntable offset, deg
-    glm::dmat4 sample_correction{1};      // and the correction in M (holder tilt)
-    bool fit_offset = true;               // search a turntable offset around it (a nuisance)
+    double tilt_deg = 0;                  // and holder tilt about the sample's +u axis, deg
+    bool fit_pose = true;                 // search both around them (nuisances)
     int folds = 5;
 };
 

@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <cmath>
+#include <numbers>
 #include <random>
 
 namespace fitmat {
@@ -65,18 +66,40 @@ glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
     return turn * pose;
 }
 
-namespace {
-
-std::vector<glm::vec4> subray_pattern(int n, double divergence_mrad, std::uint64_t seed) {
-    // A Gaussian beam whose 1/e^2 full angle is the divergence: sigma = divergence / 4.
-    // Fixed and seeded; a single sub-ray is the central ray.
+std::vector<glm::dvec2> beam_footprint(int n, double divergence_mrad, std::uint64_t seed) {
+    // A raw draw of n Gaussian rays has the beam's moments only on average: one axis's
+    // spread is within 1 / sqrt(2 n) of sigma (25% at 8 rays; the engine's default draw had
+    // 0.60 sigma along one axis and 1.04 along the other, synth's 16 rays 0.47-1.34 over nine
+    // seeds), and a beam measured on the plate's edges (diagnose/knife_edge.h) must be
+    // simulated as that beam. The spiral spreads the rays evenly over the beam's profile, so
+    // that a straight edge crossing it sees a smooth Gaussian's share, not a draw's clusters.
+    std::vector<glm::dvec2> d(static_cast<std::size_t>(std::max(n, 0)), glm::dvec2(0));
+    if (n <= 1) return d;
+    const double sigma = divergence_mrad * 1e-3 / 4;
     std::mt19937_64 rng(seed);
-    std::normal_distribution<double> N(0, divergence_mrad * 1e-3 / 4);
-    std::vector<glm::vec4> p(n, glm::vec4(0));
-    if (n == 1) return p;
-    for (auto &q : p) q = glm::vec4(float(N(rng)), float(N(rng)), 0, 0);
-    return p;
+    const double turn = std::uniform_real_distribution<double>(0, 2 * std::numbers::pi)(rng);
+    const double golden = std::numbers::pi * (3 - std::sqrt(5.0));
+    for (int i = 0; i < n; ++i) {
+        // Rayleigh law of the radius: P(r < R) = 1 - exp(-R^2 / 2) in units of sigma.
+        const double r = std::sqrt(-2 * std::log(1 - (i + 0.5) / n));
+        d[std::size_t(i)] = r * glm::dvec2(std::cos(turn + i * golden), std::sin(turn + i * golden));
+    }
+    glm::dvec2 mean(0);
+    for (const auto &q : d) mean += q / double(n);
+    for (auto &q : d) q -= mean;
+    // Gram-Schmidt on the two coordinate columns, then each scaled to unit RMS.
+    double xx = 0, xy = 0;
+    for (const auto &q : d) xx += q.x * q.x, xy += q.x * q.y;
+    for (auto &q : d)
+        if (xx > 0) q.y -= xy / xx * q.x;
+    double yy = 0;
+    for (const auto &q : d) yy += q.y * q.y;
+    const double sx = xx > 0 ? std::sqrt(double(n) / xx) : 1, sy = yy > 0 ? std::sqrt(double(n) / yy) : 1;
+    for (auto &q : d) q = sigma * glm::dvec2(sx * q.x, sy * q.y);
+    return d;
 }
+
+namespace {
 
 std::atomic<std::uint64_t> next_layout_id{1};
 
@@ -111,7 +134,7 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
     L.law = {float(std::log(e.sensor.power_scale)), float(std::log(e.sensor.power_base)), float(e.sensor.radiometric_constant), 0};
     L.mesh = Mesh::plate(e.roi, o.plate_margin_m);
     double div = o.divergence_mrad >= 0 ? o.divergence_mrad : e.sensor.beam_divergence_mrad;
-    L.pattern = subray_pattern(o.subrays, div, o.seed);
+    for (const glm::dvec2 &q : beam_footprint(o.subrays, div, o.seed)) L.pattern.push_back(glm::vec4(float(q.x), float(q.y), 0, 0));
     const Sensor &s = e.sensor;
     for (int ie = 0; ie < s.elevation.count(); ++ie)
         for (int ia = 0; ia < s.azimuth.count(); ++ia)

@@ -86,4 +86,11 @@ glm::dmat4 turned_pose(const Experiment &experiment, int step, double extra_deg)
 // rotations, weighted by their angle, or the sample's +v axis where the steps do not turn.
 glm::dvec3 turntable_axis(const Experiment &experiment);
 
+// Sub-ray offsets (rad, two transverse angles) of a Gaussian beam whose 1/e^2 full angle is
+// `divergence_mrad` (sigma = divergence / 4 on each axis), as n rays: a sunflower (Vogel)
+// spiral whose radii are the midpoint quantiles of the beam's radial (Rayleigh) law, turned
+// by an angle drawn from `seed`, then standardised: centred, decorrelated, and each axis
+// scaled to sigma. One ray is the central ray. The engine's footprint and synth's.
+std::vector<glm::dvec2> beam_footprint(int n, double divergence_mrad, std::uint64_t seed);
+
 } // namespace fitmat

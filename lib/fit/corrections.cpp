@@ -33,6 +33,13 @@ nlohmann::json Corrections::json() const {
     if (offset_deg != 0) j["offset_deg"] = offset_deg;
     if (tilt_deg != 0) j["tilt_deg"] = tilt_deg;
     if (divergence_mrad >= 0) j["divergence_mrad"] = divergence_mrad;
+    if (measured_divergence_mrad >= 0) {
+        j["measured_divergence_mrad"] = measured_divergence_mrad;
+        j["not_applied"] = {{"beam_divergence",
+                             "the factors are not simulated under the measured beam: a per-cell factor table fitted under it "
+                             "is a deconvolution of the scan's grids, which amplifies their noise, and predicted a second scan "
+                             "worse; simulate with the measured beam where the same sensor scans again"}};
+    }
     return j;
 }
 

@@ -22,6 +22,10 @@ struct Corrections {
     // Geometry (layout.h): the turntable's zero offset and the holder's tilt about the
     // sample's +u axis (right-hand rule), deg; the beam's divergence, mrad (< 0: the datasheet's).
     double offset_deg = 0, tilt_deg = 0, divergence_mrad = -1;
+    // A beam measured wider than the datasheet (diagnose/knife_edge.h), mrad: recorded, not
+    // applied. Simulated under it, the factors become a deconvolution of the scan's grids,
+    // which amplifies its noise (README, "Do corrected materials transfer?"). < 0: none.
+    double measured_divergence_mrad = -1;
     std::vector<std::string> effects;   // the findings they come from, in order
 
     bool any() const { return !effects.empty(); }

@@ -3,6 +3,7 @@
 #include <fitmat/synth/scene.h>
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
+#include <fitmat/engine/layout.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/scan/turntable.h>
 
@@ -135,21 +136,10 @@ struct Beam {
     double range = 0;   // m, power-weighted over the footprint
 };
 
-// Sub-ray offsets of a Gaussian beam, rad: the 1/e^2 full angle is the divergence, so
-// sigma = divergence / 4. One fixed seeded pattern serves every beam.
-std::vector<glm::dvec2> subray_pattern(int n, double divergence_mrad, std::uint64_t seed) {
-    std::mt19937_64 rng(seed ^ 0x5eedULL);
-    std::normal_distribution<double> N(0, divergence_mrad * 1e-3 / 4);
-    std::vector<glm::dvec2> p(n);
-    for (auto &q : p) q = {N(rng), N(rng)};
-    if (n == 1) p[0] = {0, 0};
-    return p;
-}
-
 class Tracer {
 public:
     Tracer(const Experiment &e, const Truth &t, const Scene &s, std::uint64_t seed, int subrays)
-        : e_(e), t_(t), s_(s), seed_(seed), pattern_(subray_pattern(subrays, t.divergence_mrad, seed)) {}
+        : e_(e), t_(t), s_(s), seed_(seed), pattern_(beam_footprint(subrays, t.divergence_mrad, seed ^ 0x5eedULL)) {}
 
     Beam beam(const glm::dmat4 &to_sample, glm::dvec3 dir) const {
         glm::dvec3 a = glm::normalize(glm::cross(dir, std::abs(dir.z) < 0.9 ? glm::dvec3(0, 0, 1) : glm::dvec3(1, 0, 0)));

@@ -381,6 +381,22 @@ TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structure
     if (g) CHECK(double((*g)["parameters"]["divergence_mrad"]) + 1 < found);
 }
 
+TEST_CASE("diagnosis finds a wider beam beside a turntable offset", "[diagnose][slow]") {
+    // The offset moves the plate's edges across the sample as the holder turns; the edge
+    // measurement fits it as a nuisance, and the grids find it as a finding.
+    Run r = diagnose_synth("kapton_netting", 5, {"beam_divergence=8", "angle_offset=2"});
+    const auto *f = finding(r.report, "beam_divergence");
+    REQUIRE(f);
+    // As the test above: synth's 16 sub-rays give this seed's beam 0.77 of the nominal spread.
+    CHECK(double((*f)["parameters"]["divergence_mrad"]) > 2);
+    CHECK(double((*f)["parameters"]["divergence_mrad"]) < 10);
+    check_gain(*f);
+    const auto *o = finding(r.report, "angle_offset");
+    REQUIRE(o);
+    CHECK(double((*o)["parameters"]["offset_deg"]) == Approx(2).margin(0.5));   // the offset test's tolerance
+    check_gain(*o);
+}
+
 TEST_CASE("a drifting receiver gain, which no candidate describes, is reported as unexplained along time", "[diagnose][slow]") {
     // 0.6% per minute: 10% over the 18-minute sweep. The base roughness absorbs most of
     // it (a monotone change with angle); what is left is a bow along time, and along
@@ -574,7 +590,10 @@ TEST_CASE("each candidate effect names its parameters, keeps them in range and c
     diagnose::Problem P(d, 8, *engine, diagnose::Options::default_simulation());
     diagnose::Model base;
     base.family = kernel::FM_DIFFUSE_CLASSIC;
-    std::vector<float> albedo(std::size_t(P.cells()), 0.3f);
+    // A checkerboard of albedos: a uniform one shows a wider beam only at the ROI's edge, and
+    // the engine's footprint, centred, moves nothing to first order there.
+    std::vector<float> albedo(std::size_t(P.cells()));
+    for (int c = 0; c < P.cells(); ++c) albedo[std::size_t(c)] = (c / 8 + c % 8) % 2 ? 0.2f : 0.4f;
     const double chi0 = P.evaluate({&base, 1}, albedo)[0].chi2();
     for (const auto &e : diagnose::effects()) {
         CAPTURE(e.name);

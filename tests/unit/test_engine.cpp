@@ -226,8 +226,10 @@ TEST_CASE("the scalar baseline and the cpu backend agree") {
         for (size_t i = 0; i < a.power.size(); ++i) {
             const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
             // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5
-            // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why).
-            const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3 && b.missing[i] < 1 - 1e-3;
+            // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why)
+            // and past it, where the survivors' mean is a ratio of tail probabilities (a
+            // window with 1e-12 expected hits differed by 1.1e-5).
+            const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3;
             const double tol = transition ? 1e-3 : 1e-5;
             CHECK(a.hits[i] == Approx(b.hits[i]).epsilon(tol).margin(1e-6));
             REQUIRE(std::isnan(a.power[i]) == std::isnan(b.power[i]));

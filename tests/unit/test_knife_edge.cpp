@@ -67,7 +67,7 @@ TEST_CASE("the knife edge measures the beam beside a turntable offset, which it 
     CHECK(k.wider());
 
     diagnose::KnifeEdgeOptions nominal;
-    nominal.fit_offset = false;
+    nominal.fit_pose = false;
     const diagnose::KnifeEdge s = diagnose::measure_knife_edge(d.experiment, d.steps, nominal);
     REQUIRE(s.measured);
     // Under the nominal poses the beam comes out further from the truth (3.1 mrad here).

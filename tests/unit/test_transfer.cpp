@@ -1,7 +1,7 @@
 // Corrected materials transfer (issue 6): a material fitted on scan A under the corrections
 // of A's diagnosis predicts a second scan B of the same sample better than one fitted
 // without them when A's turntable zero was off, its holder tilted or its sensor clipped,
-// and no worse when A had no effect. B turns
+// and no worse when A had no effect or a wider beam (recorded, not applied). B turns
 // the holder about the other axis, has no effect, and shares A's seed and so its texture.
 // The diagnosis sees only A; the truth is not read.
 #include <fitmat/diagnose/diagnose.h>
@@ -88,6 +88,18 @@ TEST_CASE("a material corrected for a ceiling predicts a second scan better", "[
     REQUIRE(t.corrections.effects == std::vector<std::string>{"saturation"});
     CHECK(t.corrections.ceiling_digits == Approx(1850).margin(10));   // the diagnosis test's tolerance
     CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);
+}
+
+TEST_CASE("a beam measured wider than the datasheet is recorded and not applied to the factors", "[diagnose][transfer][slow]") {
+    // Simulated under the measured beam, the factors deconvolve A's grids and carry A's
+    // noise, amplified, into B (README, "Do corrected materials transfer?"): the beam is
+    // recorded, and the material is the one fitted without it.
+    Transfer t = transfer(46, {"beam_divergence=8"}, {"beam_divergence"});
+    REQUIRE(t.corrections.effects == std::vector<std::string>{"beam_divergence"});
+    CHECK(t.corrections.measured_divergence_mrad > 1.5);
+    CHECK(t.corrections.divergence_mrad < 0);
+    CHECK(t.corrections.json().contains("not_applied"));
+    CHECK(t.corrected_rmse <= 1.01 * t.uncorrected_rmse);
 }
 
 TEST_CASE("without a hidden effect, the corrected material predicts a second scan no worse", "[diagnose][transfer][slow]") {
