@@ -87,14 +87,19 @@ std::vector<glm::dvec2> beam_footprint(int n, double divergence_mrad, std::uint6
     glm::dvec2 mean(0);
     for (const auto &q : d) mean += q / double(n);
     for (auto &q : d) q -= mean;
-    // Gram-Schmidt on the two coordinate columns, then each scaled to unit RMS.
+    // Gram-Schmidt on the two coordinate columns, then each scaled to unit RMS; a column
+    // left with no spread (two rays lie on one line) stays as it is.
     double xx = 0, xy = 0;
     for (const auto &q : d) xx += q.x * q.x, xy += q.x * q.y;
+    const bool spread_x = xx > 1e-12 * n;
     for (auto &q : d)
-        if (xx > 0) q.y -= xy / xx * q.x;
+        if (spread_x) q.y -= xy / xx * q.x;
     double yy = 0;
     for (const auto &q : d) yy += q.y * q.y;
-    const double sx = xx > 0 ? std::sqrt(double(n) / xx) : 1, sy = yy > 0 ? std::sqrt(double(n) / yy) : 1;
+    const bool spread_y = yy > 1e-12 * n;
+    if (!spread_y)
+        for (auto &q : d) q.y = 0;
+    const double sx = spread_x ? std::sqrt(double(n) / xx) : 1, sy = spread_y ? std::sqrt(double(n) / yy) : 1;
     for (auto &q : d) q = sigma * glm::dvec2(sx * q.x, sy * q.y);
     return d;
 }

@@ -367,18 +367,17 @@ TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structure
     Run none = diagnose_synth("kapton_netting", 5, {}, candidates);
     const auto *f = finding(r.report, "beam_divergence");
     REQUIRE(f);
-    // A beam clearly wider than the datasheet's 1 mrad, and not wider than the truth: synth
-    // draws its beam as 16 seeded sub-rays, whose spread is not the nominal's (on this seed
-    // 0.77 of it along the edges' normal), so no tighter bound holds.
+    // 20%: the fit's divergences are an eighth of an octave (9%) apart, and synth's 16-ray
+    // footprint, whose spread is the nominal's, crosses an edge in 16 steps, not as a
+    // Gaussian's smooth share.
     const double found = double((*f)["parameters"]["divergence_mrad"]);
-    CHECK(found > 2);
-    CHECK(found < 10);
+    CHECK(found == Approx(8).epsilon(0.2));
     CHECK((*f)["evidence"]["wider_than_datasheet"] == true);
     check_gain(*f);
     // Without the effect, no wider beam.
-    const auto *g = finding(none.report, "beam_divergence");
-    CHECK(g == nullptr);
-    if (g) CHECK(double((*g)["parameters"]["divergence_mrad"]) + 1 < found);
+    CHECK(finding(none.report, "beam_divergence") == nullptr);
+    CHECK(none.report["beam_width"]["measured"] == true);
+    CHECK(none.report["beam_width"]["wider_than_datasheet"] == false);
 }
 
 TEST_CASE("diagnosis finds a wider beam beside a turntable offset", "[diagnose][slow]") {
@@ -387,9 +386,7 @@ TEST_CASE("diagnosis finds a wider beam beside a turntable offset", "[diagnose][
     Run r = diagnose_synth("kapton_netting", 5, {"beam_divergence=8", "angle_offset=2"});
     const auto *f = finding(r.report, "beam_divergence");
     REQUIRE(f);
-    // As the test above: synth's 16 sub-rays give this seed's beam 0.77 of the nominal spread.
-    CHECK(double((*f)["parameters"]["divergence_mrad"]) > 2);
-    CHECK(double((*f)["parameters"]["divergence_mrad"]) < 10);
+    CHECK(double((*f)["parameters"]["divergence_mrad"]) == Approx(8).epsilon(0.2));   // as the test above
     check_gain(*f);
     const auto *o = finding(r.report, "angle_offset");
     REQUIRE(o);

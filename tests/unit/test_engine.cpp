@@ -142,6 +142,30 @@ TEST_CASE("GGX at its peak is tint / (4 pi alpha^2)") {
     CHECK(retro_simple_glossy(1.0f, 0.5f, 1.0f, 0.0f) == Approx(9.0 / (8 * M_PI)).epsilon(1e-5));
 }
 
+TEST_CASE("a beam's footprint has the Gaussian's moments exactly, and one ray is the central ray") {
+    // sigma = divergence / 4 on each axis (1/e^2 full angle); float-free arithmetic, so
+    // the moments hold to double rounding.
+    for (int n : {2, 3, 8, 16, 256})
+        for (std::uint64_t seed : {1ULL, 5ULL}) {
+            CAPTURE(n, seed);
+            const std::vector<glm::dvec2> p = beam_footprint(n, 4.0, seed);
+            REQUIRE(int(p.size()) == n);
+            glm::dvec2 mean(0);
+            double xx = 0, yy = 0, xy = 0;
+            for (const auto &q : p) mean += q / double(n);
+            for (const auto &q : p) xx += q.x * q.x / n, yy += q.y * q.y / n, xy += q.x * q.y / n;
+            CHECK(std::abs(mean.x) < 1e-15);
+            CHECK(std::abs(mean.y) < 1e-15);
+            CHECK(std::sqrt(xx) == Approx(1e-3).epsilon(1e-12));
+            // Two rays lie on one line: no spread across it to scale.
+            if (n > 2) CHECK(std::sqrt(yy) == Approx(1e-3).epsilon(1e-12));
+            CHECK(std::abs(xy) < 1e-18);
+        }
+    CHECK(beam_footprint(1, 4.0, 1) == std::vector<glm::dvec2>{glm::dvec2(0)});
+    CHECK(beam_footprint(16, 4.0, 3) == beam_footprint(16, 4.0, 3));
+    CHECK(beam_footprint(16, 4.0, 3) != beam_footprint(16, 4.0, 4));
+}
+
 TEST_CASE("grid values at +u and -u positions agree at step 0") {
     Experiment e = turntable_experiment(1);
     e.sensor.azimuth = {-4.0, 4.0, 0.25};  // a raster symmetric about the boresight

@@ -1,7 +1,8 @@
 // The beam's width from the plate's edges (lib/diagnose/knife_edge.h), on synth scans.
-// synth's beam is a fixed seeded pattern of sub-rays; with 256 of them its spread along one
-// axis is the nominal Gaussian's within 1 / sqrt(2 * 256) = 4.4% (one standard error), and
-// the fit's divergence grid is an eighth of an octave (9%) apart: hence 15%. The tests read
+// synth's beam is a sunflower spiral of sub-rays whose spread is the nominal Gaussian's
+// (engine/layout.h, beam_footprint); with 256 of them a straight edge crossing it sees a
+// Gaussian's share closely, and the fit's divergence grid is an eighth of an octave (9%)
+// apart: hence 15%. The tests read
 // the truth only to check the answer; 50 steps (0-49 deg) hold every step the measurement
 // uses (its widest candidate footprint fits its window only below about 48 deg).
 #include <fitmat/diagnose/knife_edge.h>

@@ -165,11 +165,15 @@ TEST_CASE("a material fitted under a noisy threshold's correction matches the sa
     INFO("material - truth at the last step " << 100 * last << " %, before it " << 100 * before << " %; the scan's survivors "
                                               << 100 * measured_bias << " %");
     // The survivors of the last step are biased high (about 1.5 % here): a correction
-    // must remove bias, not add to it. One window's mean has a relative noise of about
-    // 5 % / sqrt(2 returns) = 3.5 %, so the mean over 100+ windows has a standard error
-    // near 0.3 %: 1 % is three of them. Before the ratios were held at the curves' ends,
-    // the material was 5 % high here.
+    // must remove bias, not add to it. Over seeds 40-47 (a throwaway copy of this test,
+    // 2026-12-20) the material at the windows' last steps came out 0.6 % low on average
+    // with a spread of 0.7 % from seed to seed (the same before and after the footprints
+    // became spirals), and at the three steps before them 0.3 % low with 0.35 %: the
+    // windows share the fit's factors, so their errors do not average out as independent
+    // windows' would (0.3 % for 100+ of them). 2 % and 1 % are two spreads beyond those
+    // means; this seed reads -1.1 % and -0.5 %. Before the ratios were held at the curves'
+    // ends, the material was 5 % high here.
     CHECK(measured_bias > 0.005);
-    CHECK(std::abs(last) < 0.01);
+    CHECK(std::abs(last) < 0.02);
     CHECK(std::abs(before) < 0.01);
 }
