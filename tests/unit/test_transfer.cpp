@@ -1,8 +1,9 @@
 // Corrected materials transfer (issue 6): a material fitted on scan A under the corrections
 // of A's diagnosis predicts a second scan B of the same sample better than one fitted
-// without them when A's turntable zero was off, its holder tilted or its sensor clipped,
-// and no worse when A had no effect or a wider beam (recorded, not applied). B turns
-// the holder about the other axis, has no effect, and shares A's seed and so its texture.
+// without them when A's turntable zero was off, its holder tilted, its sensor clipped or
+// its threshold was raised, and no worse when A had no effect or a wider beam (recorded,
+// not applied). B turns the holder about the other axis, has no effect, and shares A's
+// seed and so its texture.
 // The diagnosis sees only A; the truth is not read.
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/fit/fit.h>
@@ -88,6 +89,17 @@ TEST_CASE("a material corrected for a ceiling predicts a second scan better", "[
     REQUIRE(t.corrections.effects == std::vector<std::string>{"saturation"});
     CHECK(t.corrections.ceiling_digits == Approx(1850).margin(10));   // the diagnosis test's tolerance
     CHECK(t.corrected_rmse < 0.95 * t.uncorrected_rmse);
+}
+
+TEST_CASE("a material corrected for a raised detection threshold predicts a second scan better", "[diagnose][transfer][slow]") {
+    // The correction removes the survivors' upward bias only in the windows near the
+    // threshold's transition, a small share of B's: `scripts/transfer.sh`, which predicts B
+    // under B's own 1300-digit threshold, measures 0.8 % on this scan (README). Everything
+    // is seeded, so the comparison is exact, not statistical; only the direction is asked.
+    Transfer t = transfer(44, {"detection_threshold=1700"}, {"detection_threshold"});
+    REQUIRE(t.corrections.effects == std::vector<std::string>{"detection_threshold"});
+    CHECK(t.corrections.threshold_digits == Approx(1700).margin(15));   // the diagnosis test's tolerance
+    CHECK(t.corrected_rmse < t.uncorrected_rmse);
 }
 
 TEST_CASE("a beam measured wider than the datasheet is recorded and not applied to the factors", "[diagnose][transfer][slow]") {
