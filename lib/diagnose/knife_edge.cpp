@@ -65,7 +65,13 @@ nlohmann::json KnifeEdge::json() const {
               {"offset_nuisance_deg", offset_deg},
               {"tilt_nuisance_deg", tilt_deg},
               {"returns", returns},
-              {"edges", edges_j}});
+              {"edges", edges_j},
+              {"profile",
+               {{"offset_sigmas", profile_z},
+                {"plate_share", profile_share},
+                {"about", "mean share of the plate, (power - beyond) / (plate - beyond) at each step's fitted levels, of the "
+                          "returns across the kept edges, by their offset beyond the edge in sigmas of the datasheet's "
+                          "footprint there; a beam of divergence D crosses as Phi(-offset * datasheet / D)"}}}});
     return j;
 }
 
@@ -81,6 +87,8 @@ constexpr double kMinExplained = 0.8;
 constexpr int kMinSteps = 8;
 constexpr int kBootstrap = 400, kBlock = 5;
 constexpr double kAngleProbe = 1e-4;         // rad, for the footprint's spread
+constexpr double kProfileReach = 24;         // the profile's bins: +-24 datasheet sigmas
+constexpr int kProfileBins = 96;
 
 struct Return {
     int k;
@@ -388,7 +396,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         if (sse) *sse = best;
         return at;
     };
-    std::vector<double> all(std::size_t(S), 1.0);
+    std::vector<double> all(std::size_t(S), 1.0), share_sum(std::size_t(kProfileBins), 0.0), share_n(std::size_t(kProfileBins), 0.0);
     std::vector<int> pos;
     const int jhat = solve(all, -1, &pos, nullptr);
     out.divergence_mrad = grid[std::size_t(jhat)];
@@ -400,10 +408,12 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         es.position_m = sd.roi_end + sd.sign * (centre[f] - kFineHalf_m + pos[f] * kFine_m);
         es.explained = found[f].explained;
         es.steps = int(std::count(found[f].use.begin(), found[f].use.end(), 1));
-        // The contrast at the fit.
+        // The contrast at the fit, and each return's share of the plate, (y - B) / (A - B),
+        // in the profile's bins of its offset in datasheet footprints.
         Placed p = place(g, sd);
-        std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + pos[f] * kFine_m, out.divergence_mrad, S);
-        std::vector<double> c;
+        const double edge = centre[f] - kFineHalf_m + pos[f] * kFine_m;
+        std::vector<Sums> s = step_sums(p, edge, out.divergence_mrad, S);
+        std::vector<double> c, level_a(std::size_t(S), NAN), level_b(std::size_t(S), NAN);
         for (int k = 0; k < S; ++k) {
             if (!found[f].use[std::size_t(k)]) continue;
             const Sums &q = s[std::size_t(k)];
@@ -412,14 +422,31 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             if (!(det > 0)) continue;
             const double A = (q.yf * q.gg - q.yg * q.fg) / det, B = (q.yg * q.ff - q.yf * q.fg) / det;
             if (A + B > 0) c.push_back(2 * std::abs(A - B) / (A + B));
+            level_a[std::size_t(k)] = A, level_b[std::size_t(k)] = B;
         }
         if (!c.empty()) {
             std::nth_element(c.begin(), c.begin() + std::ptrdiff_t(c.size() / 2), c.end());
             es.contrast = c[c.size() / 2];
         }
+        for (std::size_t i = 0; i < p.x.size(); ++i) {
+            const std::size_t k = std::size_t(p.k[i]);
+            const double x = p.x[i] - edge, A = level_a[k], B = level_b[k];
+            if (!found[f].use[k] || std::abs(x) > kWindow_m || !(std::abs(A - B) > 0.1 * std::abs(A + B))) continue;
+            const double z = x / (p.s[i] * out.datasheet_mrad * 1e-3 / 4);
+            const int b = int(std::floor((z + kProfileReach) / (2 * kProfileReach) * kProfileBins));
+            if (b < 0 || b >= kProfileBins) continue;
+            share_sum[std::size_t(b)] += (p.y[i] - B) / (A - B);
+            share_n[std::size_t(b)] += 1;
+        }
         out.returns += es.returns;
         out.edges.push_back(es);
     }
+
+    for (int b = 0; b < kProfileBins; ++b)
+        if (share_n[std::size_t(b)] >= 3) {
+            out.profile_z.push_back(-kProfileReach + (b + 0.5) * 2 * kProfileReach / kProfileBins);
+            out.profile_share.push_back(share_sum[std::size_t(b)] / share_n[std::size_t(b)]);
+        }
 
     // Interval: block bootstrap over steps.
     {

@@ -40,6 +40,9 @@ struct KnifeEdge {
     // beyond levels (two numbers of that step), the edge and the beam come from the others.
     double heldout_rmse_datasheet = 0, heldout_rmse_measured = 0, gain = 0;
     long returns = 0;
+    // The crossing itself, for plots: the returns' mean share of the plate at the fit, in bins
+    // of their offset beyond the edge in sigmas of the datasheet's footprint there.
+    std::vector<double> profile_z, profile_share;
     // Wider than the datasheet: the interval's low end above kWiderThanDatasheet times it,
     // and the measured beam predicts held-out steps better.
     bool wider() const;

@@ -134,6 +134,31 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
         }
     }
     const auto &j = d.report;
+    // The beam's crossing of the plate's edges (diagnose/knife_edge.h), with the datasheet's
+    // and the measured beam's Gaussian share.
+    const bool beam_plot = j.contains("beam_width") && j["beam_width"].is_object() && j["beam_width"].value("measured", false) &&
+                           !j["beam_width"]["profile"]["offset_sigmas"].empty();
+    if (beam_plot) {
+        const auto &b = j["beam_width"];
+        const std::vector<double> z = b["profile"]["offset_sigmas"], share = b["profile"]["plate_share"];
+        const double ratio = double(b["datasheet_mrad"]) / double(b["divergence_mrad"]);
+        LinePlot p;
+        p.title = "returns across the plate's edges: share of the plate by offset beyond the edge";
+        p.x_label = "offset beyond the edge (sigmas of the datasheet's footprint)";
+        p.y_label = "share of the plate";
+        p.series.push_back({z, share, 0x000000, 2});
+        p.legend.push_back("returns, bin means");
+        Series ds{{}, {}, 0x7f7f7f, 1}, fit{{}, {}, 0xd62728, 1};
+        for (double x = z.front(); x <= z.back() + 1e-9; x += (z.back() - z.front()) / 400) {
+            ds.x.push_back(x), ds.y.push_back(0.5 * std::erfc(x / std::sqrt(2.0)));
+            fit.x.push_back(x), fit.y.push_back(0.5 * std::erfc(x * ratio / std::sqrt(2.0)));
+        }
+        p.series.push_back(std::move(ds));
+        p.legend.push_back("datasheet, " + fmt(double(b["datasheet_mrad"])) + " mrad");
+        p.series.push_back(std::move(fit));
+        p.legend.push_back("measured, " + fmt(double(b["divergence_mrad"])) + " mrad");
+        write_png(out.path() / "report_beam_edge.png", p);
+    }
     std::ofstream h(out.path() / "report.html");
     h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())
       << "</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}td,th{padding:2px 8px;text-align:right}"
@@ -158,6 +183,20 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
         for (const auto &f : j["findings"])
             if (f.contains("resolution"))
                 h << "<p>" << html(f["effect"].get<std::string>()) << ": " << html(f["resolution"].get<std::string>()) << ".</p>\n";
+    }
+    if (j.contains("beam_width") && j["beam_width"].is_object()) {
+        const auto &b = j["beam_width"];
+        h << "<h2>Beam width at the plate's edges</h2>\n";
+        if (!b.value("measured", false))
+            h << "<p>Not measured: " << html(b["reason"].get<std::string>()) << ". The beam, if a candidate, was fitted to the grids.</p>\n";
+        else {
+            h << "<p id=\"beam_width\">" << fmt(double(b["divergence_mrad"])) << " mrad (95% interval " << fmt(double(b["interval_mrad"][0])) << "&ndash;"
+              << fmt(double(b["interval_mrad"][1])) << "), datasheet " << fmt(double(b["datasheet_mrad"])) << " mrad: "
+              << (b["wider_than_datasheet"].get<bool>() ? "wider than the datasheet" : "not wider than the datasheet") << ". Rule: "
+              << html(b["rule"].get<std::string>()) << ". Held-out gain on the edges' returns " << fmt(100 * double(b["gain"]), "%.1f%%")
+              << ", from " << b["edges"].size() << " edge(s) and " << b["returns"].get<long>() << " returns.</p>\n";
+            if (beam_plot) h << "<p><img src=\"report_beam_edge.png\" alt=\"share of the plate across its edges\"></p>\n";
+        }
     }
     h << "<h2>Unexplained structure</h2>\n";
     if (j["unexplained"].empty())

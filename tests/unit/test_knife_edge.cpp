@@ -5,13 +5,19 @@
 // apart: hence 15%. The tests read
 // the truth only to check the answer; 50 steps (0-49 deg) hold every step the measurement
 // uses (its widest candidate footprint fits its window only below about 48 deg).
+#include "helpers.h"
+
+#include <fitmat/diagnose/diagnose.h>
 #include <fitmat/diagnose/knife_edge.h>
+#include <fitmat/report/diagnosis_report.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
 
 #include <catch2/catch.hpp>
 
 #include <cmath>
+#include <fstream>
+#include <iterator>
 
 using namespace fitmat;
 
@@ -48,6 +54,22 @@ TEST_CASE("the knife edge measures a beam wider than the datasheet and the datas
         CHECK(std::abs(std::abs(e.position_m) - 0.06) < 5e-4);
     }
 
+    // The crossing follows the measured beam's Gaussian share, not the datasheet's. The
+    // bins' means scatter with the texture and the speckle (5 %) of the returns in them:
+    // 0.1 RMS is several times that, and the datasheet's curve misses by far more.
+    REQUIRE(k.profile_z.size() > 20);
+    double to_fit = 0, to_sheet = 0;
+    for (std::size_t i = 0; i < k.profile_z.size(); ++i) {
+        const double z = k.profile_z[i], y = k.profile_share[i];
+        to_fit += std::pow(y - 0.5 * std::erfc(z * k.datasheet_mrad / k.divergence_mrad / std::sqrt(2.0)), 2);
+        to_sheet += std::pow(y - 0.5 * std::erfc(z / std::sqrt(2.0)), 2);
+    }
+    to_fit = std::sqrt(to_fit / double(k.profile_z.size()));
+    to_sheet = std::sqrt(to_sheet / double(k.profile_z.size()));
+    CAPTURE(to_fit, to_sheet);
+    CHECK(to_fit < 0.1);
+    CHECK(to_sheet > 2 * to_fit);
+
     const Dataset plain = fine_beam_scan(9, {});
     const diagnose::KnifeEdge n = diagnose::measure_knife_edge(plain.experiment, plain.steps);
     REQUIRE(n.measured);
@@ -73,6 +95,31 @@ TEST_CASE("the knife edge measures the beam beside a turntable offset, which it 
     REQUIRE(s.measured);
     // Under the nominal poses the beam comes out further from the truth (3.1 mrad here).
     CHECK(std::abs(s.divergence_mrad - 4) > std::abs(k.divergence_mrad - 4));
+}
+
+TEST_CASE("the diagnosis names the measured beam and its report plots the crossing", "[diagnose][knife_edge][slow]") {
+    const Dataset d = fine_beam_scan(9, {"beam_divergence=6"});
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 16;
+    opts.candidates = {"beam_divergence"};
+    diagnose::Problem P(d, opts.grid, *engine, opts.simulation);
+    const diagnose::Diagnosis r = diagnose::diagnose(P, opts);
+    REQUIRE(r.report["findings"].size() == 1);
+    const auto &f = r.report["findings"][0];
+    CHECK(f["effect"] == "beam_divergence");
+    CHECK(double(f["parameters"]["divergence_mrad"]) == Approx(6).epsilon(0.15));
+    CHECK(double(f["heldout_rmse_after"]) < double(f["heldout_rmse_before"]));
+    // The model carries it from the start, and no grids' trial of it was run.
+    CHECK(r.stages.at(1).effect == "beam_divergence");
+    CHECK(r.report["candidates"].empty());
+    test::TempDir dir;
+    report::write_diagnosis_report(dir / "rep", P, r);
+    std::ifstream in(dir / "rep/report.html");
+    const std::string page((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    CHECK(page.find("src=\"report_beam_edge.png\"") != std::string::npos);
+    CHECK(page.find("wider than the datasheet") != std::string::npos);
+    CHECK(std::filesystem::file_size(dir / "rep/report_beam_edge.png") > 1000);
 }
 
 TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knife_edge]") {
