@@ -24,6 +24,7 @@
 //              blocks of kBlock consecutive steps (neighbouring steps see the same texture
 //              at the edge), the edges refitted in each.
 #include <fitmat/diagnose/knife_edge.h>
+#include <fitmat/core/error.h>
 #include <fitmat/engine/layout.h>
 
 #include <glm/geometric.hpp>
@@ -244,6 +245,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     out.offset_deg = o.angle_offset_deg;
     const int S = int(e.steps.size());
     const Sensor &sensor = e.sensor;
+    if (returns.size() != e.steps.size()) throw Error(ErrorKind::internal, "knife edge: returns for a different number of steps");
     if (!(out.datasheet_mrad > 0) || out.datasheet_mrad > kMaxDivergence) {
         out.reason = "the datasheet gives no usable beam divergence";
         return out;
