@@ -12,7 +12,8 @@
 //              fitted by least squares, y the return's power over its step's median on
 //              that side. Steps whose widest candidate footprint (kMaxDivergence) would not
 //              fit in the window are left out, and so are steps without returns at least a
-//              third of the window from the edge on each side.
+//              third of the window from the edge on each side, and steps whose brightest
+//              reading is a plateau (a ceiling clips them).
 //   edge       found along each of the ROI's four sides, in the reach the reader keeps
 //              beyond it: the position whose step function explains the most of the
 //              windows' variance; kept where it explains at least kMinExplained of it.
@@ -86,6 +87,9 @@ constexpr double kCoarse_m = 5e-4, kFine_m = 1e-4, kFineHalf_m = 3e-3;
 constexpr double kPoseHalfDeg = 3, kPoseStepDeg = 0.1;
 constexpr double kMinExplained = 0.8;
 constexpr int kMinSteps = 8;
+// A step's side is clipped when this share of its returns (and 3 at least) read its one
+// brightest value: unclipped readings, with speckle, rarely repeat a digit that often.
+constexpr double kPlateau = 0.05;
 constexpr int kBootstrap = 400, kBlock = 5;
 constexpr double kAngleProbe = 1e-4;         // rad, for the footprint's spread
 constexpr double kProfileReach = 24;         // the profile's bins: +-24 datasheet sigmas
@@ -101,6 +105,7 @@ struct Side {
     int axis, sign;   // edge of coordinate `axis` at the ROI's low (-1) or high (+1) end
     double roi_end;
     std::vector<Return> r;
+    std::vector<char> clipped;   // per step: its brightest reading a plateau (kPlateau)
 };
 
 struct Hit {
@@ -272,9 +277,16 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             }
         }
         for (std::size_t i = 0; i < sides.size(); ++i) {
+            sides[i].clipped.push_back(0);
             if (got[i].empty()) continue;
             std::vector<float> p;
             for (auto &[w, d] : got[i]) p.push_back(w);
+            // A clipped side reads its ceiling on every return it clips, one whole digit
+            // (eq. 1: the same power): such a step's crossing is flattened where the plate
+            // is brightest, and sharpened, so it is left out.
+            const float top = *std::max_element(p.begin(), p.end());
+            const auto at_top = std::count(p.begin(), p.end(), top);
+            sides[i].clipped.back() = char(at_top >= 3 && double(at_top) >= kPlateau * double(p.size()));
             std::nth_element(p.begin(), p.begin() + std::ptrdiff_t(p.size() / 2), p.end());
             const float med = p[p.size() / 2];
             for (auto &[w, d] : got[i]) sides[i].r.push_back({k, w / med, d});
@@ -290,6 +302,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         Found best{i, 0, {}, -1};
         for (double edge = kWindow_m / 3; edge < reach - kWindow_m; edge += kCoarse_m) {
             std::vector<char> use = usable_steps(p, edge, S);
+            for (int k = 0; k < S; ++k)
+                if (sides[i].clipped[std::size_t(k)]) use[std::size_t(k)] = 0;
             EdgeScore sc = score(p, edge, 2 * out.datasheet_mrad, use);
             if (sc.steps < kMinSteps || !(sc.const_sse > 0)) continue;
             const double ex = 1 - sc.sse / sc.const_sse;
@@ -300,6 +314,15 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     if (found.empty()) {
         out.reason = "no edge of the plate within reach of the ROI explains " + std::to_string(int(100 * kMinExplained)) +
                      "% of the returns' variance across it at " + std::to_string(kMinSteps) + " steps or more";
+        long clipped = 0, seen = 0;
+        for (const Side &sd : sides)
+            for (int k = 0; k < S; ++k) {
+                clipped += sd.clipped[std::size_t(k)];
+                seen += std::any_of(sd.r.begin(), sd.r.end(), [k](const Return &q) { return q.k == k; });
+            }
+        if (clipped > 0)
+            out.reason += " (the readings beside the edges are clipped, a plateau at their brightest value, at " + std::to_string(clipped) +
+                          " of " + std::to_string(seen) + " steps' sides)";
         return out;
     }
 

@@ -132,4 +132,12 @@ TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knif
     CHECK_FALSE(k.wider());
     CHECK(k.reason.find("no edge") != std::string::npos);
     CHECK(k.json()["reason"] == k.reason);
+
+    // A ceiling below the plate's readings flattens the crossing where the plate is
+    // brightest, which would read as a sharper edge: those steps are left out, and here
+    // (white paint clipped at 1850 digits up to about 45 deg) too few remain.
+    const Dataset clipped = fine_beam_scan(46, {"beam_divergence=8", "saturation=1850"});
+    const diagnose::KnifeEdge c = diagnose::measure_knife_edge(clipped.experiment, clipped.steps);
+    CHECK_FALSE(c.measured);
+    CHECK(c.reason.find("clipped") != std::string::npos);
 }
