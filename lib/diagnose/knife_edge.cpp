@@ -182,11 +182,17 @@ struct Sums {
         if (x < -kWindow_m / 3) ++plate;
         if (x > kWindow_m / 3) ++beyond;
     }
-    double sse() const {
+    // The least-squares plate and beyond levels (A, B); false where the two are not told
+    // apart (every return on one side).
+    bool levels(double &A, double &B) const {
         const double det = ff * gg - fg * fg;
-        if (!(det > 1e-12 * (ff * gg + 1e-300))) return const_sse();
-        const double A = (yf * gg - yg * fg) / det, B = (yg * ff - yf * fg) / det;
-        return std::max(0.0, yy - A * yf - B * yg);
+        if (!(det > 1e-12 * (ff * gg + 1e-300))) return false;
+        A = (yf * gg - yg * fg) / det, B = (yg * ff - yf * fg) / det;
+        return true;
+    }
+    double sse() const {
+        double A, B;
+        return levels(A, B) ? std::max(0.0, yy - A * yf - B * yg) : const_sse();
     }
     double const_sse() const { return n ? std::max(0.0, yy - y * y / double(n)) : 0.0; }
 };
@@ -443,9 +449,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             if (!found[f].use[std::size_t(k)]) continue;
             const Sums &q = s[std::size_t(k)];
             es.returns += q.n;
-            const double det = q.ff * q.gg - q.fg * q.fg;
-            if (!(det > 0)) continue;
-            const double A = (q.yf * q.gg - q.yg * q.fg) / det, B = (q.yg * q.ff - q.yf * q.fg) / det;
+            double A, B;
+            if (!q.levels(A, B)) continue;
             if (A + B > 0) c.push_back(2 * std::abs(A - B) / (A + B));
             level_a[std::size_t(k)] = A, level_b[std::size_t(k)] = B;
         }
