@@ -4,7 +4,10 @@
 // plate plus the holder's behind it times the rest; as the holder turns, the footprints
 // cross the edge at many offsets, and the shape of that crossing is the beam's profile,
 // whatever the sample's texture. The grids cannot tell a wider beam from texture at the
-// grid's spacing (README, "fitmat diagnose", limits); the edge can.
+// grid's spacing (README, "fitmat diagnose", limits); the edge can. Readings clipped at a
+// ceiling are censored readings there, and a side of the crossing whose beams were all lost
+// under the detection threshold has its level tied to the other's, so the crossing is read
+// beside either sensor effect too.
 #pragma once
 
 #include <fitmat/scan/dataset.h>
@@ -23,7 +26,8 @@ struct KnifeEdgeSide {
     double position_m = 0;        // the edge, m in M
     double contrast = 0;          // median |plate - beyond| / (plate + beyond) * 2 over its steps
     int steps = 0;                // steps with returns on both sides in its window
-    long returns = 0;
+    long returns = 0;             // read, in its steps' windows
+    long lost = 0, clipped = 0;   // beams there lost under the threshold, readings clipped at the ceiling (censored)
     double explained = 0;         // share of its windows' variance the edge explains
 };
 
@@ -35,11 +39,17 @@ struct KnifeEdge {
     double divergence_mrad = 0;           // 1/e^2 full angle, as beam_divergence's
     double lo_mrad = 0, hi_mrad = 0;      // 95% interval, block bootstrap over steps
     double offset_deg = 0, tilt_deg = 0;  // turntable offset and holder tilt fitted with it (nuisances), deg
-    // Held-out (steps k-fold, interleaved) RMS of the edge windows' relative power, with the
-    // datasheet's beam and with the measured one; each held-out step keeps its own plate and
-    // beyond levels (two numbers of that step), the edge and the beam come from the others.
+    // Held-out (steps k-fold, interleaved) RMS relative residual of the edge windows'
+    // returns (a censored one's -2 ln P sigma^2 in place of its square), with the datasheet's
+    // beam and with the measured one; each held-out step keeps its own plate and beyond
+    // levels (two numbers of that step), the edge and the beam come from the others.
     double heldout_rmse_datasheet = 0, heldout_rmse_measured = 0, gain = 0;
     long returns = 0;
+    // The ceiling the clipped readings were censored at (digits), NaN where none.
+    double ceiling_digits = 0;
+    // Where a step's side reads nothing (all lost or clipped), its level tied to the other's:
+    // beyond over plate = ratio exp(ln_slope (angle - mean angle) / 45 deg), fitted.
+    struct Tie { bool used = false; double ratio = 0, ln_slope = 0; } tie;
     // The crossing itself, for plots: the returns' mean share of the plate at the fit, in bins
     // of their offset beyond the edge in sigmas of the datasheet's footprint there.
     std::vector<double> profile_z, profile_share;

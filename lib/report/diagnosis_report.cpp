@@ -195,6 +195,19 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
               << (b["wider_than_datasheet"].get<bool>() ? "wider than the datasheet" : "not wider than the datasheet") << ". Rule: "
               << html(b["rule"].get<std::string>()) << ". Held-out gain on the edges' returns " << fmt(100 * double(b["gain"]), "%.1f%%")
               << ", from " << b["edges"].size() << " edge(s) and " << b["returns"].get<long>() << " returns.</p>\n";
+            long lost = 0, clipped = 0;
+            for (const auto &e : b["edges"]) lost += e.value("lost", 0L), clipped += e.value("clipped", 0L);
+            if (lost > 0 || clipped > 0) {
+                const auto &c = b["censored"];
+                h << "<p>" << lost << " beams there were lost under the detection threshold (no value; they count for their side) and " << clipped
+                  << " readings were clipped at the ceiling";
+                if (c["ceiling_digits"].is_number()) h << " (" << fmt(double(c["ceiling_digits"]), "%.0f") << " digits)";
+                h << ", counted as censored readings.";
+                if (b["tied_levels"]["used"].get<bool>())
+                    h << " Where a side of a step's crossing read nothing, its level was tied to the other's (beyond over plate "
+                      << fmt(double(b["tied_levels"]["ratio_at_mean_angle"]), "%.3f") << " at the mean angle).";
+                h << "</p>\n";
+            }
             if (beam_plot) h << "<p><img src=\"report_beam_edge.png\" alt=\"share of the plate across its edges\"></p>\n";
         }
     }

@@ -40,14 +40,23 @@ public:
         // (the window half-width is the grid spacing, at most the ROI size).
         reach_lo_ = roi_.lo() - roi_.size;
         reach_hi_ = roi_.hi() + roi_.size;
+        origin_ = glm::dvec3(to_sample_ * glm::dvec4(0, 0, 0, 1));
     }
 
     void operator()(std::span<const PlyVertex> chunk) {
         out_.cloud_points += static_cast<std::int64_t>(chunk.size());
         for (const auto &p : chunk) {
             glm::dvec4 m = to_sample_ * glm::dvec4(p.x, p.y, p.z, 1.0);
-            if (std::abs(m.z) > tol_) continue;
-            if (m.x < reach_lo_.x || m.x > reach_hi_.x || m.y < reach_lo_.y || m.y > reach_hi_.y) continue;
+            if (std::abs(m.z) > tol_ || m.x < reach_lo_.x || m.x > reach_hi_.x || m.y < reach_lo_.y || m.y > reach_hi_.y) {
+                // An echo off the surface (a clamp, the wall behind the holder) of a beam
+                // aimed within reach: its beam returned, so it is not a lost one.
+                const glm::dvec3 d = glm::dmat3(to_sample_) * glm::dvec3(p.x, p.y, p.z);
+                const double t = d.z < 0 ? -origin_.z / d.z : -1;
+                const glm::dvec2 h = glm::dvec2(origin_) + t * glm::dvec2(d);
+                if (t > 0 && h.x >= reach_lo_.x && h.x <= reach_hi_.x && h.y >= reach_lo_.y && h.y <= reach_hi_.y)
+                    if (std::int32_t b = beam_index(sensor_, p.x, p.y, p.z); b >= 0) out_.off_surface.push_back(b);
+                continue;
+            }
             SamplePoint sp{float(m.x), float(m.y), float(m.z), float(sensor_.power(p.intensity)),
                            beam_index(sensor_, p.x, p.y, p.z)};
             if (roi_.contains({m.x, m.y})) ++out_.roi_points;
@@ -64,6 +73,7 @@ private:
     StepPoints &out_;
     glm::dmat4 to_sample_;
     double tol_;
+    glm::dvec3 origin_{0};   // the sensor in the sample's frame
     glm::dvec2 reach_lo_, reach_hi_;
     std::int64_t &kept_;
     std::int64_t max_points_;

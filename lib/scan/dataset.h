@@ -26,6 +26,11 @@ struct StepPoints {
     std::vector<SamplePoint> points;  // near the surface and within reach of the ROI
     std::int64_t cloud_points = 0;    // all vertices of the cloud
     std::int64_t roi_points = 0;      // of those, inside the ROI and near the surface
+    // Raster beams aimed within reach of the ROI (their ray meets the surface's plane there)
+    // whose vertex is not kept: off the surface (a clamp, the wall behind the holder). They
+    // echoed, so a reader that counts the missing ones (the knife edge's threshold) must
+    // not count them.
+    std::vector<std::int32_t> off_surface;
 };
 
 struct Dataset {

@@ -133,11 +133,42 @@ TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knif
     CHECK(k.reason.find("no edge") != std::string::npos);
     CHECK(k.json()["reason"] == k.reason);
 
-    // A ceiling below the plate's readings flattens the crossing where the plate is
-    // brightest, which would read as a sharper edge: those steps are left out, and here
-    // (white paint clipped at 1850 digits up to about 45 deg) too few remain.
+}
+
+TEST_CASE("the knife edge reads the crossing through a ceiling and under a raised threshold", "[diagnose][knife_edge]") {
+    // White paint reads about 1900 digits on the plate and 1600 on the holder behind it. A
+    // ceiling at 1850 clips the plate's side of every crossing up to about 45 deg, and a
+    // threshold at 1700 loses the holder's side of all of them: the clipped readings enter
+    // as censored readings, the lost beams count for their side, and a side that reads
+    // nothing has its level tied to the other's (knife_edge.cpp). 20%: as the netting test in test_diagnose.cpp, the
+    // divergence grid's 9% and the footprint's finite pattern.
     const Dataset clipped = fine_beam_scan(46, {"beam_divergence=8", "saturation=1850"});
     const diagnose::KnifeEdge c = diagnose::measure_knife_edge(clipped.experiment, clipped.steps);
-    CHECK_FALSE(c.measured);
-    CHECK(c.reason.find("clipped") != std::string::npos);
+    REQUIRE(c.measured);
+    CHECK(c.divergence_mrad == Approx(8).epsilon(0.2));
+    CHECK(c.wider());
+    CHECK(c.ceiling_digits == Approx(1850).margin(1));   // the plateau's own reading
+    CHECK(c.tie.used);
+    long clipped_n = 0;
+    for (const auto &e : c.edges) clipped_n += e.clipped;
+    CHECK(clipped_n > 100);
+    CHECK(c.json()["censored"]["ceiling_digits"].is_number());
+
+    const Dataset lost = fine_beam_scan(47, {"beam_divergence=8", "detection_threshold=1700"});
+    const diagnose::KnifeEdge t = diagnose::measure_knife_edge(lost.experiment, lost.steps);
+    REQUIRE(t.measured);
+    CHECK(t.divergence_mrad == Approx(8).epsilon(0.2));
+    CHECK(t.wider());
+    CHECK(t.tie.used);
+    long lost_n = 0;
+    for (const auto &e : t.edges) lost_n += e.lost;
+    CHECK(lost_n > 100);
+
+    // The same ceiling and threshold with the datasheet's beam: no wider one.
+    for (const char *effect : {"saturation=1850", "detection_threshold=1700"}) {
+        const Dataset plain = fine_beam_scan(effect[0] == 's' ? 46 : 47, {effect});
+        const diagnose::KnifeEdge n = diagnose::measure_knife_edge(plain.experiment, plain.steps);
+        INFO(effect << ": " << n.json().dump());
+        CHECK_FALSE(n.wider());
+    }
 }

@@ -140,3 +140,40 @@ TEST_CASE("a dataset that keeps more points than the cap is refused naming the c
         CHECK_THAT(e.what(), Catch::Contains("steps/00") && !Catch::Contains("steps/009.ply"));
     }
 }
+
+TEST_CASE("the reader keeps the beams it drops off the surface, so a beam with no vertex returned nothing") {
+    // At 0 deg every raster beam aimed within the reader's reach meets the plate, the holder
+    // (brighter than synth's threshold there), a clamp or the wall: each is a kept return or
+    // an off-surface one, never both, and none is missing (the knife edge counts the missing
+    // ones as lost under the threshold).
+    synth::Options o;
+    o.material = "white_paint";
+    o.steps = 1;
+    synth::Scan s = synth::synthesize(o);
+    Dataset d = make_dataset(s.experiment, s.clouds, "synth");
+    const Experiment &e = d.experiment;
+    const glm::dmat4 to_sample = glm::affineInverse(e.steps[0].sample_to_sensor);
+    const glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
+    const glm::dvec2 lo = e.roi.lo() - e.roi.size, hi = e.roi.hi() + e.roi.size;
+    std::vector<int> seen(std::size_t(e.sensor.azimuth.count() * e.sensor.elevation.count()), 0);
+    for (const SamplePoint &p : d.steps[0].points)
+        if (p.beam >= 0) seen[std::size_t(p.beam)] |= 1;
+    for (std::int32_t b : d.steps[0].off_surface) seen[std::size_t(b)] |= 2;
+    int aimed = 0, kept = 0, off = 0, both = 0, missing = 0;
+    for (int ie = 0; ie < e.sensor.elevation.count(); ++ie)
+        for (int ia = 0; ia < e.sensor.azimuth.count(); ++ia) {
+            const glm::dvec3 dir = glm::dmat3(to_sample) * e.sensor.beam_direction(e.sensor.azimuth.value(ia), e.sensor.elevation.value(ie));
+            const double t = -origin.z / dir.z;
+            const glm::dvec2 h = glm::dvec2(origin) + t * glm::dvec2(dir);
+            // A millimetre inside the reach: range noise moves a vertex, not its beam.
+            if (!(t > 0) || h.x < lo.x + 1e-3 || h.x > hi.x - 1e-3 || h.y < lo.y + 1e-3 || h.y > hi.y - 1e-3) continue;
+            ++aimed;
+            const int v = seen[std::size_t(ie * e.sensor.azimuth.count() + ia)];
+            kept += v == 1, off += v == 2, both += v == 3, missing += v == 0;
+        }
+    CHECK(aimed > 500);
+    CHECK(off > 0);          // the clamps
+    CHECK(both == 0);
+    CHECK(missing == 0);
+    CHECK(kept + off == aimed);
+}
