@@ -394,28 +394,30 @@ TEST_CASE("diagnosis finds a wider beam beside a turntable offset", "[diagnose][
     check_gain(*o);
 }
 
+// An 8 mrad beam's finding: the tolerance as the netting test's above.
+static void check_beam8(const nlohmann::json &report) {
+    const auto *beam = finding(report, "beam_divergence");
+    REQUIRE(beam);
+    CHECK(double((*beam)["parameters"]["divergence_mrad"]) == Approx(8).epsilon(0.2));
+    check_gain(*beam);
+}
+
 TEST_CASE("diagnosis finds a wider beam beside a raised threshold and beside a ceiling", "[diagnose][slow]") {
     // White paint: about 1900 digits on the plate, 1600 on the holder. At 1700 the holder's
     // side of every edge is lost; at 1850 the plate's side is clipped. The edge measurement
     // counts both as censored readings (knife_edge.cpp), and the grids name the sensor
-    // effect beside it. The beam's tolerance as the netting test's above; the threshold's
-    // and the ceiling's as their own tests' in part one.
+    // effect beside it. The threshold's and the ceiling's tolerances are their own tests' in
+    // part one.
     const std::vector<std::string> candidates = {"detection_threshold", "saturation", "beam_divergence"};
     Run t = diagnose_synth("white_paint", 47, {"beam_divergence=8", "detection_threshold=1700"}, candidates);
-    const auto *beam = finding(t.report, "beam_divergence");
-    REQUIRE(beam);
-    CHECK(double((*beam)["parameters"]["divergence_mrad"]) == Approx(8).epsilon(0.2));
-    check_gain(*beam);
+    check_beam8(t.report);
     const auto *thr = finding(t.report, "detection_threshold");
     REQUIRE(thr);
     CHECK(std::abs(double((*thr)["parameters"]["threshold_digits"]) - 1700) < 15);
     CHECK(finding(t.report, "saturation") == nullptr);
 
     Run c = diagnose_synth("white_paint", 46, {"beam_divergence=8", "saturation=1850"}, candidates);
-    beam = finding(c.report, "beam_divergence");
-    REQUIRE(beam);
-    CHECK(double((*beam)["parameters"]["divergence_mrad"]) == Approx(8).epsilon(0.2));
-    check_gain(*beam);
+    check_beam8(c.report);
     const auto *sat = finding(c.report, "saturation");
     REQUIRE(sat);
     CHECK(std::abs(double((*sat)["parameters"]["ceiling_digits"]) - 1850) < 10);
