@@ -252,7 +252,8 @@ struct Sums {
         wsum += w;
         ++n;
     }
-    long count() const { return n + long(cens.size()); }
+    // The returns with a term in Q: the read and the clipped ones (a lost beam has none).
+    long count() const { return n + long(std::count_if(cens.begin(), cens.end(), [](const Cens &c) { return c.how != kLost; })); }
     // The fitted plate and beyond levels (A, B); false where the two are not told apart
     // (every return on one side).
     bool levels(double &A, double &B) const {
@@ -322,13 +323,12 @@ private:
         for (const Cens &c : cens) {
             if (c.how == kLost) continue;   // no term (Sums, above)
             const double F = double(c.F), G = 1 - F, mu = A * F + B * G;
-            const double sc = sigma_rel * double(c.c) + 1e-12, sign = -1.0;   // at or above c
-            const double z = sign * (double(c.c) - mu) / sc;
+            const double sc = sigma_rel * double(c.c) + 1e-12, z = (mu - double(c.c)) / sc;   // at or above c
             if (z > 8) continue;   // P = 1 - 6e-16: no term
             const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
             const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
             q += -2 * s2 * std::log(P);
-            const double d1 = 2 * s2 * sign * lambda / sc;                                  // dQ / dmu
+            const double d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
             const double d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
             g[0] += d1 * F, g[1] += d1 * G;
             h[0] += d2 * F * F, h[1] += d2 * F * G, h[2] += d2 * G * G;
@@ -409,13 +409,13 @@ std::vector<char> usable_steps(const Placed &p, double edge, int steps) {
     return use;
 }
 
-struct EdgeScore { double sse = 0, const_sse = 0; long n = 0; int steps = 0; };
+struct EdgeScore { double sse = 0, const_sse = 0; int steps = 0; };
 
 EdgeScore score(const Placed &p, double edge, double divergence, const std::vector<char> &use, bool with_const = false) {
     EdgeScore e;
     std::vector<Sums> s = step_sums(p, edge, divergence, int(use.size()));
     for (std::size_t k = 0; k < use.size(); ++k)
-        if (use[k]) e.sse += s[k].sse(), e.const_sse += with_const ? s[k].const_sse() : 0.0, e.n += s[k].count(), ++e.steps;
+        if (use[k]) e.sse += s[k].sse(), e.const_sse += with_const ? s[k].const_sse() : 0.0, ++e.steps;
     return e;
 }
 

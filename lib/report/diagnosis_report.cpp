@@ -202,7 +202,7 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
                 h << "<p>" << lost << " beams there were lost under the detection threshold (no value; they count for their side) and " << clipped
                   << " readings were clipped at the ceiling";
                 if (c["ceiling_digits"].is_number()) h << " (" << fmt(double(c["ceiling_digits"]), "%.0f") << " digits)";
-                h << ", counted as censored readings.";
+                h << ", these counted as censored readings.";
                 if (b["tied_levels"]["used"].get<bool>())
                     h << " Where a side of a step's crossing read nothing, its level was tied to the other's (beyond over plate "
                       << fmt(double(b["tied_levels"]["ratio_at_mean_angle"]), "%.3f") << " at the mean angle).";
