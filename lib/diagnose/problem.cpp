@@ -36,6 +36,9 @@ constexpr std::size_t kRangeMaxPerStep = 4096;
 // an edge's mixed return) must not outweigh the rest of its step. 3 sigma leaves out 0.27 %
 // of normal noise, the same for every model.
 constexpr double kRangeOutlier = 3;
+// The mixed returns' plane (Problem::mixed_beams) is refitted until the points it keeps
+// stop changing, at most this many times.
+constexpr int kMixedPlanePasses = 8;
 constexpr double kRangeMaxZ2 = 25;
 // 1 sigma of a normal from its median absolute deviation.
 constexpr double kMadToSigma = 1.4826;
@@ -50,6 +53,55 @@ template <class T> T median(std::vector<T> v) {
 }
 
 bool used(const std::vector<char> &mask, int k) { return mask.empty() || mask[std::size_t(k)]; }
+
+// A step's own plane n = a + b u + c v in the nominal sample frame, by least squares
+// (normal equations), then again without the points beyond kRangeOutlier of its noise: a
+// point that far off its step's own plane is not the plate's. A point's distance from the
+// plane along its ray is its distance along n over cos(theta). `in` comes back with the
+// points kept; `sigma` is 0 where fewer than kRangeMinReturns points fit it.
+RangePlane fit_step_plane(const std::vector<glm::dvec3> &p, const std::vector<double> &cos_t, std::vector<char> &in) {
+    in.assign(p.size(), 1);
+    RangePlane pl;
+    for (int pass = 0; pass < 2 && int(p.size()) >= kRangeMinReturns; ++pass) {
+        cv::Mat A = cv::Mat::zeros(3, 3, CV_64F), b = cv::Mat::zeros(3, 1, CV_64F), x;
+        for (std::size_t i = 0; i < p.size(); ++i) {
+            if (!in[i]) continue;
+            const double row[3] = {1, p[i].x, p[i].y};
+            for (int r = 0; r < 3; ++r) {
+                b.at<double>(r) += row[r] * p[i].z;
+                for (int c = 0; c < 3; ++c) A.at<double>(r, c) += row[r] * row[c];
+            }
+        }
+        if (!cv::solve(A, b, x, cv::DECOMP_CHOLESKY)) return {};
+        pl.a = x.at<double>(0);
+        pl.b = x.at<double>(1);
+        pl.c = x.at<double>(2);
+        std::vector<double> kept;
+        for (std::size_t i = 0; i < p.size(); ++i)
+            if (in[i]) kept.push_back(pl.along_ray(p[i], cos_t[i]));
+        pl.sigma = kMadToSigma * median(kept);
+        for (std::size_t i = 0; i < p.size(); ++i) in[i] = char(pl.along_ray(p[i], cos_t[i]) <= kRangeOutlier * pl.sigma);
+    }
+    if (int(std::count(in.begin(), in.end(), 1)) < kRangeMinReturns || !(pl.sigma > 0)) return {};
+    return pl;
+}
+
+// Where a step's returns sit: each in the sample frame, with the cosine of its ray's
+// incidence on the nominal plane and where that ray meets it.
+struct PlaneReturn {
+    glm::dvec3 x;
+    double cos_t;
+    glm::dvec2 uv;
+};
+
+// A return seen from the optical centre o; false for a ray that never meets the plane.
+bool plane_return(const SamplePoint &q, const glm::dvec3 &o, PlaneReturn &out) {
+    const glm::dvec3 x(q.u, q.v, q.n), d = glm::normalize(x - o);
+    if (!(d.z < 0)) return false;
+    const double t = -o.z / d.z;
+    out = {x, -d.z, {o.x + t * d.x, o.y + t * d.y}};
+    return true;
+}
 
 } // namespace
 
@@ -103,20 +155,32 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         if (std::isfinite(var[i]))
             noise_.sigma[i] = std::max(noise_.step_scale * std::sqrt(var[i]), quantum * ref_.power[i]);
 
-    // The reader's window beams, per (step, cell), from the nominal poses.
+    range_terms();
+    // The reader's window beams, per (step, cell), from the nominal poses, less the mixed
+    // returns (mixed_beams), and the share of them that brought no return as the reader
+    // counts it (FORMAT.md's missing fraction).
     nominal_begin_.assign(std::size_t(S) * C + 1, 0);
+    missing_.assign(std::size_t(S) * C, kNoValue);
     {
         std::vector<std::vector<std::int32_t>> rows(std::size_t(S) * C);
-        for (int k = 0; k < S; ++k)
+        for (int k = 0; k < S; ++k) {
+            const std::vector<char> mixed = mixed_beams(k), returned = returned_beams(ref_.spec, experiment_.sensor, returns_[std::size_t(k)]);
+            std::vector<int> lost(std::size_t(C), 0);
             for_each_window_beam(ref_.spec, experiment_, experiment_.steps[std::size_t(k)], [&](int beam, const int *w, int n) {
-                for (int q = 0; q < n; ++q) rows[std::size_t(k) * C + std::size_t(w[q])].push_back(beam);
+                if (mixed[std::size_t(beam)]) return;
+                for (int q = 0; q < n; ++q) {
+                    rows[std::size_t(k) * C + std::size_t(w[q])].push_back(beam);
+                    lost[std::size_t(w[q])] += !returned[std::size_t(beam)];
+                }
             });
+            for (int c = 0; c < C; ++c)
+                if (const std::size_t r = std::size_t(k) * C + std::size_t(c); !rows[r].empty()) missing_[r] = double(lost[std::size_t(c)]) / double(rows[r].size());
+        }
         for (std::size_t r = 0; r < rows.size(); ++r) {
             nominal_beam_.insert(nominal_beam_.end(), rows[r].begin(), rows[r].end());
             nominal_begin_[r + 1] = std::uint32_t(nominal_beam_.size());
         }
     }
-    range_terms();
     evidence_.min_digits = 1e30;
     evidence_.max_digits = -1e30;
     for (int k = 0; k < L; ++k)
@@ -137,6 +201,53 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     evidence_.cell_m = ref_.spec.spacing().x;
 }
 
+std::vector<char> Problem::mixed_beams(int k) const {
+    const Sensor &s = experiment_.sensor;
+    std::vector<char> mixed(std::size_t(s.azimuth.count()) * std::size_t(s.elevation.count()), 0);
+    const StepPoints &sp = returns_[std::size_t(k)];
+    for (std::int32_t b : sp.off_surface)
+        if (b >= 0 && std::size_t(b) < mixed.size()) mixed[std::size_t(b)] = 1;
+    // The step's returns whose rays meet the ROI, at every angle.
+    const glm::dvec3 o(glm::affineInverse(experiment_.steps[std::size_t(k)].sample_to_sensor) * glm::dvec4(0, 0, 0, 1));
+    std::vector<glm::dvec3> p;
+    std::vector<double> cos_t;
+    const std::size_t stride = std::max<std::size_t>(1, (sp.points.size() + kRangeMaxPerStep - 1) / kRangeMaxPerStep);
+    for (std::size_t i = 0; i < sp.points.size(); i += stride) {
+        PlaneReturn r;
+        if (!plane_return(sp.points[i], o, r) || !ref_.spec.roi.contains(r.uv)) continue;
+        p.push_back(r.x);
+        cos_t.push_back(r.cos_t);
+    }
+    if (!(plate_plane_.sigma > 0)) return mixed;
+    // The plate's plane with the step's own offset along n (a range bias moves a step's
+    // returns along their rays): the mean of its returns' offsets within kRangeOutlier of
+    // the plane, from the plate's, until the returns it keeps stop changing. Its slopes
+    // stay the plate's: a grazing step whose returns lie in two columns of the raster, one
+    // of them mixed, has a tilted plane through both.
+    RangePlane plane = plate_plane_;
+    std::vector<char> in(p.size(), 0);
+    for (int pass = 0; pass < kMixedPlanePasses; ++pass) {
+        double sum = 0;
+        int n = 0;
+        bool changed = false;
+        for (std::size_t i = 0; i < p.size(); ++i) {
+            const char keep = char(plane.along_ray(p[i], cos_t[i]) <= kRangeOutlier * plane.sigma);
+            changed |= keep != in[i];
+            in[i] = keep;
+            if (keep) sum += p[i].z - plate_plane_.b * p[i].x - plate_plane_.c * p[i].y, ++n;
+        }
+        if (!changed || n == 0) break;
+        plane.a = sum / n;
+    }
+    for (const SamplePoint &q : sp.points) {
+        PlaneReturn r;
+        if (q.beam >= 0 && std::size_t(q.beam) < mixed.size() && plane_return(q, o, r) &&
+            plane.along_ray(r.x, r.cos_t) > kRangeOutlier * plane.sigma)
+            mixed[std::size_t(q.beam)] = 1;
+    }
+    return mixed;
+}
+
 void Problem::range_terms() {
     // The range terms: every return inside the ROI up to kRangeMaxIncidenceDeg, where the
     // reader's nominal pose puts it. Each step's noise comes from its returns' scatter about
@@ -147,6 +258,7 @@ void Problem::range_terms() {
     noise_.range_sigma.assign(std::size_t(S), kNoValue);
     range_begin_.assign(std::size_t(S) + 1, 0);
     std::vector<double> pooled;
+    std::vector<RangePlane> slopes;
     for (int k = 0; k < S; ++k) {
         const glm::dmat4 &pose = experiment_.steps[std::size_t(k)].sample_to_sensor;
         const glm::dvec3 o(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
@@ -156,57 +268,30 @@ void Problem::range_terms() {
         const std::vector<SamplePoint> &all = returns_[std::size_t(k)].points;
         const std::size_t stride = (all.size() + kRangeMaxPerStep - 1) / kRangeMaxPerStep;
         for (std::size_t i = 0; i < all.size(); i += std::max<std::size_t>(1, stride)) {
-            const SamplePoint &q = all[i];
-            const glm::dvec3 x(q.u, q.v, q.n), d = glm::normalize(x - o);
             // Chosen by where the ray meets the nominal plane, which the range noise does not
             // move: chosen by the point's own (u, v), which the noise moves along the ray
             // (by sin(theta) of it), a return pushed in across one edge and out across the
             // other correlates its range error with u, and the plane tilts. That moved the
             // range chi^2's lowest point for a -1.38 deg offset on black paint (seed 3002) to
             // -1.53 deg, as 3 sigma_r^2 sin(theta) cos(theta) / L^2 (half-width L) predicts.
-            if (!(d.z < 0)) continue;
-            const double t = -o.z / d.z;
-            if (!ref_.spec.roi.contains({o.x + t * d.x, o.y + t * d.y})) continue;
-            const double c = -d.z;
-            if (c < max_cos) continue;
-            p.push_back(x);
-            uv.emplace_back(o.x + t * d.x, o.y + t * d.y);
-            cos_t.push_back(c);
+            PlaneReturn r;
+            if (!plane_return(all[i], o, r) || !ref_.spec.roi.contains(r.uv) || r.cos_t < max_cos) continue;
+            p.push_back(r.x);
+            uv.emplace_back(r.uv);
+            cos_t.push_back(r.cos_t);
         }
-        // The plane by least squares, then again without the returns beyond kRangeOutlier
-        // of its noise: a return that far off its step's own plane is not the plate's. On a
+        // The returns off their step's own plane are left out (fit_step_plane). On a
         // sweep about the horizontal axis, the clamps on the plate's top and bottom edges,
         // 6 mm proud, stand in front of the ROI's edge from about 30 deg; their returns lie
         // within the reader's surface tolerance, and kept, they put the range terms' best fit of a
         // 2 deg tilt at 2.27 deg (white paint, seed 65; the diagnosis found 2.19 deg).
-        std::vector<char> in(p.size(), 1);
-        double sg = 0;
-        for (int pass = 0; pass < 2 && int(p.size()) >= kRangeMinReturns; ++pass) {
-            cv::Mat A = cv::Mat::zeros(3, 3, CV_64F), b = cv::Mat::zeros(3, 1, CV_64F), x;
-            for (std::size_t i = 0; i < p.size(); ++i) {
-                if (!in[i]) continue;
-                const double row[3] = {1, p[i].x, p[i].y};
-                for (int r = 0; r < 3; ++r) {
-                    b.at<double>(r) += row[r] * p[i].z;
-                    for (int c = 0; c < 3; ++c) A.at<double>(r, c) += row[r] * row[c];
-                }
-            }
-            if (!cv::solve(A, b, x, cv::DECOMP_CHOLESKY)) {
-                sg = 0;
-                break;
-            }
-            std::vector<double> dev(p.size());
-            for (std::size_t i = 0; i < p.size(); ++i)
-                dev[i] = std::abs(p[i].z - x.at<double>(0) - x.at<double>(1) * p[i].x - x.at<double>(2) * p[i].y) / cos_t[i];
-            std::vector<double> kept;
-            for (std::size_t i = 0; i < p.size(); ++i)
-                if (in[i]) kept.push_back(dev[i]);
-            sg = kMadToSigma * median(kept);
-            for (std::size_t i = 0; i < p.size(); ++i) in[i] = char(dev[i] <= kRangeOutlier * sg);
-        }
+        std::vector<char> in;
+        const RangePlane plane = fit_step_plane(p, cos_t, in);
+        const double sg = plane.sigma;
         if (int(std::count(in.begin(), in.end(), 1)) >= kRangeMinReturns && sg > 0) {
             noise_.range_sigma[std::size_t(k)] = sg;
             pooled.push_back(sg);
+            slopes.push_back(plane);
             for (std::size_t i = 0; i < p.size(); ++i)
                 if (in[i]) {
                     range_x_.push_back(glm::vec3(pose * glm::dvec4(p[i], 1)));
@@ -216,6 +301,13 @@ void Problem::range_terms() {
         range_begin_[std::size_t(k) + 1] = std::uint32_t(range_x_.size());
     }
     noise_.range_sigma_median = median(pooled);
+    // The pose's error is one rigid motion of the sample in its frame, so every step's
+    // plane is the same one: its median over the steps.
+    if (!slopes.empty()) {
+        std::vector<double> a, b, c;
+        for (const RangePlane &q : slopes) a.push_back(q.a), b.push_back(q.b), c.push_back(q.c);
+        plate_plane_ = {median(a), median(b), median(c), noise_.range_sigma_median};
+    }
 }
 
 const Problem::Geometry &Problem::geometry(const Model &m) {
@@ -397,7 +489,7 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             // put in this window, the share the model expects no return from (no hit near
             // the ROI under the model's geometry, or not detected where it lands). Every
             // window the data has beams for counts, so every model is scored on the same terms.
-            double mo = ref_.missing_fraction[at];
+            double mo = missing_[at];
             const std::uint32_t e0 = nominal_begin_[std::size_t(k) * C + std::size_t(c)], e1 = nominal_begin_[std::size_t(k) * C + std::size_t(c) + 1];
             int n = int(e1 - e0);
             if (std::isfinite(mo) && n > 0) {

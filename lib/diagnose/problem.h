@@ -9,6 +9,7 @@
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/scan/dataset.h>
 
+#include <cmath>
 #include <map>
 #include <memory>
 #include <tuple>
@@ -41,6 +42,14 @@ struct NoiseModel {
 // A return's range term is one independent value, so it weighs as much as four grid
 // terms in the likelihood (Score::chi2, Score::n, and the paired test's terms).
 constexpr double kTermsPerIndependentValue = 4;
+
+// A plane n = a + b u + c v in a step's nominal sample frame (m), and the noise of the
+// returns about it along their rays (m).
+struct RangePlane {
+    double a = 0, b = 0, c = 0, sigma = 0;
+    // A point's distance from the plane along its ray, its distance along n over cos(theta).
+    double along_ray(const glm::dvec3 &x, double cos_t) const { return std::abs(x.z - a - b * x.x - c * x.y) / cos_t; }
+};
 
 struct Score {
     double chi2_power = 0, chi2_missing = 0, chi2_range = 0;
@@ -128,6 +137,20 @@ private:
     std::map<std::tuple<double, double, double>, Geometry> layouts_;
     std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)
     std::vector<std::int32_t> nominal_beam_;     // raster index
+    std::vector<double> missing_;                // measured missing fraction of those beams, NaN: none
+    // Per raster beam of step k, whether its echo is a mixed return, which the missing
+    // fraction's terms leave out on both sides: off the surface (StepPoints::off_surface),
+    // or kept but further along its ray than kRangeOutlier of the range noise from the
+    // plate's plane (plate_plane_) moved to the step's own offset along n. A footprint that reaches past the plate's edge onto the holder
+    // behind it or the wall beyond averages their ranges into its return's, and the return
+    // lands away from its beam's window, where the model, which knows no mount, cannot put it.
+    // An 8 mrad beam at 81 deg moved the returns of a column 1.5 mm inside the ROI's edge
+    // 22-40 mm out along u and 3-6 mm behind the plate (white paint, seed 46); counted as
+    // missing, they named a 1643-digit threshold that was not there.
+    std::vector<char> mixed_beams(int k) const;
+    // The plate's plane: the median of the range terms' steps' own planes (a pose error is
+    // one rigid motion of the sample, the same plane at every step); sigma 0: none.
+    RangePlane plate_plane_;
     const Geometry &geometry(const Model &model);
     std::vector<std::tuple<double, double, double>> order_;   // least recently built first
     long simulations_ = 0;

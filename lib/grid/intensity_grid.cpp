@@ -49,6 +49,15 @@ void for_each_window_beam(const GridSpec &g, const Experiment &e, const Step &st
         }
 }
 
+std::vector<char> returned_beams(const GridSpec &g, const Sensor &s, const StepPoints &sp) {
+    std::vector<char> returned(static_cast<size_t>(s.azimuth.count()) * s.elevation.count(), 0);
+    glm::dvec2 t = g.spacing(), lo = g.roi.lo();
+    for (const auto &p : sp.points)
+        if (p.beam >= 0 && p.u >= lo.x - t.x && p.u <= g.roi.hi().x + t.x && p.v >= lo.y - t.y && p.v <= g.roi.hi().y + t.y)
+            returned[std::size_t(p.beam)] = 1;
+    return returned;
+}
+
 namespace {
 
 // Eq. 2-3 accumulators of one grid cell.
@@ -97,12 +106,7 @@ void accumulate_points(const GridSpec &g, const StepPoints &sp, std::vector<Cell
 // how many of them brought no return. Returns {expected, missing} over the ROI.
 std::pair<int, int> count_missing(const GridSpec &g, const Experiment &e, const Step &step, const StepPoints &sp,
                                   std::vector<CellSum> &cells) {
-    const Sensor &s = e.sensor;
-    std::vector<char> returned(static_cast<size_t>(s.azimuth.count()) * s.elevation.count(), 0);
-    glm::dvec2 t = g.spacing(), lo = g.roi.lo();
-    for (const auto &p : sp.points)
-        if (p.beam >= 0 && p.u >= lo.x - t.x && p.u <= g.roi.hi().x + t.x && p.v >= lo.y - t.y && p.v <= g.roi.hi().y + t.y)
-            returned[p.beam] = 1;
+    const std::vector<char> returned = returned_beams(g, e.sensor, sp);
     int roi_expected = 0, roi_missing = 0;
     for_each_window_beam(g, e, step, [&](int beam, const int *windows, int count) {
         bool miss = !returned[beam];

@@ -59,4 +59,8 @@ GridSet compute_grids(const Dataset &dataset, int n);
 void for_each_window_beam(const GridSpec &g, const Experiment &e, const Step &step,
                           const std::function<void(int, const int *, int)> &visit);
 
+// Per raster beam of a step (elevation-major), whether the missing fraction counts it as
+// returned: it has a kept vertex within the ROI grown by a grid spacing.
+std::vector<char> returned_beams(const GridSpec &g, const Sensor &sensor, const StepPoints &points);
+
 } // namespace fitmat

@@ -421,6 +421,19 @@ TEST_CASE("diagnosis finds a wider beam beside a raised threshold and beside a c
     const auto *sat = finding(c.report, "saturation");
     REQUIRE(sat);
     CHECK(std::abs(double((*sat)["parameters"]["ceiling_digits"]) - 1850) < 10);
+    // A regression: the mixed returns at the grazing end, counted as missing, named a
+    // 1645-digit threshold here (Problem::mixed_beams).
+    CHECK(finding(c.report, "detection_threshold") == nullptr);
+}
+
+TEST_CASE("a wider beam's mixed returns at the grazing end name no threshold", "[diagnose][slow]") {
+    // An 8 mrad footprint at 81-86 deg reaches past the plate's edge onto the holder and the
+    // wall, and the averaged range puts whole raster columns of returns 20-40 mm from their
+    // windows. Counted as missing, they named a 1643-digit threshold beside the beam.
+    const std::vector<std::string> candidates = {"detection_threshold", "saturation", "beam_divergence"};
+    Run r = diagnose_synth("white_paint", 46, {"beam_divergence=8"}, candidates);
+    check_beam8(r.report);
+    CHECK(named(r.report) == std::set<std::string>{"beam_divergence"});
 }
 
 TEST_CASE("a drifting receiver gain, which no candidate describes, is reported as unexplained along time", "[diagnose][slow]") {
