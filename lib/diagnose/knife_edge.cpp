@@ -31,6 +31,7 @@
 //              at the edge), the edges refitted in each (the tie held).
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/stats.h>
 #include <fitmat/engine/layout.h>
 
 #include <glm/geometric.hpp>
@@ -460,17 +461,11 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             if (e.roi.contains({q.u, q.v})) lp.push_back(std::log(double(q.power)));
         }
         if (int(lp.size()) < kSpreadMin) continue;
-        std::nth_element(lp.begin(), lp.begin() + std::ptrdiff_t(lp.size() / 2), lp.end());
-        const double med = lp[lp.size() / 2];
+        const double med = median(lp);
         for (double &v : lp) v = std::abs(v - med);
-        std::nth_element(lp.begin(), lp.begin() + std::ptrdiff_t(lp.size() / 2), lp.end());
-        spreads.push_back(1.4826 * lp[lp.size() / 2]);
+        spreads.push_back(kMadToSigma * median(lp));
     }
-    double sigma_rel = kSpreadFallback;
-    if (!spreads.empty()) {
-        std::nth_element(spreads.begin(), spreads.begin() + std::ptrdiff_t(spreads.size() / 2), spreads.end());
-        sigma_rel = std::max(1e-3, spreads[spreads.size() / 2]);
-    }
+    const double sigma_rel = spreads.empty() ? kSpreadFallback : std::max(1e-3, median(spreads));
 
     // The returns beyond each of the ROI's four sides, within the reach the reader keeps, and
     // the raster's beams there that returned nothing (lost below the threshold). A raster
@@ -486,7 +481,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         }
     const long raster = long(sensor.azimuth.count()) * long(sensor.elevation.count());
     const bool walk = raster > 0 && raster <= kMaxRaster;
-    struct Got { float power; glm::vec3 dir; double beyond; Censor cens; };
+    struct Got { float power; glm::vec3 dir; Censor cens; };
     for (int k = 0; k < S; ++k) {
         std::array<std::vector<Got>, 4> got;
         auto collect = [&](int beam, float power, Censor cens) {
@@ -495,7 +490,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             for (std::size_t i = 0; i < sides.size(); ++i) {
                 Hit h = g.hit(k, dir, sides[i]);
                 const double beyond = h.x - sides[i].sign * sides[i].roi_end;
-                if (h.along && beyond > -kWindow_m && beyond < e.roi.size[sides[i].axis]) got[i].push_back({power, glm::vec3(dir), beyond, cens});
+                if (h.along && beyond > -kWindow_m && beyond < e.roi.size[sides[i].axis]) got[i].push_back({power, glm::vec3(dir), cens});
             }
         };
         std::vector<char> echoed(walk ? std::size_t(raster) : 0, 0);
@@ -521,8 +516,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             // (eq. 1: the same power).
             const auto at_top = std::count(p.begin(), p.end(), top);
             sd.clipped.back() = char(at_top >= 3 && double(at_top) >= kPlateau * double(p.size()));
-            std::nth_element(p.begin(), p.begin() + std::ptrdiff_t(p.size() / 2), p.end());
-            const float med = p[p.size() / 2];
+            const float med = median(p);
             for (const Got &q : got[i]) sd.r.push_back({k, q.power / med, q.dir, q.cens, q.cens == kRead && q.power == top});
         }
     }
@@ -759,10 +753,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             if (A + B > 0) c.push_back(2 * std::abs(A - B) / (A + B));
             level_a[std::size_t(k)] = A, level_b[std::size_t(k)] = B;
         }
-        if (!c.empty()) {
-            std::nth_element(c.begin(), c.begin() + std::ptrdiff_t(c.size() / 2), c.end());
-            es.contrast = c[c.size() / 2];
-        }
+        if (!c.empty()) es.contrast = median(c);
         for (std::size_t i = 0; i < p.x.size(); ++i) {
             const std::size_t k = std::size_t(p.k[i]);
             const double x = p.x[i] - edge, A = level_a[k], B = level_b[k];

@@ -15,6 +15,7 @@
 #include <glm/mat4x4.hpp>
 #include <nlohmann/json.hpp>
 
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -46,7 +47,7 @@ struct KnifeEdge {
     double heldout_rmse_datasheet = 0, heldout_rmse_measured = 0, gain = 0;
     long returns = 0;
     // The ceiling the clipped readings were censored at (digits), NaN where none.
-    double ceiling_digits = 0;
+    double ceiling_digits = std::numeric_limits<double>::quiet_NaN();
     // Where a step's side reads nothing (all lost or clipped), its level tied to the other's:
     // beyond over plate = ratio exp(ln_slope (angle - mean angle) / 45 deg), fitted.
     struct Tie { bool used = false; double ratio = 0, ln_slope = 0; } tie;

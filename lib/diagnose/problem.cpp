@@ -1,5 +1,6 @@
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/stats.h>
 
 #include <glm/gtc/matrix_inverse.hpp>
 #include <opencv2/core.hpp>
@@ -40,17 +41,8 @@ constexpr double kRangeOutlier = 3;
 // stop changing, at most this many times.
 constexpr int kMixedPlanePasses = 8;
 constexpr double kRangeMaxZ2 = 25;
-// 1 sigma of a normal from its median absolute deviation.
-constexpr double kMadToSigma = 1.4826;
 // The median of chi^2 with one degree of freedom.
 constexpr double kMedianChi2One = 0.45494;
-
-template <class T> T median(std::vector<T> v) {
-    if (v.empty()) return T(kNoValue);
-    auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
-    return *mid;
-}
 
 bool used(const std::vector<char> &mask, int k) { return mask.empty() || mask[std::size_t(k)]; }
 

@@ -47,13 +47,13 @@ public:
         out_.cloud_points += static_cast<std::int64_t>(chunk.size());
         for (const auto &p : chunk) {
             glm::dvec4 m = to_sample_ * glm::dvec4(p.x, p.y, p.z, 1.0);
-            if (std::abs(m.z) > tol_ || m.x < reach_lo_.x || m.x > reach_hi_.x || m.y < reach_lo_.y || m.y > reach_hi_.y) {
+            if (std::abs(m.z) > tol_ || !within_reach({m.x, m.y})) {
                 // An echo off the surface (a clamp, the wall behind the holder) of a beam
                 // aimed within reach: its beam returned, so it is not a lost one.
                 const glm::dvec3 d = glm::dmat3(to_sample_) * glm::dvec3(p.x, p.y, p.z);
                 const double t = d.z < 0 ? -origin_.z / d.z : -1;
                 const glm::dvec2 h = glm::dvec2(origin_) + t * glm::dvec2(d);
-                if (t > 0 && h.x >= reach_lo_.x && h.x <= reach_hi_.x && h.y >= reach_lo_.y && h.y <= reach_hi_.y)
+                if (t > 0 && within_reach(h))
                     if (std::int32_t b = beam_index(sensor_, p.x, p.y, p.z); b >= 0) out_.off_surface.push_back(b);
                 continue;
             }
@@ -68,6 +68,8 @@ public:
     }
 
 private:
+    bool within_reach(glm::dvec2 p) const { return p.x >= reach_lo_.x && p.x <= reach_hi_.x && p.y >= reach_lo_.y && p.y <= reach_hi_.y; }
+
     const Sensor &sensor_;
     const Roi &roi_;
     StepPoints &out_;

@@ -402,6 +402,14 @@ static void check_beam8(const nlohmann::json &report) {
     check_gain(*beam);
 }
 
+// A sensor effect's finding, its parameter within `tolerance` of the truth.
+static void check_sensor(const nlohmann::json &report, const std::string &effect, const std::string &parameter, double truth,
+                         double tolerance) {
+    const auto *f = finding(report, effect);
+    REQUIRE(f);
+    CHECK(std::abs(double((*f)["parameters"][parameter]) - truth) < tolerance);
+}
+
 TEST_CASE("diagnosis finds a wider beam beside a raised threshold and beside a ceiling", "[diagnose][slow]") {
     // White paint: about 1900 digits on the plate, 1600 on the holder. At 1700 the holder's
     // side of every edge is lost; at 1850 the plate's side is clipped. The edge measurement
@@ -411,16 +419,12 @@ TEST_CASE("diagnosis finds a wider beam beside a raised threshold and beside a c
     const std::vector<std::string> candidates = {"detection_threshold", "saturation", "beam_divergence"};
     Run t = diagnose_synth("white_paint", 47, {"beam_divergence=8", "detection_threshold=1700"}, candidates);
     check_beam8(t.report);
-    const auto *thr = finding(t.report, "detection_threshold");
-    REQUIRE(thr);
-    CHECK(std::abs(double((*thr)["parameters"]["threshold_digits"]) - 1700) < 15);
+    check_sensor(t.report, "detection_threshold", "threshold_digits", 1700, 15);
     CHECK(finding(t.report, "saturation") == nullptr);
 
     Run c = diagnose_synth("white_paint", 46, {"beam_divergence=8", "saturation=1850"}, candidates);
     check_beam8(c.report);
-    const auto *sat = finding(c.report, "saturation");
-    REQUIRE(sat);
-    CHECK(std::abs(double((*sat)["parameters"]["ceiling_digits"]) - 1850) < 10);
+    check_sensor(c.report, "saturation", "ceiling_digits", 1850, 10);
     // A regression: the mixed returns at the grazing end, counted as missing, named a
     // 1645-digit threshold here (Problem::mixed_beams).
     CHECK(finding(c.report, "detection_threshold") == nullptr);

@@ -132,7 +132,6 @@ TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knif
     CHECK_FALSE(k.wider());
     CHECK(k.reason.find("no edge") != std::string::npos);
     CHECK(k.json()["reason"] == k.reason);
-
 }
 
 TEST_CASE("the knife edge reads the crossing through a ceiling and under a raised threshold", "[diagnose][knife_edge]") {

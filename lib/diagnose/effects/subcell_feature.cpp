@@ -23,6 +23,7 @@
 //              0 outside) against the cell model's rho = 0; RMS in robust sigmas. rho is
 //              taken about each cell's median over all steps (a robust cell albedo).
 #include <fitmat/diagnose/subcell.h>
+#include <fitmat/core/stats.h>
 #include <fitmat/grid/intensity_grid.h>
 
 #include <glm/geometric.hpp>
@@ -46,13 +47,6 @@ struct Return {
     double u, v, rho;
     int sign = 0;   // +1, -1: an outlier above or below; 0: not one
 };
-
-double median(std::vector<double> v) {
-    if (v.empty()) return 0;
-    auto mid = v.begin() + std::ptrdiff_t(v.size() / 2);
-    std::nth_element(v.begin(), mid, v.end());
-    return *mid;
-}
 
 // ln P(X >= k) for X ~ Binomial(n, p), by summing the terms from k (log-space).
 double log_binomial_tail(long k, long n, double p) {
@@ -143,7 +137,7 @@ Feature find_feature(const std::vector<Return> &r, const std::vector<char> &use,
     const auto [umin, umax] = std::minmax_element(us.begin(), us.end());
     const auto [vmin, vmax] = std::minmax_element(vs.begin(), vs.end());
     best.width = std::max({*umax - *umin, *vmax - *vmin, footprint_m});
-    best.contrast = std::exp(median(rho_in) - median(rho_near)) - 1;
+    best.contrast = std::exp(median(rho_in, 0.0) - median(rho_near, 0.0)) - 1;
     return best;
 }
 
@@ -186,14 +180,14 @@ Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<f
         std::vector<std::vector<double>> per_cell(std::size_t(g.cells()));
         for (const auto &x : r) per_cell[std::size_t(x.cell)].push_back(x.rho);
         std::vector<double> centre(per_cell.size(), 0);
-        for (std::size_t c = 0; c < per_cell.size(); ++c) centre[c] = median(per_cell[c]);
+        for (std::size_t c = 0; c < per_cell.size(); ++c) centre[c] = median(per_cell[c], 0.0);
         for (auto &x : r) x.rho -= centre[std::size_t(x.cell)];
     }
     std::vector<double> rho;
     for (const auto &x : r) rho.push_back(x.rho);
-    const double med = median(rho);
+    const double med = median(rho, 0.0);
     for (auto &x : rho) x = std::abs(x - med);
-    out.sigma = std::max(1e-6, 1.4826 * median(rho));
+    out.sigma = std::max(1e-6, kMadToSigma * median(rho, 0.0));
     for (auto &x : r) x.sign = std::abs(x.rho - med) > kOutlierSigmas * out.sigma ? (x.rho > med ? 1 : -1) : 0;
     // The footprint at normal incidence: the 1/e^2 diameter at the scan's range.
     const double range = glm::length(optical_centre_in_sample(e.steps.front()));
