@@ -174,8 +174,7 @@ public:
             const double t = d.z < 0 ? -o.z / d.z : -1;
             return t > 0 ? glm::dvec2(o.x + t * d.x, o.y + t * d.y) : glm::dvec2(std::numeric_limits<double>::quiet_NaN());
         };
-        const glm::dvec3 a = glm::normalize(glm::cross(dir, std::abs(dir.z) < 0.9 ? glm::dvec3(0, 0, 1) : glm::dvec3(1, 0, 0)));
-        const glm::dvec3 b = glm::cross(dir, a);
+        const auto [a, b] = beam_axes(dir);
         const glm::dvec2 h = meet(dir), ha = meet(dir + kAngleProbe * a), hb = meet(dir + kAngleProbe * b);
         const int ax = side.axis, other = 1 - ax;
         Hit out;

@@ -66,6 +66,11 @@ glm::dmat4 turned_pose(const Experiment &e, int step, double extra_deg) {
     return turn * pose;
 }
 
+BeamAxes beam_axes(const glm::dvec3 &dir) {
+    const glm::dvec3 a = glm::normalize(glm::cross(dir, std::abs(dir.z) < 0.9 ? glm::dvec3(0, 0, 1) : glm::dvec3(1, 0, 0)));
+    return {a, glm::cross(dir, a)};
+}
+
 std::vector<glm::dvec2> beam_footprint(int n, double divergence_mrad, std::uint64_t seed) {
     // A raw draw of n Gaussian rays has the beam's moments only on average: one axis's
     // spread is within 1 / sqrt(2 n) of sigma (25% at 8 rays; the engine's default draw had

@@ -92,5 +92,10 @@ glm::dvec3 turntable_axis(const Experiment &experiment);
 // by an angle drawn from `seed`, then standardised: centred, decorrelated, and each axis
 // scaled to sigma. One ray is the central ray. The engine's footprint and synth's.
 std::vector<glm::dvec2> beam_footprint(int n, double divergence_mrad, std::uint64_t seed);
+// The two axes perpendicular to a beam's unit direction that beam_footprint's offsets are
+// taken along (a = dir x up, b = dir x a, up = +z unless the beam is within 26 deg of it):
+// the double twin of shaders/fm/trace.h's subray_direction, for synth and the knife edge.
+struct BeamAxes { glm::dvec3 a, b; };
+BeamAxes beam_axes(const glm::dvec3 &dir);
 
 } // namespace fitmat

@@ -142,8 +142,7 @@ public:
         : e_(e), t_(t), s_(s), seed_(seed), pattern_(beam_footprint(subrays, t.divergence_mrad, seed ^ 0x5eedULL)) {}
 
     Beam beam(const glm::dmat4 &to_sample, glm::dvec3 dir) const {
-        glm::dvec3 a = glm::normalize(glm::cross(dir, std::abs(dir.z) < 0.9 ? glm::dvec3(0, 0, 1) : glm::dvec3(1, 0, 0)));
-        glm::dvec3 b = glm::cross(dir, a);
+        const auto [a, b] = beam_axes(dir);
         glm::dvec3 o = glm::dvec3(to_sample * glm::dvec4(0, 0, 0, 1));
         glm::dmat3 r(to_sample);
         Beam out;

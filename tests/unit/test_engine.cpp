@@ -166,6 +166,25 @@ TEST_CASE("a beam's footprint has the Gaussian's moments exactly, and one ray is
     CHECK(beam_footprint(16, 4.0, 3) != beam_footprint(16, 4.0, 4));
 }
 
+TEST_CASE("synth's and the knife edge's beam axes turn a footprint's offsets as the kernel does") {
+    // Directions on both sides of the basis's switch (|z| = 0.9), from a few raster and
+    // sample-frame beams; float against double, so agreement to a few float ulp.
+    const std::vector<glm::dvec3> dirs = {{0, 0, -1}, {-1, 0.02, 0.01}, {0.3, -0.4, 0.866}, {0.1, 0.2, -0.95}, {0.6, 0.8, 0}};
+    for (glm::dvec3 d : dirs) {
+        d = glm::normalize(d);
+        const BeamAxes ax = beam_axes(d);
+        CHECK(std::abs(glm::dot(ax.a, d)) < 1e-12);
+        CHECK(std::abs(glm::dot(ax.b, d)) < 1e-12);
+        CHECK(glm::length(ax.b) == Approx(1).epsilon(1e-12));
+        for (const glm::dvec2 o : {glm::dvec2(2e-3, 0), glm::dvec2(0, -3e-3), glm::dvec2(1e-3, 1e-3)}) {
+            CAPTURE(d.x, d.y, d.z, o.x, o.y);
+            const glm::dvec3 host = glm::normalize(d + o.x * ax.a + o.y * ax.b);
+            const glm::vec3 device = subray_direction(glm::vec3(d), float(o.x), float(o.y));
+            CHECK(glm::length(host - glm::dvec3(device)) < 1e-6);
+        }
+    }
+}
+
 TEST_CASE("grid values at +u and -u positions agree at step 0") {
     Experiment e = turntable_experiment(1);
     e.sensor.azimuth = {-4.0, 4.0, 0.25};  // a raster symmetric about the boresight
