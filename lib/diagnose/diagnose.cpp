@@ -3,9 +3,9 @@
 #include <fitmat/diagnose/subcell.h>
 #include <fitmat/engine/layout.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/minimize.h>
 #include <fitmat/model/bsdf.h>
 
-#include <nlopt.hpp>
 #include <opencv2/core.hpp>
 
 #include <algorithm>
@@ -103,34 +103,17 @@ void nelder_mead(const std::function<double(const std::vector<double> &)> &f, st
         hi[i] = k.hi;
         step[i] = initial_step * (k.hi - k.lo);
         xtol[i] = 1e-4 * (k.hi - k.lo);
-        y[i] = std::clamp(x[which[i]], k.lo, k.hi);
+        y[i] = x[which[i]];
     }
-    nlopt::opt o(nlopt::LN_NELDERMEAD, unsigned(n));
-    o.set_lower_bounds(lo);
-    o.set_upper_bounds(hi);
-    o.set_initial_step(step);
-    o.set_maxeval(budget);
-    o.set_xtol_abs(xtol);
-    // The best point is kept here: NLopt's exceptions leave its own argument undefined.
-    struct Ctx { const std::function<double(const std::vector<double> &)> &f; std::vector<double> x, best; double best_f; const std::vector<std::size_t> &which; };
-    Ctx ctx{f, x, x, std::numeric_limits<double>::infinity(), which};
-    o.set_min_objective(
-        [](const std::vector<double> &yy, std::vector<double> &, void *d) {
-            auto &c = *static_cast<Ctx *>(d);
-            for (std::size_t i = 0; i < yy.size(); ++i) c.x[c.which[i]] = yy[i];
-            double v = c.f(c.x);
-            if (v < c.best_f) c.best_f = v, c.best = c.x;
-            return v;
+    std::vector<double> z = x;
+    const Minimum m = fitmat::nelder_mead(
+        [&](const std::vector<double> &yy) {
+            for (std::size_t i = 0; i < n; ++i) z[which[i]] = yy[i];
+            return f(z);
         },
-        &ctx);
-    double fy = 0;
-    try {
-        o.optimize(y, fy);
-    } catch (const nlopt::roundoff_limited &) {
-    } catch (const std::runtime_error &) {
-        // NLopt's generic failure (e.g. a flat objective): the best point seen stands.
-    }
-    if (std::isfinite(ctx.best_f)) x = ctx.best;
+        y, lo, hi, step, xtol, budget);
+    if (std::isfinite(m.f))
+        for (std::size_t i = 0; i < n; ++i) x[which[i]] = m.x[i];
 }
 
 // The search of the geometric knobs `geo` of x through `profile` (which keeps the best

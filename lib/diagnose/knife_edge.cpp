@@ -31,6 +31,7 @@
 //              at the edge), the edges refitted in each (the tie held).
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/minimize.h>
 #include <fitmat/core/stats.h>
 #include <fitmat/engine/layout.h>
 
@@ -117,7 +118,10 @@ constexpr int kSpreadMin = 20;
 constexpr long kMaxRaster = 1L << 22;         // beams per step walked for the lost ones
 constexpr double kRatioReach = 2.772588722239781;   // ln 16: the tied levels' ratio from 1/16 to 16
 constexpr double kSlopeReach = 2, kSlopeStep = 0.25;   // its ln per 45 deg
-constexpr int kGolden = 8;                              // golden sections of the ratio's search
+// NLopt's Nelder-Mead within an octave (half an octave) of the best: 1% in the ratio, a
+// ninth of the divergence grid's spacing, in as many evaluations as 8 golden sections took.
+constexpr double kRatioTol = 0.01;
+constexpr int kRatioBudget = 10;
 constexpr int kBootstrap = 400, kBlock = 5;
 constexpr double kAngleProbe = 1e-4;         // rad, for the footprint's spread
 constexpr double kProfileReach = 24;         // the profile's bins: +-24 datasheet sigmas
@@ -641,8 +645,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         // The ratio and the divergence trade along a valley (a brighter hidden level wants a
         // narrower beam), so each divergence gets its own best ratio and the pair with the
         // least sse wins; then the slope. The first round takes every other divergence and
-        // the ratio by octaves, then golden sections within an octave of the best; the second
-        // the divergences beside the first's and golden sections within half an octave.
+        // the ratio by octaves, then Nelder-Mead within an octave of the best; the second the
+        // divergences beside the first's and Nelder-Mead within half an octave.
         std::vector<int> js;
         for (int j = 0; j < J; ++j)
             if (round == 0 ? j % 2 == 0 : std::abs(grid[std::size_t(j)] / divergence - 1) < 0.3) js.push_back(j);
@@ -660,14 +664,9 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
                     if (const double q = q_at(v); q < qa) qa = q, at = v;
                 half = std::log(2.0);
             }
-            const double phi = (std::sqrt(5.0) - 1) / 2;
-            double lo = at - half, hi = at + half, x1 = hi - phi * (hi - lo), x2 = lo + phi * (hi - lo), q1 = q_at(x1), q2 = q_at(x2);
-            for (int it = 0; it < kGolden; ++it) {
-                if (q1 < q2) hi = x2, x2 = x1, q2 = q1, x1 = hi - phi * (hi - lo), q1 = q_at(x1);
-                else lo = x1, x1 = x2, q1 = q2, x2 = lo + phi * (hi - lo), q2 = q_at(x2);
-            }
-            if (q1 < qa) qa = q1, at = x1;
-            if (q2 < qa) qa = q2, at = x2;
+            const Minimum r = nelder_mead([&](const std::vector<double> &v) { return q_at(v[0]); }, {at}, {at - half}, {at + half},
+                                          {0.5 * half}, {kRatioTol}, kRatioBudget);
+            if (r.f < qa) qa = r.f, at = r.x[0];
             best_r0[std::size_t(m)] = at, best_q[std::size_t(m)] = qa;
         }
         const std::size_t jb = std::size_t(std::min_element(best_q.begin(), best_q.end()) - best_q.begin());

@@ -163,11 +163,22 @@ TEST_CASE("the knife edge reads the crossing through a ceiling and under a raise
     for (const auto &e : t.edges) lost_n += e.lost;
     CHECK(lost_n > 100);
 
-    // The same ceiling and threshold with the datasheet's beam: no wider one.
-    for (const char *effect : {"saturation=1850", "detection_threshold=1700"}) {
-        const Dataset plain = fine_beam_scan(effect[0] == 's' ? 46 : 47, {effect});
-        const diagnose::KnifeEdge n = diagnose::measure_knife_edge(plain.experiment, plain.steps);
-        INFO(effect << ": " << n.json().dump());
-        CHECK_FALSE(n.wider());
-    }
+    // The same ceiling with the datasheet's beam: measured, and no wider one.
+    const Dataset ceiling = fine_beam_scan(46, {"saturation=1850"});
+    const diagnose::KnifeEdge n = diagnose::measure_knife_edge(ceiling.experiment, ceiling.steps);
+    INFO(n.json().dump());
+    REQUIRE(n.measured);
+    CHECK(n.divergence_mrad < 1.5);
+    CHECK_FALSE(n.wider());
+
+    // The same threshold with the datasheet's beam: every holder beam is lost and a lost
+    // beam is no term of the fit, so the plate's side alone has no crossing to read. The
+    // knife edge says so rather than measuring; the diagnosis then names the threshold
+    // alone (test_diagnose.cpp, "diagnosis finds a raised detection threshold").
+    const Dataset threshold = fine_beam_scan(47, {"detection_threshold=1700"});
+    const diagnose::KnifeEdge m = diagnose::measure_knife_edge(threshold.experiment, threshold.steps);
+    INFO(m.json().dump());
+    CHECK_FALSE(m.measured);
+    CHECK_FALSE(m.wider());
+    CHECK(m.reason.find("lost under the threshold") != std::string::npos);
 }
