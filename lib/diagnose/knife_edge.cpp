@@ -28,7 +28,7 @@
 //              are searched too (kPoseHalfDeg about the model's) and then held.
 //   interval   95% percentile interval of the divergence over kBootstrap resamples of
 //              blocks of kBlock consecutive steps (neighbouring steps see the same texture
-//              at the edge), the edges refitted in each (the tie held).
+//              at the edge), the edges refitted in each, and a tie's ratio over kTieShifts.
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/minimize.h>
@@ -123,6 +123,9 @@ constexpr double kSlopeReach = 2, kSlopeStep = 0.25;   // its ln per 45 deg
 constexpr double kRatioTol = 0.01;
 constexpr int kRatioBudget = 10;
 constexpr int kBootstrap = 400, kBlock = 5;
+// The tied ratio's alternatives in the bootstrap, ln ratio about its fit: from 0.67 to 1.5
+// times it, finer near it. A resample takes the one that fits it best.
+constexpr double kTieShifts[] = {-0.4, -0.2, -0.1, 0.1, 0.2, 0.4};
 constexpr double kAngleProbe = 1e-4;         // rad, for the footprint's spread
 constexpr double kProfileReach = 24;         // the profile's bins: +-24 datasheet sigmas
 constexpr int kProfileBins = 96;
@@ -683,23 +686,30 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     const int I = int(std::lround(2 * kFineHalf_m / kFine_m)) + 1;
     std::vector<double> centre(found.size());
     refine(g, divergence, &centre);
-    std::vector<std::vector<double>> table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+    using Table = std::vector<std::vector<double>>;
     std::vector<long> n_step(std::size_t(S), 0);
-    for (std::size_t f = 0; f < found.size(); ++f) {
-        Placed p = place(g, sides[found[f].side]);
-        #pragma omp parallel for schedule(dynamic)
-        for (int j = 0; j < J; ++j)
-            for (int i = 0; i < I; ++i) {
-                std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
-                for (int k = 0; k < S; ++k)
-                    if (found[f].use[std::size_t(k)]) table[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
-            }
-        std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
-        for (int k = 0; k < S; ++k)
-            if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
-    }
+    auto make_table = [&](const std::vector<double> *tie) {
+        Table table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+        for (std::size_t f = 0; f < found.size(); ++f) {
+            Placed p = place(g, sides[found[f].side]);
+            if (tie) p.tie = tie;
+            #pragma omp parallel for schedule(dynamic)
+            for (int j = 0; j < J; ++j)
+                for (int i = 0; i < I; ++i) {
+                    std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
+                    for (int k = 0; k < S; ++k)
+                        if (found[f].use[std::size_t(k)]) table[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
+                }
+            if (tie) continue;
+            std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
+            for (int k = 0; k < S; ++k)
+                if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
+        }
+        return table;
+    };
+    const Table table = make_table(nullptr);
     // The divergence (index) and each edge's position index that minimise the weighted sse.
-    auto solve = [&](const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) {
+    auto solve = [&](const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) {
         double best = std::numeric_limits<double>::infinity();
         int at = only_j;
         for (int j = (only_j >= 0 ? only_j : 0); j < (only_j >= 0 ? only_j + 1 : J); ++j) {
@@ -710,7 +720,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
                 for (int i = 0; i < I; ++i) {
                     double t = 0;
                     for (int k = 0; k < S; ++k)
-                        if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * table[f][(std::size_t(k) * J + j) * I + i];
+                        if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * tb[f][(std::size_t(k) * J + j) * I + i];
                     if (t < b) b = t, where[f] = i;
                 }
                 total += b;
@@ -725,7 +735,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     };
     std::vector<double> all(std::size_t(S), 1.0), share_sum(std::size_t(kProfileBins), 0.0), share_n(std::size_t(kProfileBins), 0.0);
     std::vector<int> pos;
-    const int jhat = solve(all, -1, &pos, nullptr);
+    const int jhat = solve(table, all, -1, &pos, nullptr);
     out.divergence_mrad = grid[std::size_t(jhat)];
     for (std::size_t f = 0; f < found.size(); ++f) {
         const Side &sd = sides[found[f].side];
@@ -772,8 +782,18 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             out.profile_share.push_back(share_sum[std::size_t(b)] / share_n[std::size_t(b)]);
         }
 
-    // Interval: block bootstrap over steps.
+    // Interval: block bootstrap over steps. Where levels are tied, each resample refits the
+    // ratio too, over kTieShifts about its fit (the slope held): the ratio and the divergence
+    // trade along a valley, and a ratio held at the full data's fit narrowed the interval
+    // (white paint, seed 46, beam and ceiling: [7.34, 8.0] with the ratio held).
     {
+        std::vector<Table> tables;
+        tables.push_back(table);
+        if (any_tied)
+            for (double shift : kTieShifts) {
+                const std::vector<double> t = ties(r0 + shift, r1);
+                tables.push_back(make_table(&t));
+            }
         std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
         const int blocks = (S + kBlock - 1) / kBlock;
         std::uniform_int_distribution<int> pick(0, blocks - 1);
@@ -784,7 +804,11 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
                 const int at = pick(rng);
                 for (int k = at * kBlock; k < std::min(S, (at + 1) * kBlock); ++k) w[std::size_t(k)] += 1;
             }
-            d.push_back(grid[std::size_t(solve(w, -1, nullptr, nullptr))]);
+            double best = std::numeric_limits<double>::infinity(), sse = 0;
+            int at = 0;
+            for (const Table &t : tables)
+                if (const int j = solve(t, w, -1, nullptr, &sse); sse < best) best = sse, at = j;
+            d.push_back(grid[std::size_t(at)]);
         }
         std::sort(d.begin(), d.end());
         out.lo_mrad = d[std::size_t(0.025 * (kBootstrap - 1))];
@@ -799,8 +823,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             std::vector<double> train(static_cast<std::size_t>(S), 0.0), test(static_cast<std::size_t>(S), 0.0);
             for (int k = 0; k < S; ++k) (k % o.folds == fold ? test : train)[std::size_t(k)] = 1;
             std::vector<int> at_d, at_m;
-            solve(train, j0, &at_d, nullptr);
-            const int jm = solve(train, -1, &at_m, nullptr);
+            solve(table, train, j0, &at_d, nullptr);
+            const int jm = solve(table, train, -1, &at_m, nullptr);
             for (std::size_t f = 0; f < found.size(); ++f)
                 for (int k = 0; k < S; ++k) {
                     if (!test[std::size_t(k)] || !found[f].use[std::size_t(k)]) continue;

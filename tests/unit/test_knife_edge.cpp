@@ -159,6 +159,12 @@ TEST_CASE("the knife edge reads the crossing through a ceiling and under a raise
     CHECK(t.divergence_mrad == Approx(8).epsilon(0.2));
     CHECK(t.wider());
     CHECK(t.tie.used);
+    // The interval refits the tied ratio in each resample: the ratio and the divergence
+    // trade, and with the ratio held all 400 resamples of this scan picked one grid point,
+    // an interval of zero width. It must hold the truth and have width.
+    CHECK(t.lo_mrad <= 8);
+    CHECK(t.hi_mrad >= 8);
+    CHECK(t.lo_mrad < t.hi_mrad);
     long lost_n = 0;
     for (const auto &e : t.edges) lost_n += e.lost;
     CHECK(lost_n > 100);
