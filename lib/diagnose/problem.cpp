@@ -102,6 +102,22 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     simulation_.material_subdivision = kAlbedoSubdivision;
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
+    // The mixed returns (mixed_beams, from the range terms' plate plane) are left out of
+    // every term on both sides: of the reference grids' power here, of the model's grids
+    // through its layouts, and of the missing fractions below. The missing fractions and
+    // the step limit of the reader's grids stay as the reader counts them.
+    range_terms();
+    mixed_.resize(std::size_t(S));
+    for (int k = 0; k < S; ++k) mixed_[std::size_t(k)] = mixed_beams(k);
+    {
+        GridSet kept = compute_grids(d, grid, mixed_);
+        ref_.power = std::move(kept.power);
+        ref_.hits = std::move(kept.hits);
+        ref_.power_se = std::move(kept.power_se);
+        ref_.power_spread = std::move(kept.power_spread);
+        ref_.effective_returns = std::move(kept.effective_returns);
+    }
+    simulation_.left_out_beams = mixed_;
     // Within: the returns' relative spread, pooled, away from the brightest readings
     // (returns clipped at a ceiling do not spread; 20 digits is ten times the reading's
     // rounding and under two speckle sigmas).
@@ -147,7 +163,6 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         if (std::isfinite(var[i]))
             noise_.sigma[i] = std::max(noise_.step_scale * std::sqrt(var[i]), quantum * ref_.power[i]);
 
-    range_terms();
     // The reader's window beams, per (step, cell), from the nominal poses, less the mixed
     // returns (mixed_beams), and the share of them that brought no return as the reader
     // counts it (FORMAT.md's missing fraction).
@@ -156,7 +171,7 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     {
         std::vector<std::vector<std::int32_t>> rows(std::size_t(S) * C);
         for (int k = 0; k < S; ++k) {
-            const std::vector<char> mixed = mixed_beams(k), returned = returned_beams(ref_.spec, experiment_.sensor, returns_[std::size_t(k)]);
+            const std::vector<char> &mixed = mixed_[std::size_t(k)], returned = returned_beams(ref_.spec, experiment_.sensor, returns_[std::size_t(k)]);
             std::vector<int> lost(std::size_t(C), 0);
             for_each_window_beam(ref_.spec, experiment_, experiment_.steps[std::size_t(k)], [&](int beam, const int *w, int n) {
                 if (mixed[std::size_t(beam)]) return;

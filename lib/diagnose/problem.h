@@ -138,16 +138,23 @@ private:
     std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)
     std::vector<std::int32_t> nominal_beam_;     // raster index
     std::vector<double> missing_;                // measured missing fraction of those beams, NaN: none
-    // Per raster beam of step k, whether its echo is a mixed return, which the missing
-    // fraction's terms leave out on both sides: off the surface (StepPoints::off_surface),
-    // or kept but further along its ray than kRangeOutlier of the range noise from the
-    // plate's plane (plate_plane_) moved to the step's own offset along n. A footprint that reaches past the plate's edge onto the holder
-    // behind it or the wall beyond averages their ranges into its return's, and the return
-    // lands away from its beam's window, where the model, which knows no mount, cannot put it.
+    // Per raster beam of step k, whether its echo is a mixed return, which every term
+    // leaves out on both sides (the reference grids' power, the model's grids through its
+    // layouts' left_out_beams, and the missing fractions): off the surface
+    // (StepPoints::off_surface), or kept but further along its ray than kRangeOutlier of the
+    // range noise from the plate's plane (plate_plane_) moved to the step's own offset along
+    // n. A footprint that reaches past the plate's edge onto the holder behind it or the wall
+    // beyond averages their ranges into its return's, and the return lands away from its
+    // beam's window, where the model, which knows no mount, cannot put it.
     // An 8 mrad beam at 81 deg moved the returns of a column 1.5 mm inside the ROI's edge
     // 22-40 mm out along u and 3-6 mm behind the plate (white paint, seed 46); counted as
-    // missing, they named a 1643-digit threshold that was not there.
+    // missing, they named a 1643-digit threshold that was not there. Left in the model's
+    // grids, where the data has them elsewhere, they put the model's edge column at 70-89 deg
+    // below the data's (0.31 noise units on average), and beside a ceiling that was named
+    // as unexplained structure along the angle, time, intensity and number of returns.
     std::vector<char> mixed_beams(int k) const;
+    std::vector<std::vector<char>> mixed_;     // mixed_beams per step
+
     // The plate's plane: the median of the range terms' steps' own planes (a pose error is
     // one rigid motion of the sample, the same plane at every step); sigma 0: none.
     RangePlane plate_plane_;

@@ -161,7 +161,9 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
         glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
         glm::dmat3 rot(to_sample);
         std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>> rows(C);
+        const std::vector<char> *left_out = std::size_t(k) < o.left_out_beams.size() ? &o.left_out_beams[std::size_t(k)] : nullptr;
         for (size_t r = 0; r < L.raster.size(); ++r) {
+            if (left_out && r < left_out->size() && (*left_out)[r]) continue;
             glm::dvec3 d = rot * glm::dvec3(L.raster[r]);
             kernel::MeshHit h = kernel::no_hit();
             for (const auto &tri : L.mesh.triangles) h = kernel::hit_triangle(tri, glm::vec3(origin), glm::vec3(d), h);

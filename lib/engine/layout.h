@@ -45,6 +45,10 @@ struct SimOptions {
     // of (n * material_subdivision)^2 over the same ROI, so that a material can vary
     // within a grid cell (the diagnosis's albedo is a bilinear field, problem.cpp).
     int material_subdivision = 1;
+    // Per step, per raster beam (elevation-major; a step's vector may be empty): beams left
+    // out of the grids, as compute_grids' left_out leaves their returns out of the reader's
+    // (the diagnosis's mixed returns, diagnose/problem.h). They are no active beam.
+    std::vector<std::vector<char>> left_out_beams;
 };
 
 struct Layout {

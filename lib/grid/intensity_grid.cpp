@@ -70,10 +70,11 @@ struct CellSum {
     std::int32_t expected = 0, missing = 0;
 };
 
-void accumulate_points(const GridSpec &g, const StepPoints &sp, std::vector<CellSum> &cells) {
+void accumulate_points(const GridSpec &g, const StepPoints &sp, const std::vector<char> &left_out, std::vector<CellSum> &cells) {
     glm::dvec2 lo = g.roi.lo(), t = g.spacing();
     for (const auto &p : sp.points) {
         if (!g.roi.contains({p.u, p.v})) continue;
+        if (p.beam >= 0 && std::size_t(p.beam) < left_out.size() && left_out[std::size_t(p.beam)]) continue;
         int ju[2], iv[2];
         int nu = GridSpec::window_indices(p.u, lo.x, t.x, g.n, ju);
         int nv = GridSpec::window_indices(p.v, lo.y, t.y, g.n, iv);
@@ -123,7 +124,7 @@ std::pair<int, int> count_missing(const GridSpec &g, const Experiment &e, const 
 
 } // namespace
 
-GridSet compute_grids(const Dataset &d, int n) {
+GridSet compute_grids(const Dataset &d, int n, const std::vector<std::vector<char>> &left_out) {
     GridSet gs;
     gs.spec = make_grid_spec(d.experiment.roi, n);
     const int S = static_cast<int>(d.steps.size()), C = gs.cells();
@@ -141,7 +142,8 @@ GridSet compute_grids(const Dataset &d, int n) {
         gs.angle_deg.push_back(step.angle_deg);
         gs.time_s.push_back(step.time_s);
         std::vector<CellSum> cells(C);
-        accumulate_points(gs.spec, d.steps[s], cells);
+        static const std::vector<char> none;
+        accumulate_points(gs.spec, d.steps[s], std::size_t(s) < left_out.size() ? left_out[std::size_t(s)] : none, cells);
         auto [expected, missing] = count_missing(gs.spec, d.experiment, step, d.steps[s], cells);
         gs.roi_missing_fraction[s] = expected > 0 ? double(missing) / expected : 1.0;
         glm::dvec3 o = optical_centre_in_sample(step);

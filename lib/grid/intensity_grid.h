@@ -51,7 +51,11 @@ glm::dvec3 optical_centre_in_sample(const Step &step);
 // normal +n and the line to the optical centre, both in M (FORMAT.md, paper Fig. 4).
 double incidence_angle_deg(glm::dvec3 optical_centre_m, glm::dvec2 uv);
 
-GridSet compute_grids(const Dataset &dataset, int n);
+// With `left_out` (per step, per raster beam, elevation-major; a step's vector may be
+// empty), the returns of the beams it flags are left out of every power statistic (power,
+// hits, spread, standard error, effective returns) but not of the missing fractions or the
+// step limit: the diagnosis's mixed returns (diagnose/problem.h).
+GridSet compute_grids(const Dataset &dataset, int n, const std::vector<std::vector<char>> &left_out = {});
 
 // The beams the missing fraction counts (FORMAT.md): every raster beam whose central ray,
 // under the step's nominal pose, meets the surface plane inside the ROI, with the grid

@@ -13,6 +13,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <limits>
+
 using namespace fitmat;
 
 namespace {
@@ -30,6 +32,9 @@ Dataset scan(std::uint64_t seed, const std::vector<std::string> &effects, bool o
 struct Transfer {
     Corrections corrections;
     double corrected_rmse, uncorrected_rmse;
+    // Where a beam was measured: the corrected material's error with that beam applied to
+    // the factors' simulation as well (NaN where none was measured).
+    double beam_applied_rmse = std::numeric_limits<double>::quiet_NaN();
 };
 
 // RMSE (W) of each material's prediction of B's 16 x 16 grids over B's step limit. With
@@ -61,6 +66,10 @@ Transfer transfer(std::uint64_t seed, const std::vector<std::string> &effects, c
     t.uncorrected_rmse = predict(o);
     o.corrections = t.corrections;
     t.corrected_rmse = predict(o);
+    if (t.corrections.measured_divergence_mrad >= 0) {
+        o.corrections.divergence_mrad = t.corrections.measured_divergence_mrad;
+        t.beam_applied_rmse = predict(o);
+    }
     return t;
 }
 
@@ -112,6 +121,9 @@ TEST_CASE("a beam measured wider than the datasheet is recorded and not applied 
     CHECK(t.corrections.divergence_mrad < 0);
     CHECK(t.corrections.json().contains("not_applied"));
     CHECK(t.corrected_rmse <= 1.01 * t.uncorrected_rmse);
+    // Why it is not applied: applied, the material predicts B worse than without it. This
+    // is the README's figure (run with -s to see the values); seeded, so exact.
+    CHECK(t.beam_applied_rmse > t.corrected_rmse);
 }
 
 TEST_CASE("without a hidden effect, the corrected material predicts a second scan no worse", "[diagnose][transfer][slow]") {
