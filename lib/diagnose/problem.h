@@ -85,6 +85,7 @@ public:
     // in place (a copy would double the memory of a scan near the caps, README "Limits").
     Problem(const Dataset &dataset, int grid, Engine &engine, SimOptions simulation);
 
+    // The reader's grids of the dataset, the mixed returns (mixed_beams) left out of their power.
     const GridSet &reference() const { return ref_; }
     const Experiment &experiment() const { return experiment_; }
     const NoiseModel &noise() const { return noise_; }

@@ -577,6 +577,26 @@ TEST_CASE("simulated grids of a flat textureless material match noiseless synth 
     CHECK(compared > 80 * 64);
 }
 
+TEST_CASE("beams left out of a layout are no active beam and enter no grid row, at their step only") {
+    // SimOptions::left_out_beams, the diagnosis's mixed returns: raster beam r at step 0.
+    const Experiment e = small_experiment(2);
+    const GridSpec spec = make_grid_spec(e.roi, 4);
+    const Layout all = make_layout(e, spec);
+    REQUIRE(all.step_begin[1] > 0);
+    const std::uint32_t r = all.beam_raster[0];
+    SimOptions o;
+    o.left_out_beams = {std::vector<char>(all.raster.size(), 0)};
+    o.left_out_beams[0][r] = 1;
+    const Layout kept = make_layout(e, spec, o);
+    CHECK(kept.step_begin[1] == all.step_begin[1] - 1);
+    CHECK(kept.beams() == all.beams() - 1);
+    for (std::uint32_t b = kept.step_begin[0]; b < kept.step_begin[1]; ++b) CHECK(kept.beam_raster[b] != r);
+    bool at_step_1 = false;
+    for (std::uint32_t b = kept.step_begin[1]; b < kept.step_begin[2]; ++b) at_step_1 |= kept.beam_raster[b] == r;
+    CHECK(at_step_1);
+    CHECK(kept.row_beam.size() < all.row_beam.size());
+}
+
 TEST_CASE("grid search finds the parameters a reference was simulated with") {
     Experiment e = turntable_experiment(45);
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));

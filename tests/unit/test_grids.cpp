@@ -156,3 +156,34 @@ TEST_CASE("grids agree with the independent implementation's example (shared/exa
             }
     CHECK(compared > 80 * 64);
 }
+
+TEST_CASE("beams left out of the grids leave every power statistic but not the missing fraction") {
+    // The diagnosis's mixed returns (compute_grids' left_out): the same 5 x 5 raster as the
+    // missing-fraction test, every beam returning, the centre beam (ia, ie) = (2, 2), raster
+    // index 12, at (0, 0) left out. It lies in the windows of the four central cells.
+    Experiment e = small_experiment();
+    const Sensor &s = e.sensor;
+    glm::dmat4 to_sample = glm::affineInverse(e.steps[0].sample_to_sensor);
+    std::vector<PlyVertex> cloud;
+    for (int ie = 0; ie < 5; ++ie)
+        for (int ia = 0; ia < 5; ++ia) {
+            glm::dvec3 d = s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
+            double r = 1.0 / d.x;
+            REQUIRE(std::abs((to_sample * glm::dvec4(r * d, 1)).z) < 1e-9);
+            cloud.push_back({r * d.x, r * d.y, r * d.z, ia == 2 && ie == 2 ? 3000.0f : 1000.0f});
+        }
+    const Dataset d = make_dataset(e, {cloud});
+    std::vector<std::vector<char>> left_out(1, std::vector<char>(25, 0));
+    left_out[0][12] = 1;
+    const GridSet all = compute_grids(d, 4), kept = compute_grids(d, 4, left_out);
+    for (int c : {1 * 4 + 1, 1 * 4 + 2, 2 * 4 + 1, 2 * 4 + 2}) {
+        CAPTURE(c);
+        CHECK(kept.hits[std::size_t(c)] == all.hits[std::size_t(c)] - 1);
+        CHECK(all.power[std::size_t(c)] > 1.5 * power_of(e, 1000));         // the bright beam in
+        CHECK(kept.power[std::size_t(c)] == Approx(power_of(e, 1000)).epsilon(1e-6));   // out
+        CHECK(kept.missing_fraction[std::size_t(c)] == all.missing_fraction[std::size_t(c)]);
+    }
+    for (int c : {0, 3, 12, 15}) CHECK(kept.hits[std::size_t(c)] == all.hits[std::size_t(c)]);   // the corners
+    CHECK(kept.roi_missing_fraction[0] == all.roi_missing_fraction[0]);
+    CHECK(kept.step_limit == all.step_limit);
+}
