@@ -7,6 +7,7 @@
 #include <glm/gtc/matrix_inverse.hpp>
 
 #include <cmath>
+#include <functional>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -20,6 +21,23 @@ GridSet grids_of(const std::vector<std::pair<glm::dvec2, double>> &points, int n
     return compute_grids(make_dataset(e, {cloud}), n);
 }
 double power_of(const Experiment &e, double d) { return e.sensor.power(d); }
+// One return per beam of step 0's raster on the plate (the plane x = 1 m in S), with
+// digits(ia, ie); a negative value drops the beam.
+std::vector<PlyVertex> raster_cloud(const Experiment &e, const std::function<double(int, int)> &digits) {
+    const Sensor &s = e.sensor;
+    glm::dmat4 to_sample = glm::affineInverse(e.steps[0].sample_to_sensor);
+    std::vector<PlyVertex> cloud;
+    for (int ie = 0; ie < s.elevation.count(); ++ie)
+        for (int ia = 0; ia < s.azimuth.count(); ++ia) {
+            const double dg = digits(ia, ie);
+            if (dg < 0) continue;
+            glm::dvec3 d = s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
+            double r = 1.0 / d.x;
+            REQUIRE(std::abs((to_sample * glm::dvec4(r * d, 1)).z) < 1e-9);
+            cloud.push_back({r * d.x, r * d.y, r * d.z, float(dg)});
+        }
+    return cloud;
+}
 } // namespace
 
 TEST_CASE("a single point gives its power to every position whose window holds it") {
@@ -94,21 +112,12 @@ TEST_CASE("incidence angles follow the geometry of the step's pose") {
 
 TEST_CASE("the missing fraction counts raster beams that hit the window but brought no return") {
     Experiment e = small_experiment();
-    const Sensor &s = e.sensor;
     // 5 x 5 beams, 0.5 deg apart, hit the ROI at u, v in {0, +-8.7 mm, +-17.5 mm}.
     // Drop beams (ia, ie) = (3, 3), (1, 1) and (4, 4): (u, v) ~ (-8.7, +8.7) mm,
     // (+8.7, -8.7) mm and (-17.5, +17.5) mm (u = -y in S).
-    glm::dmat4 to_sample = glm::affineInverse(e.steps[0].sample_to_sensor);
-    std::vector<PlyVertex> cloud;
-    for (int ie = 0; ie < 5; ++ie)
-        for (int ia = 0; ia < 5; ++ia) {
-            if ((ia == 3 && ie == 3) || (ia == 1 && ie == 1) || (ia == 4 && ie == 4)) continue;
-            glm::dvec3 d = s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
-            double r = 1.0 / d.x; // the plate is the plane x = 1 m at step 0
-            glm::dvec4 m = to_sample * glm::dvec4(r * d, 1);
-            REQUIRE(std::abs(m.z) < 1e-9);
-            cloud.push_back({r * d.x, r * d.y, r * d.z, 1000});
-        }
+    std::vector<PlyVertex> cloud = raster_cloud(e, [](int ia, int ie) {
+        return (ia == 3 && ie == 3) || (ia == 1 && ie == 1) || (ia == 4 && ie == 4) ? -1.0 : 1000.0;
+    });
     GridSet g = compute_grids(make_dataset(e, {cloud}), 4);
     CHECK(g.roi_missing_fraction[0] == Approx(3.0 / 25));
     // Cell (2, 2) at (10, 10) mm: window u, v in (-10, 30) mm holds 4 x 4 beams and the
@@ -162,16 +171,7 @@ TEST_CASE("beams left out of the grids leave every power statistic but not the m
     // missing-fraction test, every beam returning, the centre beam (ia, ie) = (2, 2), raster
     // index 12, at (0, 0) left out. It lies in the windows of the four central cells.
     Experiment e = small_experiment();
-    const Sensor &s = e.sensor;
-    glm::dmat4 to_sample = glm::affineInverse(e.steps[0].sample_to_sensor);
-    std::vector<PlyVertex> cloud;
-    for (int ie = 0; ie < 5; ++ie)
-        for (int ia = 0; ia < 5; ++ia) {
-            glm::dvec3 d = s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie));
-            double r = 1.0 / d.x;
-            REQUIRE(std::abs((to_sample * glm::dvec4(r * d, 1)).z) < 1e-9);
-            cloud.push_back({r * d.x, r * d.y, r * d.z, ia == 2 && ie == 2 ? 3000.0f : 1000.0f});
-        }
+    std::vector<PlyVertex> cloud = raster_cloud(e, [](int ia, int ie) { return ia == 2 && ie == 2 ? 3000.0 : 1000.0; });
     const Dataset d = make_dataset(e, {cloud});
     std::vector<std::vector<char>> left_out(1, std::vector<char>(25, 0));
     left_out[0][12] = 1;
