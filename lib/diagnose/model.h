@@ -49,6 +49,7 @@ struct Model {
 struct Evidence {
     double min_digits = 0, max_digits = 0;   // of the cells' mean readings within the step limit
     double max_return_digits = 0;            // the highest single reading within the step limit
+    int max_return_count = 0;                // the returns reading that digit (within half a digit)
     double datasheet_max_digits = 4095;
     double datasheet_divergence_mrad = 1;
     double cell_m = 0.005;                   // grid spacing

@@ -203,6 +203,10 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     for (int k = 0; k < L; ++k)
         for (const SamplePoint &q : returns_[std::size_t(k)].points)
             if (q.power > 0) evidence_.max_return_digits = std::max(evidence_.max_return_digits, experiment_.sensor.digits(q.power));
+    evidence_.max_return_count = 0;
+    for (int k = 0; k < L; ++k)
+        for (const SamplePoint &q : returns_[std::size_t(k)].points)
+            evidence_.max_return_count += q.power > 0 && experiment_.sensor.digits(q.power) > evidence_.max_return_digits - 0.5;
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
     evidence_.cell_m = ref_.spec.spacing().x;

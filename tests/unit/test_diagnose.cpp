@@ -618,6 +618,20 @@ TEST_CASE("a ceiling is searched only at or above the highest recorded reading",
     auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
     CHECK(lo == Approx(highest - 0.5));
     CHECK(hi == e.parameters[0].hi);
+    // Clipped readings pile up on the ceiling's digit.
+    CHECK(P.evidence().max_return_count > 100);
+
+    // Without a ceiling the brightest digit holds a few returns at most, no plateau, and the
+    // range closes at the datasheet's max_digits (the stage is skipped).
+    synth::Options u = o;
+    u.effects.clear();
+    synth::Scan plain = synth::synthesize(u);
+    Dataset pd = make_dataset(plain.experiment, plain.clouds, "synth");
+    diagnose::Problem Q(pd, 8, *engine, diagnose::Options::default_simulation());
+    CHECK(Q.evidence().max_return_count < 5);
+    auto [plo, phi] = e.range(Q.evidence(), e.parameters[0]);
+    CHECK(plo == e.parameters[0].hi);
+    CHECK(phi == e.parameters[0].hi);
     // The other effects keep their whole ranges.
     for (const auto &x : diagnose::effects())
         if (x.name != "saturation") CHECK(!x.range);

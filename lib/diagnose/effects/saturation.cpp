@@ -6,6 +6,10 @@
 
 namespace fitmat::diagnose {
 
+namespace {
+constexpr int kMinPlateau = 5;   // returns on the highest digit that a clipping sensor leaves (below)
+} // namespace
+
 Effect saturation_effect() {
     Effect e;
     e.name = "saturation";
@@ -22,7 +26,15 @@ Effect saturation_effect() {
     // highest single reading, less half a digit (readings are whole digits). Without this a
     // ceiling inside the spread of the readings could stand in for a misfit of the cell means
     // (silica black, whose readings sit just above the threshold: README, false alarms).
+    // And every reading above C reads C, so a ceiling that clips leaves a plateau: many
+    // returns on the highest digit. With fewer than kMinPlateau there, nothing was clipped
+    // and the range closes at the datasheet's max_digits. Unclipped speckled readings put
+    // 5 or more returns on their top digit in under 0.3 % of scans (rounded normal samples
+    // of 1e3-2e5 returns with synth's 5 % speckle, 11.6 digits, 1000 draws each); a clipped
+    // scan puts hundreds there. A 0.2 % gain from a 2057-digit ceiling at the netting's one
+    // brightest return (kapton netting, seed 5, beam and offset) was the misfit it absorbed.
     e.range = [](const Evidence &ev, const Parameter &p) {
+        if (ev.max_return_count < kMinPlateau) return std::pair<double, double>{p.hi, p.hi};
         return std::pair<double, double>{std::clamp(ev.max_return_digits - 0.5, p.lo, p.hi), p.hi};
     };
     // A clipped sensor's brightest cell means sit at or just below the ceiling.
