@@ -785,7 +785,8 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     // Interval: block bootstrap over steps. Where levels are tied, each resample refits the
     // ratio too, over kTieShifts about its fit (the slope held): the ratio and the divergence
     // trade along a valley, and a ratio held at the full data's fit narrowed the interval
-    // (white paint, seed 46, beam and ceiling: [7.34, 8.0] with the ratio held).
+    // (white paint, 8 mrad and a 1700-digit threshold, seed 47, 50 steps: [8.0, 8.0] held,
+    // [7.34, 8.72] refitted; test_knife_edge.cpp).
     {
         std::vector<Table> tables;
         tables.push_back(table);

@@ -107,17 +107,17 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     // through its layouts, and of the missing fractions below. The missing fractions and
     // the step limit of the reader's grids stay as the reader counts them.
     range_terms();
-    mixed_.resize(std::size_t(S));
-    for (int k = 0; k < S; ++k) mixed_[std::size_t(k)] = mixed_beams(k);
+    std::vector<std::vector<char>> &mixed = simulation_.left_out_beams;
+    mixed.resize(std::size_t(S));
+    for (int k = 0; k < S; ++k) mixed[std::size_t(k)] = mixed_beams(k);
     {
-        GridSet kept = compute_grids(d, grid, mixed_);
+        GridSet kept = compute_grids(d, grid, mixed);
         ref_.power = std::move(kept.power);
         ref_.hits = std::move(kept.hits);
         ref_.power_se = std::move(kept.power_se);
         ref_.power_spread = std::move(kept.power_spread);
         ref_.effective_returns = std::move(kept.effective_returns);
     }
-    simulation_.left_out_beams = mixed_;
     // Within: the returns' relative spread, pooled, away from the brightest readings
     // (returns clipped at a ceiling do not spread; 20 digits is ten times the reading's
     // rounding and under two speckle sigmas).
@@ -171,10 +171,10 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     {
         std::vector<std::vector<std::int32_t>> rows(std::size_t(S) * C);
         for (int k = 0; k < S; ++k) {
-            const std::vector<char> &mixed = mixed_[std::size_t(k)], returned = returned_beams(ref_.spec, experiment_.sensor, returns_[std::size_t(k)]);
+            const std::vector<char> &left_out = mixed[std::size_t(k)], returned = returned_beams(ref_.spec, experiment_.sensor, returns_[std::size_t(k)]);
             std::vector<int> lost(std::size_t(C), 0);
             for_each_window_beam(ref_.spec, experiment_, experiment_.steps[std::size_t(k)], [&](int beam, const int *w, int n) {
-                if (mixed[std::size_t(beam)]) return;
+                if (left_out[std::size_t(beam)]) return;
                 for (int q = 0; q < n; ++q) {
                     rows[std::size_t(k) * C + std::size_t(w[q])].push_back(beam);
                     lost[std::size_t(w[q])] += !returned[std::size_t(beam)];

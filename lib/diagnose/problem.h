@@ -153,8 +153,8 @@ private:
     // grids, where the data has them elsewhere, they put the model's edge column at 70-89 deg
     // below the data's (0.31 noise units on average), and beside a ceiling that was named
     // as unexplained structure along the angle, time, intensity and number of returns.
+    // (Per step, they are simulation_.left_out_beams.)
     std::vector<char> mixed_beams(int k) const;
-    std::vector<std::vector<char>> mixed_;     // mixed_beams per step
 
     // The plate's plane: the median of the range terms' steps' own planes (a pose error is
     // one rigid motion of the sample, the same plane at every step); sigma 0: none.
