@@ -82,6 +82,10 @@ target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET
 # -ffast-math: it tests its inputs for NaN and infinity).
 set_source_files_properties(fit/evaluate.cpp PROPERTIES COMPILE_OPTIONS
   "-fno-trapping-math;-fno-math-errno;-ffp-contract=off;$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
+# The Vulkan engine's copy of the grids out of the device's layout transposes them in AVX
+# registers where the machine has them (engine/lanes.h).
+set_source_files_properties(engine/vulkan/vulkan_engine.cpp PROPERTIES COMPILE_OPTIONS
+  "$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
 fitmat_embed_shaders(TARGET fitmat_core SOURCES trace.comp beams.comp grid.comp evaluate.comp)
 add_library(fitmat::core ALIAS fitmat_core)
 set_target_properties(fitmat_core PROPERTIES OUTPUT_NAME fitmat_core EXPORT_NAME core)

@@ -2,6 +2,7 @@
 
 #include <fitmat/engine/bench.h>
 #include <fitmat/engine/engine.h>
+#include <fitmat/engine/lanes.h>
 #include <fitmat/engine/vulkan/context.h>
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/grid_search.h>
@@ -14,6 +15,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <random>
 
@@ -248,6 +250,29 @@ TEST_CASE("below the clip floor speckle's clipped mean is the power to float pre
     }
 }
 
+// Checks the cpu backend's grids `a` of `batch` against the scalar baseline's `b`, cell by
+// cell; returns the cells compared (those with a power).
+int compare_to_scalar(const SimGrids &a, const SimGrids &b, const std::vector<ParamSet> &batch) {
+    REQUIRE(a.power.size() == b.power.size());
+    int compared = 0;
+    for (size_t i = 0; i < a.power.size(); ++i) {
+        const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
+        // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5
+        // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why)
+        // and past it, where the survivors' mean is a ratio of tail probabilities (a
+        // window with 1e-12 expected hits differed by 1.1e-5).
+        const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3;
+        const double tol = transition ? 1e-3 : 1e-5;
+        CHECK(a.hits[i] == Approx(b.hits[i]).epsilon(tol).margin(1e-6));
+        REQUIRE(std::isnan(a.power[i]) == std::isnan(b.power[i]));
+        if (std::isnan(b.power[i])) continue;
+        CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
+        CHECK(a.missing[i] == Approx(b.missing[i]).epsilon(tol).margin(1e-6));
+        ++compared;
+    }
+    return compared;
+}
+
 TEST_CASE("the scalar baseline and the cpu backend agree") {
     // The cpu backend evaluates a batch in blocks of 8 parameter sets of one variant
     // (family, lobe, receiver), a variant's last one or two sets alone; the scalar
@@ -263,25 +288,7 @@ TEST_CASE("the scalar baseline and the cpu backend agree") {
     for (float &x : table.values) x = 0.5f + U(rng);
     auto cpu = make_cpu_engine(), scalar = make_scalar_engine();
     for (const FactorTable *f : {static_cast<const FactorTable *>(nullptr), static_cast<const FactorTable *>(&table)}) {
-        SimGrids a = cpu->simulate(L, batch, f), b = scalar->simulate(L, batch, f);
-        REQUIRE(a.power.size() == b.power.size());
-        int compared = 0;
-        for (size_t i = 0; i < a.power.size(); ++i) {
-            const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
-            // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5
-            // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why)
-            // and past it, where the survivors' mean is a ratio of tail probabilities (a
-            // window with 1e-12 expected hits differed by 1.1e-5).
-            const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3;
-            const double tol = transition ? 1e-3 : 1e-5;
-            CHECK(a.hits[i] == Approx(b.hits[i]).epsilon(tol).margin(1e-6));
-            REQUIRE(std::isnan(a.power[i]) == std::isnan(b.power[i]));
-            if (std::isnan(b.power[i])) continue;
-            CHECK(a.power[i] == Approx(b.power[i]).epsilon(tol));
-            CHECK(a.missing[i] == Approx(b.missing[i]).epsilon(tol).margin(1e-6));
-            ++compared;
-        }
-        CHECK(compared > 10000);
+        CHECK(compare_to_scalar(cpu->simulate(L, batch, f), scalar->simulate(L, batch, f), batch) > 10000);
         std::vector<float> pa = cpu->beam_power(L, batch, f), pb = scalar->beam_power(L, batch, f);
         REQUIRE(pa.size() == pb.size());
         for (size_t i = 0; i < pa.size(); ++i) CHECK(pa[i] == Approx(pb[i]).epsilon(1e-5));
@@ -495,6 +502,39 @@ TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and 
     INFO(differ << " of " << pc.size() << " beam powers differ");
     CHECK(differ * 1000 <= int(pc.size()));
     CHECK(lit * 2 > int(pc.size()));
+    CHECK(vulkan_validation_messages(*gpu).empty());
+}
+
+TEST_CASE("grids too large for the cache, written with streaming stores, match the scalar baseline on both backends") {
+    // Past half the last-level cache the cpu kernels and the Vulkan engine's copy write the
+    // grids with non-temporal stores (engine/lanes.h), and the copy runs on all cores. The
+    // batch grows in rounds of variant_runs (every variant, runs of every length) until its
+    // grids pass that size, and each backend must give the scalar baseline's grids, set by
+    // set: a lane written to another set's grids, or a store not yet visible, fails here.
+    Experiment e = turntable_experiment(90);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    const std::size_t per_set = 3 * sizeof(float) * std::size_t(L.steps) * L.cells();
+    std::mt19937 rng(17);  // fixed seed: the same batch every run
+    std::vector<ParamSet> batch;
+    while (!lanes::stream_output(per_set * batch.size()) && batch.size() < 8192) {
+        const std::vector<ParamSet> more = variant_runs(e, rng);
+        batch.insert(batch.end(), more.begin(), more.end());
+    }
+    REQUIRE(lanes::stream_output(per_set * batch.size()));
+    const SimGrids expected = make_scalar_engine()->simulate(L, batch, nullptr);
+    const SimGrids a = make_cpu_engine()->simulate(L, batch, nullptr);
+    // The streaming stores need 16-byte aligned rows: the storage's start and each set's
+    // grids (rows of 8 x 8 cells) are.
+    REQUIRE(reinterpret_cast<std::uintptr_t>(a.power.data()) % 16 == 0);
+    REQUIRE(L.cells() % 4 == 0);
+    INFO(batch.size() << " sets, " << (per_set * batch.size() >> 20) << " MiB of grids");
+    CHECK(compare_to_scalar(a, expected, batch) > 1000000);
+    auto gpu = validated_vulkan();
+    if (!gpu) return;
+    const Agreement g = compare_to_cpu(gpu->simulate(L, batch, nullptr), expected, batch);
+    INFO(g.flips << " edge flips in " << g.compared << " cells");
+    CHECK(g.flips * 1000 <= g.compared);
+    CHECK(g.compared > 1000000);
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 

@@ -9,6 +9,8 @@
 // weight. The scalar baseline is the same code with one lane.
 #include "cpu_kernels.h"
 
+#include <fitmat/engine/lanes.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -16,10 +18,6 @@
 #include <tuple>
 #include <type_traits>
 #include <vector>
-
-#if defined(__AVX__)
-#include <immintrin.h>
-#endif
 
 #ifndef FITMAT_KERNEL_NS
 #error "FITMAT_KERNEL_NS must be defined"
@@ -357,42 +355,10 @@ void finish_row(const Layout &L, int row, const float *sw, const float *swp, con
     }
 }
 
-// Copies lane results buf[c * W + l] (c < C) to dst[l][c] for the first `count` lanes:
-// 8 x 8 transposes in AVX registers where there are 8 lanes, element by element else.
-template <int W>
-void scatter_lanes(const float *buf, int C, int count, float *const *dst) {
-    int c = 0;
-#if defined(__AVX__)
-    if constexpr (W == 8) {
-        for (; c + 8 <= C; c += 8) {
-            __m256 r[8], t[8];
-            for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(buf + size_t(c + i) * 8);
-            for (int i = 0; i < 8; i += 2) {
-                t[i] = _mm256_unpacklo_ps(r[i], r[i + 1]);
-                t[i + 1] = _mm256_unpackhi_ps(r[i], r[i + 1]);
-            }
-            for (int i = 0; i < 8; i += 4) {
-                r[i] = _mm256_shuffle_ps(t[i], t[i + 2], 0x44);
-                r[i + 1] = _mm256_shuffle_ps(t[i], t[i + 2], 0xEE);
-                r[i + 2] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0x44);
-                r[i + 3] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0xEE);
-            }
-            for (int i = 0; i < 4; ++i) {
-                t[i] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x20);
-                t[i + 4] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x31);
-            }
-            for (int l = 0; l < count; ++l) _mm256_storeu_ps(dst[l] + c, t[l]);
-        }
-    }
-#endif
-    for (; c < C; ++c)
-        for (int l = 0; l < count; ++l) dst[l][c] = buf[size_t(c) * W + l];
-}
-
 // One step of one block: its beams' returns, then its grid rows, by lane, then each
 // lane's rows into its own grids.
 template <int W>
-void simulate_step(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int st, SimGrids &out) {
+void simulate_step(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int st, bool stream, SimGrids &out) {
     const int b0 = static_cast<int>(L.step_begin[st]), b1 = static_cast<int>(L.step_begin[st + 1]), C = L.cells();
     thread_local std::vector<float> rp, rq, grid;
     rp.resize(size_t(b1 - b0) * W);
@@ -412,9 +378,9 @@ void simulate_step(const Layout &L, const TracedLayout &T, const float *weight, 
         dst[1][l] = &out.hits[at];
         dst[2][l] = &out.missing[at];
     }
-    scatter_lanes<W>(power, C, k.count, dst[0]);
-    scatter_lanes<W>(hits, C, k.count, dst[1]);
-    scatter_lanes<W>(missing, C, k.count, dst[2]);
+    lanes::scatter<W>(power, C, k.count, dst[0], stream);
+    lanes::scatter<W>(hits, C, k.count, dst[1], stream);
+    lanes::scatter<W>(missing, C, k.count, dst[2], stream);
 }
 
 // Beams [b0, b1) of one block before the receiver into out[set * beams + beam].
@@ -458,13 +424,15 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     const int len = nb >= kStepRun ? kStepRun : 1, runs = (St + len - 1) / len, jobs = nb * runs;
     thread_local std::vector<float> weights;
     const float *weight = subray_weights(T, f, weights);
+    const bool stream = lanes::stream_output(3 * out.power.size() * sizeof(float));
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
         const int run = job / nb, blk = job % nb;
         for (int st = run * len; st < std::min(St, (run + 1) * len); ++st) {
-            if (blk < wide) simulate_step(L, T, weight, blocks.wide[blk], st, out);
-            else simulate_step(L, T, weight, blocks.narrow[blk - wide], st, out);
+            if (blk < wide) simulate_step(L, T, weight, blocks.wide[blk], st, stream, out);
+            else simulate_step(L, T, weight, blocks.narrow[blk - wide], st, stream, out);
         }
+        if (stream) lanes::fence();
     }
 }
 

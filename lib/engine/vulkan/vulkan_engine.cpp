@@ -1,4 +1,5 @@
 #include <fitmat/engine/engine.h>
+#include <fitmat/engine/lanes.h>
 #include <fitmat/engine/vulkan/context.h>
 #include <fitmat/engine/vulkan/shaders.h>
 #include <fitmat/core/error.h>
@@ -12,6 +13,7 @@
 #include <cmath>
 #include <memory>
 #include <mutex>
+#include <vector>
 
 namespace fitmat {
 
@@ -68,6 +70,19 @@ std::size_t balanced(std::size_t n, std::size_t most) {
     return std::min(most, (even + 7) / 8 * 8);
 }
 
+// A tile of m rows of grid.comp's hit counts, 8 sets side by side, as the grids' hits
+// (expected returns: grid.comp counts each range sample, hence `scale`) and missing
+// fractions (the share of a row's entries without a return; NaN where it has none).
+void derive_hits(const float *counts, const float *entries, float scale, int m, float *hits, float *missing) {
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    for (int i = 0; i < m; ++i)
+        for (int k = 0; k < 8; ++k) {
+            const float c = counts[8 * i + k];
+            hits[8 * i + k] = c * scale;
+            missing[8 * i + k] = entries[i] > 0 ? 1.0f - c / entries[i] : nan;
+        }
+}
+
 std::uint32_t groups(std::size_t n) { return static_cast<std::uint32_t>((n + 63) / 64); }
 
 template <class T> std::unique_ptr<Buffer> upload(vk::Context &ctx, const std::vector<T> &v) {
@@ -113,26 +128,31 @@ public:
             const int n = std::min(chunk, P - p0);
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr);
             // grid.comp writes planes [power, hits][set / 8][row][set % 8]: each block of 8
-            // sets is read in tiles of rows, contiguously, into the sets' 8 grids, on all
+            // sets is read in tiles of rows and transposed into the sets' 8 grids, on all
             // cores (a single-thread copy was a seventh of a call's time on lavapipe).
             const float *g = static_cast<const float *>(grid_out_->data());
             const std::size_t plane = std::size_t(n + 7) / 8 * 8 * rows;
-            const float nan = std::numeric_limits<float>::quiet_NaN(), scale = 1.0f / float(L.range_samples);
             const int blocks = (n + 7) / 8, tiles = (rows + kCopyTile - 1) / kCopyTile;
+            const bool stream = lanes::stream_output(3 * out.power.size() * sizeof(float));
 #pragma omp parallel for schedule(static) if (blocks >= kParallelCopyBlocks)
             for (int job = 0; job < blocks * tiles; ++job) {
-                const int blk = job / tiles, i0 = job % tiles * kCopyTile, i1 = std::min(i0 + kCopyTile, rows);
-                const float *from = g + std::size_t(blk) * rows * 8;
-                for (int k = 0; k < std::min(8, n - 8 * blk); ++k) {
-                    const std::size_t at = std::size_t(p0 + order[8 * blk + k]) * rows;
-                    for (int i = i0; i < i1; ++i) {
-                        const float hits = from[plane + 8 * std::size_t(i) + k];
-                        const float entries = L.row_entries[i];
-                        out.power[at + i] = from[8 * std::size_t(i) + k];
-                        out.hits[at + i] = hits * scale;  // grid.comp counts each range sample
-                        out.missing[at + i] = entries > 0 ? 1.0f - hits / entries : nan;
-                    }
+                const int blk = job / tiles, i0 = job % tiles * kCopyTile, m = std::min(kCopyTile, rows - i0);
+                const float *power = g + (std::size_t(blk) * rows + i0) * 8;
+                thread_local std::vector<float> tile(2 * 8 * kCopyTile);
+                float *hits = tile.data(), *missing = hits + 8 * kCopyTile;
+                derive_hits(power + plane, L.row_entries.data() + i0, 1.0f / float(L.range_samples), m, hits, missing);
+                float *to[3][8] = {};
+                const int count = std::min(8, n - 8 * blk);
+                for (int k = 0; k < count; ++k) {
+                    const std::size_t at = std::size_t(p0 + order[8 * blk + k]) * rows + i0;
+                    to[0][k] = &out.power[at];
+                    to[1][k] = &out.hits[at];
+                    to[2][k] = &out.missing[at];
                 }
+                lanes::scatter<8>(power, m, count, to[0], stream);
+                lanes::scatter<8>(hits, m, count, to[1], stream);
+                lanes::scatter<8>(missing, m, count, to[2], stream);
+                if (stream) lanes::fence();
             }
         }
     }

@@ -1,0 +1,111 @@
+// Lane-major results (one value per parameter set of a block of 8, side by side) written
+// out as each set's own row: the cpu kernels' grids (cpu_kernels.cpp) and the Vulkan
+// engine's copy of grid.comp's output both end this way.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <fstream>
+#include <string>
+
+#include <unistd.h>
+
+#if defined(__AVX__)
+#include <immintrin.h>
+#endif
+
+namespace fitmat::lanes {
+
+// The size of this CPU's last-level cache in bytes, as the kernel reports it (sysfs: the
+// highest cache level of cpu 0), else as the C library does, else 32 MiB. The C library's
+// figure can be the host's, not the guest's: on the bench's virtual machine (2 cores of an
+// AMD EPYC) sysfs gives 32 MiB and sysconf 384 MiB.
+inline std::size_t last_level_cache() {
+    std::size_t best = 0;
+    int best_level = 0;
+    for (int i = 0; i < 8; ++i) {
+        const std::string dir = "/sys/devices/system/cpu/cpu0/cache/index" + std::to_string(i) + "/";
+        std::ifstream level(dir + "level"), size(dir + "size");
+        int l = 0;
+        std::size_t kib = 0;
+        if (!(level >> l) || !(size >> kib)) continue;  // "32768K"
+        if (l > best_level) {
+            best_level = l;
+            best = kib << 10;
+        }
+    }
+    if (best > 0) return best;
+    const long l3 = sysconf(_SC_LEVEL3_CACHE_SIZE);
+    return l3 > 0 ? std::size_t(l3) : std::size_t(32) << 20;
+}
+
+// Whether a call that writes `bytes` of grids should write them with non-temporal
+// (streaming) stores: where they exceed half the last-level cache they would evict most of
+// it anyway, and streaming stores skip reading each line before it is overwritten. On the
+// bench's machine (2 cores of an AMD EPYC, 32 MiB L3) the cpu backend's calls at
+// P = 64, 1024 and 8192 took 9-15 % less time, medians of calls alternated in one process.
+inline bool stream_output(std::size_t bytes) {
+    static const std::size_t llc = last_level_cache();
+    return bytes > llc / 2;
+}
+
+// Internal linkage: the translation units that include this are built with different
+// instruction sets (the scalar baseline, the vectorised kernels, the Vulkan engine).
+namespace {
+
+// Copies buf[c * W + l] (c < C) to dst[l][c] for the first `count` lanes: 8 x 8 transposes
+// in AVX registers where there are 8 lanes, element by element else. With `stream`, rows
+// whose destinations are all 16-byte aligned go out as non-temporal stores (see
+// stream_output); the caller issues _mm_sfence (fence()) before another thread reads them.
+template <int W>
+void scatter(const float *buf, int C, int count, float *const *dst, bool stream = false) {
+    int c = 0;
+#if defined(__AVX__)
+    if constexpr (W == 8) {
+        bool aligned = stream;
+        for (int l = 0; l < count; ++l) aligned = aligned && (reinterpret_cast<std::uintptr_t>(dst[l]) & 15) == 0;
+        for (; c + 8 <= C; c += 8) {
+            __m256 r[8], t[8];
+            for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(buf + std::size_t(c + i) * 8);
+            for (int i = 0; i < 8; i += 2) {
+                t[i] = _mm256_unpacklo_ps(r[i], r[i + 1]);
+                t[i + 1] = _mm256_unpackhi_ps(r[i], r[i + 1]);
+            }
+            for (int i = 0; i < 8; i += 4) {
+                r[i] = _mm256_shuffle_ps(t[i], t[i + 2], 0x44);
+                r[i + 1] = _mm256_shuffle_ps(t[i], t[i + 2], 0xEE);
+                r[i + 2] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0x44);
+                r[i + 3] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0xEE);
+            }
+            for (int i = 0; i < 4; ++i) {
+                t[i] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x20);
+                t[i + 4] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x31);
+            }
+            if (aligned) {  // c is a multiple of 8, so dst[l] + c keeps dst[l]'s alignment
+                for (int l = 0; l < count; ++l) {
+                    _mm_stream_ps(dst[l] + c, _mm256_castps256_ps128(t[l]));
+                    _mm_stream_ps(dst[l] + c + 4, _mm256_extractf128_ps(t[l], 1));
+                }
+            } else {
+                for (int l = 0; l < count; ++l) _mm256_storeu_ps(dst[l] + c, t[l]);
+            }
+        }
+    }
+#else
+    (void)stream;
+#endif
+    for (; c < C; ++c)
+        for (int l = 0; l < count; ++l) dst[l][c] = buf[std::size_t(c) * W + l];
+}
+
+// Orders this thread's streaming stores before what it writes next (an OpenMP barrier,
+// a flag), so that another thread that then reads the grids sees them.
+inline void fence() {
+#if defined(__AVX__)
+    _mm_sfence();
+#endif
+}
+
+} // namespace
+
+} // namespace fitmat::lanes
