@@ -10,6 +10,7 @@ configure_file(core/version.h.in ${FITMAT_INCLUDE_ROOT}/fitmat_version.h @ONLY)
 add_library(fitmat_core
   core/atomic_output.cpp
   core/minimize.cpp
+  core/parallel.cpp
   scan/experiment.cpp
   scan/ply.cpp
   scan/dataset.cpp

@@ -14,7 +14,7 @@ add_executable(fitmat_tests
   unit/test_batch.cpp
   unit/test_transfer.cpp)
 add_dependencies(fitmat_tests fitmat)
-target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO fitmat_warnings)
+target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE
   FITMAT_CLI="$<TARGET_FILE:fitmat>"
   FITMAT_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")

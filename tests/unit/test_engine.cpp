@@ -13,6 +13,8 @@
 
 #include <catch2/catch.hpp>
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -511,6 +513,9 @@ TEST_CASE("grids too large for the cache, written with streaming stores, match t
     // batch grows in rounds of variant_runs (every variant, runs of every length) until its
     // grids pass that size, and each backend must give the scalar baseline's grids, set by
     // set: a lane written to another set's grids, or a store not yet visible, fails here.
+    // Two threads at least, so that both backends' copies run in parallel even where ctest
+    // sets OMP_NUM_THREADS=1 (each test is its own process).
+    omp_set_num_threads(std::max(2, omp_get_max_threads()));
     Experiment e = turntable_experiment(90);
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
     const std::size_t per_set = 3 * sizeof(float) * std::size_t(L.steps) * L.cells();

@@ -3,6 +3,7 @@
 #include <fitmat/engine/vulkan/context.h>
 #include <fitmat/engine/vulkan/shaders.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/parallel.h>
 
 #include <algorithm>
 #include <array>
@@ -14,6 +15,8 @@
 #include <memory>
 #include <mutex>
 #include <vector>
+
+#include <omp.h>
 
 namespace fitmat {
 
@@ -48,11 +51,14 @@ constexpr std::size_t kUniformParams = 1024;
 constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
 
 // Rows (or beams) per piece of the host's copy of a chunk's results, and the blocks of 8
-// sets from which the copy runs on all cores. Below that it stays on one: OpenMP's threads
-// spin after a parallel loop and took the cores from lavapipe's next dispatch (a call at
-// P = 1 went from 5 to 7 ms).
+// sets from which the copy runs on all cores. Below that it stays on one: when it ran as an
+// OpenMP loop, whose threads spin after it, a call at P = 1 went from 5 to 7 ms.
 constexpr int kCopyTile = 1024;
 constexpr int kParallelCopyBlocks = 16;
+
+// Threads for the host's copy of `blocks` blocks of 8 sets: as many as OpenMP would use
+// (OMP_NUM_THREADS, else the cores), or one for a small copy.
+int copy_threads(int blocks) { return blocks >= kParallelCopyBlocks ? omp_get_max_threads() : 1; }
 
 // Rows of the grid one grid.comp invocation walks.
 constexpr std::uint32_t kGridRows = 64;
@@ -129,13 +135,13 @@ public:
             std::vector<int> order = run_chunk(L, params.subspan(p0, n), f != nullptr);
             // grid.comp writes planes [power, hits][set / 8][row][set % 8]: each block of 8
             // sets is read in tiles of rows and transposed into the sets' 8 grids, on all
-            // cores (a single-thread copy was a seventh of a call's time on lavapipe).
+            // cores (a single-thread copy was a seventh of a call's time on lavapipe), by
+            // threads that end with it (run_jobs: OpenMP's would spin in the driver's way).
             const float *g = static_cast<const float *>(grid_out_->data());
             const std::size_t plane = std::size_t(n + 7) / 8 * 8 * rows;
             const int blocks = (n + 7) / 8, tiles = (rows + kCopyTile - 1) / kCopyTile;
             const bool stream = lanes::stream_output(3 * out.power.size() * sizeof(float));
-#pragma omp parallel for schedule(static) if (blocks >= kParallelCopyBlocks)
-            for (int job = 0; job < blocks * tiles; ++job) {
+            run_jobs(blocks * tiles, copy_threads(blocks), [&](int job) {
                 const int blk = job / tiles, i0 = job % tiles * kCopyTile, m = std::min(kCopyTile, rows - i0);
                 const float *power = g + (std::size_t(blk) * rows + i0) * 8;
                 thread_local std::vector<float> tile(2 * 8 * kCopyTile);
@@ -153,7 +159,7 @@ public:
                 lanes::scatter<8>(hits, m, count, to[1], stream);
                 lanes::scatter<8>(missing, m, count, to[2], stream);
                 if (stream) lanes::fence();
-            }
+            });
         }
     }
 
@@ -187,12 +193,11 @@ public:
             const float *r = static_cast<const float *>(returns_->data());
             // Blocks of 8 sets in tiles of beams, as simulate_into copies its grids.
             const std::size_t blocks = (n + 7) / 8, tiles = (B + kCopyTile - 1) / kCopyTile;
-#pragma omp parallel for schedule(static) if (blocks >= kParallelCopyBlocks)
-            for (std::size_t job = 0; job < blocks * tiles; ++job) {
+            run_jobs(static_cast<int>(blocks * tiles), copy_threads(static_cast<int>(blocks)), [&](int job) {
                 const std::size_t blk = job / tiles, b0 = job % tiles * kCopyTile, b1 = std::min<std::size_t>(b0 + kCopyTile, B);
                 for (std::size_t k = 8 * blk; k < std::min(8 * blk + 8, n); ++k)
                     for (std::size_t b = b0; b < b1; ++b) out[(p0 + order[k]) * B + b] = r[2 * returns_index(b, k, B)];
-            }
+            });
         }
         return out;
     }
