@@ -26,6 +26,12 @@ layout(push_constant) uniform Push {
     uint beams;
     uint param_count;
     uint rows_per_invocation;
+    // Workgroup row y walks row group (y * row_stride) % row_groups: a stride coprime with
+    // the groups, near 0.618 of them. A CPU driver (lavapipe) gives each of its threads a
+    // contiguous range of a dispatch's workgroups; in step order the first half of the bench's
+    // rows holds 70 % of the weight entries (grazing steps see fewer beams), so one of two
+    // threads did most of the pass. Strided, every range samples every step.
+    uint row_stride;
 } pc;
 
 // Each set's eq. 2 mean, NaN where no return has weight (the quotient there is discarded).
@@ -37,7 +43,7 @@ void main() {
     uint p = 8u * gl_GlobalInvocationID.x;
     if (p >= pc.param_count) return;
     uint block = (p >> 3u) * pc.beams;
-    uint row0 = gl_WorkGroupID.y * pc.rows_per_invocation;
+    uint row0 = (gl_WorkGroupID.y * pc.row_stride) % gl_NumWorkGroups.y * pc.rows_per_invocation;
     uint row1 = min(row0 + pc.rows_per_invocation, pc.rows);
     uint e0 = texelFetch(row_begin, int(row0)).x;
     for (uint row = row0; row < row1; ++row) {

@@ -40,7 +40,7 @@ Variant variant_of(const ParamSet &p, bool factors) {
     v.speckle = p.speckle_shift_digits > 0 ? 1u : 0u;
     return v;
 }
-struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation; };
+struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation, row_stride; };
 struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
 
 // Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
@@ -87,6 +87,14 @@ void derive_hits(const float *counts, const float *entries, float scale, int m, 
             hits[8 * i + k] = c * scale;
             missing[8 * i + k] = entries[i] > 0 ? 1.0f - c / entries[i] : nan;
         }
+}
+
+// A stride through n row groups that visits each once (coprime with n), near n / phi, so
+// that any contiguous run of workgroups takes row groups from all over the grid (grid.comp).
+std::uint32_t golden_stride(std::uint32_t n) {
+    std::uint32_t s = std::max<std::uint32_t>(1, static_cast<std::uint32_t>(std::lround(0.6180339887 * n)));
+    while (std::gcd(s, n) != 1) ++s;
+    return s;
 }
 
 std::uint32_t groups(std::size_t n) { return static_cast<std::uint32_t>((n + 63) / 64); }
@@ -418,7 +426,8 @@ private:
         // driver pays for each), and each invocation reads a row's entries once for its 8 sets.
         const std::size_t per = std::max<std::size_t>(kGridRows, (rows + ctx_.max_groups_y() - 1) / ctx_.max_groups_y());
         const auto row_groups = static_cast<std::uint32_t>((rows + per - 1) / per);
-        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(per)};
+        GridPush gp{static_cast<std::uint32_t>(rows), static_cast<std::uint32_t>(B), static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(per),
+                    golden_stride(row_groups)};
         const std::size_t entries = L.row_beam.size();
         vk::BufferView gb[] = {{returns_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, slots * (single_ ? 4 : 8)},
                                {row_begin_.get(), VK_FORMAT_R32_UINT, (rows + 1) * 4},
