@@ -61,9 +61,10 @@ add_library(fitmat_core
 # The CPU kernels, compiled twice: threaded and vectorised, and the plain scalar
 # single-thread baseline that `fitmat bench` measures against.
 add_library(fitmat_kernel_simd OBJECT engine/cpu/cpu_kernels.cpp)
-target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1 FITMAT_KERNEL_LANES=8)
+# One parameter set per vector lane: 16 where the machine has AVX-512 (cpu_kernels.cpp).
+target_compile_definitions(fitmat_kernel_simd PRIVATE FITMAT_KERNEL_NS=simd FITMAT_KERNEL_THREADS=1 FITMAT_KERNEL_WIDE=1)
 target_compile_options(fitmat_kernel_simd PRIVATE -O3 -ffast-math
-  $<$<BOOL:${FITMAT_NATIVE}>:-march=native -mprefer-vector-width=256>)
+  $<$<BOOL:${FITMAT_NATIVE}>:-march=native -mprefer-vector-width=512>)
 target_link_libraries(fitmat_kernel_simd PRIVATE OpenMP::OpenMP_CXX)
 # clang (the sanitizer builds) reports each `omp simd` loop it leaves scalar; GCC's
 # -fopt-info-vec is where the vectorisation is checked.

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <fstream>
 #include <string>
+#include <vector>
 
 #include <unistd.h>
 
@@ -53,48 +54,63 @@ inline bool stream_output(std::size_t bytes) {
 // instruction sets (the scalar baseline, the vectorised kernels, the Vulkan engine).
 namespace {
 
-// Copies buf[c * W + l] (c < C) to dst[l][c] for the first `count` lanes: 8 x 8 transposes
-// in AVX registers where there are 8 lanes, element by element else. With `stream`, rows
-// whose destinations are all 16-byte aligned go out as non-temporal stores (see
-// stream_output); the caller issues _mm_sfence (fence()) before another thread reads them.
+#if defined(__AVX__)
+// Lanes g .. g + 7 of buf[c * W + l] for c in [c0, c0 + 8), 8 x 8 transposed in AVX
+// registers, to rows[l * C + c0 ..] for the first `count` of them.
+inline void transpose8(const float *buf, int W, int C, int c0, int g, int count, float *rows) {
+    __m256 r[8], t[8];
+    for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(buf + std::size_t(c0 + i) * W + g);
+    for (int i = 0; i < 8; i += 2) {
+        t[i] = _mm256_unpacklo_ps(r[i], r[i + 1]);
+        t[i + 1] = _mm256_unpackhi_ps(r[i], r[i + 1]);
+    }
+    for (int i = 0; i < 8; i += 4) {
+        r[i] = _mm256_shuffle_ps(t[i], t[i + 2], 0x44);
+        r[i + 1] = _mm256_shuffle_ps(t[i], t[i + 2], 0xEE);
+        r[i + 2] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0x44);
+        r[i + 3] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0xEE);
+    }
+    for (int i = 0; i < 4; ++i) {
+        t[i] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x20);
+        t[i + 4] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x31);
+    }
+    for (int l = 0; l < count; ++l) _mm256_storeu_ps(rows + std::size_t(g + l) * C + c0, t[l]);
+}
+
+// n floats from `from` to `to`, streamed (non-temporal) where `to` is 16-byte aligned.
+inline void copy_row(float *to, const float *from, int n, bool stream) {
+    int i = 0;
+    if (stream && (reinterpret_cast<std::uintptr_t>(to) & 15) == 0)
+        for (; i + 4 <= n; i += 4) _mm_stream_ps(to + i, _mm_loadu_ps(from + i));
+    for (; i < n; ++i) to[i] = from[i];
+}
+#endif
+
+// Copies buf[c * W + l] (c < C) to dst[l][c] for the first `count` lanes. Where W is a
+// multiple of 8 (and AVX is there), groups of 8 lanes are 8 x 8 transposed in registers
+// into a cache-resident buffer, and each lane's row then goes out whole: one output stream
+// at a time, where writing all lanes' rows at once kept 3 x 16 streams open and with 16
+// lanes took 37 % of a cpu call (P = 1024, perf). With `stream`, rows go out as
+// non-temporal stores (see stream_output); the caller issues fence() before another thread
+// reads them.
 template <int W>
 void scatter(const float *buf, int C, int count, float *const *dst, bool stream = false) {
-    int c = 0;
 #if defined(__AVX__)
-    if constexpr (W == 8) {
-        bool aligned = stream;
-        for (int l = 0; l < count; ++l) aligned = aligned && (reinterpret_cast<std::uintptr_t>(dst[l]) & 15) == 0;
-        for (; c + 8 <= C; c += 8) {
-            __m256 r[8], t[8];
-            for (int i = 0; i < 8; ++i) r[i] = _mm256_loadu_ps(buf + std::size_t(c + i) * 8);
-            for (int i = 0; i < 8; i += 2) {
-                t[i] = _mm256_unpacklo_ps(r[i], r[i + 1]);
-                t[i + 1] = _mm256_unpackhi_ps(r[i], r[i + 1]);
-            }
-            for (int i = 0; i < 8; i += 4) {
-                r[i] = _mm256_shuffle_ps(t[i], t[i + 2], 0x44);
-                r[i + 1] = _mm256_shuffle_ps(t[i], t[i + 2], 0xEE);
-                r[i + 2] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0x44);
-                r[i + 3] = _mm256_shuffle_ps(t[i + 1], t[i + 3], 0xEE);
-            }
-            for (int i = 0; i < 4; ++i) {
-                t[i] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x20);
-                t[i + 4] = _mm256_permute2f128_ps(r[i], r[i + 4], 0x31);
-            }
-            if (aligned) {  // c is a multiple of 8, so dst[l] + c keeps dst[l]'s alignment
-                for (int l = 0; l < count; ++l) {
-                    _mm_stream_ps(dst[l] + c, _mm256_castps256_ps128(t[l]));
-                    _mm_stream_ps(dst[l] + c + 4, _mm256_extractf128_ps(t[l], 1));
-                }
-            } else {
-                for (int l = 0; l < count; ++l) _mm256_storeu_ps(dst[l] + c, t[l]);
-            }
+    if constexpr (W % 8 == 0) {
+        thread_local std::vector<float> rows;
+        rows.resize(std::size_t(W) * C);
+        const int C8 = C / 8 * 8;
+        for (int c = 0; c < C8; c += 8)
+            for (int g = 0; g < count; g += 8) transpose8(buf, W, C, c, g, count - g < 8 ? count - g : 8, rows.data());
+        for (int l = 0; l < count; ++l) {
+            for (int c = C8; c < C; ++c) rows[std::size_t(l) * C + c] = buf[std::size_t(c) * W + l];
+            copy_row(dst[l], rows.data() + std::size_t(l) * C, C, stream);
         }
+        return;
     }
-#else
-    (void)stream;
 #endif
-    for (; c < C; ++c)
+    (void)stream;
+    for (int c = 0; c < C; ++c)
         for (int l = 0; l < count; ++l) dst[l][c] = buf[std::size_t(c) * W + l];
 }
 

@@ -111,7 +111,8 @@ public:
     std::string name() const override { return scalar_ ? "scalar" : "cpu"; }
     std::string device() const override {
         unsigned n = scalar_ ? 1u : static_cast<unsigned>(omp_get_max_threads());
-        return std::to_string(n) + (n == 1 ? " thread" : " threads") + (scalar_ ? ", scalar" : ", SIMD");
+        return std::to_string(n) + (n == 1 ? " thread" : " threads") +
+               (scalar_ ? std::string(", scalar") : ", SIMD, " + std::to_string(cpu::simd::lanes()) + " sets a vector");
     }
     SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
         SimGrids out;

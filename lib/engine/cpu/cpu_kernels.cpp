@@ -22,7 +22,14 @@
 #ifndef FITMAT_KERNEL_NS
 #error "FITMAT_KERNEL_NS must be defined"
 #endif
-#ifndef FITMAT_KERNEL_LANES
+// Parameter sets per block, one per vector lane: 16 where the machine has AVX-512 (its
+// 512-bit vectors), 8 else (AVX2's 256), 1 in the scalar baseline. On 2 cores of an AMD EPYC
+// with AVX-512, the 16-lane shading took 0.6 of the 8-lane's time (P = 1024, perf).
+#if defined(FITMAT_KERNEL_WIDE) && defined(__AVX512F__)
+#define FITMAT_KERNEL_LANES 16
+#elif defined(FITMAT_KERNEL_WIDE)
+#define FITMAT_KERNEL_LANES 8
+#else
 #define FITMAT_KERNEL_LANES 1
 #endif
 
@@ -395,6 +402,8 @@ void raw_chunk(const Layout &L, const TracedLayout &T, const float *weight, cons
 }
 
 } // namespace
+
+int lanes() { return kLanes; }
 
 void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out) {
     out.power.resize(L.beams());

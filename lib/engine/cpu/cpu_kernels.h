@@ -24,12 +24,14 @@ struct TracedLayout {
 void trace(const Layout &layout, TracedLayout &T);
 
 namespace simd {
+int lanes();  // parameter sets per vector block
 void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out);
 void scaled_grids(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor, SimGrids &out);
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
 void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const FactorTable *f, BeamReturns &out);
 } // namespace simd
 namespace scalar {
+int lanes();
 void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, std::vector<float> &out);
 void scaled_grids(const Layout &L, std::span<const float> power, std::span<const float> scales, const ParamSet &sensor, SimGrids &out);
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out);
