@@ -32,8 +32,10 @@ layout(constant_id = 6) const bool SPECKLE = true;
 layout(constant_id = 7) const bool SINGLE = false;
 
 // A run of parameter sets of one variant, prepared on the host (their BSDF constants and
-// receiver limits), in a uniform buffer: a CPU driver then reads them once per workgroup
-// rather than once per lane. 1024 x 48 B, as the host packs it.
+// receiver limits), in a uniform buffer. A set's index is the same in every lane, but a CPU
+// driver (lavapipe, Mesa 22) cannot tell that from a loop counter and gathers each field
+// lane by lane: cheaper than a storage buffer's read (a loop over the lanes with a branch in
+// each), not a single read. 1024 x 48 B, as the host packs it.
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(binding = 1) uniform usamplerBuffer hits;    // SubrayHit as RGBA32UI texels (a texel buffer: see grid.comp)
 layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
@@ -64,7 +66,7 @@ SubrayTerms terms[SUBRAYS];
 // Parameter set q's return from the beam's sub-rays: (power x prob, prob), or with RAW the
 // expected power and 1, or with SINGLE the power x prob alone in x.
 vec2 set_return(uint q) {
-    PreparedParams pp = params[q];  // uniform across the workgroup
+    PreparedParams pp = params[q];  // the same set in every lane
     BsdfConsts base, lobe;
     base.k0 = pp.base_k0;
     base.k1 = pp.base_k1;

@@ -373,9 +373,9 @@ private:
             sorted[k] = params[order[k]];
             prepared[k] = kernel::prepare_params(sorted[k], L.law, variant_of(sorted[k], use_factors).lobe);
         }
-        // Parameter sets reach the shader as uniform buffers (a CPU driver reads them once
-        // per workgroup, not per lane): runs of one variant, at most kUniformParams each,
-        // packed at the device's uniform-offset alignment.
+        // Parameter sets reach the shader as uniform buffers (read without a storage
+        // buffer's per-lane loop, beams.comp says how): runs of one variant, at most
+        // kUniformParams each, packed at the device's uniform-offset alignment.
         struct Run { std::size_t k0, count, offset; Variant v; };
         std::vector<Run> runs;
         std::size_t bytes = 0;
