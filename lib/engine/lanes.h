@@ -1,10 +1,11 @@
-// Lane-major results (one value per parameter set of a block of 8, side by side) written
-// out as each set's own row: the cpu kernels' grids (cpu_kernels.cpp) and the Vulkan
-// engine's copy of grid.comp's output both end this way.
+// Lane-major results (one value per parameter set of a block, the block's sets side by
+// side) written out as each set's own row: the cpu kernels' grids (cpu_kernels.cpp, blocks
+// of 8 or 16) and the Vulkan engine's copy of grid.comp's output (blocks of 8) end this way.
 #pragma once
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <fstream>
 #include <string>
 #include <vector>
@@ -77,12 +78,13 @@ inline void transpose8(const float *buf, int W, int C, int c0, int g, int count,
     for (int l = 0; l < count; ++l) _mm256_storeu_ps(rows + std::size_t(g + l) * C + c0, t[l]);
 }
 
-// n floats from `from` to `to`, streamed (non-temporal) where `to` is 16-byte aligned.
+// n floats from `from` to `to`: streamed (non-temporal) where asked and `to` is 16-byte
+// aligned, else a plain copy.
 inline void copy_row(float *to, const float *from, int n, bool stream) {
     int i = 0;
     if (stream && (reinterpret_cast<std::uintptr_t>(to) & 15) == 0)
         for (; i + 4 <= n; i += 4) _mm_stream_ps(to + i, _mm_loadu_ps(from + i));
-    for (; i < n; ++i) to[i] = from[i];
+    std::memcpy(to + i, from + i, std::size_t(n - i) * sizeof(float));
 }
 #endif
 
