@@ -11,7 +11,8 @@ namespace fitmat {
 // throw. An OpenMP loop does the same, but its threads then spin-wait for the next loop
 // (libgomp's default wait policy) and take the cores from the driver's next dispatch: the
 // Vulkan engine's copy of a chunk's grids cost its P = 1024 calls about 12 % that way
-// (OMP_WAIT_POLICY=passive took them from 0.21-0.24 to 0.17-0.21 s on 2 cores).
+// (OMP_WAIT_POLICY=passive took them from 0.21-0.24 to 0.17-0.21 s on 2 cores, timed with a
+// throwaway driver).
 void run_jobs(int jobs, int threads, const std::function<void(int)> &fn);
 
 } // namespace fitmat

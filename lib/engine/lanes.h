@@ -45,7 +45,8 @@ inline std::size_t last_level_cache() {
 // (streaming) stores: where they exceed half the last-level cache they would evict most of
 // it anyway, and streaming stores skip reading each line before it is overwritten. On the
 // bench's machine (2 cores of an AMD EPYC, 32 MiB L3) the cpu backend's calls at P = 64
-// and 1024 took 15 and 13 % less time with them (medians of calls alternated in one process).
+// and 1024 took 15 and 13 % less time with them (medians of calls alternated in one process
+// by a throwaway driver).
 inline bool stream_output(std::size_t bytes) {
     static const std::size_t llc = last_level_cache();
     return bytes > llc / 2;

@@ -31,8 +31,9 @@ Effect saturation_effect() {
     // and the range closes at the datasheet's max_digits. Unclipped speckled readings put
     // 5 or more returns on their top digit in 0.1 % of scans (rounded normal samples of
     // 1e3-2e5 returns with synth's 5 % speckle, 11.6 digits, 1000 draws each:
-    // scripts/plateau_chance.py); a clipped scan puts hundreds there. A 0.2 % gain from a 2057-digit ceiling at the netting's one
-    // brightest return (kapton netting, seed 5, beam and offset) was the misfit it absorbed.
+    // scripts/plateau_chance.py); a clipped scan puts hundreds there. A 0.2 % gain from a
+    // 2057-digit ceiling at the netting's one brightest return (kapton netting, seed 5, beam
+    // and offset) was the misfit it absorbed.
     e.range = [](const Evidence &ev, const Parameter &p) {
         if (ev.max_return_count < kMinPlateau) return std::pair<double, double>{p.hi, p.hi};
         return std::pair<double, double>{std::clamp(ev.max_return_digits - 0.5, p.lo, p.hi), p.hi};
