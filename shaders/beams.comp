@@ -33,9 +33,11 @@ layout(constant_id = 7) const bool SINGLE = false;
 
 // A run of parameter sets of one variant, prepared on the host (their BSDF constants and
 // receiver limits), in a uniform buffer. A set's index is the same in every lane, but a CPU
-// driver (lavapipe, Mesa 22) cannot tell that from a loop counter and gathers each field
-// lane by lane: cheaper than a storage buffer's read (a loop over the lanes with a branch in
-// each), not a single read. 1024 x 48 B, as the host packs it.
+// driver (lavapipe, Mesa 22.3) reads a field once for all lanes only where its offset is
+// built from constants and push constants alone and the read lies outside every loop and
+// branch (emit_load_ubo in gallivm's lp_bld_nir_soa.c); here it gathers each field lane by
+// lane. That costs little: the eight loads are of one address, and a timing-only build
+// with constant indices was no faster. 1024 x 48 B, as the host packs it.
 layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
 layout(binding = 1) uniform usamplerBuffer hits;    // SubrayHit as RGBA32UI texels (a texel buffer: see grid.comp)
 layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
