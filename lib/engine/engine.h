@@ -67,8 +67,16 @@ void grids_from_beam_power(const Layout &layout, std::span<const float> beam_pow
 
 std::unique_ptr<Engine> make_cpu_engine();
 std::unique_ptr<Engine> make_scalar_engine();   // single thread, no SIMD: the baseline
+// How the Vulkan engine shapes its dispatches. A GPU wants many small invocations: 4
+// parameter sets and one beam each, in workgroups of 64. A CPU driver (lavapipe) wants few
+// that reuse their reads: 256 sets and up to 4 beams each, in workgroups of one SIMD row.
+// `device` picks by the device's type; the others force a shape, so that tests run a GPU's
+// shape on lavapipe.
+enum class VulkanShape { device, gpu, cpu };
+
 // Throws fitmat::Error (device kind) naming how to install a driver when none is found.
-std::unique_ptr<Engine> make_vulkan_engine(int device_index = -1, bool validation = false);
+std::unique_ptr<Engine> make_vulkan_engine(int device_index = -1, bool validation = false,
+                                           VulkanShape shape = VulkanShape::device);
 
 // `automatic` picks a hardware GPU when there is one; otherwise it times both backends
 // on a small batch of `layout` and keeps the faster. `why` says which and why.

@@ -84,9 +84,10 @@ std::vector<ParamSet> hard_thresholds(const std::vector<ParamSet> &batch) {
 }
 
 // A Vulkan engine with the validation layers on, or null with a note that the test is
-// skipped where there is no device.
-std::unique_ptr<Engine> validated_vulkan() {
-    if (vulkan_available()) return make_vulkan_engine(-1, true);
+// skipped where there is no device. Tests that take the shape run the device's own (a CPU
+// driver's on lavapipe) and a GPU's, whose invocations hold one beam and four sets.
+std::unique_ptr<Engine> validated_vulkan(VulkanShape shape = VulkanShape::device) {
+    if (vulkan_available()) return make_vulkan_engine(-1, true, shape);
     WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
     return nullptr;
 }
@@ -339,9 +340,11 @@ Agreement compare_to_cpu(const SimGrids &a, const SimGrids &b, const std::vector
     return g;
 }
 
-TEST_CASE("vulkan grids match the cpu reference for every family and encoding") {
-    auto gpu = validated_vulkan();
+TEST_CASE("vulkan grids match the cpu reference for every family and encoding, in both dispatch shapes") {
+    const VulkanShape shape = GENERATE(VulkanShape::device, VulkanShape::gpu);
+    auto gpu = validated_vulkan(shape);
     if (!gpu) return;
+    INFO(gpu->device());
     auto cpu = make_cpu_engine();
     Experiment e = turntable_experiment(90);
     Layout L = make_layout(e, make_grid_spec(e.roi, 8));
@@ -472,16 +475,27 @@ TEST_CASE("vulkan grids of a batch that is no multiple of 8 and of range samples
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 
-TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and offset match the cpu") {
+TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and offset match the cpu, in both dispatch shapes") {
     // beams.comp evaluates a run of one variant four sets at a time, from the first set
     // whose place in the batch is a multiple of 4, one at a time before and after; the
     // runs here begin and end at every offset, with pairs (a noisy threshold in the
     // batch), one float a return (hard thresholds only) and the raw powers of beam_power.
-    auto gpu = validated_vulkan();
+    // In a CPU driver's shape an invocation holds 4 beams, the last one's past the layout's
+    // end, which must not be stored.
+    const VulkanShape shape = GENERATE(VulkanShape::device, VulkanShape::gpu);
+    auto gpu = validated_vulkan(shape);
     if (!gpu) return;
+    INFO(gpu->device());
     auto cpu = make_cpu_engine();
     Experiment e = turntable_experiment(20);
-    Layout L = make_layout(e, make_grid_spec(e.roi, 8));
+    // One beam of step 0 left out, so that the count is no multiple of 4 and a CPU driver's
+    // last invocation runs past the end (every beam count of this raster is).
+    const Layout full = make_layout(e, make_grid_spec(e.roi, 8));
+    SimOptions one_out;
+    one_out.left_out_beams.assign(1, std::vector<char>(full.raster.size(), 0));
+    one_out.left_out_beams[0][full.beam_raster[0]] = 1;
+    const Layout L = make_layout(e, make_grid_spec(e.roi, 8), one_out);
+    REQUIRE(L.beams() % 4 != 0);
     std::mt19937 rng(13);  // fixed seed: the same batch every run
     const std::vector<ParamSet> batch = variant_runs(e, rng);
     const std::vector<ParamSet> hard = hard_thresholds(batch);
@@ -504,6 +518,19 @@ TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and 
     INFO(differ << " of " << pc.size() << " beam powers differ");
     CHECK(differ * 1000 <= int(pc.size()));
     CHECK(lit * 2 > int(pc.size()));
+    // A slot past the last beam, were it stored, would land on the first beams of the set 8
+    // places on, which a later run's dispatch overwrites unless that set is in the same run:
+    // one long run of a variant with several beams an invocation (no lobe, hard threshold).
+    // Too few beams to show in the share above, so each must match.
+    std::vector<ParamSet> one_run;
+    for (int i = 0; i < 40; ++i) one_run.push_back(base_params(FM_DIFFUSE_FUJII, 0.2f + 0.015f * float(i), 0.5f, e, 1300));
+    const std::vector<float> rg = gpu->beam_power(L, one_run, nullptr), rc = cpu->beam_power(L, one_run, nullptr);
+    const size_t B = L.beams();
+    int first_differ = 0;
+    for (size_t set = 0; set < one_run.size(); ++set)
+        for (size_t b = 0; b < 4; ++b)
+            first_differ += std::abs(rg[set * B + b] - rc[set * B + b]) > 1e-5 * std::abs(rc[set * B + b]) + 1e-30;
+    CHECK(first_differ == 0);
     CHECK(vulkan_validation_messages(*gpu).empty());
 }
 

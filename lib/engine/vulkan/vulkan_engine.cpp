@@ -27,10 +27,10 @@ using vk::Buffer;
 struct TracePush { std::uint32_t total, subrays, triangles, material_n; float k; };
 struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::SensorLaw law; std::uint32_t param_count, per_invocation; };
 
-// The specialisation of beams.comp a parameter set needs (constant_id 0..7; the sub-ray
-// count, raw and single are the call's).
+// The specialisation of beams.comp a parameter set needs (constant_id 0..8; the sub-ray
+// count, raw and single are the call's, the beams per invocation the engine's).
 struct Variant {
-    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0, speckle = 0, single = 0;
+    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0, speckle = 0, single = 0, beams = 1;
     auto operator<=>(const Variant &) const = default;
 };
 
@@ -107,17 +107,21 @@ template <class T> std::unique_ptr<Buffer> upload(vk::Context &ctx, const std::v
 
 class VulkanEngine final : public Engine {
 public:
-    VulkanEngine(int device_index, bool validation)
+    VulkanEngine(int device_index, bool validation, VulkanShape shape)
         : ctx_(device_index, validation),
           trace_(ctx_, vk::shader("trace"), 6, sizeof(TracePush)),
+          cpu_shape_(shape == VulkanShape::cpu || (shape == VulkanShape::device && ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU)),
           // A CPU driver is fastest when one invocation reuses its reads for many
-          // parameter sets; a GPU wants many invocations in flight.
-          per_invocation_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 256u : 4u),
-          // grid.comp's workgroup size; its pipelines are made on first use (grid_pipeline).
-          grid_width_(ctx_.info().type == VK_PHYSICAL_DEVICE_TYPE_CPU ? 8u : 64u) {}
+          // parameter sets and beams; a GPU wants many invocations in flight.
+          per_invocation_(cpu_shape_ ? 256u : 4u),
+          beams_per_invocation_(cpu_shape_ ? 4u : 1u),
+          // The workgroup sizes of beams.comp and grid.comp; their pipelines are made on
+          // first use (beams_pipeline, grid_pipeline).
+          group_width_(cpu_shape_ ? 8u : 64u),
+          shape_note_(shape == VulkanShape::device ? "" : cpu_shape_ ? " (a CPU driver's dispatch shape)" : " (a GPU's dispatch shape)") {}
 
     std::string name() const override { return "vulkan"; }
-    std::string device() const override { return ctx_.info().name; }
+    std::string device() const override { return ctx_.info().name + shape_note_; }
     std::vector<std::string> validation_messages() const { return ctx_.messages(); }
 
     SimGrids simulate(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
@@ -277,6 +281,10 @@ private:
             factors_ = std::make_unique<Buffer>(ctx_, 16);
         }
         if (layout_id_ == L.id) return;
+        const std::size_t beam_groups = (std::size_t(L.beams()) + group_width_ - 1) / group_width_;  // beams.comp's, at one beam each
+        if (beam_groups > ctx_.max_groups_x())
+            throw Error(ErrorKind::device, "Vulkan: the layout's " + std::to_string(L.beams()) + " beams need " + std::to_string(beam_groups) +
+                                           " workgroups, past the device's " + std::to_string(ctx_.max_groups_x()) + "; use --backend cpu");
         layout_id_ = 0;
         tris_ = upload(ctx_, L.mesh.triangles);
         poses_ = upload(ctx_, L.sensor_to_sample);
@@ -328,7 +336,7 @@ private:
         if (by_texels == 0)
             throw Error(ErrorKind::device, "Vulkan: " + std::to_string(B) + " beams exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use --backend cpu");
-        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * grid_width_ * 8});
+        std::size_t n = std::min({kChunkBytes / (B * 8 + rows * 12), by_texels, std::size_t(ctx_.max_groups_x()) * group_width_ * 8});
         return std::max<std::size_t>(n, 1);
     }
 
@@ -342,7 +350,7 @@ private:
     vk::Pipeline &grid_pipeline(std::uint32_t packed, std::uint32_t single) {
         auto &p = grid_[{packed, single}];
         if (!p) {
-            std::uint32_t spec[] = {packed, grid_width_, single};
+            std::uint32_t spec[] = {packed, group_width_, single};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("grid"), 4, sizeof(GridPush), spec, 0u, 0b0111u /* texel buffers */);
         }
         return *p;
@@ -351,7 +359,7 @@ private:
     vk::Pipeline &beams_pipeline(const Variant &v) {
         auto &p = beams_[v];
         if (!p) {
-            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single};
+            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single, v.beams, group_width_};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */,
                                                0b0110u /* hits, factors: texel buffers */);
         }
@@ -418,7 +426,12 @@ private:
                 v.subrays = static_cast<std::uint32_t>(L.subrays);
                 v.raw = raw ? 1u : 0u;
                 v.single = single_ ? 1u : 0u;
-                beams_pipeline(v).record(cmd, bb, &bp, groups(B), rows_y);
+                // Several beams an invocation only without a lobe or a noisy threshold: the
+                // sets' code is written out once per beam, and with either the compile time of a
+                // pipeline grew from 0.6 to 6.7 s at 8 beams (lavapipe, ggx with a lobe).
+                v.beams = v.lobe == kernel::FM_NO_LOBE && v.noisy == 0 ? beams_per_invocation_ : 1u;
+                const std::size_t per_group = std::size_t(v.beams) * group_width_;  // within the groups (prepare)
+                beams_pipeline(v).record(cmd, bb, &bp, static_cast<std::uint32_t>((B + per_group - 1) / per_group), rows_y);
             }
             ctx_.barrier(cmd);
         }
@@ -434,7 +447,7 @@ private:
                                {entries_.get(), VK_FORMAT_R32G32_UINT, std::max<std::size_t>(entries, 1) * 8},
                                grid_out_.get()};
         if (!raw)  // eight sets an invocation (grid.comp)
-            grid.record(cmd, gb, &gp, static_cast<std::uint32_t>(((n + 7) / 8 + grid_width_ - 1) / grid_width_), row_groups);
+            grid.record(cmd, gb, &gp, static_cast<std::uint32_t>(((n + 7) / 8 + group_width_ - 1) / group_width_), row_groups);
         ctx_.submit_and_wait(cmd);
         return order;
     }
@@ -442,8 +455,11 @@ private:
     std::mutex mutex_;
     vk::Context ctx_;
     vk::Pipeline trace_;
-    std::uint32_t per_invocation_;
-    std::uint32_t grid_width_;  // grid.comp's workgroup size (its constant_id 1)
+    bool cpu_shape_;                     // a CPU driver's dispatch shape (VulkanShape)
+    std::uint32_t per_invocation_;       // parameter sets a beams.comp invocation evaluates
+    std::uint32_t beams_per_invocation_; // beams.comp's BEAMS (constant_id 8) where a variant allows it
+    std::uint32_t group_width_;          // beams.comp's and grid.comp's workgroup size (constant_id 9 and 1)
+    std::string shape_note_;             // what device() adds where the shape was forced
     std::map<std::pair<std::uint32_t, std::uint32_t>, std::unique_ptr<vk::Pipeline>> grid_;  // by (packed, single)
     std::map<Variant, std::unique_ptr<vk::Pipeline>> beams_;
     bool single_ = false;  // the last chunk's returns are one float each (beams.comp's SINGLE)
@@ -458,8 +474,8 @@ private:
 
 } // namespace
 
-std::unique_ptr<Engine> make_vulkan_engine(int device_index, bool validation) {
-    return std::make_unique<VulkanEngine>(device_index, validation);
+std::unique_ptr<Engine> make_vulkan_engine(int device_index, bool validation, VulkanShape shape) {
+    return std::make_unique<VulkanEngine>(device_index, validation, shape);
 }
 
 bool vulkan_evaluate_hits(Engine &engine, const HitMaterial &material, const float *u, const float *v, const float *theta_deg,
