@@ -4,9 +4,9 @@
 // (fm/bsdf/terms.h) and reused for the whole group (per-lane storage reads are what a CPU
 // driver is slowest at); each parameter set then costs its constants, read once for the
 // BEAMS beams, and one eval per sub-ray and beam, and four sets' returns go out in one
-// store per beam. The family, the lobe, the noise model, the factor
-// lookup and the sub-ray count are specialisation constants: a CPU driver (lavapipe) runs
-// every branch it cannot prove uniform.
+// store per beam. The family, the lobe, the noise model, the factor lookup and the sub-ray
+// count are specialisation constants: a CPU driver (lavapipe) runs every branch it cannot
+// prove uniform.
 #version 450
 #extension GL_GOOGLE_include_directive : require
 // Invocations per workgroup (constant_id 9): 64 on a GPU; on a CPU driver 8, one SIMD row.
