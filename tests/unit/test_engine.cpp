@@ -489,7 +489,7 @@ TEST_CASE("vulkan grids and per-beam powers of variant runs of every length and 
     auto cpu = make_cpu_engine();
     Experiment e = turntable_experiment(20);
     // One beam of step 0 left out, so that the count is no multiple of 4 and a CPU driver's
-    // last invocation runs past the end (every beam count of this raster is).
+    // last invocation runs past the end (at 18 to 22 steps, every count is a multiple of 4).
     const Layout full = make_layout(e, make_grid_spec(e.roi, 8));
     SimOptions one_out;
     one_out.left_out_beams.assign(1, std::vector<char>(full.raster.size(), 0));
