@@ -3,6 +3,7 @@
 #include <nlopt.hpp>
 
 #include <algorithm>
+#include <exception>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -15,8 +16,10 @@ Minimum nelder_mead(const std::function<double(const std::vector<double> &)> &f,
     for (std::size_t i = 0; i < x0.size(); ++i) x0[i] = std::clamp(x0[i], lo[i], hi[i]);
     Minimum best{x0, std::numeric_limits<double>::infinity(), 0};
     if (x0.empty() || budget <= 0) return best;
-    struct Ctx { const std::function<double(const std::vector<double> &)> &f; Minimum &best; };
-    Ctx ctx{f, best};
+    // An exception of the objective's own (a device or memory error) is kept here and
+    // rethrown after NLopt stops: NLopt turns it into a forced stop of its own.
+    struct Ctx { const std::function<double(const std::vector<double> &)> &f; Minimum &best; std::exception_ptr error; };
+    Ctx ctx{f, best, nullptr};
     nlopt::opt o(nlopt::LN_NELDERMEAD, unsigned(x0.size()));
     o.set_lower_bounds(lo);
     o.set_upper_bounds(hi);
@@ -26,7 +29,13 @@ Minimum nelder_mead(const std::function<double(const std::vector<double> &)> &f,
     o.set_min_objective(
         [](const std::vector<double> &x, std::vector<double> &, void *d) {
             auto &c = *static_cast<Ctx *>(d);
-            const double v = c.f(x);
+            double v = 0;
+            try {
+                v = c.f(x);
+            } catch (...) {
+                c.error = std::current_exception();
+                throw nlopt::forced_stop();
+            }
             ++c.best.evaluations;
             if (v < c.best.f) c.best.f = v, c.best.x = x;
             return v;
@@ -38,6 +47,7 @@ Minimum nelder_mead(const std::function<double(const std::vector<double> &)> &f,
     } catch (const nlopt::roundoff_limited &) {
     } catch (const std::runtime_error &) {
     }
+    if (ctx.error) std::rethrow_exception(ctx.error);
     return best;
 }
 

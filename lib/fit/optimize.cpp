@@ -7,6 +7,7 @@
 #include <nlopt.hpp>
 
 #include <chrono>
+#include <exception>
 #include <random>
 
 namespace fitmat {
@@ -39,7 +40,21 @@ struct Objective {
     }
 };
 
-double call(const std::vector<double> &x, std::vector<double> &, void *data) { return (*static_cast<Objective *>(data))(x); }
+// The objective's own exceptions (a device or memory error) are kept and rethrown with their
+// kind once NLopt has stopped: NLopt would turn them into a forced stop of its own.
+struct Call {
+    Objective &objective;
+    std::exception_ptr error;
+};
+double call(const std::vector<double> &x, std::vector<double> &, void *data) {
+    auto &c = *static_cast<Call *>(data);
+    try {
+        return c.objective(x);
+    } catch (...) {
+        c.error = std::current_exception();
+        throw nlopt::forced_stop();
+    }
+}
 } // namespace
 
 std::vector<std::string> optimizer_names() {
@@ -72,7 +87,8 @@ OptimizerRun optimize_base(Engine &engine, const Layout &L, const GridSet &ref, 
         nlopt::opt opt(alg, 2);
         opt.set_lower_bounds({1.0 / 255, lo_r});
         opt.set_upper_bounds({1.0, hi_r});
-        opt.set_max_objective(call, &obj);
+        Call c{obj, nullptr};
+        opt.set_max_objective(call, &c);
         opt.set_maxeval(std::max(4, (max_evaluations - obj.evaluations) / (starts - s)));
         opt.set_xtol_rel(1e-4);
         opt.set_initial_step({0.15, 0.15 * (hi_r - lo_r)});
@@ -85,8 +101,9 @@ OptimizerRun optimize_base(Engine &engine, const Layout &L, const GridSet &ref, 
         } catch (const nlopt::roundoff_limited &) {
             // NLopt stops on roundoff: the best point so far stands.
         } catch (const std::runtime_error &e) {
-            throw Error(ErrorKind::internal, std::string("NLopt ") + algorithm + " failed: " + e.what());
+            if (!c.error) throw Error(ErrorKind::internal, std::string("NLopt ") + algorithm + " failed: " + e.what());
         }
+        if (c.error) std::rethrow_exception(c.error);
     }
     OptimizerRun run;
     run.algorithm = algorithm;
