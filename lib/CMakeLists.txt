@@ -5,6 +5,13 @@ set(FITMAT_INCLUDE_ROOT ${CMAKE_BINARY_DIR}/include)
 file(MAKE_DIRECTORY ${FITMAT_INCLUDE_ROOT})
 file(CREATE_LINK ${CMAKE_CURRENT_SOURCE_DIR} ${FITMAT_INCLUDE_ROOT}/fitmat SYMBOLIC)
 
+# The measured retro-reflection curves (data/README.md), built into the library for
+# `fitmat synth --material measured:NAME`.
+set(FITMAT_MEASURED_CSV_FILE ${PROJECT_SOURCE_DIR}/data/measured_retro_curves.csv)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${FITMAT_MEASURED_CSV_FILE})
+file(READ ${FITMAT_MEASURED_CSV_FILE} FITMAT_MEASURED_CSV)
+configure_file(synth/measured_data.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/generated/measured_data.cpp @ONLY)
+
 configure_file(core/version.h.in ${FITMAT_INCLUDE_ROOT}/fitmat_version.h @ONLY)
 
 add_library(fitmat_core
@@ -23,6 +30,8 @@ add_library(fitmat_core
   report/fit_report.cpp
   report/diagnosis_report.cpp
   synth/materials.cpp
+  synth/measured.cpp
+  ${CMAKE_CURRENT_BINARY_DIR}/generated/measured_data.cpp
   synth/scene.cpp
   synth/synth.cpp
   scan/turntable.cpp

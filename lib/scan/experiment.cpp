@@ -5,9 +5,11 @@
 #include <nlohmann/json.hpp>
 #include <glm/trigonometric.hpp>
 #include <glm/matrix.hpp>
+#include <glm/geometric.hpp>
 
 #include <cmath>
 #include <fstream>
+#include <numbers>
 #include <sstream>
 
 namespace fs = std::filesystem;
@@ -141,14 +143,19 @@ struct Reader {
         e.sensor.range_noise_m = optional(s, "range_noise_m", kDefaultRangeNoiseM, "sensor");
         e.sensor.max_digits = optional(s, "max_digits", kDefaultMaxDigits, "sensor");
         e.sensor.radiometric_constant = optional(s, "radiometric_constant", kDefaultRadiometricConstant, "sensor");
+        e.sensor.radiometric_calibrated = s.contains("radiometric_constant");
         if (e.sensor.beam_divergence_mrad < 0 || e.sensor.range_noise_m < 0 || e.sensor.max_digits <= 0 ||
             e.sensor.radiometric_constant <= 0)
             fail_input(file, "'sensor' has a negative divergence or noise, or a non-positive max_digits");
 
-        const json &roi = need(need(root, "sample", ""), "roi", "sample");
+        const json &sample = need(root, "sample", "");
+        const json &roi = need(sample, "roi", "sample");
         e.roi.center = pair(need(roi, "center_m", "sample.roi"), "sample.roi.center_m");
         e.roi.size = pair(need(roi, "size_m", "sample.roi"), "sample.roi.size_m");
         if (!(e.roi.size.x > 0) || !(e.roi.size.y > 0)) fail_input(file, "'sample.roi.size_m' has zero or negative size");
+        e.reference_reflectance = optional(sample, "reference_reflectance", -1, "sample");
+        if (sample.contains("reference_reflectance") && !(e.reference_reflectance > 0 && e.reference_reflectance <= 1))
+            fail_input(file, "'sample.reference_reflectance' must be in (0, 1]");
 
         const json &steps = need(root, "steps", "");
         if (!steps.is_array() || steps.empty()) fail_input(file, "'steps' must be a non-empty array");
@@ -194,6 +201,13 @@ Experiment read_experiment(const fs::path &file) {
     return parse_experiment(ss.str(), file);
 }
 
+double beam_spacing_m(const Experiment &e) {
+    const double step = std::min(e.sensor.azimuth.step_deg, e.sensor.elevation.step_deg) * std::numbers::pi / 180.0;
+    double range = 1.0;
+    if (!e.steps.empty()) range = glm::length(glm::dvec3(e.steps.front().sample_to_sensor[3]));
+    return step * range;
+}
+
 std::string format_experiment(const Experiment &e) {
     auto axis = [](const RasterAxis &a) { return json{{"min", a.min_deg}, {"max", a.max_deg}, {"step", a.step_deg}}; };
     json steps = json::array();
@@ -211,10 +225,12 @@ std::string format_experiment(const Experiment &e) {
                     {"scan", {{"azimuth_deg", axis(e.sensor.azimuth)}, {"elevation_deg", axis(e.sensor.elevation)}}},
                     {"beam_divergence_mrad", e.sensor.beam_divergence_mrad},
                     {"range_noise_m", e.sensor.range_noise_m},
-                    {"max_digits", e.sensor.max_digits},
-                    {"radiometric_constant", e.sensor.radiometric_constant}}},
+                    {"max_digits", e.sensor.max_digits}}},
         {"sample", {{"roi", {{"center_m", {e.roi.center.x, e.roi.center.y}}, {"size_m", {e.roi.size.x, e.roi.size.y}}}}}},
         {"steps", steps}};
+    // K only where it was calibrated (FORMAT.md): without it the reflectances are relative.
+    if (e.sensor.radiometric_calibrated) root["sensor"]["radiometric_constant"] = e.sensor.radiometric_constant;
+    if (e.reference_reflectance > 0) root["sample"]["reference_reflectance"] = e.reference_reflectance;
     return root.dump(1) + "\n";
 }
 

@@ -37,6 +37,7 @@ struct Sensor {
     double range_noise_m = kDefaultRangeNoiseM;               // 1 sigma
     double max_digits = kDefaultMaxDigits;
     double radiometric_constant = kDefaultRadiometricConstant;   // optional key, W m^2 sr
+    bool radiometric_calibrated = false;   // experiment.json gives radiometric_constant
 
     // Received power in W for a raw reading d (paper eq. 1).
     double power(double digits) const;
@@ -65,8 +66,15 @@ struct Experiment {
     std::string material;
     Sensor sensor;
     Roi roi;
+    // A calibration panel's known Lambertian reflectance (sample.reference_reflectance); < 0:
+    // not a panel.
+    double reference_reflectance = -1;
     std::vector<Step> steps;
 };
+
+// The spacing of neighbouring beams on the sample at step 0, m: the raster's finer step
+// times the range to the sample centre at that step's pose.
+double beam_spacing_m(const Experiment &e);
 
 // Reads and validates experiment.json. Throws fitmat::Error naming `file` on any problem.
 Experiment read_experiment(const std::filesystem::path &file);

@@ -1,4 +1,5 @@
 #include <fitmat/synth/materials.h>
+#include <fitmat/synth/measured.h>
 #include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 
@@ -48,9 +49,21 @@ double value_noise(std::uint64_t seed, double x, double y) {
     double a = lattice(seed, i, j), b = lattice(seed, i + 1, j), c = lattice(seed, i, j + 1), d = lattice(seed, i + 1, j + 1);
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy;
 }
+// A flat, uniform Lambertian (Oren-Nayar at sigma 0 is rho / pi).
+Material panel(const char *name, const char *description, double rho) {
+    Material m;
+    m.name = name;
+    m.description = description;
+    m.albedo = rho;
+    m.sigma = 0;
+    m.contrast = 0;
+    m.reference_reflectance = rho;
+    return m;
+}
 } // namespace
 
 double Material::retro_bsdf(double theta) const {
+    if (!curve.empty()) return measured_retro(curve, theta);
     double shadow = aspect > 0 ? std::max(0.0, 1 - aspect * std::tan(theta)) : 1.0;
     return shadow * (oren_nayar(albedo, sigma, theta) + (f0 > 0 ? ggx_retro(f0, alpha, theta) : 0.0));
 }
@@ -84,12 +97,26 @@ const std::vector<Material> &library() {
         {"mli_foil", "MLI foil: crinkled metallised film, sharp lobe, dark at angle", 0.05, 0.30, 0.85, 0.14, 0, Pattern::noise, 0.10, 0.006, true},
         {"solar_cell", "solar cell: dark AR-coated silicon, cover glass, metal fingers", 0.15, 0.20, 0.04, 0.05, 0, Pattern::fingers, 0.40, 0.0025, true},
         {"cfrp", "CFRP: woven carbon fibre in glossy resin", 0.12, 0.30, 0.05, 0.20, 0, Pattern::weave, 0.10, 0.005, true},
+        panel("panel_white", "white calibration panel: Lambertian, reflectance 0.99 (Spectralon-like)", 0.99),
+        panel("panel_grey", "grey calibration panel: Lambertian, reflectance 0.5", 0.5),
     };
     return lib;
 }
 
 const Material &find_material(const std::string &name) {
-    return find_named(library(), name, "material");
+    if (name.rfind(kMeasuredPrefix, 0) != 0) return find_named(library(), name, "material");
+    const auto &all = measured_library();
+    for (const auto &m : all)
+        if (m.name == name) return m;
+    // "measured:NAME": the one curve of that name, whatever its source.
+    const Material *found = nullptr;
+    for (const auto &m : all)
+        if (m.name.substr(m.name.find('/') + 1) == name.substr(kMeasuredPrefix.size())) {
+            if (found) throw Error(ErrorKind::bad_input, "measured material '" + name + "' is ambiguous: name its source (" + found->name + ", " + m.name + ")");
+            found = &m;
+        }
+    if (found) return *found;
+    return find_named(all, name, "measured material");
 }
 
 } // namespace fitmat::synth

@@ -111,6 +111,7 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
 Experiment make_experiment(const Options &o) {
     Experiment e = turntable_experiment(o.steps, o.range_m, o.horizontal_axis);
     e.material = o.material;
+    e.reference_reflectance = find_material(o.material).reference_reflectance;
     return e;
 }
 
@@ -187,7 +188,8 @@ json truth_json(const Options &o, const Truth &t, const Experiment &e) {
             {"seed", o.seed},
             {"material", {{"name", m.name}, {"description", m.description}, {"albedo", m.albedo}, {"sigma_rad", m.sigma},
                           {"f0", m.f0}, {"alpha", m.alpha}, {"cell_aspect", m.aspect}, {"texture_contrast", m.contrast},
-                          {"texture_scale_m", m.scale_m}, {"texture", o.texture}, {"mixture", m.mixture}}},
+                          {"texture_scale_m", m.scale_m}, {"texture", o.texture}, {"mixture", m.mixture},
+                          {"measured_curve", !m.curve.empty()}, {"source", m.source}, {"curve_scale", m.curve_scale}}},
             {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"threshold_digits", t.threshold},
                         {"threshold_noise_digits", t.threshold_noise}, {"ceiling_digits", std::min(t.ceiling, e.sensor.max_digits)},
                         {"divergence_mrad", t.divergence_mrad}, {"speckle", o.noise ? o.speckle : 0.0},

@@ -16,6 +16,8 @@ Runner add_synth(CLI::App &app) {
     auto list = std::make_shared<bool>(false);
     std::string materials, effects;
     for (const auto &m : synth::library()) materials += "\n    " + m.name + ": " + m.description;
+    materials += "\nMeasured shapes (real retro-reflection curves, times the albedo texture; measured:NAME where NAME is unique):";
+    for (const auto &m : synth::measured_library()) materials += "\n    " + m.name;
     for (const auto &e : synth::effects()) {
         effects += "\n    " + e.name + " (";
         for (size_t i = 0; i < e.parameters.size(); ++i) effects += (i ? ", " : "") + e.parameters[i];
@@ -24,7 +26,7 @@ Runner add_synth(CLI::App &app) {
     cmd->footer("Materials:" + materials + "\nEffects (VALUE sets the first parameter; NAME.PARAM=VALUE sets any):" + effects +
                 "\nThe truth goes to OUT.truth.json, beside the dataset and outside it.");
     cmd->add_option("OUT", *out, "dataset folder to write (replaced whole if it exists)");
-    cmd->add_option("--material", o->material, "material of the library (see below)")->capture_default_str();
+    cmd->add_option("--material", o->material, "material of the library or a measured shape (see below)")->capture_default_str();
     // One value an occurrence: CLI11 would otherwise let a vector option take the words after
     // it too, and `--effect X OUT` would lose OUT.
     cmd->add_option("--effect", *fx, "hide an effect: NAME=VALUE or NAME.PARAM=VALUE (repeatable)")->allow_extra_args(false);
