@@ -12,6 +12,7 @@
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/fit/fit.h>
+#include <fitmat/fit/calibrate.h>
 #include <fitmat/fit/simulate.h>
 #include <fitmat/grid/grid_json.h>
 #include <fitmat/grid/intensity_grid.h>
@@ -231,6 +232,7 @@ fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nu
     f.classic_diffuse = o.classic_diffuse != 0;
     f.folds = o.folds;
     f.smoothing_deg = o.smoothing_deg;
+    f.base = o.single_base ? fitmat::BaseMode::single : fitmat::BaseMode::physical;
     return f;
 }
 
@@ -240,20 +242,11 @@ void need_grid(int n) {
 
 // What fm_fit and fm_fit_folder run: with options.correct a diagnosis first, then the fit
 // under the corrections it found.
-struct FitRun {
-    fitmat::diagnose::ForFit diagnosis;
-    fitmat::FitResult fit;
-};
+using FitRun = fitmat::diagnose::FittedScan;
 FitRun run_fit(fm_context *ctx, const fm_scan *scan, const fm_fit_options *options) {
     bool correct = false;
     fitmat::FitOptions f = fit_options(options, &correct);
-    FitRun r;
-    if (correct) {
-        r.diagnosis = fitmat::diagnose::diagnose_for_fit(scan->dataset, f.grid, *ctx->engine, progress_of(ctx, "diagnose: "));
-        f.corrections = fitmat::diagnose::corrections(r.diagnosis.diagnosis);
-    }
-    r.fit = fitmat::fit_dataset(scan->dataset, f, *ctx->engine, progress_of(ctx, ""));
-    return r;
+    return fitmat::diagnose::fit_scan(scan->dataset, f, correct, correct, *ctx->engine, progress_of(ctx, ""));
 }
 
 char *copy_string(const std::string &s) {
@@ -486,6 +479,24 @@ fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan
             throw;
         }
         if (report_json) *report_json = text;
+    });
+}
+
+fm_status fm_calibrate(char **result_json, fm_context *ctx, const fm_scan *panel) {
+    return guard("fm_calibrate", [&] {
+        need(result_json, "result_json is NULL");
+        *result_json = nullptr;
+        need_handle(ctx, "ctx");
+        need_handle(panel, "panel");
+        *result_json = copy_string(fitmat::calibrate(panel->dataset, *ctx->engine).json().dump(1));
+    });
+}
+
+fm_status fm_dataset_set_radiometric_constant(const char *dataset, double k) {
+    return guard("fm_dataset_set_radiometric_constant", [&] {
+        need(dataset, "dataset is NULL");
+        if (!(k > 0 && std::isfinite(k))) throw ArgError{"k must be positive and finite"};
+        fitmat::write_radiometric_constant(dataset, k);
     });
 }
 

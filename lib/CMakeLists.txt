@@ -46,11 +46,13 @@ add_library(fitmat_core
   fit/simulate.cpp
   fit/evaluate.cpp
   fit/corrections.cpp
+  fit/calibrate.cpp
   batch/batch.cpp
   export/identifier.cpp
   diagnose/model.cpp
   diagnose/problem.cpp
   diagnose/diagnose.cpp
+  diagnose/physical_base.cpp
   diagnose/unexplained.cpp
   diagnose/knife_edge.cpp
   diagnose/effects/detection_threshold.cpp

@@ -1,7 +1,7 @@
 // The per-frame call of an embedding simulator (fm_material_evaluate, issue 7): a
 // material's expected return for a batch of ray hits, one invocation per hit. The same
 // arithmetic as lib/fit/evaluate.cpp's CPU path:
-//   power  = K f cos(theta) / R^2 (W), f = base BSDF in retro-reflection (fm/bsdf) times
+//   power  = K f cos(theta) / R^2 (W), f = base BSDF (body plus lobe) in retro-reflection (fm/bsdf) times
 //            the cell's measured factor at theta (bilinear at texel centres, MDL.md);
 //   digits = (ln power - ln scale) / ln base (paper eq. 1 inverted), clipped to 0..max.
 // A hit outside 0 <= theta < 90 deg, with range <= 0 or a non-finite u, v returns 0, 0.
@@ -19,6 +19,7 @@ layout(local_size_x = 64) in;
 
 layout(constant_id = 0) const uint FAMILY = 0u;
 layout(constant_id = 1) const bool FACTORS = false;
+layout(constant_id = 2) const uint LOBE_FAMILY = 0xffffffffu;   // FM_NO_LOBE, or the glossy lobe beside the body
 
 layout(binding = 0) uniform samplerBuffer hits;     // (u, v, theta deg, range m), RGBA32F
 layout(binding = 1) uniform samplerBuffer factors;  // [cell * rows + row], R32F
@@ -34,6 +35,8 @@ layout(push_constant) uniform Push {
     float log_scale;    // ln(scale in W), eq. 1
     float log_base;
     float max_digits;
+    float lobe_weight;  // the lobe's tint (MDL.md "A base of more than one lobe": the mix is the plain sum)
+    float lobe_roughness;
 } pc;
 
 bool finite(float x) { return !isnan(x) && !isinf(x); }
@@ -46,6 +49,7 @@ void main() {
     if (h.z >= 0.0f && h.z < 90.0f && h.w > 0.0f && finite(h.x) && finite(h.y)) {
         float c = fm_cos_deg(h.z), s = fm_sin_deg(h.z);
         float f = retro_bsdf(FAMILY, pc.value, pc.roughness, c, s * s);
+        if (LOBE_FAMILY != FM_NO_LOBE) f += retro_bsdf(LOBE_FAMILY, pc.lobe_weight, pc.lobe_roughness, c, s * s);
         if (FACTORS) {
             int n = int(pc.grid);
             int ju = clamp(int(floor(h.x * float(n))), 0, n - 1), iv = clamp(int(floor(h.y * float(n))), 0, n - 1);

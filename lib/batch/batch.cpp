@@ -165,7 +165,8 @@ nlohmann::json options_json(const Options &o) {
             {"glossy", f.glossy},      {"classic_diffuse", f.classic_diffuse},  {"values", f.values},
             {"roughnesses", f.roughnesses}, {"starts", f.starts},               {"optimizer_share", f.optimizer_share},
             {"folds", f.folds},        {"compare_encodings", f.compare_encodings}, {"smoothing_deg", f.smoothing_deg},
-            {"diagnose", o.diagnose},          {"correct", o.diagnose && o.correct}};
+            {"diagnose", o.diagnose},          {"correct", o.diagnose && o.correct},
+            {"base", f.base == BaseMode::physical ? "physical" : "single"}};
 }
 
 std::vector<Item> plan(const std::vector<fs::path> &datasets) {
@@ -226,13 +227,11 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
         remove_stale_temporaries(out_root, item.name);
         Dataset d = read_dataset(item.dataset);
         // The diagnosis first: its sensor and geometry findings correct the fit.
-        diagnose::ForFit dg;
-        FitOptions fo = o.fit;
-        if (o.diagnose) {
-            dg = diagnose::diagnose_for_fit(d, o.fit.grid, engine, [&](const std::string &s, double x) { say("diagnose: " + s, x); });
-            if (o.correct) fo.corrections = diagnose::corrections(dg.diagnosis);
-        }
-        FitResult fit = fit_dataset(d, fo, engine, [&](const std::string &s, double x) { say("fit: " + s, x); });
+        diagnose::FittedScan run = diagnose::fit_scan(d, o.fit, o.diagnose, o.correct, engine, [&](const std::string &s, double x) {
+            say(s.rfind("diagnose: ", 0) == 0 ? s : "fit: " + s, x);
+        });
+        diagnose::ForFit &dg = run.diagnosis;
+        FitResult &fit = run.fit;
         say("writing", 1);
         nlohmann::json record = {{"format", kFormat},
                                  {"fitmat", FITMAT_VERSION_STRING},

@@ -1,4 +1,5 @@
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/physical_base.h>
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/diagnose/subcell.h>
 #include <fitmat/engine/layout.h>
@@ -21,6 +22,15 @@ namespace fitmat::diagnose {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+// The baseline's sensor: the datasheet's ceiling, the survivors' speckle bias from the
+// returns' spread (fm/sensor.h), no threshold, the nominal geometry.
+Model datasheet_model(const Problem &P) {
+    Model m;
+    m.ceiling_digits = P.experiment().sensor.max_digits;
+    m.speckle_shift_digits = std::pow(P.noise().return_spread, 2) / std::log(P.experiment().sensor.power_base);
+    return m;
+}
+
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // The intervals of geometry_search's first grid over a geometric knob's range, and those
@@ -485,9 +495,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     // Baseline: every family, roughness by a coarse batch then Nelder-Mead, albedo profiled.
     auto t0 = Clock::now();
     say("baseline", 0);
-    Model base;
-    base.ceiling_digits = P.experiment().sensor.max_digits;
-    base.speckle_shift_digits = std::pow(P.noise().return_spread, 2) / std::log(P.experiment().sensor.power_base);
+    Model base = datasheet_model(P);
     std::vector<Knob> rough = {roughness_knob()};
     std::vector<std::vector<double>> rough_starts;
     for (int i = 0; i <= 10; ++i) rough_starts.push_back({0.1 * i});
@@ -834,6 +842,35 @@ ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progre
     ForFit r;
     r.problem = std::make_unique<Problem>(d, grid, engine, o.simulation);
     r.diagnosis = diagnose(*r.problem, o, progress);
+    return r;
+}
+
+FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool correct, Engine &engine, const Progress &progress) {
+    auto say = [&](const std::string &prefix) {
+        return [&progress, prefix](const std::string &s, double x) { if (progress) progress(prefix + s, x); };
+    };
+    FittedScan r;
+    check_grid_against_beams(d.experiment, f.grid, d.folder);   // before minutes of diagnosis
+    if (run_diagnosis) {
+        r.diagnosis = diagnose_for_fit(d, f.grid, engine, say("diagnose: "));
+        if (correct) f.corrections = corrections(r.diagnosis.diagnosis);
+    }
+    if (f.base == BaseMode::physical) {
+        std::unique_ptr<Problem> own;
+        if (!r.diagnosis.problem) own = std::make_unique<Problem>(d, f.grid, engine, Options::default_simulation());
+        Problem &P = r.diagnosis.problem ? *r.diagnosis.problem : *own;
+        // The sensor and geometry the physical model is fitted under: the diagnosis
+        // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
+        // corrections the fit applies.
+        Model sensor = datasheet_model(P);
+        sensor.apply(f.corrections);
+        if (progress) progress("physical base", 0);
+        PhysicalOptions po;
+        po.classic_diffuse = f.classic_diffuse;
+        po.folds = std::max(2, f.folds);
+        f.physical = fit_physical_base(P, sensor, po, &f.physical_report);
+    }
+    r.fit = fit_dataset(d, f, engine, say(""));
     return r;
 }
 

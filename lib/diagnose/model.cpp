@@ -17,6 +17,18 @@ Corrections Model::corrections() const {
     return c;
 }
 
+void Model::apply(const Corrections &c) {
+    if (c.has_threshold()) {
+        threshold_digits = c.threshold_digits;
+        noise_digits = c.noise_digits;
+        speckle_shift_digits = c.speckle_shift_digits;
+    }
+    if (c.ceiling_digits < 1e29) ceiling_digits = c.ceiling_digits;
+    offset_deg = c.offset_deg;
+    tilt_deg = c.tilt_deg;
+    divergence_mrad = c.divergence_mrad;
+}
+
 ParamSet Model::params(float value) const {
     ParamSet p{};
     p.family = family;

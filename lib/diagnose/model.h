@@ -39,6 +39,8 @@ struct Model {
     SimOptions simulation(SimOptions base) const;
     // Its sensor and geometry as the forward model's corrections (all of them, found or not).
     Corrections corrections() const;
+    // The inverse: what `c` sets (a threshold, a ceiling, the geometry) replaces its own.
+    void apply(const Corrections &c);
     bool same_geometry(const Model &o) const {
         return offset_deg == o.offset_deg && tilt_deg == o.tilt_deg && divergence_mrad == o.divergence_mrad;
     }

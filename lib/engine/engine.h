@@ -108,6 +108,8 @@ std::vector<std::string> vulkan_validation_messages(const Engine &engine);
 struct HitMaterial {
     std::uint32_t family = 0;
     float value = 0, roughness = 0;
+    std::uint32_t lobe_family = 0xffffffffu;   // kernel::FM_NO_LOBE: none
+    float lobe_weight = 0, lobe_roughness = 0;
     int grid = 1, rows = 90;
     std::span<const float> factors;
     // Names the factor table's content: the engine keeps its device copy while calls pass

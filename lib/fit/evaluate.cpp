@@ -23,6 +23,7 @@ namespace {
 // What one hit's evaluation reads of the material and the sensor, computed once per call.
 struct HitConstants {
     kernel::BsdfConsts k;      // the BSDF's per-material constants (fm/bsdf/terms.h)
+    kernel::BsdfConsts lobe;   // the lobe's, beside the body (zero without)
     float K, ln_scale, ln_base, max_digits;
     int grid, rows;
     const float *table;        // the factors, [cell * rows + row]; null without
@@ -35,10 +36,10 @@ constexpr int kBlock = 256;  // hits per vector loop
 // (SIMD lanes over hits, no branch). The inputs come sanitised: an invalid hit (ok 0) is
 // evaluated at 0 deg, 1 m and the cell (0, 0), and dropped.
 // Not inlined: inside the OpenMP region GCC 12 leaves some families' loops scalar.
-template <kernel::uint Family, bool Factors>
+template <kernel::uint Family, kernel::uint Lobe, bool Factors>
 [[gnu::noinline]] void evaluate_block(const HitConstants &hc, const float *tb, const float *rb, const float *ub, const float *vb, const float *ok,
                     float *pw, float *dg) {
-    const kernel::BsdfConsts k = hc.k;
+    const kernel::BsdfConsts k = hc.k, kl = hc.lobe;
     const float K = hc.K, ln_scale = hc.ln_scale, ln_base = hc.ln_base, max_digits = hc.max_digits;
     const int N = hc.grid, rows = hc.rows;
     const float *table = hc.table;
@@ -46,7 +47,9 @@ template <kernel::uint Family, bool Factors>
     for (int j = 0; j < kBlock; ++j) {
         const float t = tb[j], r = rb[j];
         const float c = kernel::fm_cos_deg(t), s = kernel::fm_sin_deg(t);
-        float f = kernel::bsdf_eval(Family, k, kernel::subray_terms(c, s * s));
+        const kernel::SubrayTerms st = kernel::subray_terms(c, s * s);
+        float f = kernel::bsdf_eval(Family, k, st);
+        if constexpr (Lobe != kernel::FM_NO_LOBE) f += kernel::bsdf_eval(Lobe, kl, st);
         if constexpr (Factors) {
             const int ju = std::clamp(int(std::floor(ub[j] * float(N))), 0, N - 1);
             const int iv = std::clamp(int(std::floor(vb[j] * float(N))), 0, N - 1);
@@ -70,10 +73,11 @@ template <kernel::uint Family, bool Factors>
 // One family's call: blocks of hits across the OpenMP threads, each copied into local
 // arrays (a short tail padded with invalid hits), evaluated, then copied to the outputs
 // asked for.
-template <kernel::uint Family, bool Factors>
+template <kernel::uint Family, kernel::uint Lobe, bool Factors>
 void evaluate_family(const Material &m, const HitSensor &hs, const float *u, const float *v, const float *theta_deg,
                      const float *range_m, std::size_t count, float *power, float *digits) {
-    const HitConstants hc{kernel::bsdf_consts(Family, m.value, m.roughness), float(hs.radiometric_constant),
+    const kernel::BsdfConsts lobe = Lobe != kernel::FM_NO_LOBE ? kernel::bsdf_consts(Lobe, m.lobe_weight, m.lobe_roughness) : kernel::BsdfConsts{0, 0, 0};
+    const HitConstants hc{kernel::bsdf_consts(Family, m.value, m.roughness), lobe, float(hs.radiometric_constant),
                           float(std::log(hs.power_scale)), float(std::log(hs.power_base)), float(hs.max_digits), m.grid,
                           m.factors.rows, Factors ? m.factors.values.data() : nullptr};
     const long long blocks = (static_cast<long long>(count) + kBlock - 1) / kBlock;
@@ -92,7 +96,7 @@ void evaluate_family(const Material &m, const HitSensor &hs, const float *u, con
             vb[j] = valid ? vv : 0.0f;
             ok[j] = valid ? 1.0f : 0.0f;
         }
-        evaluate_block<Family, Factors>(hc, tb, rb, ub, vb, ok, pw, dg);
+        evaluate_block<Family, Lobe, Factors>(hc, tb, rb, ub, vb, ok, pw, dg);
         if (power) std::copy_n(pw, n, power + h0);
         if (digits) std::copy_n(dg, n, digits + h0);
     }
@@ -107,8 +111,16 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
     kernel::with_family(m.family, [&](auto family) {
         known = true;
         constexpr kernel::uint F = decltype(family)::value;
-        if (m.factors.values.empty()) evaluate_family<F, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-        else evaluate_family<F, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+        auto with_lobe = [&](auto lobe) {
+            constexpr kernel::uint Lb = decltype(lobe)::value;
+            if (m.factors.values.empty()) evaluate_family<F, Lb, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+            else evaluate_family<F, Lb, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+        };
+        // Only the glossy families are lobes (read_material checks it).
+        if (!m.has_lobe()) with_lobe(std::integral_constant<kernel::uint, kernel::FM_NO_LOBE>{});
+        else if (m.lobe_family == kernel::FM_SIMPLE_GLOSSY) with_lobe(std::integral_constant<kernel::uint, kernel::FM_SIMPLE_GLOSSY>{});
+        else if (m.lobe_family == kernel::FM_BECKMANN_SMITH) with_lobe(std::integral_constant<kernel::uint, kernel::FM_BECKMANN_SMITH>{});
+        else with_lobe(std::integral_constant<kernel::uint, kernel::FM_GGX_SMITH>{});
     });
     if (!known) {  // no such family: no return, as bsdf_eval gives
         if (power) std::fill_n(power, count, 0.0f);
@@ -123,6 +135,11 @@ void evaluate_hits(Engine &engine, const Material &m, const float *u, const floa
     hm.family = m.family;
     hm.value = m.value;
     hm.roughness = m.roughness;
+    if (m.has_lobe()) {
+        hm.lobe_family = m.lobe_family;
+        hm.lobe_weight = m.lobe_weight;
+        hm.lobe_roughness = m.lobe_roughness;
+    }
     hm.grid = m.grid;
     hm.rows = m.factors.rows;
     hm.factors = m.factors.values;

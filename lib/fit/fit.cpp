@@ -7,6 +7,7 @@
 #include <glm/gtc/matrix_inverse.hpp>
 
 #include <cmath>
+#include <cstdio>
 #include <numeric>
 
 namespace fitmat {
@@ -22,6 +23,13 @@ constexpr int kCandidatesPerFamily = 3;
 // more rows").
 constexpr int kTextureRows = 360;
 
+// x with `digits` decimals, for messages.
+std::string fixed(double x, int digits) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.*f", digits, x);
+    return b;
+}
+
 nlohmann::json metrics_json(const GridMetrics &m) {
     return {{"mae_w", m.mean_mae}, {"mre", m.mean_mre}, {"rmse_w", m.mean_rmse}, {"reward", m.reward}, {"step_limit", m.step_limit}};
 }
@@ -30,9 +38,73 @@ nlohmann::json metrics_json(const GridMetrics &m) {
 // the factors carry what the reference kept (section 4.2), unless a diagnosis found them
 // (the corrections): then the factors carry only what the sample did.
 ParamSet material_params(const Material &m, const Corrections &c) {
-    ParamSet p = base_params(m.family, m.value, m.roughness, Experiment{});
+    ParamSet p = material_base(m);
     p.ceiling_digits = 1e30f;
     return c.apply(p);
+}
+
+// The factors `total` (the whole multiplier per cell) as material m stores them: for the
+// paper's single base, encoded as they are; for a mix base, each cell's mix scale chosen
+// first (Material::cell_scale) and the residual total / scale encoded. The scale is the
+// cell's median factor, so that the residual is close to 1, or for u8 and u16, which stop
+// at 1, its largest; either way at most 1 / (value + lobe weight), which keeps the cell's
+// mix weights at a sum of at most 1, where df::normalized_mix is the plain sum (MDL.md).
+void store_factors(Material &m, const FactorTable &total, Encoding enc, EncodingCost *cost = nullptr) {
+    m.encoding = enc;
+    if (!m.is_mix()) {
+        m.factors = encode(total, enc, cost);
+        return;
+    }
+    const int rows = total.rows;
+    const double cap = 1.0 / (double(m.value) + (m.has_lobe() ? double(m.lobe_weight) : 0.0));
+    m.cell_scale.assign(std::size_t(total.cells), 1.0f);
+    FactorTable residual = total;
+    for (int c = 0; c < total.cells; ++c) {
+        std::vector<float> col(total.values.begin() + std::ptrdiff_t(c) * rows, total.values.begin() + std::ptrdiff_t(c + 1) * rows);
+        double level;
+        if (enc == Encoding::floating) {
+            std::nth_element(col.begin(), col.begin() + rows / 2, col.end());
+            level = col[std::size_t(rows / 2)];
+        } else {
+            level = *std::max_element(col.begin(), col.end());
+        }
+        const double scale = std::clamp(level, 1e-6, cap);
+        m.cell_scale[std::size_t(c)] = float(scale);
+        for (int j = 0; j < rows; ++j) residual.values[std::size_t(c) * rows + j] = float(total.values[std::size_t(c) * rows + j] / scale);
+    }
+    m.factors = encode(residual, enc, cost);
+    for (int c = 0; c < total.cells; ++c)
+        for (int j = 0; j < rows; ++j) m.factors.values[std::size_t(c) * rows + j] *= m.cell_scale[std::size_t(c)];
+}
+
+// A single-family base (the paper's) of a search's candidate.
+Material single_base(const std::string &name, int grid, std::uint32_t family, double value, double roughness) {
+    Material m;
+    m.name = name;
+    m.grid = grid;
+    m.family = family;
+    m.value = float(value);
+    m.roughness = float(roughness);
+    return m;
+}
+
+// The physical base as a material: cell scales are chosen when its factors are stored.
+Material physical_material(const std::string &name, int grid, const PhysicalBase &b) {
+    Material m = single_base(name, grid, b.family, b.value, b.roughness);
+    m.lobe_family = b.lobe_family;
+    m.lobe_weight = float(b.lobe_weight);
+    m.lobe_roughness = float(b.lobe_roughness);
+    m.cell_scale.assign(std::size_t(grid) * std::size_t(grid), 1.0f);
+    return m;
+}
+
+nlohmann::json base_json(const Material &m) {
+    nlohmann::json j = {{"family", bsdf_family(m.family).name}, {"mdl", bsdf_family(m.family).mdl}, {"value", m.value}, {"roughness", m.roughness}};
+    if (m.has_lobe())
+        j["lobe"] = {{"family", bsdf_family(m.lobe_family).name}, {"mdl", bsdf_family(m.lobe_family).mdl}, {"weight", m.lobe_weight},
+                     {"roughness", m.lobe_roughness}};
+    j["kind"] = m.cell_scale.empty() ? "single" : "physical";
+    return j;
 }
 
 // Gaussian smoothing of every cell's factor curve along the angle, sigma in degrees.
@@ -102,7 +174,7 @@ nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, con
         int n = 0;
         for (int f = 0; f < folds; ++f) {
             Material trial = m;
-            trial.factors = encode(smooth(fold_factors[f], w), enc);
+            store_factors(trial, smooth(fold_factors[f], w), enc);
             SimGrids sim = simulate_material(engine, L, trial, c);
             GridSet test = only_steps(ref, [&](int s) { return s % folds == f; });
             GridMetrics gm = compare_power(test.power, std::span<const float>(sim.power), test.cells(), test.step_limit);
@@ -127,10 +199,36 @@ struct Candidate {
 double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc, const Corrections &c) {
     ParamSet p = material_params(m, c);
     SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
-    m.encoding = enc;
-    m.factors = encode(fit_factors(engine, L, ref, m, base_sim, c), enc);
+    store_factors(m, fit_factors(engine, L, ref, m, base_sim, c), enc);
     SimGrids sim = simulate_material(engine, L, m, c);
     return compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit).reward;
+}
+
+struct BaseSummary {
+    nlohmann::json json;
+    double clipped_share = 0, heldout_mre = kNoValue;
+};
+
+// A base's material at a glance: its factors through the pipeline, stored under the
+// encoding, simulated and scored in-sample; and, with folds, its unsmoothed k-fold
+// held-out error.
+BaseSummary summarize(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc, int folds, const Corrections &c) {
+    BaseSummary out;
+    ParamSet p = material_params(m, c);
+    SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
+    EncodingCost cost;
+    store_factors(m, fit_factors(engine, L, ref, m, base_sim, c), enc, &cost);
+    SimGrids sim = simulate_material(engine, L, m, c);
+    GridMetrics gm = compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit);
+    GridMetrics bo = compare_power(ref.power, std::span<const float>(base_sim.power), ref.cells(), ref.step_limit);
+    out.clipped_share = cost.clipped_share;
+    out.json = {{"in_sample", metrics_json(gm)}, {"base_only", metrics_json(bo)}, {"clipped_share", cost.clipped_share}};
+    if (folds >= 2) {
+        nlohmann::json h = held_out(engine, L, ref, m, base_sim, enc, folds, {0.0}, c);
+        out.heldout_mre = h[0]["mre"];
+        out.json["held_out"] = {{"folds", folds}, {"mre", h[0]["mre"]}, {"rmse_w", h[0]["rmse_w"]}};
+    }
+    return out;
 }
 
 // The best few grid points of each family, for the final choice by true reward.
@@ -151,6 +249,19 @@ std::vector<Candidate> top_of_grid(const GridSearchResult &g, int per_family) {
 
 } // namespace
 
+void check_grid_against_beams(const Experiment &e, int grid, const std::filesystem::path &where) {
+    // 5 % of slack: a cell as wide as the beams' spacing still holds a return at every
+    // step, so a grid of ROI / spacing cells rounded to the nearest whole one passes.
+    const double spacing = beam_spacing_m(e), finest = 0.95 * spacing;
+    const double cell = std::min(e.roi.size.x, e.roi.size.y) / grid;
+    if (cell >= finest) return;
+    const int most = std::max(1, int(std::floor(std::min(e.roi.size.x, e.roi.size.y) / finest)));
+    fail(ErrorKind::bad_input, where,
+         "grid " + std::to_string(grid) + " has cells of " + fixed(cell * 1e3, 2) + " mm, finer than the beams' spacing of " +
+             fixed(spacing * 1e3, 2) + " mm on the sample: many cells would hold no return and the factors could not "
+             "reproduce the scan; use --grid " + std::to_string(most) + " or less");
+}
+
 SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &m, const Corrections &c) {
     if (m.factors.cells != layout.cells()) throw Error(ErrorKind::bad_input, "material grid does not match the simulation grid");
     ParamSet p = material_params(m, c);
@@ -160,6 +271,7 @@ SimGrids simulate_material(Engine &engine, const Layout &layout, const Material 
 FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, const std::function<void(const std::string &, double)> &progress) {
     auto say = [&](const std::string &s, double x) { if (progress) progress(s, x); };
     FitResult r;
+    check_grid_against_beams(d.experiment, o.grid, d.folder);
     r.reference = compute_grids(d, o.grid);
     const Experiment &e = d.experiment;
     const Corrections &corr = o.corrections;
@@ -233,13 +345,37 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         }
     }
 
+    // The physical base, where there is one, against the paper's single base: each one's
+    // material in-sample (with its clipping) and held out, unsmoothed. The physical base is
+    // taken unless its factors clip under the encoding and the single base's do not.
+    const Material single = single_base(e.material, o.grid, best_family, best_value, best_rough);
+    nlohmann::json bases = nlohmann::json::object();
+    Material chosen_base = single;
+    std::string base_reason = "--base single";
+    if (o.base == BaseMode::physical && !o.physical) base_reason = "no physical model was fitted";
+    if (o.base == BaseMode::physical && o.physical) {
+        say("physical base", 0);
+        const Material phys = physical_material(e.material, o.grid, *o.physical);
+        const BaseSummary ps = summarize(engine, L, r.reference, phys, o.encoding, o.folds, corr);
+        const BaseSummary ss = summarize(engine, L, r.reference, single, o.encoding, o.folds, corr);
+        bases = {{"physical", ps.json}, {"single", ss.json}};
+        bases["physical"]["base"] = base_json(phys);
+        bases["physical"]["fitted"] = o.physical_report;
+        bases["single"]["base"] = base_json(single);
+        if (ps.clipped_share > 0 && ss.clipped_share == 0) {
+            base_reason = "the physical base's factors clip under " + encoding_name(o.encoding) + " and the single base's do not";
+        } else {
+            chosen_base = phys;
+            base_reason = "the sample's physical model";
+        }
+        if (o.folds >= 2 && std::isfinite(ps.heldout_mre) && std::isfinite(ss.heldout_mre))
+            bases["heldout_gain_of_physical"] = 1.0 - ps.heldout_mre / ss.heldout_mre;
+    }
+    bases["chosen"] = chosen_base.cell_scale.empty() ? "single" : "physical";
+    bases["why"] = base_reason;
     say("factors", 0);
     Material &m = r.material;
-    m.name = e.material;
-    m.grid = o.grid;
-    m.family = best_family;
-    m.value = float(best_value);
-    m.roughness = float(best_rough);
+    m = chosen_base;
     m.encoding = o.encoding;
     ParamSet chosen = material_params(m, corr);
     SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
@@ -272,19 +408,19 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     for (Encoding enc : {Encoding::u8, Encoding::u16, Encoding::floating}) {
         EncodingCost cost;
         Material trial = m;
-        trial.encoding = enc;
-        trial.factors = encode(f.table, enc, &cost);
+        store_factors(trial, f.table, enc, &cost);
         SimGrids sim = simulate_material(engine, L, trial, corr);
         GridMetrics gm = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
         encodings[encoding_name(enc)] = {{"clipped_share", cost.clipped_share}, {"max_quantization", cost.max_quantization},
                                          {"in_sample", metrics_json(gm)}};
         if (enc == o.encoding) {
             m.factors = trial.factors;
+            m.cell_scale = trial.cell_scale;
             r.material_grids = std::move(sim);
         }
         if (!o.compare_encodings) continue;
         nlohmann::json own = encodings[encoding_name(enc)]["in_sample"];
-        nlohmann::json own_base = {{"family", bsdf_family(m.family).name}, {"value", m.value}, {"roughness", m.roughness}};
+        nlohmann::json own_base = base_json(m);
         if (enc != o.encoding) {
             say("fit for " + encoding_name(enc), 0);
             GridSearchSpec es = spec;
@@ -294,23 +430,20 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             double other_best = -1;
             // Its own grid search's best, and the main fit's base, compete on the
             // material reward under this encoding.
-            std::vector<Candidate> own_candidates = top_of_grid(g, kCandidatesPerFamily);
-            own_candidates.push_back({m.family, m.value, m.roughness, "main fit"});
-            for (const Candidate &c : own_candidates) {
-                Material t = m;
-                t.family = c.family;
-                t.value = float(c.value);
-                t.roughness = float(c.roughness);
+            std::vector<Material> own_candidates;
+            for (const Candidate &c : top_of_grid(g, kCandidatesPerFamily))
+                own_candidates.push_back(single_base(e.material, o.grid, c.family, c.value, c.roughness));
+            own_candidates.push_back(m);
+            for (const Material &t : own_candidates) {
                 double rw = true_reward(engine, L, r.reference, t, enc, corr);
                 say("fit for " + encoding_name(enc), 1);
                 if (rw > other_best) { other_best = rw; other = t; }
             }
-            other.encoding = enc;
             ParamSet op = material_params(other, corr);
-            other.factors = encode(smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr), corr), smoothing), enc);
+            store_factors(other, smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr), corr), smoothing), enc);
             SimGrids os = simulate_material(engine, L, other, corr);
             own = metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit));
-            own_base = {{"family", bsdf_family(other.family).name}, {"value", other.value}, {"roughness", other.roughness}};
+            own_base = base_json(other);
         }
         encodings[encoding_name(enc)]["own_fit"] = {{"base", own_base}, {"in_sample", own}};
     }
@@ -319,20 +452,56 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         for (auto &[name, en] : encodings.items()) en["own_fit"]["gain_over_u8"] = 1.0 - double(en["own_fit"]["in_sample"]["rmse_w"]) / u8;
     }
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
+    // The material under the experiment as recorded, none of the corrections applied: what
+    // a simulator that knows only the recorded poses and the datasheet would see.
+    nlohmann::json uncorrected = in_sample;
+    if (corr.any()) {
+        const Layout nominal = make_layout(e, r.reference.spec, o.simulation);
+        SimGrids us = simulate_material(engine, nominal, m, Corrections{});
+        uncorrected = metrics_json(compare_power(r.reference.power, std::span<const float>(us.power), r.reference.cells(), r.reference.step_limit));
+    }
+    // Whether the material reproduces its scan (the paper's 2 %), and if not, why.
+    const double clipped = encodings[encoding_name(o.encoding)]["clipped_share"];
+    const double mre = in_sample["mre"];
+    nlohmann::json warnings = nlohmann::json::array();
+    if (clipped > 0)
+        warnings.push_back(fixed(100 * clipped, 3) + " % of the factor texels exceed what " +
+                           encoding_name(o.encoding) + " holds (" + (o.encoding == Encoding::floating ? "the cap of 64" : "1.0") +
+                           ") and were clipped");
+    const bool reproduces = std::isfinite(mre) && mre <= kReproduceMre;
+    std::string why;
+    if (!reproduces) {
+        if (clipped > 0) why = "factors clipped by the encoding";
+        else if (!std::isfinite(mre)) why = "no cell has a value within the step limit";
+        else why = "the factors cannot follow the scan between its windows (beams shared by neighbouring cells under eq. 3)";
+        warnings.push_back("the material does not reproduce its scan: in-sample MRE " + fixed(100 * mre, 2) +
+                           " % is above the paper's 2 % (" + why + ")");
+    }
+    if (!e.sensor.radiometric_calibrated)
+        warnings.push_back("the scan has no sensor.radiometric_constant: the reflectances are relative (fitmat calibrate)");
     m.metadata = {{"corrections", corr.json()},
                   {"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
                   {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"},
+                  {"reflectance", e.sensor.radiometric_calibrated ? "absolute (calibrated radiometric constant)"
+                                                                 : "relative (no calibrated radiometric constant)"},
                   {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"power_scale", e.sensor.power_scale},
-                              {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits}}}};
+                              {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits},
+                              {"radiometric_calibrated", e.sensor.radiometric_calibrated}}}};
+    nlohmann::json chosen_json = base_json(m);
+    chosen_json["chosen_by"] = m.cell_scale.empty() ? chosen_by : std::string("physical fit");
     r.report = {{"material", e.material},
                 {"grid", o.grid},
                 {"encoding", encoding_name(o.encoding)},
-                {"base", {{"family", bsdf_family(m.family).name}, {"mdl", bsdf_family(m.family).mdl}, {"value", m.value},
-                          {"roughness", m.roughness}, {"chosen_by", chosen_by}}},
+                {"base", chosen_json},
+                {"bases", bases},
                 {"step_limit", r.reference.step_limit},
                 {"optimizers", runs},
                 {"finalists", finalists},
-                {"metrics", {{"base_only", metrics_json(base_only)}, {"in_sample", in_sample}}},
+                {"metrics", {{"base_only", metrics_json(base_only)}, {"in_sample", in_sample}, {"in_sample_uncorrected", uncorrected}}},
+                {"reproduction", {{"reproduces", reproduces}, {"mre", mre}, {"threshold_mre", kReproduceMre}, {"why", why},
+                                  {"clipped_share", clipped}}},
+                {"warnings", warnings},
+                {"reflectance", e.sensor.radiometric_calibrated ? "absolute" : "relative"},
                 {"encodings", encodings},
                 {"measured_texels", double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size())},
                 {"smoothing_deg", smoothing},

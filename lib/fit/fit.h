@@ -12,10 +12,26 @@
 #include <fitmat/scan/dataset.h>
 
 #include <functional>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <string>
 
 namespace fitmat {
+
+// A base with the sample's physical shape (diagnose/physical_base.h): the body's family,
+// tint and roughness, and a glossy lobe beside it (lobe_family FM_NO_LOBE: none).
+struct PhysicalBase {
+    std::uint32_t family = kernel::FM_DIFFUSE_FUJII;
+    double value = 1, roughness = 0;
+    std::uint32_t lobe_family = kernel::FM_NO_LOBE;
+    double lobe_weight = 0, lobe_roughness = 0;
+    std::string from;
+};
+
+enum class BaseMode {
+    physical,   // the sample's physical model with per-cell albedo; the factors hold the residual
+    single,     // the paper's: one family's (value, roughness) by grid search and NLopt
+};
 
 struct FitOptions {
     int grid = 16;
@@ -33,6 +49,11 @@ struct FitOptions {
     // The scan's sensor and geometry as a diagnosis found them (`fitmat fit` without
     // --no-correct): the factors are computed under them and the material records them.
     Corrections corrections;
+    // The base: with `physical` set and mode physical, the physical model is the base, and
+    // the paper's single-family search runs beside it for comparison (fit.json "bases").
+    BaseMode base = BaseMode::physical;
+    std::optional<PhysicalBase> physical;
+    nlohmann::json physical_report;         // how the physical base was chosen, for fit.json
 
     // Range samples on: the factors must reproduce a noisy reader's grids.
     static SimOptions default_simulation() {
@@ -54,9 +75,18 @@ struct FitResult {
 FitResult fit_dataset(const Dataset &dataset, const FitOptions &options, Engine &engine,
                       const std::function<void(const std::string &, double)> &progress = {});
 
+// Throws a bad-input Error naming `where` when the grid's cells are finer than the beams'
+// spacing on the sample at step 0 (beam_spacing_m): then cells hold no return at all and
+// eq. 3's windows share beams with their neighbours, which no factor table can undo.
+void check_grid_against_beams(const Experiment &experiment, int grid, const std::filesystem::path &where);
+
 // Simulated grids of a material under an experiment, as GridSet-compatible power.
 // Corrections: those of the scan the layout describes (a fit's own), none for a new one.
 SimGrids simulate_material(Engine &engine, const Layout &layout, const Material &material, const Corrections &corrections = {});
+
+// The share of in-sample mean relative error above which a material does not reproduce
+// its scan: the paper's 2 % (section 4.3).
+inline constexpr double kReproduceMre = 0.02;
 
 // Smoothing widths (deg) the held-out search tries.
 inline const std::vector<double> kSmoothingCandidates = {0.0, 0.5, 1.0, 2.0, 4.0};

@@ -15,6 +15,10 @@ void add_fit_options(CLI::App *cmd, FitArgs &a) {
     cmd->add_option("--glossy", a.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
     cmd->add_option("--diffuse-model", a.diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
     cmd->add_option("--folds", a.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
+    cmd->add_option("--base", a.base,
+                    "physical: the sample's physical model (a body of one family, a GGX lobe where held-out steps need it, the per-cell "
+                    "albedo), the factors its residual; single: the paper's one-family base by grid search and NLopt")
+        ->capture_default_str();
     cmd->add_option("--smoothing", a.smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")
         ->capture_default_str();
 }
@@ -45,6 +49,8 @@ fm_fit_options fit_options(const FitArgs &a, bool correct) {
     }
     if (a.smoothing == "auto" && a.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
     o.correct = correct ? 1 : 0;
+    if (a.base != "physical" && a.base != "single") throw CLI::ValidationError("--base", "physical or single");
+    o.single_base = a.base == "single" ? 1 : 0;
     return o;
 }
 
@@ -77,13 +83,19 @@ Runner add_fit(CLI::App &app) {
             std::fprintf(stderr, "fitmat: corrected for %s\n", c.dump().c_str());
         const auto &b = r["base"];
         const auto &m = r["metrics"]["in_sample"];
-        std::printf("%s: %s base, value %.4f, roughness %.4f (by %s); in-sample MRE %.2f%%, RMSE %.3g W", r["material"].get<std::string>().c_str(),
-                    b["family"].get<std::string>().c_str(), double(b["value"]), double(b["roughness"]),
-                    b["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]), double(m["rmse_w"]));
+        std::printf("%s: %s base, value %.4f, roughness %.4f", r["material"].get<std::string>().c_str(), b["family"].get<std::string>().c_str(),
+                    double(b["value"]), double(b["roughness"]));
+        if (b.contains("lobe"))
+            std::printf(", %s lobe %.4f at roughness %.4f", b["lobe"]["family"].get<std::string>().c_str(), double(b["lobe"]["weight"]),
+                        double(b["lobe"]["roughness"]));
+        std::printf(" (by %s); in-sample MRE %.2f%%, RMSE %.3g W", b["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]),
+                    double(m["rmse_w"]));
         if (!r["held_out"].is_null())
             std::printf("; held-out MRE %.2f%% (smoothing %.1f deg would gain %.0f%% RMSE)", 100 * double(r["held_out"]["unsmoothed_mre"]),
                         double(r["held_out"]["best_smoothing_deg"]), 100 * double(r["held_out"]["smoothing_gain"]));
+        if (!r["reproduction"]["reproduces"].get<bool>()) std::printf("; DOES NOT REPRODUCE ITS SCAN (%s)", r["reproduction"]["why"].get<std::string>().c_str());
         std::printf(" -> %s\n", a->out.c_str());
+        for (const auto &w : r.value("warnings", nlohmann::json::array())) warn(w.get<std::string>());
         return kExitOk;
     };
 }

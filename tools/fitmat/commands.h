@@ -27,12 +27,14 @@ Runner add_fit(CLI::App &app);
 Runner add_simulate(CLI::App &app);
 Runner add_diagnose(CLI::App &app);
 Runner add_batch(CLI::App &app);
+Runner add_calibrate(CLI::App &app);
 
 // The fitting options `fit` and `batch` share, as the command line gives them; the
 // strings live here while the C API reads the struct.
 struct FitArgs {
     int grid = 16, folds = 5;
     std::string encoding = "float", optimizer = "neldermead", glossy = "simple_glossy", diffuse = "fujii", smoothing = "off";
+    std::string base = "physical";
 };
 void add_fit_options(CLI::App *cmd, FitArgs &args);
 // Validates them (CLI::ValidationError naming the option) into the C API's options; the

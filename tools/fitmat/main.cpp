@@ -52,6 +52,7 @@ int main(int argc, char **argv) {
     add(add_simulate);
     add(add_diagnose);
     add(add_batch);
+    add(add_calibrate);
     add(add_bench);
     try {
         app.parse(argc, argv);

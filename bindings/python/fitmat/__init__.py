@@ -240,18 +240,21 @@ class Material(_Handle):
 
 
 def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False, glossy="simple_glossy",
-        diffuse_model="fujii"):
+        diffuse_model="fujii", base="physical"):
     """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict).
     correct=True diagnoses first and fits under the sensor and geometry corrections found,
     as `fitmat fit` does by default. glossy: simple_glossy, ggx or beckmann; diffuse_model:
-    fujii (MDL SDK 2024.1+) or classic (up to 2024.0)."""
+    fujii (MDL SDK 2024.1+) or classic (up to 2024.0). base: physical (the sample's physical
+    model, the factors its residual) or single (the paper's one-family base)."""
+    if base not in ("physical", "single"):
+        raise ValueError("base must be physical or single")
     encodings = {"float": 0, "u8": 1, "u16": 2}
     if encoding not in encodings:
         raise ValueError(f"encoding must be one of {sorted(encodings)}")
     if diffuse_model not in ("fujii", "classic"):
         raise ValueError("diffuse_model must be fujii or classic")
     o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg,
-                        1 if correct else 0, glossy.encode(), 1 if diffuse_model == "classic" else 0)
+                        1 if correct else 0, glossy.encode(), 1 if diffuse_model == "classic" else 0, 1 if base == "single" else 0)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
     _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
     return Material(ptr), json.loads(_take_string(rep))

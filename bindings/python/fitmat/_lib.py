@@ -55,7 +55,8 @@ class Grids(ctypes.Structure):
 
 class FitOptions(ctypes.Structure):
     _fields_ = [("struct_size", ctypes.c_uint32), ("grid", c_int), ("encoding", c_int), ("optimizer", c_char_p), ("folds", c_int),
-                ("smoothing_deg", c_double), ("correct", c_int), ("glossy", c_char_p), ("classic_diffuse", c_int)]
+                ("smoothing_deg", c_double), ("correct", c_int), ("glossy", c_char_p), ("classic_diffuse", c_int),
+                ("single_base", c_int)]
 
 
 class DiagnoseOptions(ctypes.Structure):

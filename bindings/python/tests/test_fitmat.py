@@ -137,12 +137,12 @@ def test_progress_stops_a_fit(scan, tmp_path):
     ctx = fitmat.Context("cpu", progress=progress)
     with pytest.raises(fitmat.Error) as e:
         fitmat.fit(fitmat.Dataset(scan, ctx), grid=2, folds=0)
-    assert e.value.status == -8 and len(seen) == 2 and seen[0] == "grid search"
+    assert e.value.status == -8 and len(seen) == 2 and seen[0] == "physical base"
 
     def raises(stage, fraction):
         raise KeyError(stage)
 
-    with pytest.raises(KeyError, match="grid search"):
+    with pytest.raises(KeyError, match="physical base"):
         fitmat.fit(fitmat.Dataset(scan, fitmat.Context("cpu", progress=raises)), grid=2, folds=0)
 
 

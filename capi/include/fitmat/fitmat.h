@@ -169,8 +169,11 @@ typedef struct fm_fit_options {
                                 found, as `fitmat fit` does (a minute or more); 0: not (the default here) */
     const char *glossy;      /* the glossy base family: "simple_glossy", "ggx", "beckmann"; NULL: simple_glossy */
     int classic_diffuse;     /* 1: fit for MDL SDKs up to 2024.0 (classic Oren-Nayar); 0: fujii (2024.1+) */
+    int single_base;         /* 1: the paper's base, one family's (value, roughness); 0 (the default): the
+                                sample's physical model (a body, a GGX lobe where the data needs it, the
+                                per-cell albedo in the mix weights), the factors its residual */
 } fm_fit_options;
-#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0, NULL, 0}
+#define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0, NULL, 0, 0}
 
 /* Fits a material to the scan (paper sections 4.2-4.3), with options.correct under the
  * corrections of a diagnosis first. `report_json` (may be NULL) receives fit.json's text,
@@ -181,6 +184,16 @@ FM_API fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, 
  * options.correct, diagnosis.json and diagnosis/report.html. `report_json` as fm_fit's. */
 FM_API fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options,
                                const char *out_folder);
+/* The radiometric constant K of P = K f cos(theta) / R^2 (W m^2 sr) from a scan of a Lambertian
+ * calibration panel (sample.reference_reflectance). `result_json` receives
+ * {"radiometric_constant", "uncertainty" (1 sigma), "units", "reference_reflectance",
+ * "steps_used", "values_used", "method"}, to be released with fm_free(). FM_ERR_BAD_INPUT
+ * when the scan is no panel or has no usable value. */
+FM_API fm_status fm_calibrate(char **result_json, fm_context *ctx, const fm_scan *panel);
+/* Writes `k` into the dataset's experiment.json as sensor.radiometric_constant, keeping every
+ * other key, atomically (replaced whole or not at all). */
+FM_API fm_status fm_dataset_set_radiometric_constant(const char *dataset, double k);
+
 /* A material folder written by fm_material_save or `fitmat fit`. */
 FM_API fm_status fm_material_load(fm_material **out, const char *folder);
 /* Writes the folder atomically: <name>.mdl, textures/, material.json. */

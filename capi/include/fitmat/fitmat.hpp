@@ -241,6 +241,19 @@ inline std::string fit_folder(const Context &ctx, const Scan &scan, const fm_fit
     return r;
 }
 
+// fm_calibrate: the calibration's JSON text.
+inline std::string calibrate(const Context &ctx, const Scan &panel) {
+    char *text = nullptr;
+    const fm_status s = fm_calibrate(&text, ctx.get(), panel.get());
+    std::string r = detail::take(text);
+    ctx.check(s);
+    return r;
+}
+
+inline void set_radiometric_constant(const std::string &dataset, double k) {
+    detail::check(fm_dataset_set_radiometric_constant(dataset.c_str(), k));
+}
+
 // fm_simulate: the number of returns written.
 inline std::size_t simulate(const Context &ctx, const Material &material, const std::string &experiment_json, const std::string &out_folder,
                             const fm_simulate_options &options) {

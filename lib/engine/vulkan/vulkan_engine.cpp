@@ -10,6 +10,7 @@
 #include <bit>
 #include <limits>
 #include <map>
+#include <tuple>
 #include <numeric>
 #include <cmath>
 #include <memory>
@@ -41,7 +42,7 @@ Variant variant_of(const ParamSet &p, bool factors) {
     return v;
 }
 struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation, row_stride; };
-struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits; };
+struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits, lobe_weight, lobe_roughness; };
 
 // Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
 // 64 KiB uniform range; beams.comp declares the same size).
@@ -223,9 +224,10 @@ public:
             throw Error(ErrorKind::device, "Vulkan: the material's " + std::to_string(m.factors.size()) +
                                            " factor values exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use the cpu backend");
-        auto &pipeline = evaluate_[{m.family, factors ? 1u : 0u}];
+        const std::uint32_t lobe = m.lobe_family != kernel::FM_NO_LOBE && m.lobe_weight > 0 ? m.lobe_family : kernel::FM_NO_LOBE;
+        auto &pipeline = evaluate_[{m.family, factors ? 1u : 0u, lobe}];
         if (!pipeline) {
-            std::uint32_t spec[] = {m.family, factors ? 1u : 0u};
+            std::uint32_t spec[] = {m.family, factors ? 1u : 0u, lobe};
             pipeline = std::make_unique<vk::Pipeline>(ctx_, vk::shader("evaluate"), 3, sizeof(EvaluatePush), spec, 0u, 0b011u /* texel buffers */);
         }
         // The factor table stays on the device while the same material is evaluated again,
@@ -251,7 +253,8 @@ public:
             }
             EvaluatePush push{static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(m.grid),
                               factors ? static_cast<std::uint32_t>(m.rows) : 0u, m.value, m.roughness, float(m.radiometric_constant),
-                              float(std::log(m.power_scale)), float(std::log(m.power_base)), float(m.max_digits)};
+                              float(std::log(m.power_scale)), float(std::log(m.power_base)), float(m.max_digits), m.lobe_weight,
+                              m.lobe_roughness};
             vk::BufferView b[] = {{hit_in_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, n * 16},
                                   {hit_factors_.get(), VK_FORMAT_R32_SFLOAT, factors ? m.factors.size_bytes() : 16},
                                   hit_out_.get()};
@@ -467,7 +470,7 @@ private:
     std::uint32_t factor_rows_ = 90;
     std::unique_ptr<Buffer> tris_, poses_, raster_, pattern_, beam_info_, hits_, row_begin_, entries_;
     std::unique_ptr<Buffer> factors_, params_, returns_, grid_out_;
-    std::map<std::pair<std::uint32_t, std::uint32_t>, std::unique_ptr<vk::Pipeline>> evaluate_;  // by (family, factors)
+    std::map<std::tuple<std::uint32_t, std::uint32_t, std::uint32_t>, std::unique_ptr<vk::Pipeline>> evaluate_;  // by (family, factors, lobe)
     std::unique_ptr<Buffer> hit_in_, hit_out_, hit_factors_;
     std::uint64_t hit_factors_id_ = 0;   // HitMaterial::factors_id of what hit_factors_ holds
 };

@@ -1,0 +1,183 @@
+#include <fitmat/diagnose/physical_base.h>
+#include <fitmat/core/error.h>
+#include <fitmat/model/bsdf.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+namespace fitmat::diagnose {
+
+namespace {
+
+// A candidate shape: the body's family and roughness, and the lobe as a share of the body's
+// tint (the lobe's tint over the body's, kept when the body's tint changes) and its roughness.
+struct Shape {
+    std::uint32_t family;
+    double roughness;
+    double lobe_ratio = 0, lobe_roughness = 0;   // ratio 0: no lobe
+};
+
+constexpr std::uint32_t kLobeFamily = kernel::FM_GGX_SMITH;
+// Models per engine batch.
+constexpr std::size_t kBatch = 32;
+
+double clamp_rough(std::uint32_t family, double r) {
+    const BsdfFamily &f = bsdf_family(family);
+    return std::clamp(r, f.roughness_min, f.roughness_max);
+}
+
+Model model_of(const Model &sensor, const Shape &s, double value) {
+    Model m = sensor;
+    m.family = s.family;
+    m.roughness = clamp_rough(s.family, s.roughness);
+    m.lobe_family = s.lobe_ratio > 0 ? kLobeFamily : kernel::FM_NO_LOBE;
+    m.lobe_weight = std::min(1.0, s.lobe_ratio * value);
+    m.lobe_roughness = std::clamp(s.lobe_roughness, 0.01, 1.0);
+    return m;
+}
+
+struct Scored {
+    Shape shape;
+    double chi2 = INFINITY;
+    std::vector<float> albedo;
+};
+
+// Every shape scored on all steps from the start albedo, in one engine batch.
+std::vector<Scored> score(Problem &P, const Model &sensor, const std::vector<Shape> &shapes, const std::vector<float> &albedo, double value) {
+    std::vector<Model> models;
+    for (const Shape &s : shapes) models.push_back(model_of(sensor, s, value));
+    std::vector<Score> sc;
+    for (std::size_t i = 0; i < models.size(); i += kBatch) {
+        std::vector<Score> part = P.evaluate(std::span<const Model>(models).subspan(i, std::min(kBatch, models.size() - i)), albedo);
+        sc.insert(sc.end(), part.begin(), part.end());
+    }
+    std::vector<Scored> out;
+    for (std::size_t i = 0; i < shapes.size(); ++i) out.push_back({shapes[i], std::isfinite(sc[i].chi2_power) ? sc[i].chi2_power : INFINITY, sc[i].albedo});
+    return out;
+}
+
+const Scored &best_of(const std::vector<Scored> &v) {
+    return *std::min_element(v.begin(), v.end(), [](const Scored &a, const Scored &b) { return a.chi2 < b.chi2; });
+}
+
+// Two rounds of finer grids around the best point, each one batch: the roughness (and the
+// lobe's ratio, in log, and roughness) at +-2 of a spacing that halves each round.
+Scored refine(Problem &P, const Model &sensor, Scored best, const std::vector<float> &albedo, double value, double step_r, double step_lr,
+              double step_lobe_r) {
+    for (int round = 0; round < 2; ++round) {
+        std::vector<Shape> shapes;
+        const Shape c = best.shape;
+        for (int i = -2; i <= 2; ++i) {
+            const double r = clamp_rough(c.family, c.roughness + i * step_r);
+            if (c.lobe_ratio <= 0) {
+                shapes.push_back({c.family, r});
+                continue;
+            }
+            for (int j = -2; j <= 2; ++j)
+                for (int k = -2; k <= 2; ++k)
+                    shapes.push_back({c.family, r, c.lobe_ratio * std::exp(j * step_lr), std::clamp(c.lobe_roughness * std::exp(k * step_lobe_r), 0.01, 1.0)});
+        }
+        const Scored b = best_of(score(P, sensor, shapes, albedo, value));   // a copy: the batch is a temporary
+        if (b.chi2 < best.chi2) best = b;
+        step_r *= 0.5;
+        step_lr *= 0.5;
+        step_lobe_r *= 0.5;
+    }
+    return best;
+}
+
+// Held-out power chi^2 of each shape, k-fold over steps (step k in fold k mod K): the
+// albedo profiled on the other steps, the shape's parameters as fitted on all.
+std::vector<double> held_out(Problem &P, const Model &sensor, const std::vector<Shape> &shapes, const std::vector<float> &albedo, double value,
+                             int folds) {
+    std::vector<Model> models;
+    for (const Shape &s : shapes) models.push_back(model_of(sensor, s, value));
+    std::vector<double> out(shapes.size(), 0.0);
+    for (int f = 0; f < folds; ++f) {
+        std::vector<char> fit(std::size_t(P.steps())), use(std::size_t(P.steps()));
+        for (int k = 0; k < P.steps(); ++k) {
+            fit[std::size_t(k)] = k % folds != f;
+            use[std::size_t(k)] = k % folds == f;
+        }
+        std::vector<Score> sc = P.evaluate(models, albedo, fit, use);
+        for (std::size_t i = 0; i < shapes.size(); ++i) out[i] += sc[i].chi2_power;
+    }
+    return out;
+}
+
+nlohmann::json shape_json(const Shape &s, double value) {
+    nlohmann::json j = {{"family", bsdf_family(s.family).name}, {"roughness", clamp_rough(s.family, s.roughness)}};
+    if (s.lobe_ratio > 0)
+        j["lobe"] = {{"family", bsdf_family(kLobeFamily).name}, {"weight", std::min(1.0, s.lobe_ratio * value)}, {"roughness", s.lobe_roughness}};
+    return j;
+}
+
+} // namespace
+
+PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOptions &o, nlohmann::json *report) {
+    const std::uint32_t diffuse = o.classic_diffuse ? kernel::FM_DIFFUSE_CLASSIC : kernel::FM_DIFFUSE_FUJII;
+    // The start albedo: a diffuse body's, profiled once from a flat field.
+    std::vector<float> albedo(std::size_t(P.cells()), 0.5f);
+    {
+        Model d = model_of(sensor, {diffuse, 0.3}, 0.5);
+        albedo = P.evaluate({&d, 1}, albedo)[0].albedo;
+    }
+    FactorTable unused;
+    const double value = albedo_field(albedo, P.reference().spec.n, 1, unused);
+
+    // Coarse candidates: each family alone over its roughness, and the diffuse body with a
+    // GGX lobe over the lobe's share and roughness.
+    std::vector<Shape> alone, lobed;
+    for (int i = 0; i <= 10; ++i) alone.push_back({diffuse, 0.1 * i});
+    const double glossy_r[] = {0.02, 0.03, 0.05, 0.08, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0};
+    for (std::uint32_t fam : {kernel::FM_SIMPLE_GLOSSY, kernel::FM_GGX_SMITH, kernel::FM_BECKMANN_SMITH})
+        for (double r : glossy_r) alone.push_back({fam, r});
+    for (double r : {0.0, 0.35, 0.7, 1.0})
+        // The lobe's share reaches a mirror's (a metal's body is a thousandth of its spike);
+        // its tint stays within libbsdf's clamp at 1 (model_of).
+        for (double ratio : {0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0})
+            for (double lr : {0.01, 0.02, 0.04, 0.08, 0.15, 0.3, 0.5}) lobed.push_back({diffuse, r, ratio, lr});
+    std::vector<Shape> all = alone;
+    all.insert(all.end(), lobed.begin(), lobed.end());
+    std::vector<Scored> coarse = score(P, sensor, all, albedo, value);
+    const Scored a0 = best_of(std::vector<Scored>(coarse.begin(), coarse.begin() + std::ptrdiff_t(alone.size())));
+    const Scored b0 = best_of(std::vector<Scored>(coarse.begin() + std::ptrdiff_t(alone.size()), coarse.end()));
+    const bool glossy_alone = bsdf_family(a0.shape.family).glossy;
+    const Scored a = refine(P, sensor, a0, albedo, value, glossy_alone ? 0.25 * a0.shape.roughness : 0.05, 0, 0);
+    const Scored b = refine(P, sensor, b0, albedo, value, 0.15, 0.5, 0.3);
+
+    std::vector<double> h = held_out(P, sensor, {a.shape, b.shape}, albedo, value, o.folds);
+    const double gain = h[0] > 0 ? 1.0 - h[1] / h[0] : 0.0;
+    const bool keep_lobe = std::isfinite(gain) && gain >= o.min_lobe_gain;
+    const Scored &chosen = keep_lobe ? b : a;
+
+    // The material's tint: the chosen shape's profiled albedo, as the diagnosis's value.
+    FactorTable t;
+    double v = albedo_field(chosen.albedo, P.reference().spec.n, 1, t);
+    PhysicalBase out;
+    out.family = chosen.shape.family;
+    out.roughness = clamp_rough(chosen.shape.family, chosen.shape.roughness);
+    out.value = v;
+    if (keep_lobe) {
+        // The lobe keeps its share of the body; a share above 1 lowers the body's tint so
+        // that the lobe's stays within libbsdf's clamp at 1.
+        double ratio = chosen.shape.lobe_ratio;
+        if (ratio * v > 1) v = out.value = 1 / ratio;
+        out.lobe_family = kLobeFamily;
+        out.lobe_weight = ratio * v;
+        out.lobe_roughness = chosen.shape.lobe_roughness;
+    }
+    out.from = "physical fit";
+    if (report)
+        *report = {{"without_lobe", shape_json(a.shape, value)}, {"with_lobe", shape_json(b.shape, value)},
+                   {"chi2_power", {{"without_lobe", a.chi2}, {"with_lobe", b.chi2}}},
+                   {"heldout_chi2_power", {{"without_lobe", h[0]}, {"with_lobe", h[1]}}},
+                   {"lobe_heldout_gain", gain}, {"min_lobe_gain", o.min_lobe_gain}, {"lobe_kept", keep_lobe}, {"folds", o.folds},
+                   {"rule", "each family alone and a diffuse body with a GGX lobe, fitted by batched grids to the power residuals "
+                            "with the per-cell albedo profiled; the lobe is kept when its k-fold held-out power chi^2 (albedo "
+                            "profiled on the other steps) is at least min_lobe_gain below the best family alone"}};
+    return out;
+}
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,31 @@
+// The sample's physical model as a material's base (../shared/MDL.md, "A base of more than
+// one lobe"): a body of one family with its roughness, optionally a GGX lobe beside it,
+// fitted to the scan's grids with the per-cell albedo profiled out (Problem), the lobe kept
+// only where it predicts held-out steps better. The measured factors then hold only the
+// residual of this model, close to 1.
+#pragma once
+
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/fit/fit.h>
+
+#include <nlohmann/json.hpp>
+
+namespace fitmat::diagnose {
+
+struct PhysicalOptions {
+    bool classic_diffuse = false;   // the diffuse body's generation (MDL.md)
+    int folds = 5;                  // k-fold over steps for the lobe's held-out test
+    // Held-out power chi^2 share a lobe must gain to be kept. A lobe has two parameters
+    // more than the body alone; on a scan of a shape the body family holds, its held-out
+    // gain is the noise it fits, well under 1 % on the synth library (README, "fitmat fit").
+    double min_lobe_gain = 0.02;
+    int budget = 60;                // Nelder-Mead evaluations per refinement
+};
+
+// `sensor` carries the sensor and geometry the fit simulates under (its corrections);
+// family, roughness and lobe are what this fits. `report` (optional) gets the candidates'
+// scores and the choice.
+PhysicalBase fit_physical_base(Problem &problem, const Model &sensor, const PhysicalOptions &options,
+                               nlohmann::json *report = nullptr);
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,83 @@
+#!/usr/bin/env python3
+"""Fits every measured retro-reflection shape of data/ (fitmat synth --material measured:NAME)
+and writes one JSON record per shape: the chosen base, in-sample and held-out error of the
+physical and the single base, clipping, and whether the material reproduces its scan.
+
+    studies/measured_shapes.py OUT.json [--grid 8] [--correct] [--only NAME,...] [--fitmat PATH]
+
+The scans come from fitmat synth (its sensor, threshold and noise); the shapes are real
+measurements that no model of fitmat's shares. Runs the shapes two at a time.
+"""
+import argparse
+import concurrent.futures
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def names(fitmat):
+    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
+    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
+
+
+def one(fitmat, name, grid, correct, work, seed):
+    d = os.path.join(work, name.replace("/", "_").replace(":", "_"))
+    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)], capture_output=True, text=True, check=True)
+    cmd = [fitmat, "fit", d, "--out", d + ".mat", "--grid", str(grid)] + ([] if correct else ["--no-correct"])
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        return {"material": name, "error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "exit %d" % p.returncode}
+    r = json.load(open(os.path.join(d + ".mat", "fit.json")))
+    b = r.get("bases", {})
+    rec = {"material": name, "grid": grid, "seed": seed, "corrections": r["corrections"].get("effects", []),
+           "base": r["base"], "in_sample_mre": r["metrics"]["in_sample"]["mre"],
+           "in_sample_uncorrected_mre": r["metrics"]["in_sample_uncorrected"]["mre"],
+           "clipped_share": r["reproduction"]["clipped_share"], "reproduces": r["reproduction"]["reproduces"],
+           "step_limit": r["step_limit"]}
+    for k in ("physical", "single"):
+        if k in b:
+            rec[k] = {"in_sample_mre": b[k]["in_sample"]["mre"], "clipped_share": b[k]["clipped_share"],
+                      "held_out_mre": b[k].get("held_out", {}).get("mre")}
+    return rec
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out")
+    ap.add_argument("--grid", type=int, default=8)
+    ap.add_argument("--correct", action="store_true", help="diagnose first and fit under the corrections it names")
+    ap.add_argument("--only", default="", help="comma-separated measured names")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--fitmat", default=os.path.join(ROOT, "build", "tools", "fitmat"))
+    a = ap.parse_args()
+    todo = a.only.split(",") if a.only else names(a.fitmat)
+    with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
+        futs = [pool.submit(one, a.fitmat, n, a.grid, a.correct, work, a.seed) for n in todo]
+        recs = []
+        for f in futs:
+            r = f.result()
+            recs.append(r)
+            print("%-55s %s" % (r["material"], "error: " + r["error"] if "error" in r else
+                  "MRE %.2f%% clip %.4f %s" % (100 * r["in_sample_mre"], r["clipped_share"], "" if r["reproduces"] else "NOT REPRODUCED")),
+                  file=sys.stderr, flush=True)
+    ok = [r for r in recs if "error" not in r]
+    both = [r for r in ok if "physical" in r and "single" in r and r["physical"]["held_out_mre"] is not None and r["single"]["held_out_mre"] is not None]
+    summary = {"generator": "fitmat synth --material measured:NAME (seed %d)" % a.seed, "grid": a.grid, "correct": a.correct,
+               "shapes": len(recs), "errors": len(recs) - len(ok), "reproduced": sum(r["reproduces"] for r in ok),
+               "no_clipped_texel": sum(r["clipped_share"] == 0 for r in ok),
+               "physical_beats_single_held_out": sum(r["physical"]["held_out_mre"] < r["single"]["held_out_mre"] for r in both),
+               "compared": len(both)}
+    tmp = a.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump({"summary": summary, "shapes": recs}, f, indent=1)
+    os.replace(tmp, a.out)
+    print(json.dumps(summary), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,244 @@
+// The physical base (a body, a lobe, per-cell albedo in the mix weights), the measured
+// shapes of data/, the calibration of K, and the fit's honesty checks.
+#include "cli.h"
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/export/mdl_writer.h>
+#include <fitmat/fit/calibrate.h>
+#include <fitmat/fit/evaluate.h>
+#include <fitmat/synth/materials.h>
+#include <fitmat/synth/measured.h>
+#include <fitmat/synth/synth.h>
+
+#include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+
+#include <cmath>
+#include <numbers>
+#include <regex>
+
+using namespace fitmat;
+using namespace fitmat::test;
+
+namespace {
+
+constexpr double pi = std::numbers::pi;
+
+// Fujii's Oren-Nayar in retro-reflection (MDL.md): tint/pi (1 + s sin t tan t)/(1 + 0.28779 s).
+double fujii(double tint, double s, double t) { return tint / pi * (1 + s * std::sin(t) * std::tan(t)) / (1 + 0.28779 * s); }
+// GGX with separable Smith in retro-reflection (MDL.md): tint G1^2 D / (4 cos^2).
+double ggx(double tint, double a, double t) {
+    const double c = std::cos(t), s = std::sin(t), a2 = a * a;
+    const double D = a2 / (pi * std::pow(a2 * c * c + s * s, 2));
+    const double G1 = 2 / (1 + std::sqrt(1 + a2 * std::tan(t) * std::tan(t)));
+    return tint * G1 * G1 * D / (4 * c * c);
+}
+
+Material mix_material() {
+    Material m;
+    m.name = "coated paint";
+    m.grid = 2;
+    m.family = kernel::FM_DIFFUSE_FUJII;
+    m.value = 0.4f;
+    m.roughness = 0.3f;
+    m.lobe_family = kernel::FM_GGX_SMITH;
+    m.lobe_weight = 0.2f;
+    m.lobe_roughness = 0.1f;
+    m.cell_scale = {1.0f, 1.2f, 0.9f, 1.5f};
+    m.encoding = Encoding::floating;
+    m.factors = {4, 90, std::vector<float>(4 * 90)};
+    for (int c = 0; c < 4; ++c)
+        for (int j = 0; j < 90; ++j) m.factors.values[std::size_t(c * 90 + j)] = m.cell_scale[std::size_t(c)] * (1.0f + 0.001f * float(j));
+    return m;
+}
+
+} // namespace
+
+TEST_CASE("the bundled measured curves are 37 shapes of 90 positive values each", "[measured]") {
+    const auto &curves = synth::measured_curves();
+    REQUIRE(curves.size() == 37);
+    for (const auto &c : curves) {
+        REQUIRE(c.f_r.size() == 90);
+        for (double f : c.f_r) CHECK(f > 0);
+    }
+    CHECK(synth::find_material("measured:chrome").name == "measured:merl/chrome");
+    CHECK(synth::find_material("measured:merl/chrome").curve.size() == 90);
+    CHECK_THROWS_WITH(synth::find_material("measured:unobtainium"), Catch::Contains("measured:merl/chrome"));
+}
+
+TEST_CASE("the measured-curve parser refuses other shapes of file", "[measured]") {
+    CHECK_THROWS_WITH(synth::parse_measured_curves("angle,merl|x\n0,1\n"), Catch::Contains("theta_deg"));
+    CHECK_THROWS_WITH(synth::parse_measured_curves("theta_deg,x\n0,1\n"), Catch::Contains("SOURCE|material"));
+    CHECK_THROWS_WITH(synth::parse_measured_curves("theta_deg,a|b\n0,1\n"), Catch::Contains("expected 90 rows"));
+    CHECK_THROWS_WITH(synth::parse_measured_curves("theta_deg,a|b\n0,abc\n"), Catch::Contains("not a finite number"));
+    CHECK_THROWS_WITH(synth::parse_measured_curves("theta_deg,a|b\n0,1,2\n"), Catch::Contains("fields"));
+}
+
+TEST_CASE("a measured curve is interpolated in ln f between whole degrees", "[measured]") {
+    const std::vector<double> f = {100.0, 1.0, 1.0};
+    CHECK(synth::measured_retro(f, 0) == Approx(100));
+    CHECK(synth::measured_retro(f, 0.5 * pi / 180) == Approx(10));   // geometric mean, not 50.5
+    CHECK(synth::measured_retro(f, 5 * pi / 180) == Approx(1));      // held beyond the last degree
+}
+
+TEST_CASE("a mix material writes per-cell normalized mixes of tint-1 components whose weights sum to at most 1", "[physical][mdl]") {
+    const Material m = mix_material();
+    const std::string mdl = mdl_module(m);
+    CHECK(mdl.find("bsdf body = df::diffuse_reflection_bsdf(tint: color(1.0), roughness: 0.300000012)") != std::string::npos);
+    CHECK(mdl.find("bsdf lobe = df::microfacet_ggx_smith_bsdf(roughness_u: 0.100000001, roughness_v: 0.100000001, tint: color(1.0), mode: "
+                   "df::scatter_reflect)") != std::string::npos);
+    const std::regex cell(R"(values: cell_(\d)_(\d), base: df::normalized_mix\(components: df::bsdf_component\[\]\(df::bsdf_component\(weight: ([0-9.e-]+), component: body\), df::bsdf_component\(weight: ([0-9.e-]+), component: lobe\)\)\)\))");
+    int found = 0;
+    for (auto it = std::sregex_iterator(mdl.begin(), mdl.end(), cell); it != std::sregex_iterator(); ++it, ++found) {
+        const int c = std::stoi((*it)[1]) * 2 + std::stoi((*it)[2]);
+        const double wb = std::stod((*it)[3]), wl = std::stod((*it)[4]);
+        CHECK(wb == Approx(m.cell_scale[std::size_t(c)] * 0.4).epsilon(1e-6));
+        CHECK(wl == Approx(m.cell_scale[std::size_t(c)] * 0.2).epsilon(1e-6));
+        CHECK(wb + wl <= 1.0);
+    }
+    CHECK(found == 4);
+}
+
+TEST_CASE("a mix material's folder round-trips and its textures hold the residual", "[physical][mdl]") {
+    TempDir t;
+    const Material m = mix_material();
+    write_material(t / "mat", m);
+    const nlohmann::json j = nlohmann::json::parse(slurp(t / "mat" / "material.json"));
+    CHECK(j["lobe"]["family"] == "ggx");
+    CHECK(j["cell_scale"].size() == 4);
+    const Material r = read_material(t / "mat");
+    CHECK(r.has_lobe());
+    CHECK(r.lobe_weight == Approx(0.2));
+    REQUIRE(r.factors.values.size() == m.factors.values.size());
+    for (std::size_t i = 0; i < m.factors.values.size(); ++i) CHECK(r.factors.values[i] == Approx(m.factors.values[i]).epsilon(1e-6));
+}
+
+TEST_CASE("a single-base material folder has no mix and loads as before", "[physical][mdl]") {
+    TempDir t;
+    Material m = mix_material();
+    m.lobe_family = kernel::FM_NO_LOBE;
+    m.lobe_weight = 0;
+    m.cell_scale.clear();
+    write_material(t / "mat", m);
+    const nlohmann::json j = nlohmann::json::parse(slurp(t / "mat" / "material.json"));
+    CHECK_FALSE(j.contains("lobe"));
+    CHECK_FALSE(j.contains("cell_scale"));
+    CHECK(mdl_module(m).find("bsdf base = df::diffuse_reflection_bsdf(tint: color(0.400000006)") != std::string::npos);
+    const Material r = read_material(t / "mat");
+    CHECK_FALSE(r.is_mix());
+}
+
+TEST_CASE("a material's lobe with a non-glossy family is refused with the file named", "[physical][mdl]") {
+    TempDir t;
+    write_material(t / "mat", mix_material());
+    nlohmann::json j = nlohmann::json::parse(slurp(t / "mat" / "material.json"));
+    j["lobe"]["family"] = "diffuse";
+    std::ofstream(t / "mat" / "material.json") << j.dump();
+    CHECK_THROWS_WITH(read_material(t / "mat"), Catch::Contains("material.json") && Catch::Contains("glossy"));
+}
+
+TEST_CASE("per-hit evaluation of a mix is body plus lobe in libbsdf's retro forms, times the factor", "[physical][evaluate]") {
+    Material m = mix_material();
+    m.metadata = {{"sensor", {{"radiometric_constant", 0.0129}, {"power_scale", 1.0042e-6}, {"power_base", 1.00422}, {"max_digits", 4095}}}};
+    std::vector<float> u, v, th, r;
+    for (double t : {0.5, 5.0, 20.0, 45.0, 70.0}) {
+        u.push_back(0.75f);   // cell (0, 1)
+        v.push_back(0.25f);
+        th.push_back(float(t));
+        r.push_back(1.5f);
+    }
+    std::vector<float> power(u.size());
+    evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), u.size(), power.data(), nullptr);
+    for (std::size_t i = 0; i < u.size(); ++i) {
+        const double t = th[i] * pi / 180;
+        // The factor: bilinear between texel centres (j + 0.5) deg of cell 1's curve 1.2 (1 + 0.001 j).
+        const double j = std::clamp(double(th[i]) - 0.5, 0.0, 89.0);
+        const double factor = 1.2 * (1 + 0.001 * j);
+        const double f = (fujii(0.4, 0.3, t) + ggx(0.2, 0.1, t)) * factor;
+        CHECK(power[i] == Approx(0.0129 * f * std::cos(t) / (1.5 * 1.5)).epsilon(1e-4));
+    }
+}
+
+TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts held-out steps better than the single base",
+          "[physical][measured][slow]") {
+    // Fixed seed 1. Shapes with a diffuse body and a spike (alumina oxide, specular yellow
+    // phenolic), a metallic paint and a diffuse RGL paint; the paper's 2 % is the bound, and
+    // the physical base must beat the paper's single base on the 5-fold held-out MRE.
+    TempDir t;
+    for (const std::string name : {"measured:merl/alumina-oxide", "measured:merl/specular-yellow-phenolic", "measured:merl/gold-metallic-paint2",
+                                   "measured:rgl-isotropic/cm_white_rgb"}) {
+        INFO(name);
+        const auto d = t / "scan", out = t / "mat";
+        REQUIRE(run_cli("synth '" + d.string() + "' --material " + name + " --seed 1").code == 0);
+        const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --backend cpu");
+        INFO(f.err);
+        REQUIRE(f.code == 0);
+        const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+        CHECK(r["base"]["kind"] == "physical");
+        CHECK(double(r["metrics"]["in_sample"]["mre"]) < 0.02);
+        CHECK(r["reproduction"]["reproduces"] == true);
+        CHECK(double(r["encodings"]["float"]["clipped_share"]) == 0.0);
+        CHECK(double(r["bases"]["physical"]["held_out"]["mre"]) < double(r["bases"]["single"]["held_out"]["mre"]));
+        // The MDL carries the mix the fit chose: a body, and the lobe where fit.json has one.
+        std::string mdl;
+        for (const auto &e : std::filesystem::directory_iterator(out))
+            if (e.path().extension() == ".mdl") mdl = slurp(e.path());
+        CHECK(mdl.find("component: body") != std::string::npos);
+        CHECK((mdl.find("component: lobe") != std::string::npos) == r["base"].contains("lobe"));
+    }
+}
+
+TEST_CASE("a material that does not reproduce its scan says so and why", "[physical][measured][slow]") {
+    // Chrome: a mirror whose spike falls 300-fold within the one-degree step spacing, seen
+    // at six steps before its returns vanish. Neither base holds it; the fit must say so.
+    TempDir t;
+    const auto d = t / "scan", out = t / "mat";
+    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:merl/chrome --seed 1").code == 0);
+    const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
+    REQUIRE(f.code == 0);
+    const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+    CHECK(r["reproduction"]["reproduces"] == false);
+    CHECK_FALSE(r["reproduction"]["why"].get<std::string>().empty());
+    CHECK_THAT(f.out, Catch::Contains("DOES NOT REPRODUCE ITS SCAN"));
+    CHECK_THAT(f.err, Catch::Contains("above the paper's 2 %"));
+}
+
+TEST_CASE("fit refuses a grid whose cells are finer than the beams, naming the largest that works", "[physical][cli]") {
+    TempDir t;
+    REQUIRE(run_cli("synth '" + (t / "scan").string() + "' --steps 3").code == 0);
+    const CliResult f = run_cli("fit '" + (t / "scan").string() + "' --out '" + (t / "mat").string() + "' --grid 32 --backend cpu");
+    CHECK(f.code != 0);
+    CHECK_THAT(f.err, Catch::Contains("finer than the beams") && Catch::Contains("--grid 21 or less"));
+    CHECK_FALSE(std::filesystem::exists(t / "mat"));
+}
+
+TEST_CASE("calibrate recovers synth's radiometric constant within three of its stated sigmas", "[calibrate][slow]") {
+    // Two panels and seeds; 3 sigma of a bootstrap over 40 steps (a two-sided 0.3 % bound
+    // for a Gaussian estimate).
+    TempDir t;
+    for (const auto &[panel, seed] : std::vector<std::pair<std::string, int>>{{"panel_white", 1}, {"panel_grey", 5}}) {
+        INFO(panel);
+        const auto d = t / panel;
+        REQUIRE(run_cli("synth '" + d.string() + "' --material " + panel + " --steps 40 --seed " + std::to_string(seed)).code == 0);
+        const CliResult c = run_cli("calibrate '" + d.string() + "' --json '" + (t / "cal.json").string() + "' --backend cpu");
+        REQUIRE(c.code == 0);
+        const nlohmann::json j = nlohmann::json::parse(slurp(t / "cal.json"));
+        const double k = j["radiometric_constant"], sigma = j["uncertainty"];
+        CHECK(sigma > 0);
+        CHECK(std::abs(k - kDefaultRadiometricConstant) < 3 * sigma);
+    }
+}
+
+TEST_CASE("calibrate --write gives a dataset its K and refuses a scan that is no panel", "[calibrate]") {
+    TempDir t;
+    REQUIRE(run_cli("synth '" + (t / "panel").string() + "' --material panel_white --steps 5").code == 0);
+    REQUIRE(run_cli("synth '" + (t / "scan").string() + "' --steps 3").code == 0);
+    CHECK_FALSE(read_experiment(t / "scan" / "experiment.json").sensor.radiometric_calibrated);
+    const CliResult no = run_cli("calibrate '" + (t / "scan").string() + "' --backend cpu");
+    CHECK(no.code != 0);
+    CHECK_THAT(no.err, Catch::Contains("reference_reflectance"));
+    REQUIRE(run_cli("calibrate '" + (t / "panel").string() + "' --write '" + (t / "scan").string() + "' --backend cpu").code == 0);
+    const Experiment e = read_experiment(t / "scan" / "experiment.json");
+    CHECK(e.sensor.radiometric_calibrated);
+    CHECK(e.sensor.radiometric_constant == Approx(kDefaultRadiometricConstant).epsilon(0.01));
+}
