@@ -11,7 +11,11 @@
 
 #include <algorithm>
 #include <array>
+#include <map>
 #include <numeric>
+#include <optional>
+#include <set>
+#include <tuple>
 #include <chrono>
 #include <limits>
 #include <cmath>
@@ -49,6 +53,31 @@ struct Knob {
 
 // The candidates that belong to the sensor, not to the sample or the geometry.
 bool sensor_effect(const Effect &e) { return e.name == "saturation" || e.name == "detection_threshold"; }
+// The candidates tested against a free angular shape before they are named: those of the
+// sensor and the geometry. A lobe is part of the sample's shape, which a free shape holds.
+bool shape_tested(const Effect &e) { return sensor_effect(e) || (e.geometric && e.name != "specular_lobe"); }
+
+// The value at which a sensor or geometric effect is absent (none for the threshold, whose
+// absence is no one value, and for what belongs to the sample).
+std::optional<double> null_value(const Effect &e, std::size_t i, const Evidence &ev) {
+    if (e.name == "angle_offset" || e.name == "holder_tilt") return 0.0;
+    if (e.name == "saturation") return ev.datasheet_max_digits;
+    if (e.name == "beam_divergence" && i == 0) return ev.datasheet_divergence_mrad;
+    return std::nullopt;
+}
+
+// Why a finding's 95 % interval (1.96 standard errors) holds its null value, if it does.
+std::optional<std::string> holds_null(const Effect &e, const std::vector<double> &v, const std::vector<double> &u, const Evidence &ev) {
+    for (std::size_t i = 0; i < v.size() && i < u.size(); ++i) {
+        const auto null = null_value(e, i, ev);
+        if (!null || std::abs(v[i] - *null) > 1.96 * u[i]) continue;
+        char words[200];
+        std::snprintf(words, sizeof words, "its 95%% interval, %s = %.4g +- %.2g, holds the value without the effect (%.4g)",
+                      e.parameters[i].name.c_str(), v[i], 1.96 * u[i], *null);
+        return std::string(words);
+    }
+    return std::nullopt;
+}
 
 Knob roughness_knob() {
     return {"roughness", 0.0, 1.0, false, [](const Model &m) { return m.roughness; }, [](Model &m, double x) { m.roughness = x; }};
@@ -445,6 +474,99 @@ double jackknife(const std::vector<std::vector<double>> &fx, std::size_t i) {
     return std::sqrt((K - 1) / K * ss);
 }
 
+// The effects whose one geometric parameter is fitted under the free angular shape
+// (Problem::free_shape_folds) rather than under the base family: a turntable offset and a
+// holder tilt move every step along the curve, which is also what a family's misfit of a
+// real shape asks for, so under a family their fit lands wherever the misfit is smallest
+// (a MERL alumina oxide with a hidden -1.5 deg offset: +0.45 deg).
+bool shape_searched(const Effect &e) { return e.name == "angle_offset" || e.name == "holder_tilt"; }
+
+// The free shape's search: a grid of this spacing over the parameter's range, then two
+// finer grids of a quarter of the spacing each, +-3 points around the best.
+constexpr double kShapeCoarseDeg = 0.5;
+
+struct ShapeSearch {
+    double value = 0, uncertainty = 0;    // all folds' best (training steps summed), 1 sigma
+    std::vector<double> fold_values;      // per fold, the value its own training steps choose
+    double rms_before = 0, rms_after = 0, gain = 0, z = 0;
+    int points = 0;
+    double seconds = 0;
+    nlohmann::json json(const std::string &name) const {
+        return {{"search", true}, {name, value}, {"uncertainty", uncertainty}, {"fold_values", fold_values},
+                {"heldout_rmse_before", rms_before}, {"heldout_rmse_after", rms_after}, {"gain", gain}, {"z", z},
+                {"points", points}, {"seconds", seconds}};
+    }
+};
+
+// Nested k-fold: per value, the free shape and the albedo are fitted on each fold's training
+// steps (free_shape_folds); each fold then takes the value its training steps score best and
+// is scored on its own steps at that value, against the same at the null value (0). So the
+// held-out gain includes the choice of the value, as a fold's refit includes its knobs.
+// The uncertainty is the larger of the folds' jackknife and the profile's: half the span of
+// the values whose chi^2 over all steps lies within 4 phi of the best (one unit of -2 ln L,
+// Score::chi2), the training sums standing for it (each step counted K - 1 times).
+ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const std::vector<float> &albedo, int K) {
+    const auto t0 = Clock::now();
+    const Parameter &par = e.parameters[0];
+    struct Point {
+        double v;
+        std::vector<Problem::ShapeFold> folds;
+        double train_chi2 = 0, train_n = 0;
+    };
+    std::vector<Point> pts;
+    auto at = [&](double v) {
+        v = std::clamp(v, par.lo, par.hi);
+        for (const auto &p : pts)
+            if (std::abs(p.v - v) < 1e-9) return;
+        Model m = cur;
+        e.set(m, std::vector<double>{v});
+        Point p{v, P.free_shape_folds(m, albedo, K)};
+        for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
+        pts.push_back(std::move(p));
+    };
+    auto best_all = [&]() {
+        return std::min_element(pts.begin(), pts.end(), [](const Point &a, const Point &b) { return a.train_chi2 < b.train_chi2; })->v;
+    };
+    at(0.0);
+    for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) at(v);
+    for (double step : {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16}) {
+        const double b = best_all();
+        for (int i = -3; i <= 3; ++i)
+            if (i != 0) at(b + i * step);
+    }
+    ShapeSearch out;
+    out.points = int(pts.size());
+    out.value = best_all();
+    std::vector<float> before, after;
+    double c0 = 0, c1 = 0;
+    long n0 = 0, n1 = 0;
+    for (int f = 0; f < K; ++f) {
+        const Point *b = &pts[0];
+        for (const auto &p : pts)
+            if (p.folds[std::size_t(f)].train.chi2() < b->folds[std::size_t(f)].train.chi2()) b = &p;
+        out.fold_values.push_back(b->v);
+        const Score &s0 = pts[0].folds[std::size_t(f)].test, &s1 = b->folds[std::size_t(f)].test;
+        before.insert(before.end(), s0.terms.begin(), s0.terms.end());
+        after.insert(after.end(), s1.terms.begin(), s1.terms.end());
+        c0 += s0.chi2_terms(), n0 += s0.n_terms();
+        c1 += s1.chi2_terms(), n1 += s1.n_terms();
+    }
+    out.rms_before = n0 > 0 ? std::sqrt(c0 / double(n0)) : 0;
+    out.rms_after = n1 > 0 ? std::sqrt(c1 / double(n1)) : 0;
+    out.gain = out.rms_before > 0 ? 1 - out.rms_after / out.rms_before : 0;
+    out.z = paired_z(before, after);
+    const Point &b = *std::min_element(pts.begin(), pts.end(), [](const Point &x, const Point &y) { return x.train_chi2 < y.train_chi2; });
+    const double phi = std::max(1.0, b.train_n > 0 ? b.train_chi2 / b.train_n : 1.0);
+    double lo = b.v, hi = b.v;
+    for (const auto &p : pts)
+        if ((p.train_chi2 - b.train_chi2) / double(K - 1) <= 4 * phi) lo = std::min(lo, p.v), hi = std::max(hi, p.v);
+    std::vector<std::vector<double>> fx;
+    for (double v : out.fold_values) fx.push_back({v});
+    out.uncertainty = std::max({(hi - lo) / 2, kShapeCoarseDeg / 32, jackknife(fx, 0)});
+    out.seconds = since(t0);
+    return out;
+}
+
 } // namespace
 
 Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
@@ -561,15 +683,24 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     auto significant = [&](double z, double gain, double dbic, double in_gain) {
         return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop && gain <= o.max_gain_ratio * in_gain;
     };
+    // Candidates ruled out for the rest of the selection, and why.
+    std::map<std::string, std::string> excluded;
+    std::map<std::tuple<std::string, double, double, double, double, double, double>, ShapeSearch> searched;
     for (int stage = 1; stage <= int(candidates.size()); ++stage) {
         const Stage cur = out.stages.back();
         auto ts = Clock::now();
-        struct Trial { const Effect *e; FitOut fit; HeldOut held; double gain, in_gain, dbic, z, seconds; };
+        struct Trial {
+            const Effect *e;
+            FitOut fit;
+            HeldOut held;
+            double gain, in_gain, dbic, z, seconds;
+            std::optional<ShapeSearch> shape;   // fitted under the free shape (shape_searched)
+        };
         std::vector<Trial> trials;
         int done = 0;
         for (const Effect *e : candidates) {
             ++done;
-            if (e->active(cur.model)) continue;
+            if (e->active(cur.model) || excluded.count(e->name)) continue;
             say("stage " + std::to_string(stage) + ": " + e->name, double(done) / double(candidates.size()));
             auto tc = Clock::now();
             // The candidate's parameters, the earlier findings' (refitted with it: an effect
@@ -580,6 +711,33 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if (std::any_of(knobs.begin(), knobs.begin() + std::ptrdiff_t(e->parameters.size()),
                             [](const Knob &k) { return !(k.hi > k.lo); }))
                 continue;
+            if (shape_searched(*e)) {
+                // Its value from the free shape; the base family's model then refitted at that
+                // value (the other sensor and material knobs and the roughness; earlier
+                // geometry held), for the stages after it.
+                // The search sees only the model's sensor and geometry: a stage that changed
+                // neither (a lobe) leaves it as it was.
+                const auto key = std::make_tuple(e->name, cur.model.threshold_digits, cur.model.noise_digits, cur.model.ceiling_digits,
+                                                 cur.model.offset_deg, cur.model.tilt_deg, cur.model.divergence_mrad);
+                auto seen = searched.find(key);
+                if (seen == searched.end()) seen = searched.emplace(key, shape_search(P, *e, cur.model, cur.albedo, K)).first;
+                ShapeSearch ss = seen->second;
+                Model start = cur.model;
+                e->set(start, std::vector<double>{ss.value});
+                std::vector<Knob> rest;
+                for (std::size_t i = e->parameters.size(); i < knobs.size(); ++i)
+                    if (!knobs[i].geometric) rest.push_back(knobs[i]);
+                FitOut g = fit(P, start, cur.albedo, rest, {}, {}, 30 + 15 * int(rest.size()), 1);
+                HeldOut h = held_out(P, g, rest, K, 6 + 4 * int(rest.size()));
+                const double n = double(g.score.n()) / kTermsPerIndependentValue;
+                const double phi = std::max(1.0, cur.in_sample.chi2() / double(cur.in_sample.n()));
+                const double dbic = (g.score.chi2() - cur.in_sample.chi2()) / (kTermsPerIndependentValue * phi) +
+                                    double(e->parameters.size()) * std::log(n);
+                const double gain = ss.gain, z = ss.z;
+                trials.push_back({e, std::move(g), std::move(h), gain, 0, dbic, z, since(tc), std::move(ss)});
+                trials.back().in_gain = 1 - trials.back().fit.score.rms() / cur.in_sample.rms();
+                continue;
+            }
             std::vector<std::vector<double>> starts;
             for (auto s : e->starts(P.evidence(), cur.model)) {
                 for (std::size_t i = s.size(); i < knobs.size(); ++i) s.push_back(knobs[i].get(cur.model));
@@ -621,11 +779,83 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             double phi = std::max(1.0, cur.in_sample.chi2() / double(cur.in_sample.n()));
             double dbic = (f.score.chi2() - cur.in_sample.chi2()) / (kTermsPerIndependentValue * phi) +
                           double(e->parameters.size()) * std::log(n);
-            trials.push_back({e, f, h, gain, 1 - f.score.rms() / cur.in_sample.rms(), dbic, z, since(tc)});
+            trials.push_back({e, f, h, gain, 1 - f.score.rms() / cur.in_sample.rms(), dbic, z, since(tc), std::nullopt});
         }
-        const Trial *pick = nullptr;
+        // The significant trials, the largest gain first. A sensor or geometric effect is
+        // then tested against a free angular shape (Problem::free_shape_heldout): it is
+        // named only where it explains what no curve along the angle can. A real surface
+        // never lies in one of the model's families, and an offset or a ceiling soaks up
+        // the difference between its shape and the family's; under a free shape there is
+        // no difference left to soak up. One the free shape explains is not tried again.
+        std::vector<const Trial *> ranked;
         for (const auto &t : trials)
-            if (significant(t.z, t.gain, t.dbic, t.in_gain) && (!pick || t.gain > pick->gain)) pick = &t;
+            if (t.shape ? t.z > o.min_z && t.gain >= o.min_shape_gain : significant(t.z, t.gain, t.dbic, t.in_gain)) ranked.push_back(&t);
+        std::stable_sort(ranked.begin(), ranked.end(), [](const Trial *a, const Trial *b) { return a->gain > b->gain; });
+        // The larger of the curvature's and the folds' (jackknife) standard errors of a
+        // trial's parameters: the first misses what the folds disagree on, the second what
+        // they all share. Floored at a thousandth of the range: the folds' fits stop at a
+        // tenth of that.
+        auto uncertainty = [&](const Trial &t) {
+            const double phi = std::max(1.0, t.fit.score.chi2() / double(t.fit.score.n()));
+            const auto se = curvature_se(P, t.fit, stage_knobs(t.e, cur.model, P.evidence(), held), phi);
+            std::vector<double> u(t.e->parameters.size());
+            for (std::size_t i = 0; i < u.size(); ++i) {
+                const double jk = jackknife(t.held.fold_x, i);
+                const Parameter &pp = t.e->parameters[i];
+                double x = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
+                if (t.e->geometric) x = std::max(x, profile_halfwidth(t.fit.profile, i, phi, (pp.hi - pp.lo) / kGeometryFinest));
+                u[i] = std::max(x, 1e-3 * (pp.hi - pp.lo));
+            }
+            return u;
+        };
+        const Trial *pick = nullptr;
+        std::vector<double> pick_uncertainty;
+        std::map<const Trial *, nlohmann::json> shape_tests;
+        std::optional<Score> shape_before;
+        for (const Trial *t : ranked) {
+            if (t->shape) {
+                std::vector<double> u = {t->shape->uncertainty};
+                if (const auto bad = holds_null(*t->e, {t->shape->value}, u, P.evidence())) {
+                    excluded[t->e->name] = *bad;
+                    continue;
+                }
+                pick = t;
+                pick_uncertainty = std::move(u);
+                break;
+            }
+            if (!shape_tested(*t->e)) {
+                pick = t;
+                pick_uncertainty = uncertainty(*t);
+                break;
+            }
+            say("stage " + std::to_string(stage) + ": " + t->e->name + " against a free angular shape", 1.0);
+            auto tt = Clock::now();
+            if (!shape_before) {
+                const Model null = cur.model;
+                shape_before = P.free_shape_heldout({&null, 1}, cur.albedo, K);
+            }
+            const std::vector<Knob> knobs = stage_knobs(t->e, cur.model, P.evidence(), held);
+            std::vector<Model> per_fold;
+            for (const auto &x : t->held.fold_x) per_fold.push_back(model_of(t->fit.model, knobs, x));
+            const Score after = P.free_shape_heldout(per_fold, t->fit.albedo, K);
+            const double gain = 1 - after.rms() / shape_before->rms(), z = paired_z(shape_before->terms, after.terms);
+            const bool passes = z > o.min_z && gain >= o.min_shape_gain;
+            shape_tests[t] = {{"heldout_rmse_before", shape_before->rms()}, {"heldout_rmse_after", after.rms()}, {"gain", gain},
+                              {"z", z}, {"min_gain", o.min_shape_gain}, {"passes", passes}, {"seconds", since(tt)}};
+            if (!passes) {
+                excluded[t->e->name] = "a free angular shape of the sample explains what it gains";
+                continue;
+            }
+            // Its 95 % interval must leave out the value at which the effect is absent.
+            std::vector<double> u = uncertainty(*t);
+            if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
+                excluded[t->e->name] = *bad;
+                continue;
+            }
+            pick = t;
+            pick_uncertainty = std::move(u);
+            break;
+        }
         for (const auto &t : trials) {
             nlohmann::json params;
             auto v = t.e->get(t.fit.model);
@@ -635,6 +865,12 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                                   {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()},
                                   {"in_sample_gain", t.in_gain}, {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
                                   {"kept", &t == pick}});
+            if (auto it = shape_tests.find(&t); it != shape_tests.end()) considered.back()["free_shape"] = it->second;
+            if (t.shape) {
+                considered.back()["free_shape"] = t.shape->json(t.e->parameters[0].name);
+                considered.back()["free_shape"]["passes"] = t.z > o.min_z && t.gain >= o.min_shape_gain;
+            }
+            if (&t != pick && excluded.count(t.e->name)) considered.back()["why_not"] = excluded[t.e->name];
         }
         timing.push_back({{"stage", "stage " + std::to_string(stage)}, {"seconds", since(ts)}});
         if (!pick) break;
@@ -661,18 +897,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         const Stage &now = out.stages.back();
         nlohmann::json params, unc;
         auto v = pick->e->get(now.model);
-        // The larger of the curvature's and the folds' (jackknife) standard errors: the
-        // first misses what the folds disagree on, the second what they all share.
-        const double phi = std::max(1.0, now.in_sample.chi2() / double(now.in_sample.n()));
-        auto se = curvature_se(P, pick->fit, stage_knobs(pick->e, cur.model, P.evidence(), held), phi);
+        const std::vector<double> &u = pick_uncertainty;
         for (std::size_t i = 0; i < v.size(); ++i) {
             params[pick->e->parameters[i].name] = v[i];
-            double jk = jackknife(now.fold_params, i);
-            // Floored at a thousandth of the range: the folds' fits stop at a tenth of that.
-            const Parameter &pp = pick->e->parameters[i];
-            double u = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
-            if (pick->e->geometric) u = std::max(u, profile_halfwidth(pick->fit.profile, i, phi, (pp.hi - pp.lo) / kGeometryFinest));
-            unc[pp.name] = std::max(u, 1e-3 * (pp.hi - pp.lo));
+            unc[pick->e->parameters[i].name] = u[i];
         }
         nlohmann::json fnd = {{"effect", pick->e->name},
                               {"parameters", params},
@@ -683,6 +911,11 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                               {"delta_bic", pick->dbic},
                               {"meaning", pick->e->meaning}};
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
+        if (auto it = shape_tests.find(pick); it != shape_tests.end()) fnd["free_shape"] = it->second;
+        if (pick->shape) {
+            fnd["free_shape"] = pick->shape->json(pick->e->parameters[0].name);
+            fnd["free_shape"]["passes"] = true;
+        }
         if ((pick->e->name == "angle_offset" || pick->e->name == "holder_tilt") && offset_is_tilt(P.experiment())) {
             fnd["same_rotation_as"] = pick->e->name == "angle_offset" ? "holder_tilt" : "angle_offset";
             fnd["note"] = "the turntable turns about the sample's own +u axis on this sweep, so a turntable offset and a holder "

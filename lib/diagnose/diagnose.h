@@ -41,6 +41,10 @@ struct Options {
     // candidate regularises the albedo rather than describing the data.
     double min_z = 3;
     double min_gain = 0;
+    // A sensor or geometric effect must also predict the held-out steps better under a
+    // free angular shape of the sample (Problem::free_shape_heldout), by the paired test
+    // (z > min_z) and by at least this relative gain in held-out RMS.
+    double min_shape_gain = 0;
     double min_bic_drop = 10;
     double max_gain_ratio = 2;
     SimOptions simulation = default_simulation();

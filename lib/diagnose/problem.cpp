@@ -1,12 +1,14 @@
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/stats.h>
+#include <fitmat/engine/kernel.h>
 
 #include <glm/gtc/matrix_inverse.hpp>
 #include <opencv2/core.hpp>
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 
 namespace fitmat::diagnose {
 
@@ -575,6 +577,187 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
             const bool redo = !again[std::size_t(q)].power.empty();
             score(redo ? again[std::size_t(q)] : g, redo ? 0 : q, geo, r[std::size_t(q)], use, keep_terms, out[group[std::size_t(q)]]);
         }
+    }
+    return out;
+}
+
+namespace {
+// The free shape's rows: one per degree, as a measured_factor of 90 rows reads them
+// (texel centres at j + 0.5 deg, bilinear between them, held beyond the outer ones).
+constexpr int kShapeRows = 360;
+// Rounds of the free shape's fit: each simulates the model, profiles each cell's albedo,
+// and moves every row of s by its least-squares scale. The update of row j from the
+// windows whose mean incidence lies near it is exact at its fixed point (data = model), and
+// on the null scans of the measured shapes (grid 8) the held-out chi^2 changed by under
+// 0.1 % from the fourth round to the sixth.
+constexpr int kShapeRounds = 4;
+
+// A linear receiver (no threshold, no ceiling) and a Lambertian base of unit tint:
+// what the factor table alone makes of the rays.
+ParamSet shape_params(const Model &m) {
+    Model lin = m;
+    lin.family = kernel::FM_DIFFUSE_FUJII;
+    lin.roughness = 0;
+    lin.lobe_family = kernel::FM_NO_LOBE;
+    lin.lobe_weight = 0;
+    ParamSet p = lin.params(1.0f);
+    return p;
+}
+} // namespace
+
+std::vector<float> Problem::mean_incidence(const Model &m) {
+    // The grids are linear in the factor table: with a table that reads theta (deg) at
+    // every texel centre, over one that reads 1, each window's ratio is the power-weighted
+    // mean of theta over its rays (bilinear lookups are exact on a linear function).
+    ParamSet p = shape_params(m);
+    p.threshold_digits = -1e30f;
+    p.threshold_sigma_digits = 0;
+    p.speckle_shift_digits = 0;
+    p.ceiling_digits = 1e30f;
+    const Geometry &geo = geometry(m);
+    const int cells = geo.layout->material_cells();
+    FactorTable ones, theta;
+    ones.cells = theta.cells = cells;
+    ones.rows = theta.rows = kShapeRows;
+    ones.values.assign(std::size_t(cells) * kShapeRows, 1.0f);
+    theta.values.resize(ones.values.size());
+    for (int c = 0; c < cells; ++c)
+        for (int j = 0; j < kShapeRows; ++j) theta.values[std::size_t(c) * kShapeRows + std::size_t(j)] = float((j + 0.5) * 90.0 / kShapeRows);
+    simulations_ += 2;
+    const SimGrids a = engine_.simulate(*geo.layout, {&p, 1}, &ones);
+    const SimGrids b = engine_.simulate(*geo.layout, {&p, 1}, &theta);
+    std::vector<float> out(a.power.size(), std::numeric_limits<float>::quiet_NaN());
+    for (std::size_t i = 0; i < out.size(); ++i)
+        if (std::isfinite(a.power[i]) && a.power[i] > 0) out[i] = b.power[i] / a.power[i];
+    return out;
+}
+
+void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo,
+                              const std::vector<char> &fit, const std::vector<char> &use, Score &out, Score *train) {
+    const Geometry &geo = geometry(m);
+    const int C = ref_.cells(), L = ref_.step_limit, n = ref_.spec.n;
+    const ParamSet p = shape_params(m);
+    const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));
+    std::vector<double> s(kShapeRows, 1.0);
+    std::vector<float> a = albedo;
+    auto table = [&](FactorTable &t) {
+        FactorTable field;
+        const float value = albedo_field(a, n, kAlbedoSubdivision, field);
+        t.cells = field.cells;
+        t.rows = kShapeRows;
+        t.values.resize(std::size_t(t.cells) * kShapeRows);
+        for (int c = 0; c < t.cells; ++c)
+            for (int j = 0; j < kShapeRows; ++j)
+                t.values[std::size_t(c) * kShapeRows + std::size_t(j)] = float(double(field.values[std::size_t(c)]) * value * s[std::size_t(j)]);
+    };
+    for (int round = 0; round <= kShapeRounds; ++round) {
+        FactorTable t;
+        table(t);
+        ++simulations_;
+        const SimGrids g = engine_.simulate(*geo.layout, {&p, 1}, &t);
+        const std::vector<double> r = profile(g, 0, m, fit);
+        if (round == kShapeRounds) {
+            if (!nonlinear(m)) {
+                score(g, 0, geo, r, use, true, out);
+                if (train) score(g, 0, geo, r, fit, false, *train);
+                return;
+            }
+            for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
+            FactorTable t2;
+            table(t2);
+            ++simulations_;
+            const SimGrids g2 = engine_.simulate(*geo.layout, {&p, 1}, &t2);
+            const std::vector<double> ones(std::size_t(C), 1.0);
+            score(g2, 0, geo, ones, use, true, out);
+            if (train) score(g2, 0, geo, ones, fit, false, *train);
+            return;
+        }
+        for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
+        // Row j's least-squares scale q_j = sum w M S / sum w S^2 over the fitted steps'
+        // linear windows, each split between the two rows its mean incidence lies between.
+        std::vector<double> num(kShapeRows, 0.0), den(kShapeRows, 0.0);
+        for (int k = 0; k < L; ++k) {
+            if (!used(fit, k)) continue;
+            for (int c = 0; c < C; ++c) {
+                const std::size_t at = ref_.at(k, c), gi = g.at(0, k, c);
+                const double sg = noise_.sigma[at], sim = double(g.power[gi]) * r[std::size_t(c)], th = theta[gi];
+                if (!std::isfinite(sg) || !(std::isfinite(sim) && sim > 0) || !std::isfinite(th) || sim > clip ||
+                    !(g.missing[gi] < 0.02f))
+                    continue;
+                const kernel::TexelPair tp = kernel::texel_pair(float(th), kernel::uint(kShapeRows));
+                const double w = sim * sim / (sg * sg), ratio = ref_.power[at] / sim;
+                num[tp.j0] += (1 - tp.t) * w * ratio;
+                den[tp.j0] += (1 - tp.t) * w;
+                num[tp.j1] += tp.t * w * ratio;
+                den[tp.j1] += tp.t * w;
+            }
+        }
+        // Rows no window informs take the log-linear interpolation of their neighbours
+        // (held beyond the outer ones); then s is scaled to a geometric mean of 1 over the
+        // informed rows, the albedo taking the rest.
+        std::vector<int> known;
+        for (int j = 0; j < kShapeRows; ++j)
+            if (den[std::size_t(j)] > 0 && num[std::size_t(j)] > 0) {
+                s[std::size_t(j)] *= std::clamp(num[std::size_t(j)] / den[std::size_t(j)], 1e-3, 1e3);
+                known.push_back(j);
+            }
+        if (known.empty()) continue;
+        for (int j = 0; j < kShapeRows; ++j) {
+            if (den[std::size_t(j)] > 0 && num[std::size_t(j)] > 0) continue;
+            auto hi = std::lower_bound(known.begin(), known.end(), j);
+            if (hi == known.begin()) s[std::size_t(j)] = s[std::size_t(*hi)];
+            else if (hi == known.end()) s[std::size_t(j)] = s[std::size_t(known.back())];
+            else {
+                const int j1 = *hi, j0 = *(hi - 1);
+                const double w = double(j - j0) / double(j1 - j0);
+                s[std::size_t(j)] = std::exp((1 - w) * std::log(s[std::size_t(j0)]) + w * std::log(s[std::size_t(j1)]));
+            }
+        }
+        double lm = 0;
+        for (int j : known) lm += std::log(s[std::size_t(j)]);
+        const double norm = std::exp(lm / double(known.size()));
+        for (double &x : s) x /= norm;
+        for (float &x : a) x = float(double(x) * norm);
+    }
+}
+
+Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std::vector<float> &albedo, int folds) {
+    if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
+    if (fold_models.empty() || (fold_models.size() != 1 && int(fold_models.size()) != folds))
+        throw Error(ErrorKind::internal, "diagnosis: the free shape needs one model, or one per fold");
+    Score out;
+    std::vector<std::vector<float>> theta(fold_models.size());
+    for (std::size_t i = 0; i < fold_models.size(); ++i) {
+        std::size_t same = i;
+        for (std::size_t j = 0; j < i; ++j)
+            if (fold_models[j].same_geometry(fold_models[i])) same = j;
+        theta[i] = same == i ? mean_incidence(fold_models[i]) : theta[same];
+    }
+    const std::size_t S = std::size_t(steps());
+    for (int f = 0; f < folds; ++f) {
+        std::vector<char> train(S), test(S);
+        for (int k = 0; k < steps(); ++k) {
+            test[std::size_t(k)] = char(k % folds == f);
+            train[std::size_t(k)] = char(!test[std::size_t(k)]);
+        }
+        const std::size_t i = fold_models.size() == 1 ? 0 : std::size_t(f);
+        free_shape_fold(fold_models[i], theta[i], albedo, train, test, out);
+    }
+    return out;
+}
+
+std::vector<Problem::ShapeFold> Problem::free_shape_folds(const Model &m, const std::vector<float> &albedo, int folds) {
+    if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
+    const std::vector<float> theta = mean_incidence(m);
+    const std::size_t S = std::size_t(steps());
+    std::vector<ShapeFold> out(static_cast<std::size_t>(folds));
+    for (int f = 0; f < folds; ++f) {
+        std::vector<char> train(S), test(S);
+        for (int k = 0; k < steps(); ++k) {
+            test[std::size_t(k)] = char(k % folds == f);
+            train[std::size_t(k)] = char(!test[std::size_t(k)]);
+        }
+        free_shape_fold(m, theta, albedo, train, test, out[std::size_t(f)].test, &out[std::size_t(f)].train);
     }
     return out;
 }

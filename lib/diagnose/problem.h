@@ -104,6 +104,21 @@ public:
     std::vector<Score> evaluate(std::span<const Model> models, const std::vector<float> &albedo,
                                 const std::vector<char> &fit_steps = {}, const std::vector<char> &score_steps = {},
                                 bool keep_terms = false);
+    // The model's sensor and geometry with a free angular shape in place of its BSDF
+    // (issue 36): a Lambertian base times one curve s(theta) shared by every cell, one
+    // value per degree (the measured_factor's 90 texel rows, ../shared/MDL.md), times each
+    // cell's albedo. Per fold f of `folds` (step k in fold k mod folds), s and the albedo
+    // are fitted on the other steps under fold_models[f] (one model per fold, or one for
+    // all) and scored on fold f's; the folds' terms are concatenated in fold order
+    // (keep_terms), so that two models' results pair term by term. What a geometric or a
+    // sensor effect gains here, no curve along the angle can give: its signature across
+    // the plate (the incidence-angle map, the fold at normal incidence, the range terms,
+    // a plateau at one reading whatever the cell's albedo).
+    Score free_shape_heldout(std::span<const Model> fold_models, const std::vector<float> &albedo, int folds);
+    // The same for one model, fold by fold: the free shape's score on the steps it was
+    // fitted on (train) and on the fold's own (test, with its terms).
+    struct ShapeFold { Score train, test; };
+    std::vector<ShapeFold> free_shape_folds(const Model &model, const std::vector<float> &albedo, int folds);
     // The model's expected grids with this albedo.
     SimGrids simulate(const Model &model, const std::vector<float> &albedo);
     // The range terms' returns under the model's geometry: where each ray meets the nominal
@@ -172,6 +187,12 @@ private:
     void score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &scale, const std::vector<char> &use,
                bool keep_terms, Score &out) const;
     bool nonlinear(const Model &m) const;
+    // Per (step, cell), the power-weighted mean incidence angle of the window's rays under
+    // the model's geometry, deg (NaN where it expects no return).
+    std::vector<float> mean_incidence(const Model &m);
+    // The free shape's fit on the steps `fit` and its score on `use` (free_shape_heldout).
+    void free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo,
+                         const std::vector<char> &fit, const std::vector<char> &use, Score &out, Score *train = nullptr);
     // The range terms' returns (range_x_, range_uv_) and noise (NoiseModel::range_sigma).
     void range_terms();
 };

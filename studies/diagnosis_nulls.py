@@ -1,0 +1,94 @@
+#!/usr/bin/env python3
+"""Diagnoses null scans of the measured retro-reflection shapes (nothing hidden in them) and
+writes what the diagnosis named, with each sensor and geometry candidate's free-shape test.
+
+    studies/diagnosis_nulls.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
+
+The scans come from fitmat synth --material measured:NAME: real measured shapes that no
+family of the diagnosis shares, under synth's sensor and the nominal geometry. Any sensor or
+geometry finding on them is a false alarm, with one exception: synth's sensor has a detection
+threshold on every scan (its truth file says where), so a named threshold is a detection; how
+far it lies from synth's is recorded, and the summary counts those more than 50 digits off. A lobe or a sub-cell feature belongs to the sample and
+is not counted. Runs two scans at a time.
+"""
+import argparse
+import concurrent.futures
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# What belongs to the sample, not to the sensor or the geometry.
+SAMPLE_EFFECTS = {"specular_lobe", "subcell_feature"}
+# A named threshold further than this from synth's own is counted as misplaced.
+THRESHOLD_MATCH_DIGITS = 50
+
+
+def names(fitmat):
+    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
+    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
+
+
+def one(fitmat, name, grid, seed, work):
+    d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
+    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)], capture_output=True, text=True, check=True)
+    p = subprocess.run([fitmat, "diagnose", d, "--grid", str(grid), "--json", d + ".json"], capture_output=True, text=True)
+    if p.returncode != 0:
+        return {"material": name, "seed": seed, "error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "exit %d" % p.returncode}
+    r = json.load(open(d + ".json"))
+    truth = json.load(open(d + ".truth.json"))
+    named = [f["effect"] for f in r.get("findings", [])]
+    false, threshold_error = [], None
+    for f in r.get("findings", []):
+        if f["effect"] in SAMPLE_EFFECTS:
+            continue
+        if f["effect"] == "detection_threshold":
+            threshold_error = f["parameters"]["threshold_digits"] - truth["sensor"]["threshold_digits"]
+            continue
+        false.append(f["effect"])
+    tested = [{"stage": c["stage"], "effect": c["effect"], "gain": c["gain"], "z": c["z"], "free_shape": c["free_shape"]}
+              for c in r.get("candidates", []) if "free_shape" in c]
+    return {"material": name, "seed": seed, "grid": grid, "named": named,
+            "false": false, "threshold_error_digits": threshold_error, "free_shape_tests": tested,
+            "seconds": r["timing"]["seconds"]}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out")
+    ap.add_argument("--grid", type=int, default=8)
+    ap.add_argument("--seeds", default="1", help="comma-separated synth seeds")
+    ap.add_argument("--only", default="", help="comma-separated measured names")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--fitmat", default=os.path.join(ROOT, "build", "tools", "fitmat"))
+    a = ap.parse_args()
+    todo = a.only.split(",") if a.only else names(a.fitmat)
+    seeds = [int(s) for s in a.seeds.split(",")]
+    with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
+        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work) for s in seeds for n in todo]
+        recs = []
+        for f in futs:
+            r = f.result()
+            recs.append(r)
+            print("%-55s seed %d  %s" % (r["material"], r["seed"], "error: " + r["error"] if "error" in r else
+                  "named %s" % (",".join(r["named"]) or "nothing")), file=sys.stderr, flush=True)
+    ok = [r for r in recs if "error" not in r]
+    summary = {"generator": "fitmat synth --material measured:NAME (seeds %s), nothing hidden" % a.seeds, "grid": a.grid,
+               "scans": len(recs), "errors": len(recs) - len(ok), "false_alarm_scans": sum(bool(r["false"]) for r in ok),
+               "false_alarms": sum(len(r["false"]) for r in ok),
+               "false_alarms_by_effect": {e: sum(e in r["false"] for r in ok) for e in sorted({e for r in ok for e in r["false"]})},
+               "thresholds_named": sum(r["threshold_error_digits"] is not None for r in ok),
+               "thresholds_misplaced": sum(r["threshold_error_digits"] is not None and
+                                           abs(r["threshold_error_digits"]) > THRESHOLD_MATCH_DIGITS for r in ok),
+               "rejected_by_free_shape": sum(not t["free_shape"]["passes"] for r in ok for t in r["free_shape_tests"])}
+    tmp = a.out + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump({"summary": summary, "scans": recs}, f, indent=1)
+    os.replace(tmp, a.out)
+    print(json.dumps(summary), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,110 @@
+// The diagnosis on forms its model does not share (issue 36): scans of real measured
+// retro-reflection shapes (synth --material measured:NAME, data/README.md), which lie in
+// none of the model's BSDF families. On such a scan with nothing hidden, a turntable offset
+// or a tilt soaks up the difference between the real shape and the family; the free-shape
+// test (Problem::free_shape_heldout) must keep it from being named. With an effect hidden,
+// its signature across the plate must still name it. The rates over all 37 shapes are
+// measured by studies/diagnosis_nulls.py (README, "fitmat diagnose"); these are single,
+// seeded scans at 8 x 8, the fit's default grid.
+#include "helpers.h"
+
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/scan/dataset.h>
+#include <fitmat/synth/synth.h>
+
+#include <catch2/catch.hpp>
+
+#include <cmath>
+#include <set>
+
+using namespace fitmat;
+
+namespace {
+
+struct Run {
+    nlohmann::json report, truth;
+};
+
+Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
+    synth::Options o;
+    o.material = material;
+    o.seed = seed;
+    for (const auto &e : effects) synth::add_effect(o, e);
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 8;
+    return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
+}
+
+const nlohmann::json *finding(const nlohmann::json &report, const std::string &effect) {
+    for (const auto &f : report["findings"])
+        if (f["effect"] == effect) return &f;
+    return nullptr;
+}
+
+// What the diagnosis named about the sensor and the geometry, less synth's own threshold
+// (every synth scan has one, its truth says where).
+std::set<std::string> sensor_or_geometry(const Run &r) {
+    std::set<std::string> s;
+    for (const auto &f : r.report["findings"]) {
+        const std::string e = f["effect"];
+        if (e == "specular_lobe" || e == "subcell_feature") continue;
+        if (e == "detection_threshold" &&
+            std::abs(double(f["parameters"]["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) < 50)
+            continue;
+        s.insert(e);
+    }
+    return s;
+}
+
+} // namespace
+
+TEST_CASE("on a null scan of a real shape, the offset the family prefers is explained by a free shape", "[diagnose][offfamily][slow]") {
+    // A MERL alumina oxide with nothing hidden: the diffuse base bends less at grazing
+    // incidence than the measured curve, and against the family a turntable offset of
+    // about 1.9 deg bought 23 % held-out gain by moving every step along the curve. Under a
+    // free curve along the angle, where the offset is searched, it gains nothing.
+    Run r = diagnose_measured("measured:merl/alumina-oxide", 1, {});
+    INFO(r.report["findings"].dump());
+    CHECK(sensor_or_geometry(r).empty());
+    bool tested = false;
+    for (const auto &c : r.report["candidates"])
+        if (c["effect"] == "angle_offset" && c.contains("free_shape")) {
+            tested = true;
+            CHECK_FALSE(c["free_shape"]["passes"].get<bool>());
+            CHECK(double(c["free_shape"]["gain"]) < 0.01);
+            // Its value lies within two of its standard errors of 0 or 0.1 deg.
+            CHECK(std::abs(double(c["free_shape"]["offset_deg"])) < std::max(0.1, 2 * double(c["free_shape"]["uncertainty"])));
+        }
+    CHECK(tested);
+}
+
+TEST_CASE("a turntable offset on a real shape is named through the free shape", "[diagnose][offfamily][slow]") {
+    for (double offset : {-1.5, 1.5}) {
+        CAPTURE(offset);
+        Run r = diagnose_measured("measured:merl/alumina-oxide", 2, {"angle_offset=" + std::to_string(offset)});
+        INFO(r.report["findings"].dump());
+        const auto *f = finding(r.report, "angle_offset");
+        REQUIRE(f);
+        CHECK((*f)["free_shape"]["passes"].get<bool>());
+        // Within three of its own standard errors, and 0.3 deg.
+        const double u = (*f)["uncertainty"]["offset_deg"];
+        CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) - offset) < std::max(0.3, 3 * u));
+        auto others = sensor_or_geometry(r);
+        others.erase("angle_offset");
+        CHECK(others.empty());
+    }
+}
+
+TEST_CASE("a holder tilt on a real shape is named through the free shape", "[diagnose][offfamily][slow]") {
+    Run r = diagnose_measured("measured:rgl-isotropic/acrylic_felt_purple_rgb", 3, {"holder_tilt=2.0"});
+    INFO(r.report["findings"].dump());
+    const auto *f = finding(r.report, "holder_tilt");
+    REQUIRE(f);
+    CHECK((*f)["free_shape"]["passes"].get<bool>());
+    const double u = (*f)["uncertainty"]["tilt_deg"];
+    CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 2.0) < std::max(0.3, 3 * u));
+}
