@@ -1006,9 +1006,12 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     nlohmann::json unexplained_found = nlohmann::json::array(), covariate_tests = nlohmann::json::array();
     for (const auto &t : unexplained(P, out.stages.back().model, out.stages.back().albedo, o.unexplained)) {
         covariate_tests.push_back(t.json());
-        if (t.unexplained)
+        if (t.unexplained) {
             unexplained_found.push_back({{"covariate", t.covariate}, {"statistic", t.statistic}, {"p_value", t.p_adjusted},
-                                         {"p_value_unadjusted", t.p_value}, {"share", t.share}, {"description", t.description}});
+                                         {"p_value_unadjusted", t.p_value}, {"share", t.share}, {"moves_with", t.moves_with},
+                                         {"description", t.description}});
+            if (std::isfinite(t.p_conditional)) unexplained_found.back()["p_value_conditional"] = t.p_conditional;
+        }
     }
     timing.push_back({{"stage", "unexplained"}, {"seconds", since(tu)}});
     const Stage &first = out.stages.front();
@@ -1035,8 +1038,11 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                     {"permutations", o.unexplained.permutations},
                     {"rule", "binned means of the final model's noise-normalised power residuals in quantile bins of each covariate, "
                              "over a design effect from neighbouring residuals' correlation; permutation p-value, Holm-adjusted "
-                             "over the covariates; unexplained when the adjusted p < alpha and the bins explain at least min_share "
-                             "of the residual variance"}}},
+                             "over the covariates; flagged when the adjusted p < alpha and the bins explain at least min_share "
+                             "of the residual variance. Flagged covariates that move together (|rank correlation| > 0.9) are one "
+                             "group, reported once on the member with the largest share (moves_with); the groups are kept in "
+                             "order of share, each where its bins still pass on the residuals less the kept groups' bin means "
+                             "(p_conditional, Holm multipliers in that order)"}}},
                   {"model", model_json(out.stages.back().model)},
                   {"final",
                    {{"rmse", out.stages.back().in_sample.rms()},

@@ -28,6 +28,12 @@ namespace fitmat::diagnose {
 
 namespace {
 
+// Covariates whose rank correlation in a scan exceeds this cannot be told apart by it.
+constexpr double kMoveTogether = 0.9;
+// Sweeps of the backfit of the kept groups' bin means (additive; converged to 1e-3 of the
+// residual variance within three on the drift scans of tests/unit/test_diagnose.cpp).
+constexpr int kBackfitSweeps = 4;
+
 struct Covariate {
     std::string name, unit, words;   // words: how a person reads it
     std::string hint;                // what a dependence on it points at
@@ -150,6 +156,10 @@ nlohmann::json CovariateTest::json() const {
     nlohmann::json j = {{"covariate", covariate},  {"unit", unit},       {"statistic", statistic},         {"p_value", p_value},
                         {"p_adjusted", p_adjusted}, {"share", share},   {"design_effect", design_effect}, {"spearman", spearman},
                         {"bins", b},               {"unexplained", unexplained}};
+    if (!moves_with.empty()) j["moves_with"] = moves_with;
+    if (!reported_with.empty()) j["reported_with"] = reported_with;
+    if (std::isfinite(p_conditional)) j["p_conditional"] = p_conditional;
+    if (!explained_by.empty()) j["explained_by"] = explained_by;
     if (!description.empty()) j["description"] = description;
     return j;
 }
@@ -297,18 +307,136 @@ std::vector<CovariateTest> unexplained(Problem &P, const Model &model, const std
         running = std::max(running, std::min(1.0, double(order.size() - i) * out[order[i]].p_value));
         out[order[i]].p_adjusted = running;
     }
+    std::vector<std::size_t> flagged;
     for (std::size_t q : tested) {
         CovariateTest &t = out[q];
         t.unexplained = t.p_adjusted < o.alpha && t.share >= o.min_share;
-        if (!t.unexplained) continue;
-        t.description = describe(t, cov[q]);
-        // Covariates that move together in this scan cannot be told apart by it.
-        for (std::size_t q2 : tested) {
-            if (q2 == q) continue;
-            double r = spearman(cov[q].x, cov[q2].x);
-            if (std::abs(r) > 0.9)
-                t.description += " In this scan " + cov[q].words + " and " + cov[q2].words + " move together (rank correlation " +
-                                 num(r, "%.2f") + "), so it cannot tell the two apart.";
+        if (t.unexplained) flagged.push_back(q);
+    }
+
+    // Groups: flagged covariates that move together (|rank correlation| > kMoveTogether),
+    // joined transitively; each is reported on its member with the largest share.
+    std::vector<std::size_t> group(out.size());
+    std::iota(group.begin(), group.end(), 0);
+    auto root = [&](std::size_t q) {
+        while (group[q] != q) q = group[q] = group[group[q]];
+        return q;
+    };
+    std::vector<std::vector<double>> rho(out.size(), std::vector<double>(out.size(), 0.0));
+    for (std::size_t a : flagged)
+        for (std::size_t b : flagged)
+            if (a < b) {
+                rho[a][b] = rho[b][a] = spearman(cov[a].x, cov[b].x);
+                if (std::abs(rho[a][b]) > kMoveTogether) group[root(a)] = root(b);
+            }
+    std::vector<std::vector<std::size_t>> groups;
+    std::vector<std::size_t> lead;
+    for (std::size_t q : flagged) {
+        const std::size_t r = root(q);
+        auto it = std::find_if(groups.begin(), groups.end(), [&](const auto &g) { return root(g.front()) == r; });
+        if (it == groups.end()) groups.push_back({q});
+        else it->push_back(q);
+    }
+    for (auto &g : groups) {
+        std::sort(g.begin(), g.end(), [&](std::size_t a, std::size_t b) { return out[a].share > out[b].share; });
+        lead.push_back(g.front());
+        for (std::size_t q : g)
+            for (std::size_t q2 : g)
+                if (q2 != q) out[q].moves_with.push_back(cov[q2].name);
+        for (std::size_t i = 1; i < g.size(); ++i) {
+            out[g[i]].reported_with = cov[g.front()].name;
+            out[g[i]].unexplained = false;
+        }
+    }
+
+    // Conditional tests: the groups in order of share; each is tested on the residuals less
+    // the bin means of the groups kept before it (backfitted: each kept group's means refitted
+    // on what the others leave, kBackfitSweeps times), by the same permutation test, and
+    // kept where its Holm-adjusted p stays below alpha and its share of those residuals at
+    // least min_share. The first is kept as flagged.
+    std::vector<std::size_t> order_g(groups.size());
+    std::iota(order_g.begin(), order_g.end(), 0);
+    std::sort(order_g.begin(), order_g.end(), [&](std::size_t a, std::size_t b) { return out[lead[a]].share > out[lead[b]].share; });
+    std::vector<std::size_t> kept;
+    auto bin_means = [&](const std::vector<double> &r, std::size_t q) {
+        std::vector<double> sum(std::size_t(prep[q].B), 0.0);
+        std::vector<long> cnt(std::size_t(prep[q].B), 0);
+        for (std::size_t i = 0; i < N; ++i) sum[std::size_t(prep[q].bin[i])] += r[i], ++cnt[std::size_t(prep[q].bin[i])];
+        for (std::size_t b = 0; b < sum.size(); ++b) sum[b] = cnt[b] ? sum[b] / double(cnt[b]) : 0.0;
+        return sum;
+    };
+    const std::size_t remaining = groups.size() > 0 ? groups.size() - 1 : 0;
+    std::size_t holm_rank = 0;
+    double holm_running = 0;
+    for (std::size_t gi = 0; gi < order_g.size(); ++gi) {
+        const std::size_t q = lead[order_g[gi]];
+        CovariateTest &t = out[q];
+        if (kept.empty()) {
+            kept.push_back(q);
+            continue;
+        }
+        // The kept groups' additive structure, by backfitting.
+        std::vector<std::vector<double>> effect(kept.size(), std::vector<double>());
+        std::vector<double> r = z;
+        for (int sweep = 0; sweep < kBackfitSweeps; ++sweep)
+            for (std::size_t j = 0; j < kept.size(); ++j) {
+                if (!effect[j].empty())
+                    for (std::size_t i = 0; i < N; ++i) r[i] += effect[j][std::size_t(prep[kept[j]].bin[i])];
+                effect[j] = bin_means(r, kept[j]);
+                for (std::size_t i = 0; i < N; ++i) r[i] -= effect[j][std::size_t(prep[kept[j]].bin[i])];
+            }
+        const double rm = std::accumulate(r.begin(), r.end(), 0.0) / double(N);
+        double rv = 0;
+        for (double v : r) rv += (v - rm) * (v - rm);
+        rv /= double(N);
+        if (!(rv > 0)) continue;
+        const double obs = between(r, prep[q].bin, prep[q].B, rm);
+        const double stat = obs / rv / t.design_effect, share = obs / (rv * double(N));
+        std::mt19937_64 rng_c(o.seed + 1 + gi);
+        std::vector<double> rp = r;
+        long reached = 0;
+        for (int p = 0; p < o.permutations; ++p) {
+            std::shuffle(rp.begin(), rp.end(), rng_c);
+            if (between(rp, prep[q].bin, prep[q].B, rm) / rv >= stat) ++reached;
+        }
+        const double pc = double(1 + reached) / double(1 + o.permutations);
+        // Holm over the groups tested conditionally, in the order they are tested (by share):
+        // a step-down on that fixed order.
+        holm_running = std::max(holm_running, std::min(1.0, double(remaining - holm_rank) * pc));
+        ++holm_rank;
+        t.p_conditional = holm_running;
+        if (t.p_conditional < o.alpha && share >= o.min_share) {
+            kept.push_back(q);
+            continue;
+        }
+        t.unexplained = false;
+        for (std::size_t k : kept) t.explained_by += (t.explained_by.empty() ? "" : ", ") + cov[k].name;
+        for (std::size_t m : groups[order_g[gi]])
+            if (m != q) out[m].explained_by = t.explained_by;
+    }
+
+    for (std::size_t q : tested) {
+        CovariateTest &t = out[q];
+        if (t.unexplained) {
+            t.description = describe(t, cov[q]);
+            // Covariates that move together in this scan cannot be told apart by it.
+            for (std::size_t q2 : tested) {
+                if (q2 == q) continue;
+                const double r = spearman(cov[q].x, cov[q2].x);
+                if (std::abs(r) > kMoveTogether)
+                    t.description += " In this scan " + cov[q].words + " and " + cov[q2].words + " move together (rank correlation " +
+                                     num(r, "%.2f") + "), so it cannot tell the two apart.";
+            }
+        } else if (!t.reported_with.empty()) {
+            t.description = "moves with " + t.reported_with + " in this scan (rank correlation " +
+                            num(spearman(cov[q].x, cov[std::size_t(std::find_if(cov.begin(), cov.end(), [&](const Covariate &c) {
+                                                                     return c.name == t.reported_with;
+                                                                 }) - cov.begin())].x),
+                                "%.2f") +
+                            "): one structure, reported there" + (t.explained_by.empty() ? "" : ", and explained by " + t.explained_by);
+        } else if (!t.explained_by.empty()) {
+            t.description = "its structure is explained by " + t.explained_by + ": removed, what is left along " + cov[q].words +
+                            " is not significant (conditional adjusted p = " + num(t.p_conditional, "%.2g") + ")";
         }
     }
     return out;

@@ -7,6 +7,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -38,13 +39,25 @@ struct CovariateTest {
     struct Bin { double lo, hi, mean_z, mean_relative; long n; };
     std::vector<Bin> bins;
     bool unexplained = false;
+    // Covariates that move with this one in the scan (|rank correlation| > 0.9): one group,
+    // reported once, on its member with the largest share.
+    std::vector<std::string> moves_with;
+    std::string reported_with;        // the group's reported member, when it is not this one
+    // The test of this covariate's bins on the residuals less the structure of the groups
+    // kept before it (backfitted bin means), Holm-adjusted over the groups: NaN when not run.
+    double p_conditional = std::nan("");
+    std::string explained_by;         // the kept groups that explain it, when they do
     std::string description;
     nlohmann::json json() const;
 };
 
 // The final model's residuals (measured - simulated, over the noise) on every power term
 // before the step limit, tested against incidence angle, u, v, range, time_s, intensity
-// level, missing fraction and the number of returns.
+// level, missing fraction and the number of returns. The covariates flagged alone are then
+// grouped where they move together, and the groups are kept in turn, largest share first,
+// each only where its structure survives the removal of the groups kept before it: so one
+// structure is reported once, and an interleaved sweep, where time and angle part, names
+// the one that carries it.
 std::vector<CovariateTest> unexplained(Problem &problem, const Model &model, const std::vector<float> &albedo,
                                        const UnexplainedOptions &options = {});
 

@@ -111,6 +111,14 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
 Experiment make_experiment(const Options &o) {
     Experiment e = turntable_experiment(o.steps, o.range_m, o.horizontal_axis);
     e.material = o.material;
+    if (o.interleaved) {
+        // The same 12 s a step, evens first: step k is taken k/2 steps in when even, and
+        // ceil(steps/2) + (k-1)/2 when odd.
+        const double per_step = e.steps.size() > 1 ? e.steps[1].time_s - e.steps[0].time_s : 12.0;
+        const int evens = (o.steps + 1) / 2;
+        for (int k = 0; k < int(e.steps.size()); ++k)
+            e.steps[std::size_t(k)].time_s = per_step * (k % 2 == 0 ? k / 2 : evens + (k - 1) / 2);
+    }
     e.reference_reflectance = find_material(o.material).reference_reflectance;
     return e;
 }
@@ -194,7 +202,7 @@ json truth_json(const Options &o, const Truth &t, const Experiment &e) {
                         {"threshold_noise_digits", t.threshold_noise}, {"ceiling_digits", std::min(t.ceiling, e.sensor.max_digits)},
                         {"divergence_mrad", t.divergence_mrad}, {"speckle", o.noise ? o.speckle : 0.0},
                         {"range_noise_m", o.noise ? e.sensor.range_noise_m : 0.0}, {"subrays", o.subrays}}},
-            {"geometry", {{"range_m", o.range_m}, {"horizontal_axis", o.horizontal_axis}, {"angle_offset_deg", t.offset_deg},
+            {"geometry", {{"range_m", o.range_m}, {"horizontal_axis", o.horizontal_axis}, {"interleaved", o.interleaved}, {"angle_offset_deg", t.offset_deg},
                           {"holder_tilt_deg", t.tilt_deg}}},
             {"effects", fx}};
 }

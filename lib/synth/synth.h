@@ -33,6 +33,9 @@ struct Options {
     int steps = 90;                 // holder angles 0, 1, ... degrees
     double range_m = 1.0;           // sensor to sample centre
     bool horizontal_axis = false;   // turn the holder about +u instead of +v (a second scan)
+    // Acquire the even holder angles first, then the odd ones (time_s in that order), so
+    // that time and angle no longer move together.
+    bool interleaved = false;
     int subrays = 16;               // beam footprint samples
     double speckle = 0.05;          // relative 1-sigma of the multiplicative speckle
     double threshold_digits = 1300; // detection threshold every LiDAR has

@@ -444,18 +444,49 @@ TEST_CASE("a drifting receiver gain, which no candidate describes, is reported a
     // 0.6% per minute: 10% over the 18-minute sweep. The base roughness absorbs most of
     // it (a monotone change with angle); what is left is a bow along time, and along
     // angle, which moves with time in a sweep.
+    // Time and angle are one structure here, reported once, on whichever explains more of
+    // the residual variance, with the other named inside.
     Run r = diagnose_synth("white_paint", 7, {"gain_drift=0.6"});
     const nlohmann::json *t = nullptr;
-    for (const auto &u : r.report["unexplained"])
-        if (u["covariate"] == "time_s") t = &u;
+    int with_time = 0;
+    for (const auto &u : r.report["unexplained"]) {
+        std::set<std::string> names = {u["covariate"].get<std::string>()};
+        for (const auto &m : u["moves_with"]) names.insert(m.get<std::string>());
+        if (names.count("time_s")) t = &u, ++with_time;
+    }
     REQUIRE(t);
+    CHECK(with_time == 1);
     CHECK(double((*t)["p_value"]) < 0.01);
     const std::string words = (*t)["description"];
     CAPTURE(words);
     CHECK(words.find("acquisition time") != std::string::npos);
-    CHECK(words.find("incidence angle move together") != std::string::npos);
+    CHECK(words.find("incidence angle") != std::string::npos);
+    CHECK(words.find("move together") != std::string::npos);
     // A sweep's other covariates stay clean: the sample's own u and v.
     for (const auto &u : r.report["unexplained"]) CHECK(u["covariate"] != "u_m");
+}
+
+TEST_CASE("in an interleaved sweep a drift is reported along time alone", "[diagnose][slow]") {
+    // Even holder angles first, then the odd ones: time and angle part (rank correlation
+    // about 0.5), and the drift is a zig-zag along the angle that no base absorbs. The test
+    // of each group on what the groups kept before it leave names time, and the angle, the
+    // range and the intensity level that move with the angle are explained by it.
+    synth::Options o;
+    o.material = "white_paint";
+    o.seed = 8;
+    o.interleaved = true;
+    synth::add_effect(o, "gain_drift=0.6");
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-interleaved");
+    auto engine = make_cpu_engine();
+    const nlohmann::json report = diagnose::diagnose(d, grid16(), *engine).report;
+    INFO(report["unexplained"].dump());
+    REQUIRE(report["unexplained"].size() == 1);
+    const auto &u = report["unexplained"][0];
+    CHECK(u["covariate"] == "time_s");
+    CHECK(u["moves_with"].empty());
+    for (const auto &t : report["covariate_tests"]["tests"])
+        if (t["covariate"] == "incidence_angle_deg") CHECK_FALSE(t["unexplained"].get<bool>());
 }
 
 // A sub-cell feature's truth against its finding. Tolerances: u 1 mm, since the sweep

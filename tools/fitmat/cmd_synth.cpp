@@ -34,6 +34,7 @@ Runner add_synth(CLI::App &app) {
     cmd->add_option("--steps", o->steps, "holder angles 0..STEPS-1 degrees")->capture_default_str()->check(CLI::Range(1, 90));
     cmd->add_option("--range", o->range_m, "sensor to sample distance, m")->capture_default_str();
     cmd->add_flag("--horizontal-axis", o->horizontal_axis, "turn the holder about +u instead of +v (a second scan)");
+    cmd->add_flag("--interleaved", o->interleaved, "acquire the even holder angles first, then the odd ones (time_s in that order)");
     cmd->add_option("--subrays", o->subrays, "sub-rays per beam footprint")->capture_default_str();
     cmd->add_option("--threshold", o->threshold_digits, "detection threshold of the sensor, digits")->capture_default_str();
     cmd->add_flag("--no-noise", [o](std::int64_t) { o->noise = false; }, "no speckle, range or threshold noise");

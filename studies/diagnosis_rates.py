@@ -1,12 +1,17 @@
 #!/usr/bin/env python3
-"""Diagnoses null scans of the measured retro-reflection shapes (nothing hidden in them) and
-writes what the diagnosis named, with each sensor and geometry candidate's free-shape test.
+"""Diagnoses scans of the measured retro-reflection shapes, with nothing hidden in them or with
+one geometric effect of a drawn strength, and writes what the diagnosis named, with each sensor
+and geometry candidate's free-shape test.
 
-    studies/diagnosis_nulls.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
+    studies/diagnosis_rates.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
+                               [--effect NAME:LO:HI]
 
 The scans come from fitmat synth --material measured:NAME: real measured shapes that no
-family of the diagnosis shares, under synth's sensor and the nominal geometry. Any sensor or
-geometry finding on them is a false alarm, with one exception: synth's sensor has a detection
+family of the diagnosis shares, under synth's sensor. With --effect, each scan hides NAME with
+a strength drawn uniformly from [LO, HI] with a random sign (Python's random, seeded by the
+scan's seed and shape, so a run repeats); it counts as detected when NAME is named within
+three of its own standard errors of the truth, or 0.2 of its unit. Any other sensor or
+geometry finding is a false alarm, with one exception: synth's sensor has a detection
 threshold on every scan (its truth file says where), so a named threshold is a detection; how
 far it lies from synth's is recorded, and the summary counts those more than 50 digits off. A lobe or a sub-cell feature belongs to the sample and
 is not counted. Runs two scans at a time.
@@ -15,6 +20,7 @@ import argparse
 import concurrent.futures
 import json
 import os
+import random
 import subprocess
 import sys
 import tempfile
@@ -31,18 +37,33 @@ def names(fitmat):
     return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
 
 
-def one(fitmat, name, grid, seed, work):
+def one(fitmat, name, grid, seed, work, effect):
     d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
-    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)], capture_output=True, text=True, check=True)
+    extra, hidden = [], None
+    if effect:
+        en, lo, hi = effect
+        rng = random.Random("%s/%d/%s" % (name, seed, en))
+        hidden = (en, rng.choice((-1, 1)) * rng.uniform(lo, hi))
+        extra = ["--effect", "%s=%.4f" % hidden]
+    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)] + extra, capture_output=True, text=True, check=True)
     p = subprocess.run([fitmat, "diagnose", d, "--grid", str(grid), "--json", d + ".json"], capture_output=True, text=True)
     if p.returncode != 0:
         return {"material": name, "seed": seed, "error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "exit %d" % p.returncode}
     r = json.load(open(d + ".json"))
     truth = json.load(open(d + ".truth.json"))
     named = [f["effect"] for f in r.get("findings", [])]
-    false, threshold_error = [], None
+    false, threshold_error, detected = [], None, None
+    if hidden:
+        detected = False
     for f in r.get("findings", []):
         if f["effect"] in SAMPLE_EFFECTS:
+            continue
+        if hidden and f["effect"] == hidden[0]:
+            (pn, v), = [(k, x) for k, x in f["parameters"].items()][:1]
+            u = f["uncertainty"][pn]
+            detected = abs(v - hidden[1]) <= max(3 * u, 0.2)
+            if not detected:
+                false.append(f["effect"] + " (misplaced)")
             continue
         if f["effect"] == "detection_threshold":
             threshold_error = f["parameters"]["threshold_digits"] - truth["sensor"]["threshold_digits"]
@@ -50,7 +71,7 @@ def one(fitmat, name, grid, seed, work):
         false.append(f["effect"])
     tested = [{"stage": c["stage"], "effect": c["effect"], "gain": c["gain"], "z": c["z"], "free_shape": c["free_shape"]}
               for c in r.get("candidates", []) if "free_shape" in c]
-    return {"material": name, "seed": seed, "grid": grid, "named": named,
+    return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "detected": detected, "named": named,
             "false": false, "threshold_error_digits": threshold_error, "free_shape_tests": tested,
             "seconds": r["timing"]["seconds"]}
 
@@ -62,20 +83,30 @@ def main():
     ap.add_argument("--seeds", default="1", help="comma-separated synth seeds")
     ap.add_argument("--only", default="", help="comma-separated measured names")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--effect", default="", help="NAME:LO:HI, e.g. angle_offset:0.5:3")
     ap.add_argument("--fitmat", default=os.path.join(ROOT, "build", "tools", "fitmat"))
     a = ap.parse_args()
     todo = a.only.split(",") if a.only else names(a.fitmat)
     seeds = [int(s) for s in a.seeds.split(",")]
+    effect = None
+    if a.effect:
+        en, lo, hi = a.effect.split(":")
+        effect = (en, float(lo), float(hi))
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work) for s in seeds for n in todo]
+        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effect) for s in seeds for n in todo]
         recs = []
         for f in futs:
             r = f.result()
             recs.append(r)
             print("%-55s seed %d  %s" % (r["material"], r["seed"], "error: " + r["error"] if "error" in r else
-                  "named %s" % (",".join(r["named"]) or "nothing")), file=sys.stderr, flush=True)
+                  "named %s%s" % (",".join(r["named"]) or "nothing",
+                                  "" if not r["hidden"] else "  (hidden %s=%.3f: %s)" % (r["hidden"][0], r["hidden"][1],
+                                                                                   "detected" if r["detected"] else "MISSED"))),
+                  file=sys.stderr, flush=True)
     ok = [r for r in recs if "error" not in r]
-    summary = {"generator": "fitmat synth --material measured:NAME (seeds %s), nothing hidden" % a.seeds, "grid": a.grid,
+    summary = {"generator": "fitmat synth --material measured:NAME (seeds %s), %s" % (
+                   a.seeds, "hidden: %s, strength %g-%g of either sign" % effect if effect else "nothing hidden"), "grid": a.grid,
+               "detected": sum(bool(r["detected"]) for r in ok) if effect else None,
                "scans": len(recs), "errors": len(recs) - len(ok), "false_alarm_scans": sum(bool(r["false"]) for r in ok),
                "false_alarms": sum(len(r["false"]) for r in ok),
                "false_alarms_by_effect": {e: sum(e in r["false"] for r in ok) for e in sorted({e for r in ok for e in r["false"]})},
