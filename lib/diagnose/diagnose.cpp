@@ -31,6 +31,7 @@ using Clock = std::chrono::steady_clock;
 Model datasheet_model(const Problem &P) {
     Model m;
     m.ceiling_digits = P.experiment().sensor.max_digits;
+    m.datasheet_ceiling_digits = m.ceiling_digits;
     m.speckle_shift_digits = std::pow(P.noise().return_spread, 2) / std::log(P.experiment().sensor.power_base);
     return m;
 }
@@ -797,14 +798,15 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         // tenth of that.
         auto uncertainty = [&](const Trial &t) {
             const double phi = std::max(1.0, t.fit.score.chi2() / double(t.fit.score.n()));
-            const auto se = curvature_se(P, t.fit, stage_knobs(t.e, cur.model, P.evidence(), held), phi);
+            const std::vector<Knob> kn = stage_knobs(t.e, cur.model, P.evidence(), held);
+            const auto se = curvature_se(P, t.fit, kn, phi);
             std::vector<double> u(t.e->parameters.size());
             for (std::size_t i = 0; i < u.size(); ++i) {
                 const double jk = jackknife(t.held.fold_x, i);
                 const Parameter &pp = t.e->parameters[i];
                 double x = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
                 if (t.e->geometric) x = std::max(x, profile_halfwidth(t.fit.profile, i, phi, (pp.hi - pp.lo) / kGeometryFinest));
-                u[i] = std::max(x, 1e-3 * (pp.hi - pp.lo));
+                u[i] = std::max(x, 1e-3 * (kn[i].hi - kn[i].lo));
             }
             return u;
         };
@@ -911,6 +913,19 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                               {"delta_bic", pick->dbic},
                               {"meaning", pick->e->meaning}};
         if (pick->e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
+        // A sensor finding in the dataset's own readings, where its law is not the engine's.
+        if (const Sensor &rs = P.reading_sensor(); rs.law != DigitsLaw::exponential && sensor_effect(*pick->e)) {
+            nlohmann::json r;
+            if (pick->e->name == "detection_threshold") {
+                const double thr = rs.digits_from_engine(now.model.threshold_digits);
+                r = {{"threshold_digits", thr}, {"noise_digits", rs.digits_noise_from_engine(now.model.noise_digits, thr)}};
+            } else {
+                r = {{"ceiling_digits", rs.digits_from_engine(now.model.ceiling_digits)}};
+            }
+            fnd["readings"] = r;
+            fnd["digits"] = "parameters are in the digits of the exponential law the engine models this sensor with (through its "
+                            "readings at the low end and at max_digits); 'readings' gives them in the sensor's own";
+        }
         if (auto it = shape_tests.find(pick); it != shape_tests.end()) fnd["free_shape"] = it->second;
         if (pick->shape) {
             fnd["free_shape"] = pick->shape->json(pick->e->parameters[0].name);

@@ -23,7 +23,8 @@ struct Model {
     double threshold_digits = -1e30;   // returns below are lost; very negative = none
     double noise_digits = 0;           // 1 sigma of the threshold's noise and speckle, digits
     double speckle_shift_digits = 0;   // survivors' bias of a noisy threshold (fm/sensor.h), from the data
-    double ceiling_digits = 4095;      // readings clip here
+    double ceiling_digits = 4095;      // readings clip here (datasheet_model: the sensor's max_digits)
+    double datasheet_ceiling_digits = 4095;   // the sensor's max_digits, where no ceiling is named
     // Geometry. Baseline: the nominal poses and the datasheet's divergence.
     double offset_deg = 0;             // turned about the turntable axis
     double tilt_deg = 0;               // sample tilted about its +u axis
@@ -53,6 +54,11 @@ struct Evidence {
     double max_return_digits = 0;            // the highest single reading within the step limit
     int max_return_count = 0;                // the returns reading that digit (within half a digit)
     double datasheet_max_digits = 4095;
+    // The engine's digits per unit of ln P (Sensor::engine_log_base; ln 1.00422 for the
+    // paper's law): ranges and starts that are relative in power are given in ln P and
+    // divided by it, so that they hold for any law and bit depth.
+    double ln_base = 0.00421;
+    double half_reading = 0.5;               // half a reading at the top one, in engine digits
     double datasheet_divergence_mrad = 1;
     double cell_m = 0.005;                   // grid spacing
 };

@@ -100,8 +100,11 @@ bool plane_return(const SamplePoint &q, const glm::dvec3 &o, PlaneReturn &out) {
 } // namespace
 
 Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulation)
-    : experiment_(d.experiment), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation), returns_(d.steps) {
+    : experiment_(d.experiment), reading_sensor_(d.experiment.sensor), ref_(compute_grids(d, grid)), engine_(engine), simulation_(simulation), returns_(d.steps) {
     simulation_.material_subdivision = kAlbedoSubdivision;
+    // The model works in the engine's digits (Sensor::engine_sensor): the readings
+    // themselves for an exponential law.
+    experiment_.sensor = reading_sensor_.engine_sensor();
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     if (L < 3) fail_input(d.folder, "fewer than 3 steps before the step limit: nothing to diagnose");
     // The mixed returns (mixed_beams, from the range terms' plate plane) are left out of
@@ -205,11 +208,16 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     for (int k = 0; k < L; ++k)
         for (const SamplePoint &q : returns_[std::size_t(k)].points)
             if (q.power > 0) evidence_.max_return_digits = std::max(evidence_.max_return_digits, experiment_.sensor.digits(q.power));
+    // The returns on the top reading (within half a reading, in the readings' own digits).
+    const double top = reading_sensor_.digits(experiment_.sensor.power(evidence_.max_return_digits));
+    evidence_.half_reading = evidence_.max_return_digits - reading_sensor_.engine_digits(top - 0.5);
     evidence_.max_return_count = 0;
     for (int k = 0; k < L; ++k)
         for (const SamplePoint &q : returns_[std::size_t(k)].points)
-            evidence_.max_return_count += q.power > 0 && experiment_.sensor.digits(q.power) > evidence_.max_return_digits - 0.5;
+            evidence_.max_return_count +=
+                q.power > 0 && experiment_.sensor.digits(q.power) > evidence_.max_return_digits - evidence_.half_reading;
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
+    evidence_.ln_base = std::log(experiment_.sensor.power_base);
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
     evidence_.cell_m = ref_.spec.spacing().x;
 }

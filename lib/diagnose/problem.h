@@ -87,7 +87,11 @@ public:
 
     // The reader's grids of the dataset, the mixed returns (mixed_beams) left out of their power.
     const GridSet &reference() const { return ref_; }
+    // The dataset's experiment with the engine's exponential law as its sensor's
+    // (Sensor::engine_sensor): every digit the diagnosis fits is in that law's digits.
     const Experiment &experiment() const { return experiment_; }
+    // The sensor as the dataset gives it, for readings in its own digits.
+    const Sensor &reading_sensor() const { return reading_sensor_; }
     const NoiseModel &noise() const { return noise_; }
     const Evidence &evidence() const { return evidence_; }
     // The dataset's returns per step, in the sample frame (for the sub-cell feature test).
@@ -129,6 +133,7 @@ public:
 
 private:
     Experiment experiment_;
+    Sensor reading_sensor_;
     GridSet ref_;
     Engine &engine_;
     SimOptions simulation_;

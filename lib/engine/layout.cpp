@@ -141,7 +141,9 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
         offsets.push_back(o.range_samples == 1 ? 0.0 : 0.5 * (lo + hi));
     }
     const double sigma_r = e.sensor.range_noise_m;
-    L.law = {float(std::log(e.sensor.power_scale)), float(std::log(e.sensor.power_base)), float(e.sensor.radiometric_constant), 0};
+    // The receiver's digits are the engine's (Sensor::engine_log_scale): the readings
+    // themselves for an exponential law.
+    L.law = {float(e.sensor.engine_log_scale()), float(e.sensor.engine_log_base()), float(e.sensor.radiometric_constant), 0};
     L.mesh = Mesh::plate(e.roi, o.plate_margin_m);
     double div = o.divergence_mrad >= 0 ? o.divergence_mrad : e.sensor.beam_divergence_mrad;
     for (const glm::dvec2 &q : beam_footprint(o.subrays, div, o.seed)) L.pattern.push_back(glm::vec4(float(q.x), float(q.y), 0, 0));

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <vector>
 
 namespace fitmat {
 
@@ -14,9 +15,33 @@ HitSensor hit_sensor(const Material &m) {
         return fallback;
     };
     Sensor s;
-    return {get("radiometric_constant", s.radiometric_constant), get("power_scale", s.power_scale), get("power_base", s.power_base),
-            get("max_digits", s.max_digits)};
+    HitSensor h{get("radiometric_constant", s.radiometric_constant), get("power_scale", s.power_scale), get("power_base", s.power_base),
+                get("max_digits", s.max_digits)};
+    const auto &md = m.metadata;
+    if (md.contains("sensor") && md["sensor"].contains("digits_law") && md["sensor"]["digits_law"].is_string()) {
+        const std::string law = md["sensor"]["digits_law"];
+        if (law == "linear") h.law = DigitsLaw::linear;
+        if (law == "table" && md["sensor"].contains("table_digits") && md["sensor"].contains("table_power_w")) {
+            h.law = DigitsLaw::table;
+            h.table_digits = md["sensor"]["table_digits"].get<std::vector<double>>();
+            h.table_power_w = md["sensor"]["table_power_w"].get<std::vector<double>>();
+        }
+    }
+    return h;
 }
+
+namespace {
+// The digits of a law other than the exponential one, from the power, on the host.
+void law_digits(const HitSensor &hs, const float *power, float *digits, std::size_t count) {
+    Sensor s;
+    s.law = hs.law;
+    s.power_scale = hs.power_scale;
+    s.table_digits = hs.table_digits;
+    s.table_power_w = hs.table_power_w;
+    for (std::size_t i = 0; i < count; ++i)
+        digits[i] = power[i] > 0 ? float(std::clamp(s.digits(double(power[i])), 0.0, hs.max_digits)) : 0.0f;
+}
+} // namespace
 
 namespace {
 
@@ -107,6 +132,13 @@ void evaluate_family(const Material &m, const HitSensor &hs, const float *u, con
 void evaluate_hits(const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m, std::size_t count,
                    float *power, float *digits) {
     const HitSensor hs = hit_sensor(m);
+    if (hs.law != DigitsLaw::exponential && digits) {
+        std::vector<float> own;
+        if (!power) own.resize(count), power = own.data();
+        evaluate_hits(m, u, v, theta_deg, range_m, count, power, nullptr);
+        law_digits(hs, power, digits, count);
+        return;
+    }
     bool known = false;
     kernel::with_family(m.family, [&](auto family) {
         known = true;
@@ -131,6 +163,13 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
 void evaluate_hits(Engine &engine, const Material &m, const float *u, const float *v, const float *theta_deg, const float *range_m,
                    std::size_t count, float *power, float *digits, std::uint64_t factors_id) {
     const HitSensor hs = hit_sensor(m);
+    if (hs.law != DigitsLaw::exponential && digits) {
+        std::vector<float> own;
+        if (!power) own.resize(count), power = own.data();
+        evaluate_hits(engine, m, u, v, theta_deg, range_m, count, power, nullptr, factors_id);
+        law_digits(hs, power, digits, count);
+        return;
+    }
     HitMaterial hm;
     hm.family = m.family;
     hm.value = m.value;

@@ -487,6 +487,9 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                   {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"power_scale", e.sensor.power_scale},
                               {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits},
                               {"radiometric_calibrated", e.sensor.radiometric_calibrated}}}};
+    if (e.sensor.law == DigitsLaw::linear) m.metadata["sensor"]["digits_law"] = "linear";
+    if (e.sensor.law == DigitsLaw::table)
+        m.metadata["sensor"].update({{"digits_law", "table"}, {"table_digits", e.sensor.table_digits}, {"table_power_w", e.sensor.table_power_w}});
     nlohmann::json chosen_json = base_json(m);
     chosen_json["chosen_by"] = m.cell_scale.empty() ? chosen_by : std::string("physical fit");
     r.report = {{"material", e.material},

@@ -13,7 +13,7 @@ std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material
     so.all_beams = true;
     so.subrays = o.subrays;
     Layout L = make_layout(e, make_grid_spec(e.roi, m.grid), so);
-    ParamSet p = base_params(m.family, m.value, m.roughness, e, o.threshold_digits ? float(*o.threshold_digits) : -1e30f);
+    ParamSet p = base_params(m.family, m.value, m.roughness, e, o.threshold_digits ? float(e.sensor.engine_digits(*o.threshold_digits)) : -1e30f);
     const ParamSet mix = material_base(m);   // the material's lobe beside its body
     p.lobe_family = mix.lobe_family;
     p.lobe_weight = mix.lobe_weight;

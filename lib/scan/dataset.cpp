@@ -57,6 +57,11 @@ public:
                     if (std::int32_t b = beam_index(sensor_, p.x, p.y, p.z); b >= 0) out_.off_surface.push_back(b);
                 continue;
             }
+            if (!sensor_.reads(p.intensity))
+                throw Error(ErrorKind::bad_input, source_ + ": a reading of " + std::to_string(p.intensity) +
+                                                      " digits lies outside sensor.power_from_digits' table (" +
+                                                      std::to_string(sensor_.table_digits.front()) + " to " +
+                                                      std::to_string(sensor_.table_digits.back()) + " digits)");
             SamplePoint sp{float(m.x), float(m.y), float(m.z), float(sensor_.power(p.intensity)),
                            beam_index(sensor_, p.x, p.y, p.z)};
             if (roi_.contains({m.x, m.y})) ++out_.roi_points;

@@ -7,7 +7,9 @@
 #include <glm/matrix.hpp>
 #include <glm/geometric.hpp>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <fstream>
 #include <numbers>
 #include <sstream>
@@ -24,8 +26,88 @@ int RasterAxis::count() const {
     return n < 1e9 ? static_cast<int>(n) : 1'000'000'000;
 }
 
-double Sensor::power(double d) const { return power_scale * std::pow(power_base, d); }
-double Sensor::digits(double p) const { return std::log(p / power_scale) / std::log(power_base); }
+double Sensor::power(double d) const {
+    switch (law) {
+    case DigitsLaw::exponential: return power_scale * std::pow(power_base, d);
+    case DigitsLaw::linear: return power_scale * d;
+    case DigitsLaw::table: {
+        const auto &x = table_digits;
+        if (d <= x.front()) return table_power_w.front();
+        if (d >= x.back()) return table_power_w.back();
+        const std::size_t i = std::size_t(std::upper_bound(x.begin(), x.end(), d) - x.begin());
+        const double t = (d - x[i - 1]) / (x[i] - x[i - 1]);
+        return std::exp((1 - t) * std::log(table_power_w[i - 1]) + t * std::log(table_power_w[i]));
+    }
+    }
+    return 0;
+}
+
+double Sensor::digits(double p) const {
+    switch (law) {
+    case DigitsLaw::exponential: return std::log(p / power_scale) / std::log(power_base);
+    case DigitsLaw::linear: return p / power_scale;
+    case DigitsLaw::table: {
+        const auto &y = table_power_w;
+        if (p <= y.front()) return table_digits.front();
+        if (p >= y.back()) return table_digits.back();
+        const std::size_t i = std::size_t(std::upper_bound(y.begin(), y.end(), p) - y.begin());
+        const double t = (std::log(p) - std::log(y[i - 1])) / (std::log(y[i]) - std::log(y[i - 1]));
+        return table_digits[i - 1] + t * (table_digits[i] - table_digits[i - 1]);
+    }
+    }
+    return 0;
+}
+
+bool Sensor::reads(double d) const {
+    return law != DigitsLaw::table || (d >= table_digits.front() && d <= table_digits.back());
+}
+
+namespace {
+double engine_low_digits(const Sensor &s) { return s.law == DigitsLaw::table ? s.table_digits.front() : 1.0; }
+} // namespace
+
+double Sensor::engine_log_scale() const {
+    if (law == DigitsLaw::exponential) return std::log(power_scale);
+    const double d0 = engine_low_digits(*this), d1 = std::max(max_digits, d0 + 1);
+    const double b = (std::log(power(d1)) - std::log(power(d0))) / (d1 - d0);
+    return std::log(power(d0)) - b * d0;
+}
+
+double Sensor::engine_log_base() const {
+    if (law == DigitsLaw::exponential) return std::log(power_base);
+    const double d0 = engine_low_digits(*this), d1 = std::max(max_digits, d0 + 1);
+    return (std::log(power(d1)) - std::log(power(d0))) / (d1 - d0);
+}
+
+double Sensor::engine_digits(double d) const {
+    if (law == DigitsLaw::exponential) return d;
+    const double p = power(d);
+    return p > 0 ? (std::log(p) - engine_log_scale()) / engine_log_base() : -1e30;
+}
+
+double Sensor::digits_from_engine(double e) const {
+    if (law == DigitsLaw::exponential) return e;
+    return digits(std::exp(engine_log_scale() + e * engine_log_base()));
+}
+
+double Sensor::digits_noise_from_engine(double sigma, double at) const {
+    if (law == DigitsLaw::exponential) return sigma;
+    // d(engine digits)/d(reading) at the reading, by a central difference of one digit.
+    const double slope = (engine_digits(at + 0.5) - engine_digits(at - 0.5));
+    return slope > 0 ? sigma / slope : sigma;
+}
+
+Sensor Sensor::engine_sensor() const {
+    Sensor s = *this;
+    if (law == DigitsLaw::exponential) return s;
+    s.law = DigitsLaw::exponential;
+    s.power_scale = std::exp(engine_log_scale());
+    s.power_base = std::exp(engine_log_base());
+    s.max_digits = engine_digits(max_digits);
+    s.table_digits.clear();
+    s.table_power_w.clear();
+    return s;
+}
 
 glm::dvec3 Sensor::beam_direction(double az_deg, double el_deg) const {
     double a = glm::radians(az_deg), e = glm::radians(el_deg);
@@ -55,6 +137,12 @@ void check_rigid(const glm::dmat4 &m, const fs::path &file, const std::string &w
 }
 
 namespace {
+
+std::string num(double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.6g", v);
+    return b;
+}
 
 struct Reader {
     const fs::path &file;
@@ -130,10 +218,45 @@ struct Reader {
         const json &s = need(root, "sensor", "");
         e.sensor.wavelength_nm = optional(s, "wavelength_nm", 1064, "sensor");
         const json &law = need(s, "power_from_digits", "sensor");
-        e.sensor.power_scale = number(law, "scale", "sensor.power_from_digits");
-        e.sensor.power_base = number(law, "base", "sensor.power_from_digits");
-        if (e.sensor.power_scale <= 0 || e.sensor.power_base <= 1)
-            fail_input(file, "'sensor.power_from_digits' needs scale > 0 and base > 1");
+        if (!law.is_object()) fail_input(file, "'sensor.power_from_digits' must be an object");
+        const std::string kind = law.contains("law") ? string(law["law"], "sensor.power_from_digits.law") : "exponential";
+        if (kind == "exponential") {
+            e.sensor.law = DigitsLaw::exponential;
+            e.sensor.power_scale = number(law, "scale", "sensor.power_from_digits");
+            e.sensor.power_base = number(law, "base", "sensor.power_from_digits");
+            if (!(e.sensor.power_scale > 0) || !(e.sensor.power_base > 1))
+                fail_input(file, "'sensor.power_from_digits' needs scale > 0 and base > 1");
+        } else if (kind == "linear") {
+            e.sensor.law = DigitsLaw::linear;
+            e.sensor.power_scale = number(law, "scale", "sensor.power_from_digits");
+            if (!(e.sensor.power_scale > 0)) fail_input(file, "'sensor.power_from_digits' (linear) needs scale > 0");
+        } else if (kind == "table") {
+            e.sensor.law = DigitsLaw::table;
+            auto list = [&](const char *key) {
+                const json &a = need(law, key, "sensor.power_from_digits");
+                if (!a.is_array() || a.size() < 2)
+                    fail_input(file, std::string("'sensor.power_from_digits.") + key + "' must be an array of two or more numbers");
+                std::vector<double> v;
+                for (const auto &x : a) {
+                    if (!x.is_number()) fail_input(file, std::string("'sensor.power_from_digits.") + key + "' must hold numbers only");
+                    v.push_back(x.get<double>());
+                }
+                for (std::size_t i = 1; i < v.size(); ++i)
+                    if (!(v[i] > v[i - 1]))
+                        fail_input(file, std::string("'sensor.power_from_digits.") + key + "' is not strictly increasing (entry " +
+                                             std::to_string(i) + ": " + num(v[i]) + " after " + num(v[i - 1]) + ")");
+                return v;
+            };
+            e.sensor.table_digits = list("digits");
+            e.sensor.table_power_w = list("power_w");
+            if (e.sensor.table_digits.size() != e.sensor.table_power_w.size())
+                fail_input(file, "'sensor.power_from_digits' has " + std::to_string(e.sensor.table_digits.size()) + " digits but " +
+                                     std::to_string(e.sensor.table_power_w.size()) + " power_w entries");
+            if (!(e.sensor.table_power_w.front() > 0))
+                fail_input(file, "'sensor.power_from_digits.power_w' must be positive (it is interpolated in log P)");
+        } else {
+            fail_input(file, "'sensor.power_from_digits.law' is '" + kind + "': expected exponential, linear or table");
+        }
         const json &scan = need(s, "scan", "sensor");
         e.sensor.azimuth = axis(scan, "azimuth_deg");
         e.sensor.elevation = axis(scan, "elevation_deg");
@@ -208,6 +331,17 @@ double beam_spacing_m(const Experiment &e) {
     return step * range;
 }
 
+namespace {
+json power_law_json(const Sensor &s) {
+    switch (s.law) {
+    case DigitsLaw::linear: return {{"law", "linear"}, {"scale", s.power_scale}};
+    case DigitsLaw::table: return {{"law", "table"}, {"digits", s.table_digits}, {"power_w", s.table_power_w}};
+    case DigitsLaw::exponential: break;
+    }
+    return {{"scale", s.power_scale}, {"base", s.power_base}};
+}
+} // namespace
+
 std::string format_experiment(const Experiment &e) {
     auto axis = [](const RasterAxis &a) { return json{{"min", a.min_deg}, {"max", a.max_deg}, {"step", a.step_deg}}; };
     json steps = json::array();
@@ -221,7 +355,7 @@ std::string format_experiment(const Experiment &e) {
         {"format", "fitmat-scan/1"},
         {"material", e.material},
         {"sensor", {{"wavelength_nm", e.sensor.wavelength_nm},
-                    {"power_from_digits", {{"scale", e.sensor.power_scale}, {"base", e.sensor.power_base}}},
+                    {"power_from_digits", power_law_json(e.sensor)},
                     {"scan", {{"azimuth_deg", axis(e.sensor.azimuth)}, {"elevation_deg", axis(e.sensor.elevation)}}},
                     {"beam_divergence_mrad", e.sensor.beam_divergence_mrad},
                     {"range_noise_m", e.sensor.range_noise_m},

@@ -28,10 +28,17 @@ inline constexpr double kDefaultMaxDigits = 4095;
 // white paint (rho ~ 0.85) near 3.5 mW, where the paper's sensor reads ~1900 digits.
 inline constexpr double kDefaultRadiometricConstant = 0.0129;
 
+// The manufacturer's law from a raw reading d to received power P (FORMAT.md,
+// sensor.power_from_digits): exponential P = scale base^d (paper eq. 1), linear P = scale d,
+// or a table of (digits, power) pairs, strictly increasing, interpolated linearly in ln P.
+enum class DigitsLaw { exponential, linear, table };
+
 struct Sensor {
     double wavelength_nm = 1064;
-    double power_scale = 1.0042e-6;  // W, paper eq. 1
-    double power_base = 1.00422;     // per digit, paper eq. 1
+    DigitsLaw law = DigitsLaw::exponential;
+    double power_scale = 1.0042e-6;  // W, paper eq. 1 (exponential), W per digit (linear)
+    double power_base = 1.00422;     // per digit, paper eq. 1 (exponential only)
+    std::vector<double> table_digits, table_power_w;   // table only
     RasterAxis azimuth, elevation;
     double beam_divergence_mrad = kDefaultBeamDivergenceMrad; // full angle
     double range_noise_m = kDefaultRangeNoiseM;               // 1 sigma
@@ -39,10 +46,26 @@ struct Sensor {
     double radiometric_constant = kDefaultRadiometricConstant;   // optional key, W m^2 sr
     bool radiometric_calibrated = false;   // experiment.json gives radiometric_constant
 
-    // Received power in W for a raw reading d (paper eq. 1).
+    // Received power in W for a raw reading d (the law above; a table's ends hold beyond it).
     double power(double digits) const;
     // The inverse of power(): the (continuous) reading for a power in W.
     double digits(double power_w) const;
+    // Whether the law covers reading d (a table: within its first and last entries).
+    bool reads(double digits) const;
+    // The engine's receiver (fm/sensor.h) works in the digits of an exponential law: the
+    // sensor's own where it is exponential, and otherwise the one through P(d0) and
+    // P(max_digits) (d0: the table's first entry, or 1 digit for a linear law). Its digits,
+    // e = (ln P(d) - log_scale) / log_base, are what thresholds and ceilings are given in
+    // there; for an exponential law they are the readings themselves.
+    double engine_log_scale() const;
+    double engine_log_base() const;
+    double engine_digits(double digits) const;
+    double digits_from_engine(double engine_digits) const;
+    // This sensor with the engine's exponential law in place of its own, and max_digits in
+    // engine digits: what the diagnosis models (lib/diagnose/problem.h).
+    Sensor engine_sensor() const;
+    // A 1-sigma noise in engine digits at reading d, in readings (the local slope).
+    double digits_noise_from_engine(double engine_sigma, double at_digits) const;
     // Unit direction of a beam in the sensor frame S (FORMAT.md).
     glm::dvec3 beam_direction(double azimuth_deg, double elevation_deg) const;
 };

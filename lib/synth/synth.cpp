@@ -66,6 +66,12 @@ void add_effect(Options &opts, const std::string &spec) {
 
 namespace {
 
+// A linear receiver of Options::digits_law reads max_digits at the power of this many
+// digits of the paper's law (57 mW): white paint's brightest windows at normal incidence
+// (about 1900 of them) sit near 5 % of its range, a grazing return at the threshold near 0.4 %.
+constexpr double kLinearFullScalePaperDigits = 2600;
+constexpr double kPi = std::numbers::pi;
+
 constexpr double pi = std::numbers::pi;
 
 struct Truth {
@@ -88,8 +94,18 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
     Truth t;
     t.material = &find_material(o.material);
     t.texture = o.texture;
-    t.threshold = param(o, "detection_threshold", "threshold_digits", o.threshold_digits);
-    t.threshold_noise = param(o, "detection_threshold", "noise_digits", o.threshold_noise_digits);
+    // The default threshold as a power, and its noise as a share of it, in this receiver's
+    // digits (the same as the paper's law's where the receiver is that law).
+    const Sensor paper;
+    const bool paper_receiver = o.digits_law == "exponential" && o.max_digits == kDefaultMaxDigits;
+    double thr = o.threshold_digits, noise = o.threshold_noise_digits;
+    if (!paper_receiver) {
+        thr = e.sensor.digits(paper.power(o.threshold_digits));
+        const double slope = std::log(e.sensor.power(thr + 0.5) / e.sensor.power(thr - 0.5));   // ln P per digit there
+        if (slope > 0) noise = o.threshold_noise_digits * std::log(paper.power_base) / slope;
+    }
+    t.threshold = param(o, "detection_threshold", "threshold_digits", thr);
+    t.threshold_noise = param(o, "detection_threshold", "noise_digits", noise);
     t.ceiling = param(o, "saturation", "ceiling_digits", e.sensor.max_digits);
     t.divergence_mrad = param(o, "beam_divergence", "divergence_mrad", e.sensor.beam_divergence_mrad);
     t.offset_deg = param(o, "angle_offset", "offset_deg", 0);
@@ -108,8 +124,33 @@ Truth make_truth(const Options &o, const Experiment &e, std::mt19937_64 &rng) {
     return t;
 }
 
+// The receiver of Options::digits_law and max_digits, from the paper's law (eq. 1).
+Sensor receiver(const Options &o, Sensor s) {
+    const Sensor paper = s;
+    const double m = o.max_digits;
+    if (!(m >= 15)) throw Error(ErrorKind::bad_input, "synth: --max-digits must be 15 or more");
+    s.max_digits = m;
+    if (o.digits_law == "exponential") {
+        if (m != kDefaultMaxDigits) s.power_base = std::pow(paper.power_base, kDefaultMaxDigits / m);
+    } else if (o.digits_law == "linear") {
+        s.law = DigitsLaw::linear;
+        s.power_scale = paper.power(kLinearFullScalePaperDigits) / m;
+    } else if (o.digits_law == "table") {
+        s.law = DigitsLaw::table;
+        for (int i = 0; i <= 16; ++i) {
+            const double d = i * m / 16;
+            s.table_digits.push_back(d);
+            s.table_power_w.push_back(paper.power(kDefaultMaxDigits * d / m) * (1 + 0.15 * std::sin(kPi * i / 8)));
+        }
+    } else {
+        throw Error(ErrorKind::bad_input, "synth: --digits-law is '" + o.digits_law + "': expected exponential, linear or table");
+    }
+    return s;
+}
+
 Experiment make_experiment(const Options &o) {
     Experiment e = turntable_experiment(o.steps, o.range_m, o.horizontal_axis);
+    e.sensor = receiver(o, e.sensor);
     e.material = o.material;
     if (o.interleaved) {
         // The same 12 s a step, evens first: step k is taken k/2 steps in when even, and
@@ -199,6 +240,7 @@ json truth_json(const Options &o, const Truth &t, const Experiment &e) {
                           {"texture_scale_m", m.scale_m}, {"texture", o.texture}, {"mixture", m.mixture},
                           {"measured_curve", !m.curve.empty()}, {"source", m.source}, {"curve_scale", m.curve_scale}}},
             {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"threshold_digits", t.threshold},
+                        {"digits_law", o.digits_law}, {"max_digits", e.sensor.max_digits},
                         {"threshold_noise_digits", t.threshold_noise}, {"ceiling_digits", std::min(t.ceiling, e.sensor.max_digits)},
                         {"divergence_mrad", t.divergence_mrad}, {"speckle", o.noise ? o.speckle : 0.0},
                         {"range_noise_m", o.noise ? e.sensor.range_noise_m : 0.0}, {"subrays", o.subrays}}},

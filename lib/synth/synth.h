@@ -38,9 +38,16 @@ struct Options {
     bool interleaved = false;
     int subrays = 16;               // beam footprint samples
     double speckle = 0.05;          // relative 1-sigma of the multiplicative speckle
-    double threshold_digits = 1300; // detection threshold every LiDAR has
-    double threshold_noise_digits = 12;
+    double threshold_digits = 1300; // detection threshold every LiDAR has, in the paper's law's digits (digits_law)
+    double threshold_noise_digits = 12;   // the same
     bool noise = true;              // false: no speckle, range or threshold noise
+    // The receiver (FORMAT.md, sensor.power_from_digits): the paper's exponential law
+    // spread over max_digits, a linear law full at the paper law's 2600 digits, or a table
+    // that departs from the exponential by up to 15 % between its 17 entries. Thresholds
+    // and ceilings given as effects are in its digits; the default threshold is the same
+    // power as 1300 digits of the paper's law, its noise the same share of it.
+    std::string digits_law = "exponential";
+    double max_digits = 4095;
     bool texture = true;            // false: a uniform sample, no spatial texture
 };
 

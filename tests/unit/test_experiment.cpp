@@ -112,3 +112,65 @@ TEST_CASE("unknown keys are ignored") {
     j["steps"][0]["extra"] = "x";
     CHECK(error_of(j).empty());
 }
+
+TEST_CASE("the linear and the table laws read as FORMAT.md gives them, and round-trip") {
+    auto j = example();
+    j["sensor"]["power_from_digits"] = {{"law", "linear"}, {"scale", 2e-6}};
+    Experiment e = parse_experiment(j.dump(), "experiment.json");
+    CHECK(e.sensor.law == DigitsLaw::linear);
+    CHECK(e.sensor.power(1000) == Approx(2e-3));
+    CHECK(e.sensor.digits(2e-3) == Approx(1000));
+    CHECK(parse_experiment(format_experiment(e), "again").sensor.power(1000) == Approx(2e-3));
+
+    // Linear in ln P between entries: halfway between 1e-4 W and 1e-2 W in digits is 1e-3 W.
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 100, 300}}, {"power_w", {1e-5, 1e-4, 1e-2}}};
+    e = parse_experiment(j.dump(), "experiment.json");
+    CHECK(e.sensor.law == DigitsLaw::table);
+    CHECK(e.sensor.power(200) == Approx(1e-3));
+    CHECK(e.sensor.power(50) == Approx(std::sqrt(1e-5 * 1e-4)));
+    CHECK(e.sensor.digits(1e-3) == Approx(200));
+    CHECK(e.sensor.reads(300));
+    CHECK_FALSE(e.sensor.reads(301));
+    CHECK_FALSE(e.sensor.reads(-1));
+    const Experiment again = parse_experiment(format_experiment(e), "again");
+    CHECK(again.sensor.table_digits == e.sensor.table_digits);
+    CHECK(again.sensor.power(200) == Approx(1e-3));
+}
+
+TEST_CASE("the engine's digits are the readings for the paper's law and follow ln P for the others") {
+    Sensor paper;
+    CHECK(paper.engine_digits(1300) == 1300);
+    CHECK(paper.engine_sensor().power(1300) == paper.power(1300));
+    Sensor lin;
+    lin.law = DigitsLaw::linear;
+    lin.power_scale = 1e-6;
+    lin.max_digits = 65535;
+    // Through P(1) and P(max_digits): those two readings keep their power.
+    const Sensor e = lin.engine_sensor();
+    CHECK(e.law == DigitsLaw::exponential);
+    CHECK(e.power(lin.engine_digits(1)) == Approx(lin.power(1)));
+    CHECK(e.power(e.max_digits) == Approx(lin.power(65535)));
+    CHECK(e.power(lin.engine_digits(1234)) == Approx(lin.power(1234)));
+    CHECK(lin.digits_from_engine(lin.engine_digits(1234)) == Approx(1234));
+    // A noise of 5 % in power at reading 1000 is 50 readings.
+    const double sigma_engine = 0.05 / std::log(e.power_base);
+    CHECK(lin.digits_noise_from_engine(sigma_engine, 1000) == Approx(50).epsilon(0.01));
+}
+
+TEST_CASE("a law that is not one of the three, or a table that is not increasing, is named") {
+    auto j = example();
+    j["sensor"]["power_from_digits"] = {{"law", "logarithmic"}, {"scale", 1}};
+    CHECK_THAT(error_of(j), Catch::Contains("x/experiment.json") && Catch::Contains("'logarithmic'") &&
+                                Catch::Contains("exponential, linear or table"));
+    j["sensor"]["power_from_digits"] = {{"law", "linear"}, {"scale", -1}};
+    CHECK_THAT(error_of(j), Catch::Contains("scale > 0"));
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 100, 100}}, {"power_w", {1e-5, 1e-4, 1e-3}}};
+    CHECK_THAT(error_of(j), Catch::Contains("power_from_digits.digits") && Catch::Contains("not strictly increasing") &&
+                                Catch::Contains("entry 2"));
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 100, 200}}, {"power_w", {1e-5, 1e-6, 1e-3}}};
+    CHECK_THAT(error_of(j), Catch::Contains("power_from_digits.power_w") && Catch::Contains("not strictly increasing"));
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 100}}, {"power_w", {1e-5, 1e-4, 1e-3}}};
+    CHECK_THAT(error_of(j), Catch::Contains("2 digits but 3 power_w"));
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 100}}, {"power_w", {0, 1e-4}}};
+    CHECK_THAT(error_of(j), Catch::Contains("must be positive"));
+}

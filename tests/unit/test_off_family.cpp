@@ -12,6 +12,11 @@
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
+#include <fitmat/core/error.h>
+
+#include <nlohmann/json.hpp>
+
+#include <fstream>
 
 #include <catch2/catch.hpp>
 
@@ -26,10 +31,13 @@ struct Run {
     nlohmann::json report, truth;
 };
 
-Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
+Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
+                      const std::string &digits_law = "exponential", double max_digits = 4095) {
     synth::Options o;
     o.material = material;
     o.seed = seed;
+    o.digits_law = digits_law;
+    o.max_digits = max_digits;
     for (const auto &e : effects) synth::add_effect(o, e);
     synth::Scan scan = synth::synthesize(o);
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
@@ -107,4 +115,50 @@ TEST_CASE("a holder tilt on a real shape is named through the free shape", "[dia
     CHECK((*f)["free_shape"]["passes"].get<bool>());
     const double u = (*f)["uncertainty"]["tilt_deg"];
     CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 2.0) < std::max(0.3, 3 * u));
+}
+
+TEST_CASE("on a 16-bit linear receiver the diagnosis names synth's threshold in the sensor's own readings", "[diagnose][offfamily][slow]") {
+    // The engine models any law by an exponential one through its end readings
+    // (Sensor::engine_sensor); the threshold's finding gives both. synth's threshold is the
+    // power of 1300 digits of the paper's law, 275 readings of this receiver.
+    Run r = diagnose_measured("white_paint", 4, {}, "linear", 65535);
+    INFO(r.report["findings"].dump());
+    CHECK(sensor_or_geometry(r).empty());
+    const auto *f = finding(r.report, "detection_threshold");
+    REQUIRE(f);
+    REQUIRE(f->contains("readings"));
+    const double truth = r.truth["sensor"]["threshold_digits"];
+    // Within 5 % of the reading: 5 % in power is about the threshold's own noise.
+    CHECK(double((*f)["readings"]["threshold_digits"]) == Approx(truth).epsilon(0.05));
+}
+
+TEST_CASE("on a tabulated and on an 8-bit receiver the diagnosis names no sensor or geometry effect", "[diagnose][offfamily][slow]") {
+    for (auto [law, bits] : {std::pair<const char *, double>{"table", 4095}, {"exponential", 255}}) {
+        CAPTURE(law, bits);
+        Run r = diagnose_measured("measured:merl/alumina-oxide", 5, {}, law, bits);
+        INFO(r.report["findings"].dump());
+        CHECK(sensor_or_geometry(r).empty());
+    }
+}
+
+TEST_CASE("a reading outside a tabulated law is an error naming the cloud", "[offfamily]") {
+    synth::Options o;
+    o.material = "white_paint";
+    o.digits_law = "table";
+    o.steps = 3;
+    synth::Scan scan = synth::synthesize(o);
+    test::TempDir dir;
+    synth::write_scan(scan, dir / "scan");
+    CHECK_NOTHROW(read_dataset(dir / "scan"));
+    // A table that stops below the scan's brightest readings.
+    nlohmann::json j = nlohmann::json::parse(std::ifstream(dir / "scan" / "experiment.json"));
+    j["sensor"]["power_from_digits"] = {{"law", "table"}, {"digits", {0, 1000}}, {"power_w", {1e-6, 1e-3}}};
+    std::ofstream(dir / "scan" / "experiment.json") << j.dump();
+    try {
+        (void)read_dataset(dir / "scan");
+        FAIL("no error");
+    } catch (const Error &e) {
+        CHECK(e.kind() == ErrorKind::bad_input);
+        CHECK_THAT(e.what(), Catch::Contains("steps/000.ply") && Catch::Contains("outside sensor.power_from_digits' table"));
+    }
 }

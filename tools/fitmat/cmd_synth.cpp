@@ -35,8 +35,13 @@ Runner add_synth(CLI::App &app) {
     cmd->add_option("--range", o->range_m, "sensor to sample distance, m")->capture_default_str();
     cmd->add_flag("--horizontal-axis", o->horizontal_axis, "turn the holder about +u instead of +v (a second scan)");
     cmd->add_flag("--interleaved", o->interleaved, "acquire the even holder angles first, then the odd ones (time_s in that order)");
+    cmd->add_option("--digits-law", o->digits_law,
+                    "the receiver's law: exponential (the paper's, spread over --max-digits), linear (full scale at 57 mW) or "
+                    "table (17 entries, up to 15 % off the exponential)")
+        ->capture_default_str();
+    cmd->add_option("--max-digits", o->max_digits, "the receiver's full-scale reading (255: 8 bits, 4095: 12, 65535: 16)")->capture_default_str();
     cmd->add_option("--subrays", o->subrays, "sub-rays per beam footprint")->capture_default_str();
-    cmd->add_option("--threshold", o->threshold_digits, "detection threshold of the sensor, digits")->capture_default_str();
+    cmd->add_option("--threshold", o->threshold_digits, "detection threshold of the sensor, in digits of the paper's law (eq. 1) whatever --digits-law")->capture_default_str();
     cmd->add_flag("--no-noise", [o](std::int64_t) { o->noise = false; }, "no speckle, range or threshold noise");
     cmd->add_flag("--no-texture", [o](std::int64_t) { o->texture = false; }, "a uniform sample without spatial texture");
     cmd->add_flag("--list", *list, "list materials and effects, then exit");

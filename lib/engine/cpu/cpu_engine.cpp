@@ -188,7 +188,7 @@ ParamSet base_params(std::uint32_t family, float value, float roughness, const E
     p.lobe_family = kernel::FM_NO_LOBE;
     p.threshold_digits = threshold;
     p.threshold_sigma_digits = 0;
-    p.ceiling_digits = float(e.sensor.max_digits);
+    p.ceiling_digits = float(e.sensor.engine_digits(e.sensor.max_digits));
     p.speckle_shift_digits = 0;
     p.albedo_scale = 1;
     return p;
