@@ -14,6 +14,8 @@ scripts/python.sh
 # one thread each, two at once, is faster than one at a time with both).
 OMP_NUM_THREADS=1 ctest --test-dir build --output-on-failure -j2
 .venv/bin/python -m pytest -q bindings/python/tests
-# libFuzzer: every harness's corpus and past findings, then 20 s of fuzzing each (clang,
-# ASan and UBSan, build-san/). CI also runs the whole suite there (scripts/sanitize.sh test).
-scripts/sanitize.sh fuzz 20
+# libFuzzer: every harness's corpus and past findings, replayed once under ASan and UBSan
+# (clang, build-san/); nothing random, so a change that does not touch the readers cannot
+# fail here by chance. Open-ended fuzzing is its own command (scripts/sanitize.sh fuzz).
+# CI also runs the whole suite there (scripts/sanitize.sh test).
+scripts/sanitize.sh replay
