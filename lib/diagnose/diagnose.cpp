@@ -54,9 +54,13 @@ struct Knob {
 
 // The candidates that belong to the sensor, not to the sample or the geometry.
 bool sensor_effect(const Effect &e) { return e.name == "saturation" || e.name == "detection_threshold"; }
-// The candidates tested against a free angular shape before they are named: those of the
-// sensor and the geometry. A lobe is part of the sample's shape, which a free shape holds.
-bool shape_tested(const Effect &e) { return sensor_effect(e) || (e.geometric && e.name != "specular_lobe"); }
+// The candidates tested against a free angular shape before they are named: the ceiling and
+// the geometry. A lobe is part of the sample's shape, which a free shape holds. The detection
+// threshold is not: every receiver has one, and within the step limit, where the reader's
+// grids stop before returns run out, what it leaves is mostly the survivors' bias along the
+// angle, which a free curve takes up (a 1700-digit threshold beside an 1850-digit ceiling on
+// white paint: 3.8 % held-out gain against the family, 0.3 % under the free shape).
+bool shape_tested(const Effect &e) { return e.name == "saturation" || (e.geometric && e.name != "specular_lobe"); }
 
 // The value at which a sensor or geometric effect is absent (none for the threshold, whose
 // absence is no one value, and for what belongs to the sample).
@@ -490,11 +494,15 @@ struct ShapeSearch {
     double value = 0, uncertainty = 0;    // all folds' best (training steps summed), 1 sigma
     std::vector<double> fold_values;      // per fold, the value its own training steps choose
     double rms_before = 0, rms_after = 0, gain = 0, z = 0;
+    // The same gain in the likelihood's weights (Score::chi2: a range term counts as one
+    // independent value, as in the paired z), which the selection and the z are made in.
+    double gain_likelihood = 0;
     int points = 0;
     double seconds = 0;
     nlohmann::json json(const std::string &name) const {
         return {{"search", true}, {name, value}, {"uncertainty", uncertainty}, {"fold_values", fold_values},
-                {"heldout_rmse_before", rms_before}, {"heldout_rmse_after", rms_after}, {"gain", gain}, {"z", z},
+                {"heldout_rmse_before", rms_before}, {"heldout_rmse_after", rms_after}, {"gain", gain},
+                {"gain_likelihood", gain_likelihood}, {"z", z},
                 {"points", points}, {"seconds", seconds}};
     }
 };
@@ -539,7 +547,7 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
     out.points = int(pts.size());
     out.value = best_all();
     std::vector<float> before, after;
-    double c0 = 0, c1 = 0;
+    double c0 = 0, c1 = 0, l0 = 0, l1 = 0;
     long n0 = 0, n1 = 0;
     for (int f = 0; f < K; ++f) {
         const Point *b = &pts[0];
@@ -551,10 +559,12 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
         after.insert(after.end(), s1.terms.begin(), s1.terms.end());
         c0 += s0.chi2_terms(), n0 += s0.n_terms();
         c1 += s1.chi2_terms(), n1 += s1.n_terms();
+        l0 += s0.chi2(), l1 += s1.chi2();
     }
     out.rms_before = n0 > 0 ? std::sqrt(c0 / double(n0)) : 0;
     out.rms_after = n1 > 0 ? std::sqrt(c1 / double(n1)) : 0;
     out.gain = out.rms_before > 0 ? 1 - out.rms_after / out.rms_before : 0;
+    out.gain_likelihood = l0 > 0 ? 1 - std::sqrt(l1 / l0) : 0;
     out.z = paired_z(before, after);
     const Point &b = *std::min_element(pts.begin(), pts.end(), [](const Point &x, const Point &y) { return x.train_chi2 < y.train_chi2; });
     const double phi = std::max(1.0, b.train_n > 0 ? b.train_chi2 / b.train_n : 1.0);
@@ -684,6 +694,15 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     auto significant = [&](double z, double gain, double dbic, double in_gain) {
         return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop && gain <= o.max_gain_ratio * in_gain;
     };
+    // An offset or a tilt searched under the free shape (its interval is checked after).
+    // Its gain in the likelihood's weights must reach min_shape_gain (and --min-gain); and
+    // either its paired z exceeds min_z and it pays for itself in the base family's model at
+    // its value (the quasi-BIC falls by more than min_bic_drop, as for every candidate), or
+    // its free-shape gain alone reaches shape_gain_alone. `dbic`: the family's.
+    auto shape_passes = [&](const ShapeSearch &s, double dbic) {
+        return s.gain_likelihood >= std::max(o.min_shape_gain, o.min_gain) &&
+               ((s.z > o.min_z && dbic < -min_bic_drop) || s.gain >= o.shape_gain_alone);
+    };
     // Candidates ruled out for the rest of the selection, and why.
     std::map<std::string, std::string> excluded;
     std::map<std::tuple<std::string, double, double, double, double, double, double>, ShapeSearch> searched;
@@ -734,7 +753,10 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
                 const double phi = std::max(1.0, cur.in_sample.chi2() / double(cur.in_sample.n()));
                 const double dbic = (g.score.chi2() - cur.in_sample.chi2()) / (kTermsPerIndependentValue * phi) +
                                     double(e->parameters.size()) * std::log(n);
-                const double gain = ss.gain, z = ss.z;
+                // Its gain, like every trial's, is the base family's held-out gain at that value
+                // (what the finding's held-out RMS before and after show); its z and its rule
+                // are the free shape's.
+                const double gain = 1 - h.rms / cur.heldout_rms, z = ss.z;
                 trials.push_back({e, std::move(g), std::move(h), gain, 0, dbic, z, since(tc), std::move(ss)});
                 trials.back().in_gain = 1 - trials.back().fit.score.rms() / cur.in_sample.rms();
                 continue;
@@ -790,8 +812,11 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
         // no difference left to soak up. One the free shape explains is not tried again.
         std::vector<const Trial *> ranked;
         for (const auto &t : trials)
-            if (t.shape ? t.z > o.min_z && t.gain >= o.min_shape_gain : significant(t.z, t.gain, t.dbic, t.in_gain)) ranked.push_back(&t);
-        std::stable_sort(ranked.begin(), ranked.end(), [](const Trial *a, const Trial *b) { return a->gain > b->gain; });
+            if (t.shape ? shape_passes(*t.shape, t.dbic) : significant(t.z, t.gain, t.dbic, t.in_gain)) ranked.push_back(&t);
+        // A searched offset or tilt ranks by its free-shape gain: the family's at its value is
+        // what the family cannot follow of it.
+        auto rank_gain = [](const Trial *t) { return t->shape ? t->shape->gain : t->gain; };
+        std::stable_sort(ranked.begin(), ranked.end(), [&](const Trial *a, const Trial *b) { return rank_gain(a) > rank_gain(b); });
         // The larger of the curvature's and the folds' (jackknife) standard errors of a
         // trial's parameters: the first misses what the folds disagree on, the second what
         // they all share. Floored at a thousandth of the range: the folds' fits stop at a
@@ -870,7 +895,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             if (auto it = shape_tests.find(&t); it != shape_tests.end()) considered.back()["free_shape"] = it->second;
             if (t.shape) {
                 considered.back()["free_shape"] = t.shape->json(t.e->parameters[0].name);
-                considered.back()["free_shape"]["passes"] = t.z > o.min_z && t.gain >= o.min_shape_gain;
+                considered.back()["free_shape"]["passes"] = shape_passes(*t.shape, t.dbic);
             }
             if (&t != pick && excluded.count(t.e->name)) considered.back()["why_not"] = excluded[t.e->name];
         }

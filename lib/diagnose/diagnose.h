@@ -45,6 +45,16 @@ struct Options {
     // free angular shape of the sample (Problem::free_shape_heldout), by the paired test
     // (z > min_z) and by at least this relative gain in held-out RMS.
     double min_shape_gain = 0;
+    // An offset or a tilt searched under the free shape passes where its paired z > min_z
+    // and the base family's quasi-BIC at its value falls by more than min_bic_drop, or on
+    // its free-shape gain alone where that reaches this. A gain concentrated on the few
+    // steps near normal incidence (the fold of a negative offset) has heavy-tailed paired
+    // differences, and z stays below 3 at held-out gains of 50 %; a real shape's fold is
+    // one that no family at the true offset follows, whose quasi-BIC then rises (README,
+    // "A free angular shape"). This lies above the largest free-shape gain of any offset or
+    // tilt candidate whose interval left out 0 on the null scans of the 37 measured shapes
+    // (0.111, studies/diagnosis_rates.py, seed 1).
+    double shape_gain_alone = 0.15;
     double min_bic_drop = 10;
     double max_gain_ratio = 2;
     SimOptions simulation = default_simulation();

@@ -599,6 +599,12 @@ constexpr int kShapeRows = 360;
 // on the null scans of the measured shapes (grid 8) the held-out chi^2 changed by under
 // 0.1 % from the fourth round to the sixth.
 constexpr int kShapeRounds = 4;
+// A window enters s's update while the model expects to lose less than this share of its
+// beams. Beside a threshold the survivors' mean is not linear in s, but the multiplicative
+// update's fixed point is still model = data; leaving out every window short of all its beams
+// (the profile's rule) left the rows at the vanishing angle unfitted, and the free shape
+// there too poor to judge a threshold or what a threshold hides.
+constexpr float kShapeMostLost = 0.9f;
 
 // A linear receiver (no threshold, no ceiling) and a Lambertian base of unit tint:
 // what the factor table alone makes of the rays.
@@ -689,8 +695,10 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
             for (int c = 0; c < C; ++c) {
                 const std::size_t at = ref_.at(k, c), gi = g.at(0, k, c);
                 const double sg = noise_.sigma[at], sim = double(g.power[gi]) * r[std::size_t(c)], th = theta[gi];
+                // Windows the model expects to lose most beams of carry too little of s to move
+                // it; those it clips carry none.
                 if (!std::isfinite(sg) || !(std::isfinite(sim) && sim > 0) || !std::isfinite(th) || sim > clip ||
-                    !(g.missing[gi] < 0.02f))
+                    !(g.missing[gi] < kShapeMostLost))
                     continue;
                 const kernel::TexelPair tp = kernel::texel_pair(float(th), kernel::uint(kShapeRows));
                 const double w = sim * sim / (sg * sg), ratio = ref_.power[at] / sim;

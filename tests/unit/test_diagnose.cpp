@@ -648,7 +648,8 @@ TEST_CASE("a ceiling is searched only at or above the highest recorded reading",
     REQUIRE(e.range);
     auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
     CHECK(lo == Approx(highest - 0.5));
-    CHECK(hi == e.parameters[0].hi);
+    CHECK(hi == P.experiment().sensor.max_digits);
+    CHECK(hi == 4095);
     // Clipped readings pile up on the ceiling's digit.
     CHECK(P.evidence().max_return_count > 100);
 
@@ -661,11 +662,14 @@ TEST_CASE("a ceiling is searched only at or above the highest recorded reading",
     diagnose::Problem Q(pd, 8, *engine, diagnose::Options::default_simulation());
     CHECK(Q.evidence().max_return_count < 5);
     auto [plo, phi] = e.range(Q.evidence(), e.parameters[0]);
-    CHECK(plo == e.parameters[0].hi);
-    CHECK(phi == e.parameters[0].hi);
-    // The other effects keep their whole ranges.
+    CHECK(plo == 4095);
+    CHECK(phi == 4095);
+    // The threshold's range ends at max_digits too; the other effects keep their whole ranges.
     for (const auto &x : diagnose::effects())
-        if (x.name != "saturation") CHECK(!x.range);
+        if (x.name != "saturation" && x.name != "detection_threshold") CHECK(!x.range);
+    const auto &t = diagnose::find_effect("detection_threshold");
+    REQUIRE(t.range);
+    CHECK(t.range(Q.evidence(), t.parameters[0]).second == 4095);
 }
 
 TEST_CASE("each candidate effect names its parameters, keeps them in range and changes the forward model", "[diagnose]") {

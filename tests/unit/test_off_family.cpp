@@ -54,14 +54,16 @@ const nlohmann::json *finding(const nlohmann::json &report, const std::string &e
 }
 
 // What the diagnosis named about the sensor and the geometry, less synth's own threshold
-// (every synth scan has one, its truth says where).
+// (every synth scan has one, its truth says where), found within 5 % of its reading.
 std::set<std::string> sensor_or_geometry(const Run &r) {
     std::set<std::string> s;
     for (const auto &f : r.report["findings"]) {
         const std::string e = f["effect"];
         if (e == "specular_lobe" || e == "subcell_feature") continue;
-        if (e == "detection_threshold" &&
-            std::abs(double(f["parameters"]["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) < 50)
+        // In the sensor's own readings where its law is not the engine's ('readings').
+        const auto &p = f.contains("readings") ? f["readings"] : f["parameters"];
+        if (e == "detection_threshold" && std::abs(double(p["threshold_digits"]) - double(r.truth["sensor"]["threshold_digits"])) <
+                                              0.05 * double(r.truth["sensor"]["threshold_digits"]))
             continue;
         s.insert(e);
     }
@@ -120,8 +122,9 @@ TEST_CASE("a holder tilt on a real shape is named through the free shape", "[dia
 TEST_CASE("on a 16-bit linear receiver the diagnosis names synth's threshold in the sensor's own readings", "[diagnose][offfamily][slow]") {
     // The engine models any law by an exponential one through its end readings
     // (Sensor::engine_sensor); the threshold's finding gives both. synth's threshold is the
-    // power of 1300 digits of the paper's law, 275 readings of this receiver.
-    Run r = diagnose_measured("white_paint", 4, {}, "linear", 65535);
+    // power of 1300 digits of the paper's law, 275 readings of this receiver, which black
+    // paint's grazing steps reach.
+    Run r = diagnose_measured("black_paint", 4, {}, "linear", 65535);
     INFO(r.report["findings"].dump());
     CHECK(sensor_or_geometry(r).empty());
     const auto *f = finding(r.report, "detection_threshold");
