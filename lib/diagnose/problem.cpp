@@ -9,6 +9,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
 
 namespace fitmat::diagnose {
 
@@ -606,6 +607,18 @@ constexpr int kShapeRounds = 4;
 // there too poor to judge a threshold or what a threshold hides.
 constexpr float kShapeMostLost = 0.9f;
 
+// Fold f of `folds` over the steps, interleaved (step k in fold k mod folds): the steps it is
+// fitted on, and its own.
+std::pair<std::vector<char>, std::vector<char>> fold_masks(int steps, int folds, int f) {
+    const std::size_t n = static_cast<std::size_t>(steps);
+    std::vector<char> train(n), test(n);
+    for (int k = 0; k < steps; ++k) {
+        test[std::size_t(k)] = char(k % folds == f);
+        train[std::size_t(k)] = char(!test[std::size_t(k)]);
+    }
+    return {std::move(train), std::move(test)};
+}
+
 // A linear receiver (no threshold, no ceiling) and a Lambertian base of unit tint:
 // what the factor table alone makes of the rays.
 ParamSet shape_params(const Model &m) {
@@ -749,13 +762,8 @@ Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std:
             if (fold_models[j].same_geometry(fold_models[i])) same = j;
         theta[i] = same == i ? mean_incidence(fold_models[i]) : theta[same];
     }
-    const std::size_t S = std::size_t(steps());
     for (int f = 0; f < folds; ++f) {
-        std::vector<char> train(S), test(S);
-        for (int k = 0; k < steps(); ++k) {
-            test[std::size_t(k)] = char(k % folds == f);
-            train[std::size_t(k)] = char(!test[std::size_t(k)]);
-        }
+        const auto [train, test] = fold_masks(steps(), folds, f);
         const std::size_t i = fold_models.size() == 1 ? 0 : std::size_t(f);
         free_shape_fold(fold_models[i], theta[i], albedo, train, test, out);
     }
@@ -765,14 +773,9 @@ Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std:
 std::vector<Problem::ShapeFold> Problem::free_shape_folds(const Model &m, const std::vector<float> &albedo, int folds) {
     if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
     const std::vector<float> theta = mean_incidence(m);
-    const std::size_t S = std::size_t(steps());
     std::vector<ShapeFold> out(static_cast<std::size_t>(folds));
     for (int f = 0; f < folds; ++f) {
-        std::vector<char> train(S), test(S);
-        for (int k = 0; k < steps(); ++k) {
-            test[std::size_t(k)] = char(k % folds == f);
-            train[std::size_t(k)] = char(!test[std::size_t(k)]);
-        }
+        const auto [train, test] = fold_masks(steps(), folds, f);
         free_shape_fold(m, theta, albedo, train, test, out[std::size_t(f)].test, &out[std::size_t(f)].train);
     }
     return out;
