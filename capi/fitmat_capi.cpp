@@ -1,4 +1,4 @@
-// The C API (issue 7) over the C++ core: handles, the one try/catch firewall, and the
+// The C API over the C++ core: handles, the one try/catch firewall, and the
 // per-thread last error. Nothing here prints or exits.
 #include <fitmat/fitmat.h>
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# How often does the diagnosis name a hidden effect of a strength drawn from issue 5's
+# How often does the diagnosis name a hidden effect of a strength drawn from these
 # ranges, and how close does it get?
 #   angle_offset         0.5-3 deg, either sign
 #   holder_tilt          1-4 deg, either sign

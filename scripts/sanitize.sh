@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The sanitizer and fuzzing build (issue 9): clang, AddressSanitizer and UBSan on every
+# The sanitizer and fuzzing build: clang, AddressSanitizer and UBSan on every
 # target, the libFuzzer harnesses of tests/fuzz, in build-san/ beside the normal build.
 #   scripts/sanitize.sh replay           each harness over its corpus and its past findings
 #                                        once, nothing random (the test command's stage)
@@ -49,8 +49,15 @@ case "$what" in
     # diagnosis and fit tests for minutes each, ten times slower under ASan, which would not
     # fit CI's 90 minutes. scripts/test.sh runs them without sanitizers. Their names come from
     # the test binary, each escaped for ctest's regular expressions.
-    slow="^($(build-san/tests/fitmat_tests "[slow]" --list-test-names-only | sed '/^$/d' |
-      sed 's/[][().*+?^$|\\]/\\&/g' | paste -sd '|'))\$"
+    # Catch2 v2 exits from a listing with the number of tests it listed, so that code is
+    # checked against the count instead of read as a failure.
+    listed=0
+    names=$(build-san/tests/fitmat_tests "[slow]" --list-test-names-only | sed '/^$/d') || listed=$?
+    if [ -z "$names" ] || [ "$listed" -ne "$(printf '%s\n' "$names" | wc -l)" ]; then
+      echo "fitmat: listing the [slow] tests failed (exit $listed)" >&2
+      exit 1
+    fi
+    slow="^($(printf '%s\n' "$names" | sed 's/[][().*+?^$|\\]/\\&/g' | paste -sd '|'))\$"
     # One OpenMP thread per test, two tests at once (scripts/test.sh says why).
     OMP_NUM_THREADS=1 ASAN_OPTIONS="detect_leaks=0:strict_string_checks=1" ctest --test-dir build-san --output-on-failure -j2 -E "$slow"
     ;;

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Do corrected materials transfer (issue 6)? For each hidden effect: a scan A of white paint
+# Do corrected materials transfer? For each hidden effect: a scan A of white paint
 # carrying it, and a second scan B of the same sample (same seed, so the same texture) with
 # the holder turning about the other axis and no effect. A material is fitted on A with the
 # diagnosis's corrections (`fitmat fit`) and without (`--no-correct`); each predicts B

@@ -1,4 +1,4 @@
-// The per-frame call of an embedding simulator (fm_material_evaluate, issue 7): a
+// The per-frame call of an embedding simulator (fm_material_evaluate): a
 // material's expected return for a batch of ray hits, one invocation per hit. The same
 // arithmetic as lib/fit/evaluate.cpp's CPU path:
 //   power  = K f cos(theta) / R^2 (W), f = base BSDF (body plus lobe) in retro-reflection (fm/bsdf) times

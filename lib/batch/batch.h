@@ -1,4 +1,4 @@
-// `fitmat batch` (issue 8): fit a library of datasets into one output folder, one
+// `fitmat batch`: fit a library of datasets into one output folder, one
 // material folder per dataset, skip the ones whose inputs and options are unchanged,
 // and end with a browsable index. The CLI's threads and the Python Dask tasks both call
 // fit_one() per dataset and write_index() once, so their outputs are the same.
@@ -28,7 +28,7 @@ namespace fitmat::batch {
 struct Options {
     FitOptions fit;
     bool diagnose = true;   // run the diagnosis too; its findings go into the index
-    bool correct = true;    // and fit under its sensor and geometry corrections (issue 6)
+    bool correct = true;    // and fit under its sensor and geometry corrections
 };
 
 // The options that change a material, as the JSON recorded in batch.json and hashed.

@@ -1,4 +1,4 @@
-// `fitmat diagnose` (issue 5): what the simulation gets wrong, named. A constrained
+// `fitmat diagnose`: what the simulation gets wrong, named. A constrained
 // physical model (model.h) is fitted to the scan; greedy forward selection then adds the
 // candidate extension (effects/) whose held-out gain is largest and significant, until
 // none is. Each finding carries its parameters, their uncertainty and the measured gain.
@@ -107,7 +107,7 @@ FittedScan fit_scan(const Dataset &dataset, FitOptions options, bool diagnose, b
                     const Progress &progress = {});
 
 // The corrections of a diagnosis's findings about the sensor and the geometry, from its
-// final model, for the fit (issue 6). Empty when it found none.
+// final model, for the fit. Empty when it found none.
 Corrections corrections(const Diagnosis &diagnosis);
 Diagnosis diagnose(const Dataset &dataset, const Options &options, Engine &engine, const Progress &progress = {});
 

@@ -1,4 +1,4 @@
-// The beam's width measured where the plate ends (issue 6, beam_divergence): the
+// The beam's width measured where the plate ends (beam_divergence): the
 // knife-edge method of beam profiling (ISO 11146-3's moving knife edge). A footprint that
 // straddles the plate's edge returns the plate's power times the share of the beam on the
 // plate plus the holder's behind it times the rest; as the holder turns, the footprints

@@ -1,4 +1,4 @@
-// The diagnosis's constrained physical model (issue 5): one base BSDF family with shared
+// The diagnosis's constrained physical model: one base BSDF family with shared
 // roughness, a per-cell albedo (one scalar per grid position, not per degree), the
 // datasheet's sensor and the nominal poses; and the candidate extensions that change it.
 // Each extension is one file in effects/: its parameters with units and ranges, and how

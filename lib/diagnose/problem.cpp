@@ -591,8 +591,8 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
 }
 
 namespace {
-// The free shape's rows: one per degree, as a measured_factor of 90 rows reads them
-// (texel centres at j + 0.5 deg, bilinear between them, held beyond the outer ones).
+// The free shape's rows: four per degree, as a measured_factor of 360 rows reads them
+// (texel centres at (j + 0.5) / 4 deg, bilinear between them, held beyond the outer ones).
 constexpr int kShapeRows = 360;
 // Rounds of the free shape's fit: each simulates the model, profiles each cell's albedo,
 // and moves every row of s by its least-squares scale. The update of row j from the

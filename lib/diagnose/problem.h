@@ -1,4 +1,4 @@
-// The diagnosis's data, noise model and objective (issue 5). The reference grids of a
+// The diagnosis's data, noise model and objective. The reference grids of a
 // scan, the noise of every value estimated from the data, and the score of any batch of
 // models: the noise-weighted residuals of the grids' power and missing fraction, with
 // each cell's albedo profiled out (its least-squares best for the steps fitted). A beam
@@ -108,9 +108,9 @@ public:
     std::vector<Score> evaluate(std::span<const Model> models, const std::vector<float> &albedo,
                                 const std::vector<char> &fit_steps = {}, const std::vector<char> &score_steps = {},
                                 bool keep_terms = false);
-    // The model's sensor and geometry with a free angular shape in place of its BSDF
-    // (issue 36): a Lambertian base times one curve s(theta) shared by every cell, one
-    // value per degree (the measured_factor's 90 texel rows, ../shared/MDL.md), times each
+    // The model's sensor and geometry with a free angular shape in place of its BSDF:
+    // a Lambertian base times one curve s(theta) shared by every cell, four values per
+    // degree (360 texel rows, read as a measured_factor reads them, ../shared/MDL.md), times each
     // cell's albedo. Per fold f of `folds` (step k in fold k mod folds), s and the albedo
     // are fitted on the other steps under fold_models[f] (one model per fold, or one for
     // all) and scored on fold f's; the folds' terms are concatenated in fold order

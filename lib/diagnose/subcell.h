@@ -1,4 +1,4 @@
-// The sub-cell feature test (issue 6, effects/subcell_feature.cpp): structure smaller
+// The sub-cell feature test (effects/subcell_feature.cpp): structure smaller
 // than a grid cell, which a per-cell albedo averages away, found in the returns.
 #pragma once
 

@@ -1,4 +1,4 @@
-// The test (issue 6, "Unexplained structure"):
+// The test ("Unexplained structure"):
 //   residual   z = (M - S) / sigma per (step, cell) power term before the step limit, the
 //              final model's expected grid S and the noise model's sigma (problem.h);
 //   statistic  binned means: the covariate cut into `bins` quantile bins (ties kept in one
@@ -177,7 +177,7 @@ std::vector<CovariateTest> unexplained(Problem &P, const Model &model, const std
         {"incidence_angle_deg", "deg", "the incidence angle", "The base BSDF's angular shape or the poses differ from the data in a way no named effect describes.", {}},
         {"u_m", "m", "u", "A pattern across the sample that a per-cell albedo does not absorb: structure that changes with angle along u (a finish, a tilt about v).", {}},
         {"v_m", "m", "v", "A pattern across the sample that a per-cell albedo does not absorb: structure that changes with angle along v (a finish, a tilt about u).", {}},
-        {"range_m", "m", "the range", "The range law (1/R^2, issue 3) or a range-dependent receiver gain; a scan at another range tells which.", {}},
+        {"range_m", "m", "the range", "The range law (1/R^2) or a range-dependent receiver gain; a scan at another range tells which.", {}},
         {"time_s", "s", "acquisition time", "The sensor's response or the source's power drifts during the scan (warm-up); a scan in the reverse order tells it from angle.", {}},
         {"intensity_digits", "digits", "the intensity level", "The digits law (eq. 1) is off at these levels: the receiver is not the datasheet's exponential.", {}},
         {"missing_fraction", "1", "the missing fraction", "Cells near dropouts are biased in a way the detection threshold does not describe.", {}},

@@ -1,4 +1,4 @@
-// Unexplained structure (issue 6): after selection, do the final model's residuals still
+// Unexplained structure: after selection, do the final model's residuals still
 // depend on an observable covariate? One test per covariate, the family of them
 // corrected for multiple testing, so that a scan the model explains reports nothing.
 #pragma once
@@ -19,7 +19,7 @@ struct UnexplainedOptions {
     int permutations = 1999;          // of the residuals, fixed seed
     std::uint64_t seed = 20261213;
     // Family-wise error rate over the covariates (Holm): a scan its model explains
-    // reports something in at most 1% of scans, well inside issue 6's 5%.
+    // reports something in at most 1% of scans, well inside a 5% false-alarm rate.
     double alpha = 0.01;
     // Practical significance: the binned means must explain this share of the residual
     // variance. Structure below it would lower the RMSE by under half of it (0.5%) if

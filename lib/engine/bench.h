@@ -27,7 +27,7 @@ struct BenchOptions {
 // The bench's `with_factors` rows and its per-hit evaluation both read it.
 FactorTable bench_factors(int cells);
 
-// Returns the JSON of issue 3: {"machine", "experiment", "backends": {"scalar", "cpu",
+// Returns the bench's JSON: {"machine", "experiment", "backends": {"scalar", "cpu",
 // "vulkan": {"device", "batches": {...}, "with_factors": {...}, "best_rays_per_s", ...}},
 // "grid_search_s", ...}.
 nlohmann::json run_bench(const BenchOptions &options, const std::function<void(const std::string &)> &log = {});

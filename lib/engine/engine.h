@@ -1,4 +1,4 @@
-// The forward model's backends (issue 3): given a layout and a batch of parameter sets,
+// The forward model's backends: given a layout and a batch of parameter sets,
 // simulated intensity grids for all of them in one call.
 #pragma once
 

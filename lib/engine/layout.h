@@ -14,7 +14,7 @@
 
 namespace fitmat {
 
-// The sample geometry in M: triangles with texture coordinates (issue 3). The default is
+// The sample geometry in M: triangles with texture coordinates. The default is
 // the plate's rectangle around the ROI, its texture coordinates mapping the ROI onto
 // [0, 1]^2 so that cell (i, j) of the material is grid position (i, j).
 struct Mesh {
@@ -82,7 +82,7 @@ struct Layout {
 
 Layout make_layout(const Experiment &experiment, const GridSpec &spec, const SimOptions &options = {});
 
-// The turntable axis and centre of a sweep, estimated from the nominal poses (issue 5):
+// The turntable axis and centre of a sweep, estimated from the nominal poses:
 // the rotation axis of pose_k * pose_0^-1 averaged over steps, through the sample
 // centre. Returns M -> S pose of step k turned by extra_deg about that axis.
 glm::dmat4 turned_pose(const Experiment &experiment, int step, double extra_deg);

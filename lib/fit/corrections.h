@@ -1,4 +1,4 @@
-// What a diagnosis found about a scan's sensor and geometry (issue 6), in the terms of the
+// What a diagnosis found about a scan's sensor and geometry, in the terms of the
 // forward model. `fitmat fit` applies them to the simulation that computes the measured
 // factors, so that the factors describe the sample rather than this sensor's threshold and
 // ceiling or this holder's offset and tilt; a material simulated under a new experiment

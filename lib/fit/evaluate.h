@@ -1,4 +1,4 @@
-// The per-frame call of an embedding simulator (issue 7): a material's expected return for
+// The per-frame call of an embedding simulator: a material's expected return for
 // a batch of ray hits, each given by its texture coordinate, incidence angle and range.
 #pragma once
 

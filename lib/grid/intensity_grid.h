@@ -30,7 +30,7 @@ struct GridSet {
     std::vector<std::int32_t> hits;               // returns within the window
     std::vector<double> missing_fraction;         // NaN where no beam's central ray hits the window
     std::vector<double> roi_missing_fraction;     // per step, over the whole ROI
-    // The noise the diagnosis weighs residuals by (issue 5), NaN where undefined:
+    // The noise the diagnosis weighs residuals by, NaN where undefined:
     std::vector<double> power_se;                 // standard error of the eq. 2 mean, W (2+ returns)
     std::vector<double> power_spread;             // returns' relative sample SD in the window (2+ returns)
     std::vector<double> effective_returns;        // (sum w)^2 / sum w^2 of eq. 3's weights

@@ -1,4 +1,4 @@
-// report.html of a diagnosis (issue 5): residuals against incidence angle, u, v and
+// report.html of a diagnosis: residuals against incidence angle, u, v and
 // intensity level, before and after each finding, as PNG images beside the page.
 #pragma once
 

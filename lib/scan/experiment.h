@@ -24,7 +24,7 @@ inline constexpr double kDefaultBeamDivergenceMrad = 1.0;
 inline constexpr double kDefaultRangeNoiseM = 0.002;
 inline constexpr double kDefaultMaxDigits = 4095;
 // Received power of a Lambertian target of unit BSDF value at 1 m, normal incidence:
-// P = K f cos(theta) / R^2 with K in W m^2 sr (issue 3's radiometry). The value puts a
+// P = K f cos(theta) / R^2 with K in W m^2 sr (the range equation for a target that fills the beam, ../shared/FORMAT.md). The value puts a
 // white paint (rho ~ 0.85) near 3.5 mW, where the paper's sensor reads ~1900 digits.
 inline constexpr double kDefaultRadiometricConstant = 0.0129;
 

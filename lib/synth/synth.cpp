@@ -209,7 +209,7 @@ public:
             glm::dvec3 dn = h.surface == Surface::wall ? d : r * d;
             double cos_t = std::clamp(-glm::dot(dn, h.normal), 0.0, 1.0);
             double f = is_sample ? sample_bsdf(t_, seed_, h.uv, std::acos(cos_t)) : rho_over_pi;
-            // Received power, W: P = K f cos(theta) / R^2 (issue 3's radiometry).
+            // Received power, W: P = K f cos(theta) / R^2 (the range equation for a target that fills the beam, ../shared/FORMAT.md).
             double p = e_.sensor.radiometric_constant * f * cos_t / (h.t * h.t) / double(pattern_.size());
             out.power += p;
             wr += p * h.t;

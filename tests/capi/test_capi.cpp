@@ -1,4 +1,4 @@
-// The C API (issue 7) through libfitmat.so alone: its error paths (NULL handles, wrong
+// The C API through libfitmat.so alone: its error paths (NULL handles, wrong
 // sizes, dead handles, bad paths), scans from folders and from memory, fits, materials,
 // per-hit evaluation and diagnosis; and the C++ wrapper (fitmat.hpp) the CLI is built on.
 // Scans come from the CLI's synth.

@@ -1,4 +1,4 @@
-# libFuzzer harnesses (issue 9), built with clang when FITMAT_FUZZ is on: scripts/sanitize.sh
+# libFuzzer harnesses, built with clang when FITMAT_FUZZ is on: scripts/sanitize.sh
 # builds them into build-san/ with AddressSanitizer and UBSan. Each also becomes a ctest
 # test that runs its committed corpus (seeds and every past finding, regressions/) once.
 foreach(h ply experiment material scan_memory)

@@ -1,4 +1,4 @@
-// `fitmat batch` (issue 8): naming, the input hash, resuming, failures that do not stop
+// `fitmat batch`: naming, the input hash, resuming, failures that do not stop
 // the batch, interruption that writes nothing, and the index's numbers.
 #include "cli.h"
 

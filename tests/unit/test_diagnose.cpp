@@ -1,4 +1,4 @@
-// The diagnosis (issue 5): scans from synth with one hidden effect, or two, or none; the
+// The diagnosis: scans from synth with one hidden effect, or two, or none; the
 // diagnosis sees only the scan, never the generator's settings, and must name the effect,
 // recover its parameters and report a positive held-out gain. The tests read the truth
 // only to check the answer.

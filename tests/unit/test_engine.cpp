@@ -260,8 +260,8 @@ int compare_to_scalar(const SimGrids &a, const SimGrids &b, const std::vector<Pa
     int compared = 0;
     for (size_t i = 0; i < a.power.size(); ++i) {
         const ParamSet &p = batch[i / (size_t(b.steps) * b.cells)];
-        // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5
-        // (issue 3), 1e-3 in a noisy threshold's transition (the Vulkan test says why)
+        // The vectorised build reorders float arithmetic (-ffast-math): relative 1e-5,
+        // 1e-3 in a noisy threshold's transition (the Vulkan test says why)
         // and past it, where the survivors' mean is a ratio of tail probabilities (a
         // window with 1e-12 expected hits differed by 1.1e-5).
         const bool transition = p.threshold_sigma_digits > 0 && b.missing[i] > 1e-3;
@@ -329,7 +329,7 @@ Agreement compare_to_cpu(const SimGrids &a, const SimGrids &b, const std::vector
             continue;
         }
         if (std::isnan(b.power[i])) continue;
-        // Relative 1e-5 (issue 3). One exception, stated: under a noisy threshold a
+        // Relative 1e-5. One exception, stated: under a noisy threshold a
         // cell whose beams are partly lost weighs them by Phi((d - thr)/sigma), and
         // d = ln(P/scale)/ln(base) turns a 1e-6 float difference in P into 2.4e-4
         // digits, which Phi's tail (phi/Phi ~ 4 at -4 sigma) amplifies ~70-fold. There
@@ -731,7 +731,7 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
                 INFO("family " << family << (factors ? " with" : " without") << " factors, hit " << i << " at " << th[i] << " deg");
                 // Both work in float with fm/common.h's cos, sin and log, in the same order
                 // (the CPU path without FMA contraction), but a driver may contract or
-                // reorder: 1e-5 relative in power (issue 3's bound), and in digits
+                // reorder: 1e-5 relative in power, and in digits
                 // 1e-5 of ln P amplified by 1/ln(base) = 237: 0.01 digit. Far down a steep
                 // lobe (exp of -50 or less) float rounding of the exponent exceeds 1e-5
                 // relative; there the margin is 1e-5 of the sensor's lowest reading (eq. 1

@@ -168,7 +168,7 @@ TEST_CASE("a fitted material loads back and reproduces its fitted grids within t
 TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches the grid search cheaply") {
     // Default settings on default scans (seed 1). The paper reports < 2 % relative
     // per-position error in-sample; the optimizer must reach 99 % of the grid search's
-    // best reward with at most 5 % of its evaluations (issue 4).
+    // best reward with at most 5 % of its evaluations.
     auto engine = make_cpu_engine();
     for (const auto &mat : synth::library()) {
         synth::Options o;

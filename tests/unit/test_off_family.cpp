@@ -1,4 +1,4 @@
-// The diagnosis on forms its model does not share (issue 36): scans of real measured
+// The diagnosis on forms its model does not share: scans of real measured
 // retro-reflection shapes (synth --material measured:NAME, data/README.md), which lie in
 // none of the model's BSDF families. On such a scan with nothing hidden, a turntable offset
 // or a tilt soaks up the difference between the real shape and the family; the free-shape

@@ -1,4 +1,4 @@
-// Corrected materials transfer (issue 6): a material fitted on scan A under the corrections
+// Corrected materials transfer: a material fitted on scan A under the corrections
 // of A's diagnosis predicts a second scan B of the same sample better than one fitted
 // without them when A's turntable zero was off, its holder tilted, its sensor clipped or
 // its threshold was raised, and no worse when A had no effect or a wider beam (recorded,

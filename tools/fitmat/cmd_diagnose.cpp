@@ -50,7 +50,7 @@ Runner add_diagnose(CLI::App &app) {
                 "held-out gain (k-fold over steps: paired z > 3 on held-out residuals, quasi-BIC down by more than 10,\n"
                 "held-out gain at most twice the in-sample gain).\n"
                 "A ceiling or geometry effect must also explain what no curve along the angle can: under a free angular\n"
-                "shape of the sample (a Lambertian base times one 90-row curve shared by every cell, times the albedo\n"
+                "shape of the sample (a Lambertian base times one 360-row curve shared by every cell, times the albedo\n"
                 "map, fitted per fold) it must predict the held-out steps better (paired z > 3), and its 95% interval\n"
                 "must leave out the value without it (offset and tilt 0, the datasheet's beam and max_digits).\n"
                 "angle_offset and holder_tilt are searched under that shape itself ('free_shape' in the JSON), and may\n"

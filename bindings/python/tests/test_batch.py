@@ -1,4 +1,4 @@
-"""`fitmat batch` and its Dask twin (issue 8): the same outputs from both, and the pages
+"""`fitmat batch` and its Dask twin: the same outputs from both, and the pages
 checked in a real browser (Debian's headless Chromium through its ChromeDriver)."""
 import csv
 import json

@@ -1,4 +1,4 @@
-// angle_offset (issue 5): the turntable's zero is off. Each step's true pose is its
+// angle_offset: the turntable's zero is off. Each step's true pose is its
 // nominal pose turned by offset_deg about the turntable axis, which is estimated from the
 // nominal poses (turned_pose in lib/engine/layout.h), in the sense in which angle_deg grows.
 #include <fitmat/diagnose/model.h>

@@ -1,4 +1,4 @@
-// beam_divergence (issue 6): the real beam is wider than the datasheet says. Its 1/e^2
+// beam_divergence: the real beam is wider than the datasheet says. Its 1/e^2
 // full angle is divergence_mrad; the engine's footprint is a fixed pattern of Gaussian
 // sub-rays of sigma = divergence / 4 (lib/engine/layout.cpp), each hitting the sample
 // where it lands and taking that cell's albedo. A wider beam mixes neighbouring cells once

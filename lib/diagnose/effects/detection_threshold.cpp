@@ -1,4 +1,4 @@
-// detection_threshold (issue 5): returns below a threshold are lost. A reading d (digits,
+// detection_threshold: returns below a threshold are lost. A reading d (digits,
 // paper eq. 1 inverted) survives with probability Phi((d - threshold_digits) / noise_digits)
 // (threshold noise and speckle together, 1 sigma in digits), so the survivors near it are
 // biased high and the missing fraction follows the predicted power (fm/sensor.h).

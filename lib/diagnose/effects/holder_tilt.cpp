@@ -1,4 +1,4 @@
-// holder_tilt (issue 5): the sample is tilted about its own +u axis by tilt_deg
+// holder_tilt: the sample is tilted about its own +u axis by tilt_deg
 // (right-hand rule), applied in the sample frame M before the nominal pose.
 #include <fitmat/diagnose/model.h>
 

@@ -1,4 +1,4 @@
-// saturation (issue 5): readings clip at ceiling_digits, possibly below the datasheet's
+// saturation: readings clip at ceiling_digits, possibly below the datasheet's
 // max_digits; detection still sees the true reading (fm/sensor.h).
 #include <fitmat/diagnose/model.h>
 

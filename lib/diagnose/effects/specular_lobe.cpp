@@ -1,4 +1,4 @@
-// specular_lobe (issue 5): a lobe the one base family lacks. The extension adds
+// specular_lobe: a lobe the one base family lacks. The extension adds
 // microfacet_ggx_smith_bsdf (../shared/MDL.md, fm/bsdf/ggx.h) of tint `weight` and
 // roughness `roughness` to the base, as df::normalized_mix of the two with weights 1 and
 // `weight` would; both are scaled by the cell's albedo.

@@ -1,4 +1,4 @@
-// subcell_feature (issue 6): structure smaller than a grid cell, such as a scratch or a
+// subcell_feature: structure smaller than a grid cell, such as a scratch or a
 // metal finger. A per-cell albedo averages it away, so no expected grid can show it; the
 // returns within a cell show it, because those that land on it disagree with the rest
 // beyond the noise, at every step that puts a beam on it.

@@ -1,4 +1,4 @@
-// The forward model's BSDFs in two halves (issue 3): per-parameter constants, computed
+// The forward model's BSDFs in two halves: per-parameter constants, computed
 // once per parameter set, and an evaluation that reads per-sub-ray terms, which depend
 // only on the geometry and so are computed once per layout (CPU) or per invocation
 // (shaders). retro_<family>(tint, roughness, c, s2) composes the two halves and is the
