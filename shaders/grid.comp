@@ -7,7 +7,7 @@
 // (lavapipe, Mesa 22.3) loads a storage buffer lane by lane behind a branch, and fetches a
 // texel buffer without one. Its fetch of any format but 8-bit RGBA is a call
 // (lp_bld_sample_soa.c); 8-bit RGBA is fetched inline, by an AVX2 gather of 32 bits a
-// lane, but the returns read as four such fetches a vec4 made calls slower (README).
+// lane, but the returns read as four such fetches a vec4 made calls slower.
 #version 450
 // Invocations per workgroup (constant_id 1): 64 on a GPU; on a CPU driver 8, one SIMD
 // row, so that small batches fill their workgroups.

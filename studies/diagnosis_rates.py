@@ -25,7 +25,8 @@ import subprocess
 import sys
 import tempfile
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+import common
+
 # What belongs to the sample, not to the sensor or the geometry.
 SAMPLE_EFFECTS = {"specular_lobe", "subcell_feature"}
 # A named threshold further than this from synth's own is counted as misplaced.
@@ -84,8 +85,9 @@ def main():
     ap.add_argument("--only", default="", help="comma-separated measured names")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--effect", default="", help="NAME:LO:HI, e.g. angle_offset:0.5:3")
-    ap.add_argument("--fitmat", default=os.path.join(ROOT, "build", "tools", "fitmat"))
+    common.add_fitmat_option(ap)
     a = ap.parse_args()
+    a.fitmat = common.fitmat(a.fitmat)
     todo = a.only.split(",") if a.only else names(a.fitmat)
     seeds = [int(s) for s in a.seeds.split(",")]
     effect = None
@@ -114,10 +116,7 @@ def main():
                "thresholds_misplaced": sum(r["threshold_error_digits"] is not None and
                                            abs(r["threshold_error_digits"]) > THRESHOLD_MATCH_DIGITS for r in ok),
                "rejected_by_free_shape": sum(not t["free_shape"]["passes"] for r in ok for t in r["free_shape_tests"])}
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump({"summary": summary, "scans": recs}, f, indent=1)
-    os.replace(tmp, a.out)
+    common.write_json(a.out, {"summary": summary, "scans": recs})
     print(json.dumps(summary), file=sys.stderr)
 
 

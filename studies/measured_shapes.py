@@ -16,7 +16,8 @@ import subprocess
 import sys
 import tempfile
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+import common
+
 
 
 def names(fitmat):
@@ -53,8 +54,9 @@ def main():
     ap.add_argument("--only", default="", help="comma-separated measured names")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--fitmat", default=os.path.join(ROOT, "build", "tools", "fitmat"))
+    common.add_fitmat_option(ap)
     a = ap.parse_args()
+    a.fitmat = common.fitmat(a.fitmat)
     todo = a.only.split(",") if a.only else names(a.fitmat)
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         futs = [pool.submit(one, a.fitmat, n, a.grid, a.correct, work, a.seed) for n in todo]
@@ -72,10 +74,7 @@ def main():
                "no_clipped_texel": sum(r["clipped_share"] == 0 for r in ok),
                "physical_beats_single_held_out": sum(r["physical"]["held_out_mre"] < r["single"]["held_out_mre"] for r in both),
                "compared": len(both)}
-    tmp = a.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump({"summary": summary, "shapes": recs}, f, indent=1)
-    os.replace(tmp, a.out)
+    common.write_json(a.out, {"summary": summary, "shapes": recs})
     print(json.dumps(summary), file=sys.stderr)
 
 

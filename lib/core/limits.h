@@ -1,4 +1,4 @@
-// Documented caps on input sizes (README "Limits"). Each is checked with a clear error
+// Documented caps on input sizes (docs/limits.md). Each is checked with a clear error
 // before any allocation that depends on it.
 #pragma once
 

@@ -589,7 +589,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     // A scan whose every window reads the same, within a digit (a sensor clipped at every
     // angle), says only that the sample is brighter than the ceiling everywhere. A model
     // bright enough to be clipped wherever the data are fits it exactly, whatever else it
-    // carries: on the four ceiling scans of scripts/detection_rates.sh, all clipped
+    // carries: on the four ceiling scans of studies/detection_rates.sh, all clipped
     // throughout, a lobe was named beside the ceiling every time, and with the lobe left
     // out an offset, a tilt or a sub-cell feature in its place. Only the sensor's candidates
     // (the ceiling, the threshold) are tried there, and no sub-cell feature is searched.
@@ -605,7 +605,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
             else if (!clipped || sensor_effect(find_effect(n))) candidates.push_back(&find_effect(n));
     // The beam's width, measured on the plate's edges where the scan reaches them: there the
     // beam_divergence candidate is not fitted to the grids, where a wider beam also
-    // describes texture at the grid's spacing (README, "fitmat diagnose", limits). Where no
+    // describes texture at the grid's spacing (docs/limits.md). Where no
     // edge can be measured, the grids' trial runs as before.
     std::vector<std::string> held;
     KnifeEdge edge;
@@ -689,7 +689,7 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     nlohmann::json families_kept = nlohmann::json::array();
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
     const double min_bic_drop = o.min_bic_drop;
-    // The significance rule (README, "fitmat diagnose"): held-out z, held-out gain, quasi-BIC,
+    // The significance rule (docs/method.md): held-out z, held-out gain, quasi-BIC,
     // and a held-out gain that the in-sample gain accounts for.
     auto significant = [&](double z, double gain, double dbic, double in_gain) {
         return z > o.min_z && gain >= o.min_gain && dbic < -min_bic_drop && gain <= o.max_gain_ratio * in_gain;

@@ -30,7 +30,7 @@ struct Options {
     int folds = 5;                            // k-fold over steps, interleaved (step k in fold k mod folds)
     std::vector<std::string> candidates;      // effects to try; empty: all
     std::vector<std::uint32_t> families;      // base families the baseline tries; empty: all five
-    // Significance (README, "fitmat diagnose"): a candidate is kept when it predicts the
+    // Significance (docs/method.md): a candidate is kept when it predicts the
     // held-out steps better than the model before it by a paired test (z > min_z: one-sided
     // p < 0.0013, under 1% over the six candidates of a stage), its held-out gain is at
     // least min_gain, and its quasi-BIC falls by more than min_bic_drop ("very strong"
@@ -50,8 +50,8 @@ struct Options {
     // its free-shape gain alone where that reaches this. A gain concentrated on the few
     // steps near normal incidence (the fold of a negative offset) has heavy-tailed paired
     // differences, and z stays below 3 at held-out gains of 50 %; a real shape's fold is
-    // one that no family at the true offset follows, whose quasi-BIC then rises (README,
-    // "A free angular shape"). This lies above the largest free-shape gain of any offset or
+    // one that no family at the true offset follows, whose quasi-BIC then rises (docs/method.md,
+    // sensor and geometry effects under a free shape). This lies above the largest free-shape gain of any offset or
     // tilt candidate whose interval left out 0 on the null scans of the 37 measured shapes
     // (0.111, studies/diagnosis_rates.py, seed 1).
     double shape_gain_alone = 0.15;

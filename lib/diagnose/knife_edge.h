@@ -4,7 +4,7 @@
 // plate plus the holder's behind it times the rest; as the holder turns, the footprints
 // cross the edge at many offsets, and the shape of that crossing is the beam's profile,
 // whatever the sample's texture. The grids cannot tell a wider beam from texture at the
-// grid's spacing (README, "fitmat diagnose", limits); the edge can. Readings clipped at a
+// grid's spacing (docs/limits.md); the edge can. Readings clipped at a
 // ceiling are censored readings there, and a side of the crossing whose beams were all lost
 // under the detection threshold has its level tied to the other's, so the crossing is read
 // beside either sensor effect too.

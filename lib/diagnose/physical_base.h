@@ -17,7 +17,7 @@ struct PhysicalOptions {
     int folds = 5;                  // k-fold over steps for the lobe's held-out test
     // Held-out power chi^2 share a lobe must gain to be kept. A lobe has two parameters
     // more than the body alone; on a scan of a shape the body family holds, its held-out
-    // gain is the noise it fits, well under 1 % on the synth library (README, "fitmat fit").
+    // gain is the noise it fits, well under 1 % on the synth library (docs/method.md).
     double min_lobe_gain = 0.02;
     int budget = 60;                // Nelder-Mead evaluations per refinement
 };

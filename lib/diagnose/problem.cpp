@@ -32,7 +32,7 @@ constexpr int kAlbedoSubdivision = 4;
 constexpr double kRangeMaxIncidenceDeg = 70;
 constexpr int kRangeMinReturns = 20;
 // At most this many of a step's returns are read for range terms, evenly strided: ten times
-// what the paper's raster puts in the ROI (about 400), so that a cloud near the caps (README,
+// what the paper's raster puts in the ROI (about 400), so that a cloud near the caps (docs/limits.md,
 // "Limits") adds tens of MB and not its own size again for each cached geometry.
 constexpr std::size_t kRangeMaxPerStep = 4096;
 // A return further than this many sigmas from its step's own plane is left out, and a

@@ -82,7 +82,7 @@ float albedo_field(const std::vector<float> &albedo, int n, int k, FactorTable &
 class Problem {
 public:
     // The dataset and the engine must outlive the problem: it reads the dataset's returns
-    // in place (a copy would double the memory of a scan near the caps, README "Limits").
+    // in place (a copy would double the memory of a scan near the caps, docs/limits.md).
     Problem(const Dataset &dataset, int grid, Engine &engine, SimOptions simulation);
 
     // The reader's grids of the dataset, the mixed returns (mixed_beams) left out of their power.

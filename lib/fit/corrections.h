@@ -24,7 +24,7 @@ struct Corrections {
     double offset_deg = 0, tilt_deg = 0, divergence_mrad = -1;
     // A beam measured wider than the datasheet (diagnose/knife_edge.h), mrad: recorded, not
     // applied. Simulated under it, the factors become a deconvolution of the scan's grids,
-    // which amplifies its noise (README, "Do corrected materials transfer?"). < 0: none.
+    // which amplifies its noise (docs/limits.md). < 0: none.
     double measured_divergence_mrad = -1;
     std::vector<std::string> effects;   // the findings they come from, in order
 

@@ -67,7 +67,7 @@ public:
             if (roi_.contains({m.x, m.y})) ++out_.roi_points;
             if (++kept_ > max_points_)
                 throw Error(ErrorKind::limit, source_ + ": the dataset keeps more than " + std::to_string(max_points_) +
-                                                  " points over its steps (the cap; README, Limits): use fewer or sparser clouds");
+                                                  " points over its steps (the cap, docs/limits.md): use fewer or sparser clouds");
             out_.points.push_back(sp);
         }
     }

@@ -4,7 +4,7 @@
 // only to check the answer.
 //
 // Strengths lie inside the issue's ranges and where a 90-step, 16 x 16 scan of the
-// material holds the effect clearly (README, "fitmat diagnose", states the detection
+// material holds the effect clearly (docs/method.md, states the detection
 // limits measured on such scans). Tolerances are a few times the spread the folds and
 // the curvature give on such scans, or the model differences named at each one.
 #include "helpers.h"
@@ -130,7 +130,7 @@ TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
 // puts the plate's plane elsewhere. Black paint's returns vanish at 40-50 deg, so it has no
 // grazing end for the power to show an offset or a tilt on, and before the range terms
 // (lib/diagnose/problem.cpp) neither was named on it from 1.4 deg and 3.8 deg. Tolerances:
-// 0.15 deg, the largest error over 36 scans of scripts/detection_rates.sh (README): such a
+// 0.15 deg, the largest error over 36 scans of studies/detection_rates.sh: such a
 // finding reports 0.03-0.10 deg (the range profile's curvature, at least half the finest
 // search grid's 0.0625 deg), and on black paint the grid terms near its vanishing angle,
 // where the threshold's model is least exact, pull a positive offset by up to 0.15 deg.
@@ -190,7 +190,7 @@ TEST_CASE("diagnosis finds a turntable offset and a holder tilt together", "[dia
     CHECK(n == std::set<std::string>{"angle_offset", "holder_tilt"});
 }
 
-// Marked [!mayfail]: since the tilt is searched under the free angular shape (README, "A free
+// Marked [!mayfail]: since the tilt is searched under the free angular shape (docs/method.md, "A free
 // angular shape"), this scan's tilt comes out at 2.19 deg, outside the 0.15 deg below; the
 // clamps' shadow on the ROI's edges, which the model's mesh does not hold, reaches the power
 // terms that the free shape leaves to geometry. Its other checks still hold.
@@ -281,7 +281,7 @@ TEST_CASE("diagnosis finds a ceiling below max_digits", "[diagnose][slow]") {
 }
 
 TEST_CASE("a scan clipped throughout names its ceiling and nothing else", "[diagnose][slow]") {
-    // 1565 digits clips every window of white paint (seed 3001 of scripts/detection_rates.sh):
+    // 1565 digits clips every window of white paint (seed 3001 of studies/detection_rates.sh):
     // the data then say only that the sample is brighter than the ceiling everywhere. A lobe
     // bright enough to be clipped at every angle fitted them exactly (held-out RMS 3e-5 noise
     // units) and was named, and without it an offset. Every candidate is tried.
@@ -316,7 +316,7 @@ TEST_CASE("diagnosis names nothing beyond the detection threshold on scans witho
         n.erase("detection_threshold");
         CHECK(n.empty());
         // Nor does any covariate still explain the residuals (the rate over many seeds is
-        // measured by scripts/false_alarms.sh, README).
+        // measured by studies/false_alarms.sh).
         CHECK(r.report["unexplained"].empty());
         CHECK(r.report["covariate_tests"]["tests"].size() == 8);
         // Where the threshold is found it is synth's own, the one every LiDAR has.
@@ -326,7 +326,7 @@ TEST_CASE("diagnosis names nothing beyond the detection threshold on scans witho
 }
 
 TEST_CASE("diagnosis names nothing on the null scan where a lobe trial once won without a lobe", "[diagnose][slow]") {
-    // A regression: on this null scan (scripts/false_alarms.sh, seed 2011) the
+    // A regression: on this null scan (studies/false_alarms.sh, seed 2011) the
     // specular_lobe trial, which refits the base family, won with a lobe of weight 0, and
     // a lobe was named for what was the family's gain. The base was then revised instead
     // (base_revisions). Since the albedo profile also covers the cells that no window
@@ -361,7 +361,7 @@ TEST_CASE("diagnosis names nothing on the null scan where a lobe trial once won 
 TEST_CASE("diagnosis finds a beam wider than the datasheet on a finely structured sample and not on the same sample without it",
           "[diagnose][slow]") {
     // An open weave: structure at the grid's spacing, which a wider footprint mixes and
-    // which the grids cannot tell from a wider beam (README, "fitmat diagnose", limits; this
+    // which the grids cannot tell from a wider beam (docs/limits.md; this
     // test was [!shouldfail] while the diagnosis fitted the beam to them). The beam is
     // measured on the plate's edges instead (knife_edge.h), whatever the texture.
     // Both run the same three candidates: the others do not change what is named here,
@@ -544,7 +544,7 @@ TEST_CASE("diagnosis finds two hidden effects together", "[diagnose][slow]") {
     CHECK(n.count("detection_threshold") == 1);
     if (const auto *f = finding(r.report, "saturation")) CHECK(std::abs(double((*f)["parameters"]["ceiling_digits"]) - 1850) < 10);
     // 40 digits: with the ceiling beside it the threshold is found 20-25 digits low on
-    // such scans (README, "fitmat diagnose", limits).
+    // such scans (docs/limits.md).
     if (const auto *f = finding(r.report, "detection_threshold"))
         CHECK(std::abs(double((*f)["parameters"]["threshold_digits"]) - 1700) < 40);
 }

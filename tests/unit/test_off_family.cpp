@@ -4,7 +4,7 @@
 // or a tilt soaks up the difference between the real shape and the family; the free-shape
 // test (Problem::free_shape_heldout) must keep it from being named. With an effect hidden,
 // its signature across the plate must still name it. The rates over all 37 shapes are
-// measured by studies/diagnosis_rates.py (README, "fitmat diagnose"); these are single,
+// measured by studies/diagnosis_rates.py (docs/method.md); these are single,
 // seeded scans at 8 x 8, the fit's default grid.
 #include "helpers.h"
 

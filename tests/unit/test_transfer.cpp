@@ -102,8 +102,8 @@ TEST_CASE("a material corrected for a ceiling predicts a second scan better", "[
 
 TEST_CASE("a material corrected for a raised detection threshold predicts a second scan better", "[diagnose][transfer][slow]") {
     // The correction removes the survivors' upward bias only in the windows near the
-    // threshold's transition, a small share of B's: `scripts/transfer.sh`, which predicts B
-    // under B's own 1300-digit threshold, measures 0.8 % on this scan (README). Everything
+    // threshold's transition, a small share of B's: `studies/transfer.sh`, which predicts B
+    // under B's own 1300-digit threshold, measures 0.8 % on this scan (studies/transfer.sh). Everything
     // is seeded, so the comparison is exact, not statistical; only the direction is asked.
     Transfer t = transfer(44, {"detection_threshold=1700"}, {"detection_threshold"});
     REQUIRE(t.corrections.effects == std::vector<std::string>{"detection_threshold"});
@@ -113,7 +113,7 @@ TEST_CASE("a material corrected for a raised detection threshold predicts a seco
 
 TEST_CASE("a beam measured wider than the datasheet is recorded and not applied to the factors", "[diagnose][transfer][slow]") {
     // Simulated under the measured beam, the factors deconvolve A's grids and carry A's
-    // noise, amplified, into B (README, "Do corrected materials transfer?"): the beam is
+    // noise, amplified, into B (docs/limits.md): the beam is
     // recorded, and the material is the one fitted without it.
     Transfer t = transfer(46, {"beam_divergence=8"}, {"beam_divergence"});
     REQUIRE(t.corrections.effects == std::vector<std::string>{"beam_divergence"});
@@ -122,7 +122,7 @@ TEST_CASE("a beam measured wider than the datasheet is recorded and not applied 
     CHECK(t.corrections.json().contains("not_applied"));
     CHECK(t.corrected_rmse <= 1.01 * t.uncorrected_rmse);
     // Why it is not applied: applied, the material predicts B worse than without it. This
-    // is the README's figure (run with -s to see the values); seeded, so exact.
+    // is studies/transfer.sh's figure (run with -s to see the values); seeded, so exact.
     CHECK(t.beam_applied_rmse > t.corrected_rmse);
 }
 

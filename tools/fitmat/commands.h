@@ -14,7 +14,7 @@
 
 namespace fitmat::cli {
 
-// Exit codes (README): 0 ok, 1 bad input or failure, 2 usage.
+// Exit codes (docs/cli.md): 0 ok, 1 bad input or failure, 2 usage.
 inline constexpr int kExitOk = 0, kExitBadInput = 1, kExitUsage = 2;
 
 using Runner = std::function<int()>;

@@ -290,7 +290,7 @@ def compare(material, measured, simulated):
 
 
 def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.0, report=None):
-    """What the simulation gets wrong (README, "fitmat diagnose"), as a dict. `effects`:
+    """What the simulation gets wrong (docs/method.md), as a dict. `effects`:
     the candidate effects to try (default: all, see effects()); `families`: the base
     families the baseline tries (default: all five); `report`: a folder for report.html."""
     names = ",".join(effects).encode() if effects else None

@@ -28,7 +28,7 @@ def _load():
             return ctypes.CDLL(str(path))
         except OSError as e:
             tried.append(f"{path} ({e})")
-    raise ImportError("fitmat: libfitmat.so not found; build it (README, set-up) or set FITMAT_LIBRARY. Tried: " + "; ".join(tried))
+    raise ImportError("fitmat: libfitmat.so not found; build it (scripts/build.sh) or set FITMAT_LIBRARY. Tried: " + "; ".join(tried))
 
 
 lib = _load()

@@ -52,7 +52,7 @@ typedef enum fm_status {
     FM_ERR_INVALID_ARGUMENT = -1, /* NULL where a value is needed, a wrong size, a dead handle */
     FM_ERR_BAD_INPUT = -2,        /* a file or an in-memory scan the library cannot accept */
     FM_ERR_IO = -3,               /* reading or writing failed */
-    FM_ERR_LIMIT = -4,            /* a documented cap was passed (README, "Limits") */
+    FM_ERR_LIMIT = -4,            /* a documented cap was passed (docs/limits.md) */
     FM_ERR_DEVICE = -5,           /* no usable Vulkan device, or the device failed */
     FM_ERR_OUT_OF_MEMORY = -6,
     FM_ERR_INTERNAL = -7,         /* a bug: please report it with fm_last_error() */
@@ -239,7 +239,7 @@ FM_API fm_status fm_simulate(size_t *returns, fm_context *ctx, const fm_material
 FM_API fm_status fm_compare(char **comparison_json, const fm_material *material, const fm_scan *measured, const fm_scan *simulated);
 
 /* ---------------------------------------------------------------------------- */
-/* Diagnosis: what the simulation gets wrong, named (README, "fitmat diagnose").  */
+/* Diagnosis: what the simulation gets wrong, named (docs/method.md).  */
 
 typedef struct fm_diagnose_options {
     uint32_t struct_size;
@@ -259,7 +259,7 @@ FM_API fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_sca
 FM_API fm_status fm_diagnose_effects(char **effects_json);
 
 /* ---------------------------------------------------------------------------- */
-/* Batch fitting: what `fitmat batch` runs (README, "fitmat batch"). A cluster   */
+/* Batch fitting: what `fitmat batch` runs (docs/cli.md). A cluster   */
 /* runs fm_batch_fit once per dataset, on any worker, and fm_batch_index once.   */
 
 /* The output folder names of `count` dataset folders, as `fitmat batch` names them:

@@ -27,13 +27,13 @@ Effect saturation_effect() {
     // A sensor that clips at C records no reading above C: the ceiling lies at or above the
     // highest single reading, less half a digit (readings are whole digits). Without this a
     // ceiling inside the spread of the readings could stand in for a misfit of the cell means
-    // (silica black, whose readings sit just above the threshold: README, false alarms).
+    // (silica black, whose readings sit just above the threshold: studies/false_alarms.sh).
     // And every reading above C reads C, so a ceiling that clips leaves a plateau: many
     // returns on the highest digit. With fewer than kMinPlateau there, nothing was clipped
     // and the range closes at the datasheet's max_digits. Unclipped speckled readings put
     // 5 or more returns on their top digit in 0.1 % of scans (rounded normal samples of
     // 1e3-2e5 returns with synth's 5 % speckle, 11.6 digits, 1000 draws each:
-    // scripts/plateau_chance.py); a clipped scan puts hundreds there. A 0.2 % gain from a
+    // studies/plateau_chance.py); a clipped scan puts hundreds there. A 0.2 % gain from a
     // 2057-digit ceiling at the netting's one brightest return (kapton netting, seed 5, beam
     // and offset) was the misfit it absorbed.
     e.range = [](const Evidence &ev, const Parameter &p) {

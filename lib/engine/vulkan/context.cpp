@@ -76,7 +76,7 @@ VkInstance create_instance(bool validation, bool debug_utils) {
 } // namespace
 
 void check(VkResult r, const char *what) {
-    // Fault injection for the tests (README, "No device, lost device"): FITMAT_VULKAN_FAULT
+    // Fault injection for the tests (docs/capi.md, "Devices"): FITMAT_VULKAN_FAULT
     // names a call ("allocating" or "dispatch") that then fails as out of device memory or as
     // a lost device, the two failures a real GPU gives that lavapipe never does.
     static const char *fault = std::getenv("FITMAT_VULKAN_FAULT");

@@ -12,21 +12,20 @@
 # uniformly (Python's random, seeded with FIRST_SEED, so a run can be repeated), diagnoses
 # each at 16 x 16, and prints per scan the truth, the fitted value of the effect's trial (the
 # one kept, else the last stage's), its gain and z, and whether it was named; then the rate
-# per effect and per strength band. The threshold and the ceiling are drawn from what a
+# per effect and per strength band (OUT_DIR/detection_rates.json). The threshold and the ceiling are drawn from what a
 # noise-free scan of each material reads (one per material, written once into OUT_DIR).
 # JOBS scans run at once, one OpenMP thread each (scripts/test.sh says why).
-#   scripts/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS] [EFFECT...]
+#   studies/detection_rates.sh [SCANS_PER_EFFECT] [OUT_DIR] [FIRST_SEED] [JOBS] [EFFECT...]
 #   (EFFECT...: only these; default all five)
-# FITMAT=PATH runs another build of fitmat; scripts/snapshot.sh makes a copy that keeps
-# running while this tree rebuilds (a copy of the binary alone loads this tree's library).
-set -euo pipefail
-cd "$(dirname "$0")/.."
+# FITMAT=PATH runs another fitmat; by default a private copy of this tree's build
+# (studies/preamble.sh says why).
+source "$(dirname "$0")/preamble.sh"
 scans=${1:-6}
 out=${2:-out/detection_rates}
 first=${3:-3001}
 jobs=${4:-2}
 only="${*:5}"
-export F=${FITMAT:-build/tools/fitmat} OUT=$out
+export OUT=$out
 mkdir -p "$out"
 for m in white_paint black_paint astroquartz; do
   [ -f "$out/$m.profile.json" ] && continue
@@ -79,10 +78,12 @@ for effect in ("angle_offset", "holder_tilt", "detection_threshold", "saturation
 PY
 python3 - "$out" <<'PY'
 import glob, json, sys
+sys.path.insert(0, "studies")
+import common
 # The parameter each effect is judged by, and the edge between its weak and strong bands.
 param = {"angle_offset": ("offset_deg", 1.5), "holder_tilt": ("tilt_deg", 2.5), "detection_threshold": ("threshold_digits", None),
          "saturation": ("ceiling_digits", None), "specular_lobe": ("weight", 0.3)}
-rates = {}
+rates, scans = {}, []
 for r in sorted(glob.glob(sys.argv[1] + "/*_[0-9]*.json")):
     if r.endswith(".truth.json") or r.endswith(".profile.json"):
         continue
@@ -97,6 +98,9 @@ for r in sorted(glob.glob(sys.argv[1] + "/*_[0-9]*.json")):
     fitted = found[0]["parameters"] if found else (t["parameters"] if t else {})
     band = "all" if edge is None else ("weak" if abs(truth[key]) < edge else "strong")
     rates.setdefault((effect, band), []).append(bool(found))
+    scans.append({"scan": r.split("/")[-1][:-5], "effect": effect, "truth": truth, "fitted": fitted, "named": bool(found),
+                  "gain": t["gain"] if t else None, "z": t["z"] if t else None,
+                  "others": [f["effect"] for f in d["findings"] if f["effect"] != effect]})
     shown = "  ".join(f"{k} {truth[k]:7.2f} fitted {fitted.get(k, float('nan')):7.2f}" for k in truth)
     print(f"{r.split('/')[-1][:-5]:32s} {shown}  gain {t['gain'] if t else float('nan'):7.4f} "
           f"z {t['z'] if t else float('nan'):6.2f} named: {'yes' if found else 'no':3s} others: "
@@ -105,4 +109,8 @@ for (effect, band), hits in sorted(rates.items()):
     key, edge = param[effect]
     where = "" if edge is None else f" {'below' if band == 'weak' else 'from'} {key} {edge}"
     print(f"{effect}{where}: named in {sum(hits)} of {len(hits)}")
+common.write_json(sys.argv[1] + "/detection_rates.json", {
+    "summary": {"generator": "fitmat synth (white and black paint, astroQuartz for ceilings), one effect hidden", "grid": 16,
+                "rates": [{"effect": e, "band": b, "named": sum(h), "scans": len(h)} for (e, b), h in sorted(rates.items())]},
+    "scans": scans})
 PY

@@ -5,18 +5,16 @@
 # diagnosis's corrections (`fitmat fit`) and without (`--no-correct`); each predicts B
 # (`fitmat simulate --compare`) under B's own conditions, which include its sensor's
 # detection threshold (synth's default, 1300 digits): an experimenter knows the sensor of the
-# second scan. Prints the prediction errors side by side.
+# second scan. Prints the prediction errors side by side; OUT_DIR/<effect>/row.json holds each.
 # Rows are MATERIAL:EFFECT (EFFECT none, or NAME=VALUE) with their seed; beam_divergence is
 # hidden in kapton netting, the one library material with structure at the cells' spacing
-# (README, "fitmat diagnose", limits).
-#   scripts/transfer.sh [OUT_DIR] [GRID] [ROW...]   (rows by their effect name; default all)
-# FITMAT=PATH runs another build of fitmat; scripts/snapshot.sh makes a copy that keeps
-# running while this tree rebuilds (a copy of the binary alone loads this tree's library).
-set -euo pipefail
-cd "$(dirname "$0")/.."
+# (docs/limits.md).
+#   studies/transfer.sh [OUT_DIR] [GRID] [ROW...]   (rows by their effect name; default all)
+# FITMAT=PATH runs another fitmat; by default a private copy of this tree's build
+# (studies/preamble.sh says why).
+source "$(dirname "$0")/preamble.sh"
 out=${1:-out/transfer}
 grid=${2:-16}
-F=${FITMAT:-build/tools/fitmat}
 mkdir -p "$out"
 printf "%-34s %-44s %12s %12s %8s\n" "hidden in scan A" "corrections found" "RMSE corr." "RMSE uncorr." "gain"
 rows=(41:white_paint:none 42:white_paint:angle_offset=2 43:white_paint:holder_tilt=4 44:white_paint:detection_threshold=1700
@@ -41,10 +39,15 @@ for row in "${rows[@]}"; do
   done
   python3 - "$d" "$effect" <<'PY'
 import json, sys
+sys.path.insert(0, "studies")
+import common
 d, effect = sys.argv[1], sys.argv[2]
 c, u = (json.load(open(f"{d}/{m}.json")) for m in ("corrected", "uncorrected"))
 keys = ("threshold_digits", "noise_digits", "ceiling_digits", "offset_deg", "tilt_deg", "divergence_mrad", "measured_divergence_mrad")
 found = ", ".join(f"{k}={c['corrections'][k]:.4g}" for k in keys if k in c["corrections"]) or "none"
 print(f"{effect:34s} {found[:44]:44s} {c['rmse_w']:12.4g} {u['rmse_w']:12.4g} {100 * (1 - c['rmse_w'] / u['rmse_w']):7.1f}%")
+common.write_json(f"{d}/row.json", {"generator": "fitmat synth, scan A with the effect, scan B about the other axis",
+                                    "hidden": effect, "corrections": c["corrections"], "rmse_w_corrected": c["rmse_w"],
+                                    "rmse_w_uncorrected": u["rmse_w"], "gain": 1 - c["rmse_w"] / u["rmse_w"]})
 PY
 done

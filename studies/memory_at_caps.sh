@@ -1,18 +1,17 @@
 #!/usr/bin/env bash
-# Peak memory of each command near the input caps (issue 9; README, "Limits"). Synthesizes a
+# Peak memory of each command near the input caps (docs/limits.md). Synthesizes a
 # scan of STEPS steps, grows every step's cloud to POINTS points (the scan's own returns,
 # repeated with a jitter well inside a grid cell, so every point is kept), then runs grids,
 # fit, fit with its diagnosis, and diagnose on it under /usr/bin/time -v and prints each one's
-# peak resident memory, wall time and exit status. The defaults are the caps: 4 steps of
+# peak resident memory, wall time and exit status (OUT_DIR/memory_at_caps.json). The defaults are the caps: 4 steps of
 # 50,000,000 points, 200,000,000 kept points in all (2.8 GB of PLY under OUT).
-#   scripts/memory_at_caps.sh [OUT_DIR] [STEPS] [POINTS]
-set -euo pipefail
-cd "$(dirname "$0")/.."
+#   studies/memory_at_caps.sh [OUT_DIR] [STEPS] [POINTS]
+# FITMAT=PATH runs another fitmat; by default a private copy of this tree's build
+# (studies/preamble.sh says why).
+source "$(dirname "$0")/preamble.sh"
 out=${1:-out/memory_at_caps}
 steps=${2:-4}
 points=${3:-50000000}
-F=$PWD/build/tools/fitmat
-[ -x "$F" ] || { echo "memory_at_caps: build first (README, set-up)" >&2; exit 2; }
 [ -x /usr/bin/time ] || { echo "memory_at_caps: needs /usr/bin/time (apt-get install time)" >&2; exit 2; }
 rm -rf "$out"
 mkdir -p "$out"
@@ -65,9 +64,19 @@ measure() {
   rss=$(awk -F': ' '/Maximum resident set size/ {printf "%.2f", $2 / 1e6}' "$out/$name.time")   # kB to GB
   wall=$(awk -F': ' '/Elapsed \(wall clock\)/ {print $2}' "$out/$name.time")
   printf '%-22s peak %6s GB  wall %8s  exit %d\n' "$name" "$rss" "$wall" "$rc"
+  printf '{"command": "%s", "peak_gb": %s, "wall": "%s", "exit": %d}\n' "$name" "$rss" "$wall" "$rc" >> "$out/rows.jsonl"
 }
 echo "memory_at_caps: $steps steps x $points points on $(nproc) cores, $(awk '/MemTotal/ {printf "%.0f GB", $2 / 1048576}' /proc/meminfo)"
 measure grids grids "$out/scan" --grid 64 --json "$out/grids.json" --quiet
 measure fit_no_correct fit "$out/scan" --grid 16 --folds 0 --no-correct --backend cpu --out "$out/material"
 measure fit fit "$out/scan" --grid 16 --folds 2 --backend cpu --out "$out/material_corrected"
 measure diagnose diagnose "$out/scan" --grid 16 --folds 2 --backend cpu --json "$out/diagnosis.json"
+python3 - "$out" "$steps" "$points" <<'PY'
+import json, sys
+sys.path.insert(0, "studies")
+import common
+out, steps, points = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+rows = [json.loads(l) for l in open(out + "/rows.jsonl")]
+common.write_json(out + "/memory_at_caps.json", {"generator": "fitmat synth, every cloud grown to the points given",
+                                                  "steps": steps, "points_per_step": points, "rows": rows})
+PY
