@@ -34,8 +34,7 @@ layout(constant_id = 6) const bool SPECKLE = true;
 layout(constant_id = 7) const bool SINGLE = false;
 // Beams per invocation: 1 on a GPU, which wants many invocations; on a CPU driver 4, so
 // that each parameter set's fields, which it gathers lane by lane (see Params), and its loop
-// iteration serve them all. With 4, a P = 1024 call of the bench took 0.208 s against 0.230
-// (medians of 30 alternated calls, lavapipe, throwaway driver); 8 gained no more. The host
+// iteration serve them all (8 gains no more than 4 on lavapipe). The host
 // asks for 1 where a set's code is long (a lobe, a noisy threshold): it is written out once
 // per beam, and compiling it took lavapipe seconds.
 layout(constant_id = 8) const uint BEAMS = 1u;

@@ -20,9 +20,10 @@ add_dependencies(fitmat_tests fitmat)
 target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE
   FITMAT_CLI="$<TARGET_FILE:fitmat>"
-  FITMAT_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+  FITMAT_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data")
 include(Catch)
-catch_discover_tests(fitmat_tests)
+# A test that needs a device it does not find exits with 77, which ctest reports as skipped.
+catch_discover_tests(fitmat_tests PROPERTIES SKIP_RETURN_CODE 77 ENVIRONMENT FITMAT_TEST_SKIP_CODE=77)
 
 # The C API through libfitmat.so alone.
 add_executable(fitmat_capi_tests unit/main.cpp capi/test_capi.cpp)
@@ -62,3 +63,10 @@ set_tests_properties("example: embed_sensor runs a simulator loop on the materia
 if(FITMAT_FUZZ)
   add_subdirectory(fuzz)
 endif()
+
+# The tree itself: lib/fitmat's layers, and docs/cli.md against every command's --help.
+add_test(NAME "layering: no lower layer of lib/fitmat includes a higher one"
+  COMMAND ${CMAKE_COMMAND} -DSOURCE=${PROJECT_SOURCE_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/layering.cmake)
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME "docs: cli.md holds every command's --help"
+  COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/cli_doc.py $<TARGET_FILE:fitmat> --check)

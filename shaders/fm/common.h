@@ -1,4 +1,4 @@
-// Shared by GLSL (shaders/*.comp) and C++ (lib/engine/kernel.h): one source of the
+// Shared by GLSL (shaders/*.comp) and C++ (lib/fitmat/engine/kernel.h): one source of the
 // forward model's arithmetic, so the Vulkan and CPU backends evaluate the same physics.
 // Written in the common subset of both languages: float literals carry 'f', functions
 // are FM_INLINE, vectors are GLSL's or glm's (which mirrors GLSL), no references.

@@ -1,9 +1,9 @@
 // Structs that host and shaders share, std430 layout (scalars and vec4 only).
-// lib/engine/kernel.h static_asserts their sizes.
+// lib/fitmat/engine/kernel.h static_asserts their sizes.
 #ifndef FM_TYPES_H
 #define FM_TYPES_H
 
-// BSDF family ids (fm/bsdf/*.h); the registry in lib/model/bsdf.cpp names them.
+// BSDF family ids (fm/bsdf/*.h); the registry in lib/fitmat/model/bsdf.cpp names them.
 const uint FM_DIFFUSE_CLASSIC = 0u;  // Oren-Nayar, libbsdf up to SDK 2024.0
 const uint FM_DIFFUSE_FUJII = 1u;    // Fujii's improved Oren-Nayar, SDK 2024.1+
 const uint FM_SIMPLE_GLOSSY = 2u;

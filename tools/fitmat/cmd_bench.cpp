@@ -3,7 +3,7 @@
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 #include <fitmat/diagnose/diagnose.h>
-#include <fitmat/engine/bench.h>
+#include <fitmat/bench/bench.h>
 #include <fitmat/fit/evaluate.h>
 #include <fitmat/synth/synth.h>
 

@@ -1,6 +1,6 @@
 // Dispatch over the BSDF families by id (fm/types.h). Adding a family: one file in
 // fm/bsdf/ (its consts, eval and retro_ forms), one case in each function here, one
-// registration line in lib/model/bsdf.cpp.
+// registration line in lib/fitmat/model/bsdf.cpp.
 #ifndef FM_BSDF_H
 #define FM_BSDF_H
 #include "terms.h"

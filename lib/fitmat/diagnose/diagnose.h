@@ -1,0 +1,114 @@
+// `fitmat diagnose`: what the simulation gets wrong, named. A constrained
+// physical model (model.h) is fitted to the scan; greedy forward selection then adds the
+// candidate extension (effects/) whose held-out gain is largest and significant, until
+// none is. Each finding carries its parameters, their uncertainty and the measured gain.
+#pragma once
+
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/diagnose/unexplained.h>
+#include <fitmat/engine/engine.h>
+#include <fitmat/fit/fit.h>
+#include <fitmat/scan/dataset.h>
+
+#include <nlohmann/json.hpp>
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+// The one candidate tested on the returns rather than as a grid model (subcell.h).
+inline constexpr const char *kSubcellFeature = "subcell_feature";
+// The stage name of a revised base (family, roughness) that a lobe trial found without a
+// lobe: adopted, reported in "base_revisions", never named as a finding or corrected for.
+inline constexpr const char *kBaseRevision = "base_revision";
+
+struct Options {
+    int grid = 16;
+    int folds = 5;                            // k-fold over steps, interleaved (step k in fold k mod folds)
+    std::vector<std::string> candidates;      // effects to try; empty: all
+    std::vector<std::uint32_t> families;      // base families the baseline tries; empty: all five
+    // Significance (docs/method.md): a candidate is kept when it predicts the
+    // held-out steps better than the model before it by a paired test (z > min_z: one-sided
+    // p < 0.0013, under 1% over the six candidates of a stage), its held-out gain is at
+    // least min_gain, and its quasi-BIC falls by more than min_bic_drop ("very strong"
+    // evidence on Kass and Raftery's scale), and its held-out gain is at most
+    // max_gain_ratio times its in-sample gain. For nested models the held-out gain falls
+    // short of the in-sample one (the extra parameters fit some noise); one well above it
+    // comes from how the per-cell albedo, profiled on the training steps, generalises: the
+    // candidate regularises the albedo rather than describing the data.
+    double min_z = 3;
+    double min_gain = 0;
+    // A sensor or geometric effect must also predict the held-out steps better under a
+    // free angular shape of the sample (Problem::free_shape_heldout), by the paired test
+    // (z > min_z) and by at least this relative gain in held-out RMS.
+    double min_shape_gain = 0;
+    // An offset or a tilt searched under the free shape passes where its paired z > min_z
+    // and the base family's quasi-BIC at its value falls by more than min_bic_drop, or on
+    // its free-shape gain alone where that reaches this. A gain concentrated on the few
+    // steps near normal incidence (the fold of a negative offset) has heavy-tailed paired
+    // differences, and z stays below 3 at held-out gains of 50 %; a real shape's fold is
+    // one that no family at the true offset follows, whose quasi-BIC then rises
+    // (docs/method.md). This lies above the largest free-shape gain of any offset or tilt
+    // candidate whose interval left out 0 on the null scans of the 37 measured shapes
+    // (studies/results/diagnosis_nulls_grid8.json).
+    double shape_gain_alone = 0.15;
+    double min_bic_drop = 10;
+    double max_gain_ratio = 2;
+    SimOptions simulation = default_simulation();
+    UnexplainedOptions unexplained;          // the covariate tests after selection (unexplained.h)
+
+    static SimOptions default_simulation() {
+        SimOptions s;
+        s.range_samples = 8;   // the expected grids of a noisy reader, as the fit's
+        return s;
+    }
+};
+
+// One stage of the selection: the model after it, and its scores.
+struct Stage {
+    std::string effect;                       // empty for the baseline
+    Model model;
+    std::vector<float> albedo;
+    Score in_sample;
+    double heldout_rms = 0, heldout_rel_rmse = 0;
+    std::vector<double> fold_rms;
+    std::vector<float> heldout_terms;
+    std::vector<std::vector<double>> fold_params;   // per fold, the effect's parameters
+    double seconds = 0;
+};
+
+struct Diagnosis {
+    nlohmann::json report;
+    std::vector<Stage> stages;                // baseline, then one per finding
+};
+
+using Progress = std::function<void(const std::string &stage, double share)>;
+
+Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
+// The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
+// with the problem it was made on (for its report), which reads `dataset`: keep it alive.
+struct ForFit {
+    std::unique_ptr<Problem> problem;
+    Diagnosis diagnosis;
+};
+ForFit diagnose_for_fit(const Dataset &dataset, int grid, Engine &engine, const Progress &progress = {});
+
+// `fitmat fit` whole: with `diagnose` a diagnosis first (ForFit), whose sensor and
+// geometry findings correct the fit when `correct`; with options.base physical the
+// sample's physical model (physical_base.h) fitted under those corrections; then the fit.
+struct FittedScan {
+    ForFit diagnosis;                  // empty problem when not diagnosed
+    FitResult fit;
+};
+FittedScan fit_scan(const Dataset &dataset, FitOptions options, bool diagnose, bool correct, Engine &engine,
+                    const Progress &progress = {});
+
+// The corrections of a diagnosis's findings about the sensor and the geometry, from its
+// final model, for the fit. Empty when it found none.
+Corrections corrections(const Diagnosis &diagnosis);
+Diagnosis diagnose(const Dataset &dataset, const Options &options, Engine &engine, const Progress &progress = {});
+
+} // namespace fitmat::diagnose

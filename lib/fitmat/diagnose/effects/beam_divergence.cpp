@@ -1,0 +1,31 @@
+// beam_divergence: the real beam is wider than the datasheet says. Its 1/e^2
+// full angle is divergence_mrad; the engine's footprint is a fixed pattern of Gaussian
+// sub-rays of sigma = divergence / 4 (lib/fitmat/engine/layout.cpp), each hitting the sample
+// where it lands and taking that cell's albedo. A wider beam mixes neighbouring cells once
+// the footprint, stretched by 1 / cos(theta) along the incidence plane, reaches a grid
+// spacing, and at the ROI's edge mixes in the plate around it.
+#include <fitmat/diagnose/model.h>
+
+namespace fitmat::diagnose {
+
+Effect beam_divergence_effect() {
+    Effect e;
+    e.name = "beam_divergence";
+    e.meaning = "the beam is wider than the datasheet says: footprints mix neighbouring cells at grazing incidence";
+    e.parameters = {{"divergence_mrad", "mrad", 0, 16, "1/e^2 full angle of the beam"}};
+    e.geometric = true;
+    e.set = [](Model &m, std::span<const double> x) { m.divergence_mrad = x[0]; };
+    e.get = [](const Model &m) { return std::vector<double>{m.divergence_mrad}; };
+    // Recorded, not applied to the factors (fit/corrections.h).
+    e.correct = [](const Model &m, Corrections &c) { c.measured_divergence_mrad = m.divergence_mrad; };
+    e.active = [](const Model &m) { return m.divergence_mrad >= 0; };
+    // Around the datasheet's value and up to eight times it, never past the range.
+    e.starts = [](const Evidence &ev, const Model &) {
+        std::vector<std::vector<double>> s;
+        for (double f : {2.0, 4.0, 8.0}) s.push_back({std::min(16.0, f * ev.datasheet_divergence_mrad)});
+        return s;
+    };
+    return e;
+}
+
+} // namespace fitmat::diagnose

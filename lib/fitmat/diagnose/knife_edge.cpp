@@ -1,0 +1,847 @@
+// The knife-edge measurement of the beam (knife_edge.h).
+//
+//   return     where its beam's central ray meets the surface plane under the model's pose
+//              (the raster direction is exact, the range is noisy), x its signed distance
+//              beyond the edge, and s the footprint's spread across the edge per radian of
+//              beam angle: |d x / d alpha| over the beam's two transverse angles, at that
+//              hit. A Gaussian beam of 1/e^2 full angle D has sigma = D / 4 in each angle
+//              (as lib/fitmat/engine/layout.cpp samples it), so to first order the share of its
+//              power on the plate is F = Phi(-x / (s D / 4)).
+//   window     a step's returns within kWindow_m of the edge: y = A F + B (1 - F), with A
+//              and B (plate and beyond, each step its own: both change with the angle)
+//              fitted on relative residuals, y the return's power over its step's median
+//              on that side. The readings at a ceiling's plateau (clipped) are censored
+//              readings (Sums, below); the raster's beams there with no echo (lost under
+//              the threshold) count for their side but are no term of the fit (Censor). Steps whose widest candidate footprint
+//              (kMaxDivergence) would not fit in the window are left out, and so are steps
+//              without returns, read or censored, at least a third of the window from the
+//              edge on each side.
+//   tie        where one side of a step's window has no read return, its level is only
+//              bounded; there B = rho A, ln rho linear in the angle, fitted with the
+//              divergence and then held.
+//   edge       found along each of the ROI's four sides, in the reach the reader keeps
+//              beyond it: the position whose step function explains the most of the
+//              windows' variance; kept where it explains at least kMinExplained of it.
+//   fit        the divergence on a log grid (an eighth of an octave) and the edge on a
+//              grid of kFine_m, least squares over the steps; the turntable offset and
+//              the holder's tilt, which move the edges across the sample with the angle,
+//              are searched too (kPoseHalfDeg about the model's) and then held.
+//   interval   95% percentile interval of the divergence over kBootstrap resamples of
+//              blocks of kBlock consecutive steps (neighbouring steps see the same texture
+//              at the edge), the edges refitted in each, and a tie's ratio over kTieShifts.
+#include <fitmat/diagnose/knife_edge.h>
+#include <fitmat/core/error.h>
+#include <fitmat/core/minimize.h>
+#include <fitmat/core/stats.h>
+#include <fitmat/engine/layout.h>
+
+#include <glm/geometric.hpp>
+#include <glm/gtc/matrix_transform.hpp>
+#include <glm/gtc/matrix_inverse.hpp>
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <random>
+
+namespace fitmat::diagnose {
+
+bool KnifeEdge::wider() const { return measured && lo_mrad > kWiderThanDatasheet * datasheet_mrad && gain > 0; }
+
+nlohmann::json KnifeEdge::json() const {
+    nlohmann::json j = {{"method", "knife edge: the returns across the plate's edges (ISO 11146-3's moving knife edge)"},
+                        {"measured", measured},
+                        {"datasheet_mrad", datasheet_mrad}};
+    if (!measured) {
+        j["reason"] = reason;
+        return j;
+    }
+    nlohmann::json edges_j = nlohmann::json::array();
+    for (const auto &e : edges)
+        edges_j.push_back({{"axis", e.axis}, {"side", e.side}, {"position_m", e.position_m}, {"contrast", e.contrast}, {"steps", e.steps},
+                           {"returns", e.returns}, {"lost", e.lost}, {"clipped", e.clipped}, {"explained", e.explained}});
+    j.update({{"divergence_mrad", divergence_mrad},
+              {"interval_mrad", {lo_mrad, hi_mrad}},
+              {"interval", "95%, block bootstrap over steps"},
+              {"wider_than_datasheet", wider()},
+              {"rule", "wider when the interval's low end exceeds " + std::to_string(kWiderThanDatasheet).substr(0, 4) +
+                           " times the datasheet's divergence and the measured beam predicts held-out steps' edge returns better"},
+              {"heldout_rmse_datasheet", heldout_rmse_datasheet},
+              {"heldout_rmse_measured", heldout_rmse_measured},
+              {"gain", gain},
+              {"rmse_units", "RMS relative residual, (power - fit) / power, of the edge windows' returns in held-out steps (k-fold); a "
+                             "clipped reading counts -2 ln P sigma^2 in place of its squared residual (a Tobit likelihood)"},
+              {"offset_nuisance_deg", offset_deg},
+              {"tilt_nuisance_deg", tilt_deg},
+              {"returns", returns},
+              {"censored",
+               {{"ceiling_digits", std::isfinite(ceiling_digits) ? nlohmann::json(ceiling_digits) : nlohmann::json()},
+                {"about", "readings clipped at the ceiling enter as censored readings (a Tobit likelihood), not as values (null: "
+                          "none clipped); beams lost under the detection threshold enter as no value at all, but a side of a "
+                          "step's window whose beams were all lost is counted, and its level tied (tied_levels)"}}},
+              {"tied_levels",
+               {{"used", tie.used},
+                {"ratio_at_mean_angle", tie.ratio},
+                {"ln_ratio_per_45deg", tie.ln_slope},
+                {"about", "where one side of a step's window read nothing (all lost or clipped), its level was the other's times "
+                          "this ratio, exp(ln_ratio_per_45deg (angle - mean angle) / 45 deg), fitted with the divergence"}}},
+              {"edges", edges_j},
+              {"profile",
+               {{"offset_sigmas", profile_z},
+                {"plate_share", profile_share},
+                {"about", "mean share of the plate, (power - beyond) / (plate - beyond) at each step's fitted levels, of the "
+                          "returns across the kept edges, by their offset beyond the edge in sigmas of the datasheet's "
+                          "footprint there; a beam of divergence D crosses as Phi(-offset * datasheet / D)"}}}});
+    return j;
+}
+
+namespace {
+
+constexpr double kWindow_m = 0.015;
+constexpr double kMaxDivergence = 16;       // mrad, beam_divergence's range
+constexpr int kPerOctave = 8;
+constexpr double kBelowDatasheet = 4;        // the grid starts at the datasheet / 4
+constexpr double kCoarse_m = 5e-4, kFine_m = 1e-4, kFineHalf_m = 3e-3;
+constexpr double kPoseHalfDeg = 3, kPoseStepDeg = 0.1;
+constexpr double kMinExplained = 0.8;
+constexpr int kMinSteps = 8;
+// A step's side is clipped when this share of its returns (and 3 at least) read its one
+// brightest value: unclipped readings, with speckle, rarely repeat a digit that often.
+constexpr double kPlateau = 0.05;
+// Clipped returns are censored readings, at or above the ceiling. kStray is the chance that
+// a reading is clipped for a reason the model does not know, so that one such return costs
+// no more than a 3.7 sigma residual: 2 ln(1 / kStray) = 3.7^2.
+constexpr double kStray = 1e-3;
+constexpr double kSpreadFallback = 0.05;     // relative, where no step has kSpreadMin returns in the ROI
+constexpr int kSpreadMin = 20;
+constexpr long kMaxRaster = 1L << 22;         // beams per step walked for the lost ones
+constexpr double kRatioReach = 2.772588722239781;   // ln 16: the tied levels' ratio from 1/16 to 16
+constexpr double kSlopeReach = 2, kSlopeStep = 0.25;   // its ln per 45 deg
+// NLopt's Nelder-Mead within an octave (half an octave) of the best: 1% in the ratio, a
+// ninth of the divergence grid's spacing, in as many evaluations as 8 golden sections took.
+constexpr double kRatioTol = 0.01;
+constexpr int kRatioBudget = 10;
+constexpr int kBootstrap = 400, kBlock = 5;
+// The tied ratio's alternatives in the bootstrap, ln ratio about its fit: from 0.67 to 1.5
+// times it, finer near it. A resample takes the one that fits it best.
+constexpr double kTieShifts[] = {-0.4, -0.2, -0.1, 0.1, 0.2, 0.4};
+constexpr double kAngleProbe = 1e-4;         // rad, for the footprint's spread
+constexpr double kProfileReach = 24;         // the profile's bins: +-24 datasheet sigmas
+constexpr int kProfileBins = 96;
+
+// A return's censoring: read; lost (a raster beam with no echo: below the threshold); clipped
+// at or above the ceiling (y the ceiling). A lost beam is no term of the fit: its probability,
+// Phi((threshold - mu) / sigma), with the threshold fitted, biased the datasheet's beam up on
+// scans with only a raised threshold (white paint at 1700 digits: 1.3 and 1.4 mrad for 1, a
+// held-out gain of 9-13 %), a misfit of that model not yet found. It counts for its side of
+// the window: a side whose beams were all lost has its level tied (below).
+enum Censor : signed char { kRead = 0, kLost = 1, kClipped = 2 };
+
+struct Return {
+    int k;
+    float y;
+    glm::vec3 dir;    // unit beam direction in S
+    Censor cens = kRead;
+    bool at_top = false;   // read at the scan's brightest value
+};
+
+struct Side {
+    int axis = 0, sign = 0;   // edge of coordinate `axis` at the ROI's low (-1) or high (+1) end
+    double roi_end = 0;
+    std::vector<Return> r;
+    std::vector<char> clipped;   // per step: its brightest reading a plateau (kPlateau)
+    double sigma_rel = 0;        // the readings' relative 1-sigma (speckle and texture)
+    std::vector<double> tie;     // as Placed's
+};
+
+struct Hit {
+    double x, s;      // beyond the edge coordinate's value (not yet less the edge), spread m/rad
+    bool along;       // within the ROI's span along the edge
+};
+
+class Geometry {
+public:
+    explicit Geometry(const Experiment &e) : e_(e) {}
+
+    // The poses turned by a turntable offset, the sample tilted about its own +u axis first
+    // (as fit/corrections.cpp applies a holder tilt), deg.
+    void set_pose(double offset_deg, double tilt_deg) {
+        to_sample_.clear();
+        const glm::dmat4 tilt = glm::rotate(glm::dmat4(1), glm::radians(tilt_deg), glm::dvec3(1, 0, 0));
+        for (int k = 0; k < int(e_.steps.size()); ++k) to_sample_.push_back(glm::affineInverse(turned_pose(e_, k, offset_deg) * tilt));
+    }
+
+    Hit hit(int k, glm::dvec3 dir, const Side &side) const {
+        const glm::dmat4 &m = to_sample_[std::size_t(k)];
+        const glm::dvec3 o(m * glm::dvec4(0, 0, 0, 1));
+        const glm::dmat3 r(m);
+        auto meet = [&](glm::dvec3 d) {
+            d = r * d;
+            const double t = d.z < 0 ? -o.z / d.z : -1;
+            return t > 0 ? glm::dvec2(o.x + t * d.x, o.y + t * d.y) : glm::dvec2(std::numeric_limits<double>::quiet_NaN());
+        };
+        const auto [a, b] = beam_axes(dir);
+        const glm::dvec2 h = meet(dir), ha = meet(dir + kAngleProbe * a), hb = meet(dir + kAngleProbe * b);
+        const int ax = side.axis, other = 1 - ax;
+        Hit out;
+        out.x = side.sign * h[ax];
+        out.s = std::hypot(ha[ax] - h[ax], hb[ax] - h[ax]) / kAngleProbe;
+        out.along = std::abs(h[other] - e_.roi.center[other]) < 0.45 * e_.roi.size[other];
+        if (!std::isfinite(out.x) || !std::isfinite(out.s)) out.along = false;
+        return out;
+    }
+
+private:
+    const Experiment &e_;
+    std::vector<glm::dmat4> to_sample_;
+};
+
+// One side's returns under one pose: distance beyond the ROI's end and spread per return.
+struct Placed {
+    std::vector<double> x, s;
+    std::vector<int> k;
+    std::vector<float> y;
+    std::vector<Censor> cens;
+    double sigma_rel = 0;
+    // Per step, the beyond level over the plate's where one side of a step's window has no
+    // read return (its level only bounded by the censoring); empty: both levels free.
+    const std::vector<double> *tie = nullptr;
+};
+
+Placed place(const Geometry &g, const Side &side) {
+    Placed p;
+    p.sigma_rel = side.sigma_rel, p.tie = &side.tie;
+    for (const Return &q : side.r) {
+        Hit h = g.hit(q.k, glm::dvec3(q.dir), side);
+        if (!h.along) continue;
+        p.x.push_back(h.x - side.sign * side.roi_end);
+        p.s.push_back(h.s);
+        p.k.push_back(q.k);
+        p.y.push_back(q.y);
+        p.cens.push_back(q.cens);
+    }
+    return p;
+}
+
+// Per-step fit of y = A F + B (1 - F). Read returns enter by least squares on relative
+// residuals, (y - mu) / y (weights 1 / y^2: the speckle is multiplicative, so a reading's
+// 1-sigma is sigma_rel times its level), through the sums of the 2 x 2 normal equations.
+// Clipped ones enter by their probability (a Tobit model, Tobin 1958): the reading reached
+// the ceiling c, P = Phi((mu - c) / sigma_c), sigma_c = sigma_rel c. The objective is
+//     Q(A, B) = sum_read ((y - mu) / y)^2 + 2 sigma_rel^2 sum_censored -ln(kStray + (1 - kStray) P),
+// -2 sigma_rel^2 times the log-likelihood; with nothing censored it is the weighted
+// least-squares sse, and A, B are its closed form. Newton's method finds the rest.
+struct Cens {
+    float F, c;
+    Censor how;
+};
+
+struct Sums {
+    double ff = 0, fg = 0, gg = 0, yf = 0, yg = 0, yy = 0, y = 0;
+    long n = 0, plate = 0, beyond = 0;   // n: read returns
+    double sigma_rel = 0;                // the readings' relative 1-sigma
+    std::vector<Cens> cens;
+    double tie = -1;                     // >= 0: B = tie A (the side with no read return's level), else both free
+    long plate_read = 0, beyond_read = 0;
+    double wsum = 0;                     // the read returns' weights
+    void add(double F, double y_, double x, Censor how = kRead) {
+        if (x < -kWindow_m / 3) ++plate;
+        if (x > kWindow_m / 3) ++beyond;
+        if (how != kRead) {
+            cens.push_back({float(F), float(y_), how});
+            return;
+        }
+        if (x < -kWindow_m / 3) ++plate_read;
+        if (x > kWindow_m / 3) ++beyond_read;
+        const double G = 1 - F, w = 1 / (y_ * y_);
+        ff += w * F * F, fg += w * F * G, gg += w * G * G, yf += w * y_ * F, yg += w * y_ * G, yy += w * y_ * y_, y += w * y_;
+        wsum += w;
+        ++n;
+    }
+    // The returns with a term in Q: the read and the clipped ones (a lost beam has none).
+    long count() const { return n + long(std::count_if(cens.begin(), cens.end(), [](const Cens &c) { return c.how != kLost; })); }
+    // The fitted plate and beyond levels (A, B); false where the two are not told apart
+    // (every return on one side).
+    bool levels(double &A, double &B) const {
+        double q = 0;
+        return solve(A, B, q);
+    }
+    double sse() const {
+        double A = 0, B = 0, q = 0;
+        return solve(A, B, q) ? q : const_sse();
+    }
+    double const_sse() const {
+        if (cens.empty()) return n ? std::max(0.0, yy - y * y / wsum) : 0.0;
+        double m = n ? y / wsum : double(cens.front().c), q = 0;
+        const double common[2] = {1, 1};
+        newton(&m, nullptr, common, q);
+        return q;
+    }
+
+private:
+    bool solve(double &A, double &B, double &q) const {
+        A = B = 0;
+        if (tie >= 0) {
+            // The levels tied, B = tie A: one level, the plate's.
+            const double dir[2] = {1, tie}, hh = ff + 2 * tie * fg + tie * tie * gg;
+            double a = hh > 0 ? std::max(0.0, (yf + tie * yg) / hh) : (cens.empty() ? 0.0 : double(cens.front().c));
+            if (cens.empty()) {
+                if (!(hh > 0)) return false;
+                q = std::max(0.0, yy - a * (yf + tie * yg));
+            } else {
+                newton(&a, nullptr, dir, q);
+            }
+            A = a, B = tie * a;
+            return true;
+        }
+        const double det = ff * gg - fg * fg;
+        const bool told = det > 1e-12 * (ff * gg + 1e-300);
+        if (told) A = (yf * gg - yg * fg) / det, B = (yg * ff - yf * fg) / det;
+        if (cens.empty()) {
+            if (told) q = std::max(0.0, yy - A * yf - B * yg);
+            return told;
+        }
+        // The plate and beyond sides each need a return, read or censored.
+        bool on_plate = false, beyond_ = false;
+        for (const Cens &c : cens) on_plate |= c.F > 0.5, beyond_ |= c.F <= 0.5;
+        if (!((ff > 0 || on_plate) && (gg > 0 || beyond_))) return false;
+        if (!told || !(A >= 0) || !(B >= 0)) {
+            // The side the reads are on starts at their mean; the other at its censored
+            // returns' bound, where their probability has a slope (far beyond it, at
+            // kStray, it has none).
+            const bool reads_on_plate = ff >= gg;
+            double bound = 0;
+            long nb = 0;
+            for (const Cens &c : cens)
+                if ((c.F > 0.5) != reads_on_plate) bound += double(c.c), ++nb;
+            const double m = n ? std::max(0.0, y / wsum) : double(cens.front().c), other = nb ? bound / double(nb) : m;
+            A = reads_on_plate ? m : other, B = reads_on_plate ? other : m;
+        }
+        newton(&A, &B, nullptr, q);
+        return true;
+    }
+    // Q's value and its derivatives in (A, B).
+    void objective(double A, double B, double &q, double g[2], double h[3]) const {
+        const double s2 = sigma_rel * sigma_rel;
+        q = yy - 2 * (A * yf + B * yg) + A * A * ff + 2 * A * B * fg + B * B * gg;
+        g[0] = 2 * (A * ff + B * fg - yf), g[1] = 2 * (A * fg + B * gg - yg);
+        h[0] = 2 * ff, h[1] = 2 * fg, h[2] = 2 * gg;
+        for (const Cens &c : cens) {
+            if (c.how == kLost) continue;   // no term (Sums, above)
+            const double F = double(c.F), G = 1 - F, mu = A * F + B * G;
+            const double sc = sigma_rel * double(c.c) + 1e-12, z = (mu - double(c.c)) / sc;   // at or above c
+            if (z > 8) continue;   // P = 1 - 6e-16: no term
+            const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
+            const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
+            q += -2 * s2 * std::log(P);
+            const double d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
+            const double d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
+            g[0] += d1 * F, g[1] += d1 * G;
+            h[0] += d2 * F * F, h[1] += d2 * F * G, h[2] += d2 * G * G;
+        }
+    }
+    // Projected Newton with backtracking, the levels >= 0 (powers): in (A, B), or where `dir`
+    // is given in one level a, (A, B) = a dir.
+    void newton(double *A, double *B, const double *dir, double &q) const {
+        double a = *A, b = dir ? 0.0 : *B, g[2] = {0, 0}, h[3] = {0, 0, 0};
+        auto eval = [&](double a_, double b_, double &q_, double *g_, double *h_) {
+            if (!dir) return objective(a_, b_, q_, g_, h_);
+            double g2[2] = {0, 0}, h2[3] = {0, 0, 0};
+            objective(a_ * dir[0], a_ * dir[1], q_, g2, h2);
+            g_[0] = dir[0] * g2[0] + dir[1] * g2[1];
+            h_[0] = dir[0] * dir[0] * h2[0] + 2 * dir[0] * dir[1] * h2[1] + dir[1] * dir[1] * h2[2];
+        };
+        eval(a, b, q, g, h);
+        for (int it = 0; it < 50; ++it) {
+            double da, db = 0;
+            if (dir) {
+                da = h[0] > 0 ? -g[0] / h[0] : -g[0];
+            } else {
+                const double ridge = 1e-9 * (h[0] + h[2]) + 1e-300, h0 = h[0] + ridge, h2 = h[2] + ridge, det = h0 * h2 - h[1] * h[1];
+                if (!(det > 0)) break;
+                da = -(h2 * g[0] - h[1] * g[1]) / det, db = -(h0 * g[1] - h[1] * g[0]) / det;
+            }
+            double t = 1, qn = q, an = a, bn = b, gn[2] = {0, 0}, hn[3] = {0, 0, 0};
+            for (int back = 0; back < 30; ++back, t *= 0.5) {
+                an = std::max(0.0, a + t * da), bn = dir ? 0.0 : std::max(0.0, b + t * db);
+                eval(an, bn, qn, gn, hn);
+                if (qn <= q) break;
+            }
+            if (!(qn <= q)) break;
+            const bool done = q - qn <= 1e-10 * (1 + std::abs(q));
+            a = an, b = bn, q = qn;
+            std::copy(gn, gn + 2, g), std::copy(hn, hn + 3, h);
+            if (done) break;
+        }
+        *A = a;
+        if (!dir) *B = b;
+    }
+};
+
+double plate_share(double x, double s, double divergence_mrad) {
+    const double z = x / (s * divergence_mrad * 1e-3 / 4);
+    if (std::abs(z) > 8) return z > 0 ? 0.0 : 1.0;   // erfc(8 / sqrt 2) / 2 = 6e-16
+    return 0.5 * std::erfc(z / std::sqrt(2.0));
+}
+
+// Each step's sums for an edge at `edge` (beyond the ROI's end) and one divergence.
+std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int steps) {
+    std::vector<Sums> s(static_cast<std::size_t>(steps));
+    for (int k = 0; k < steps; ++k) {
+        s[std::size_t(k)].sigma_rel = p.sigma_rel;
+    }
+    for (std::size_t i = 0; i < p.x.size(); ++i) {
+        const double x = p.x[i] - edge;
+        if (std::abs(x) > kWindow_m) continue;
+        s[std::size_t(p.k[i])].add(plate_share(x, p.s[i], divergence), p.y[i], x, p.cens[i]);
+    }
+    if (p.tie && !p.tie->empty())
+        for (int k = 0; k < steps; ++k)
+            if (s[std::size_t(k)].plate_read < 2 || s[std::size_t(k)].beyond_read < 2) s[std::size_t(k)].tie = (*p.tie)[std::size_t(k)];
+    return s;
+}
+
+// The steps a side can use: both sides of its window populated, and the widest candidate
+// beam's footprint (2.5 sigma either side) inside the window.
+std::vector<char> usable_steps(const Placed &p, double edge, int steps) {
+    std::vector<Sums> s = step_sums(p, edge, 1.0, steps);
+    std::vector<double> widest(std::size_t(steps), 0);
+    for (std::size_t i = 0; i < p.x.size(); ++i)
+        if (std::abs(p.x[i] - edge) <= kWindow_m)
+            widest[std::size_t(p.k[i])] = std::max(widest[std::size_t(p.k[i])], 2.5 * p.s[i] * kMaxDivergence * 1e-3 / 4);
+    std::vector<char> use(std::size_t(steps), 0);
+    for (int k = 0; k < steps; ++k)
+        use[std::size_t(k)] = s[std::size_t(k)].n >= 2 && s[std::size_t(k)].plate >= 2 && s[std::size_t(k)].beyond >= 2 && widest[std::size_t(k)] <= kWindow_m;
+    return use;
+}
+
+struct EdgeScore { double sse = 0, const_sse = 0; int steps = 0; };
+
+EdgeScore score(const Placed &p, double edge, double divergence, const std::vector<char> &use, bool with_const = false) {
+    EdgeScore e;
+    std::vector<Sums> s = step_sums(p, edge, divergence, int(use.size()));
+    for (std::size_t k = 0; k < use.size(); ++k)
+        if (use[k]) e.sse += s[k].sse(), e.const_sse += with_const ? s[k].const_sse() : 0.0, ++e.steps;
+    return e;
+}
+
+std::vector<double> divergence_grid(double datasheet) {
+    std::vector<double> d;
+    for (int j = 0;; ++j) {
+        const double v = datasheet / kBelowDatasheet * std::pow(2.0, double(j) / kPerOctave);
+        if (v > kMaxDivergence * (1 + 1e-9)) break;
+        d.push_back(v);
+    }
+    return d;
+}
+
+} // namespace
+
+KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> &returns, const KnifeEdgeOptions &o) {
+    KnifeEdge out;
+    out.datasheet_mrad = e.sensor.beam_divergence_mrad;
+    out.offset_deg = o.angle_offset_deg;
+    const int S = int(e.steps.size());
+    const Sensor &sensor = e.sensor;
+    if (returns.size() != e.steps.size()) throw Error(ErrorKind::internal, "knife edge: returns for a different number of steps");
+    if (!(out.datasheet_mrad > 0) || out.datasheet_mrad > kMaxDivergence) {
+        out.reason = "the datasheet gives no usable beam divergence";
+        return out;
+    }
+    const std::vector<double> grid = divergence_grid(out.datasheet_mrad);
+    const int J = int(grid.size()), j0 = int(std::lround(std::log2(kBelowDatasheet) * kPerOctave));   // the datasheet's
+
+    // The scan's ceiling, where its brightest reading is a plateau (kPlateau, on any step's
+    // side below), its lowest reading (the threshold's bound), and the readings' relative
+    // spread: each step's robust spread of ln power over its returns in the ROI, median over
+    // the steps (speckle and the texture; the angle's trend across the ROI is small beside
+    // them at most steps).
+    float top = 0;
+    std::vector<double> spreads;
+    for (const StepPoints &st : returns) {
+        std::vector<double> lp;
+        for (const SamplePoint &q : st.points) {
+            if (!(q.power > 0)) continue;
+            top = std::max(top, q.power);
+            if (e.roi.contains({q.u, q.v})) lp.push_back(std::log(double(q.power)));
+        }
+        if (int(lp.size()) < kSpreadMin) continue;
+        const double med = median(lp);
+        for (double &v : lp) v = std::abs(v - med);
+        spreads.push_back(kMadToSigma * median(lp));
+    }
+    const double sigma_rel = spreads.empty() ? kSpreadFallback : std::max(1e-3, median(spreads));
+
+    // The returns beyond each of the ROI's four sides, within the reach the reader keeps, and
+    // the raster's beams there that returned nothing (lost below the threshold). A raster
+    // too large to walk (a real scanner's whole field) counts no lost beams.
+    Geometry g(e);
+    g.set_pose(o.angle_offset_deg, o.tilt_deg);
+    std::vector<Side> sides;
+    for (int axis : {0, 1})
+        for (int sign : {-1, 1}) {
+            Side sd;
+            sd.axis = axis, sd.sign = sign, sd.roi_end = sign > 0 ? e.roi.hi()[axis] : e.roi.lo()[axis], sd.sigma_rel = sigma_rel;
+            sides.push_back(std::move(sd));
+        }
+    const long raster = long(sensor.azimuth.count()) * long(sensor.elevation.count());
+    const bool walk = raster > 0 && raster <= kMaxRaster;
+    struct Got { float power; glm::vec3 dir; Censor cens; };
+    for (int k = 0; k < S; ++k) {
+        std::array<std::vector<Got>, 4> got;
+        auto collect = [&](int beam, float power, Censor cens) {
+            const int ia = beam % sensor.azimuth.count(), ie = beam / sensor.azimuth.count();
+            const glm::dvec3 dir = sensor.beam_direction(sensor.azimuth.value(ia), sensor.elevation.value(ie));
+            for (std::size_t i = 0; i < sides.size(); ++i) {
+                Hit h = g.hit(k, dir, sides[i]);
+                const double beyond = h.x - sides[i].sign * sides[i].roi_end;
+                if (h.along && beyond > -kWindow_m && beyond < e.roi.size[sides[i].axis]) got[i].push_back({power, glm::vec3(dir), cens});
+            }
+        };
+        std::vector<char> echoed(walk ? std::size_t(raster) : 0, 0);
+        for (const SamplePoint &q : returns[std::size_t(k)].points) {
+            if (q.beam < 0 || !(q.power > 0)) continue;
+            if (walk) echoed[std::size_t(q.beam)] = 1;
+            collect(q.beam, q.power, kRead);
+        }
+        if (walk) {
+            for (std::int32_t b : returns[std::size_t(k)].off_surface)
+                if (b >= 0 && b < raster) echoed[std::size_t(b)] = 1;
+            for (long b = 0; b < raster; ++b)
+                if (!echoed[std::size_t(b)]) collect(int(b), 0.0f, kLost);
+        }
+        for (std::size_t i = 0; i < sides.size(); ++i) {
+            Side &sd = sides[i];
+            sd.clipped.push_back(0);
+            std::vector<float> p;
+            for (const Got &q : got[i])
+                if (q.cens == kRead) p.push_back(q.power);
+            if (p.empty()) continue;
+            // A clipped side reads its ceiling on every return it clips, one whole digit
+            // (eq. 1: the same power).
+            const auto at_top = std::count(p.begin(), p.end(), top);
+            sd.clipped.back() = char(at_top >= 3 && double(at_top) >= kPlateau * double(p.size()));
+            const float med = median(p);
+            for (const Got &q : got[i]) sd.r.push_back({k, q.power / med, q.dir, q.cens, q.cens == kRead && q.power == top});
+        }
+    }
+    const bool lost = std::any_of(sides.begin(), sides.end(), [](const Side &sd) {
+        return std::any_of(sd.r.begin(), sd.r.end(), [](const Return &q) { return q.cens == kLost; });
+    });
+    // A ceiling plateau on any step's side makes every reading at it censored, on all sides.
+    const bool clipped = std::any_of(sides.begin(), sides.end(), [](const Side &sd) { return std::count(sd.clipped.begin(), sd.clipped.end(), 1) > 0; });
+    out.ceiling_digits = clipped ? sensor.digits(top) : std::numeric_limits<double>::quiet_NaN();
+    if (clipped)
+        for (Side &sd : sides)
+            for (Return &q : sd.r)
+                if (q.at_top) q.cens = kClipped;
+
+    // Each side's edge: the coarse position that explains the most, at twice the datasheet.
+    // Censored returns are no residuals but probabilities, and one on the wrong side of a
+    // wrong beam's crossing costs as much as a large residual: there the datasheet's beam,
+    // and twice and four times it, are tried, and the best taken.
+    struct Found { std::size_t side; double edge; std::vector<char> use; double explained; };
+    std::vector<Found> found;
+    std::vector<double> coarse_beams = {2 * out.datasheet_mrad};
+    if (lost || clipped) coarse_beams = {out.datasheet_mrad, 2 * out.datasheet_mrad, std::min(kMaxDivergence, 4 * out.datasheet_mrad)};
+    for (std::size_t i = 0; i < sides.size(); ++i) {
+        Placed p = place(g, sides[i]);
+        const double reach = e.roi.size[sides[i].axis];
+        Found best{i, 0, {}, -1};
+        for (double edge = kWindow_m / 3; edge < reach - kWindow_m; edge += kCoarse_m) {
+            std::vector<char> use = usable_steps(p, edge, S);
+            for (double beam : coarse_beams) {
+                EdgeScore sc = score(p, edge, beam, use, true);
+                if (sc.steps < kMinSteps || !(sc.const_sse > 0)) continue;
+                const double ex = 1 - sc.sse / sc.const_sse;
+                if (ex > best.explained) best = {i, edge, use, ex};
+            }
+        }
+        if (best.explained >= kMinExplained) found.push_back(best);
+    }
+    if (found.empty()) {
+        out.reason = "no edge of the plate within reach of the ROI explains " + std::to_string(int(100 * kMinExplained)) +
+                     "% of the returns' variance across it at " + std::to_string(kMinSteps) + " steps or more";
+        if (lost || clipped)
+            out.reason += std::string(" (") + (lost ? "the beams lost under the threshold counted for their sides" : "") +
+                          (lost && clipped ? ", " : "") + (clipped ? "the readings clipped at the ceiling counted as censored readings" : "") + ")";
+        return out;
+    }
+
+    // Every edge refined at one divergence under one geometry: the total sse, and where.
+    auto refine = [&](const Geometry &geo, double divergence, std::vector<double> *where, const std::vector<double> *tie = nullptr) {
+        double total = 0;
+        for (std::size_t f = 0; f < found.size(); ++f) {
+            Placed p = place(geo, sides[found[f].side]);
+            if (tie) p.tie = tie;
+            double best = std::numeric_limits<double>::infinity(), at = found[f].edge;
+            for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) {
+                const double sse = score(p, x, divergence, found[f].use).sse;
+                if (sse < best) best = sse, at = x;
+            }
+            if (where) (*where)[f] = at;
+            total += best;
+        }
+        return total;
+    };
+    // The best of `values` by `sse`, in parallel.
+    auto argmin = [](const std::vector<double> &values, const auto &sse) {
+        std::vector<double> r(values.size());
+        #pragma omp parallel for schedule(dynamic)
+        for (int i = 0; i < int(values.size()); ++i) r[std::size_t(i)] = sse(values[std::size_t(i)]);
+        return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
+    };
+    double divergence = 2 * out.datasheet_mrad;
+    // The offset, then the tilt, each with the rest held, then the divergence; twice. The
+    // offset moves the edges across u by u tan(theta) per radian; the tilt puts the plate's
+    // rows at depths v sin(tilt), which move their hits across u by that times tan(theta), and
+    // either smears a straight edge into a wide one. Within kPoseHalfDeg of the model's: a
+    // sweep that moves no edge across the beams leaves them free, and they must not wander.
+    out.offset_deg = o.angle_offset_deg;
+    out.tilt_deg = o.tilt_deg;
+    auto around = [](double centre) {
+        std::vector<double> v;
+        for (double d = -kPoseHalfDeg; d <= kPoseHalfDeg + 1e-9; d += kPoseStepDeg) v.push_back(centre + d);
+        return v;
+    };
+    const std::vector<double> offsets = around(o.angle_offset_deg), tilts = around(o.tilt_deg);
+    // Steps where one side of the window reads nothing (every beam there lost, or every
+    // reading clipped) have that side's level only bounded, and the crossing's one or two
+    // read columns would let the level absorb it. There the beyond level is tied to the
+    // plate's by a ratio smooth in the angle, ln rho = r0 + r1 (theta - mean) / 45 deg (both
+    // surfaces' returns change slowly with it), fitted with the pose and then held.
+    bool any_tied = false;
+    for (const Found &f : found) {
+        const std::vector<Sums> ss = step_sums(place(g, sides[f.side]), f.edge, 2 * out.datasheet_mrad, S);
+        for (int k = 0; k < S; ++k)
+            any_tied |= f.use[std::size_t(k)] && (ss[std::size_t(k)].plate_read < 2 || ss[std::size_t(k)].beyond_read < 2);
+    }
+    double mean_angle = 0;
+    for (const Step &st : e.steps) mean_angle += st.angle_deg / double(S);
+    auto ties = [&](double r0, double r1) {
+        std::vector<double> t(static_cast<std::size_t>(S));
+        for (int k = 0; k < S; ++k) t[std::size_t(k)] = std::exp(r0 + r1 * (e.steps[std::size_t(k)].angle_deg - mean_angle) / 45.0);
+        return t;
+    };
+    std::vector<double> r1s;
+    for (double v = -kSlopeReach; v <= kSlopeReach + 1e-9; v += kSlopeStep) r1s.push_back(v);
+    double r0 = 0, r1 = 0;
+    for (int round = 0; round < (o.fit_pose || any_tied ? 2 : 0); ++round) {
+        if (o.fit_pose) {
+            out.offset_deg = argmin(offsets, [&](double d) {
+                Geometry geo(e);
+                geo.set_pose(d, out.tilt_deg);
+                return refine(geo, divergence, nullptr);
+            });
+            out.tilt_deg = argmin(tilts, [&](double t) {
+                Geometry geo(e);
+                geo.set_pose(out.offset_deg, t);
+                return refine(geo, divergence, nullptr);
+            });
+            g.set_pose(out.offset_deg, out.tilt_deg);
+        }
+        if (!any_tied) {
+            divergence = argmin(grid, [&](double d) { return refine(g, d, nullptr); });
+            continue;
+        }
+        // The ratio and the divergence trade along a valley (a brighter hidden level wants a
+        // narrower beam), so each divergence gets its own best ratio and the pair with the
+        // least sse wins; then the slope. The first round takes every other divergence and
+        // the ratio by octaves, then Nelder-Mead within an octave of the best; the second the
+        // divergences beside the first's and Nelder-Mead within half an octave.
+        std::vector<int> js;
+        for (int j = 0; j < J; ++j)
+            if (round == 0 ? j % 2 == 0 : std::abs(grid[std::size_t(j)] / divergence - 1) < 0.3) js.push_back(j);
+        std::vector<double> best_r0(js.size()), best_q(js.size());
+        #pragma omp parallel for schedule(dynamic)
+        for (int m = 0; m < int(js.size()); ++m) {
+            const double d = grid[std::size_t(js[std::size_t(m)])];
+            auto q_at = [&](double v) {
+                const std::vector<double> t = ties(v, r1);
+                return refine(g, d, nullptr, &t);
+            };
+            double at = r0, qa = std::numeric_limits<double>::infinity(), half = 0.5 * std::log(2.0);
+            if (round == 0) {
+                for (double v = -kRatioReach; v <= kRatioReach + 1e-9; v += std::log(2.0))
+                    if (const double q = q_at(v); q < qa) qa = q, at = v;
+                half = std::log(2.0);
+            }
+            const Minimum r = nelder_mead([&](const std::vector<double> &v) { return q_at(v[0]); }, {at}, {at - half}, {at + half},
+                                          {0.5 * half}, {kRatioTol}, kRatioBudget);
+            if (r.f < qa) qa = r.f, at = r.x[0];
+            best_r0[std::size_t(m)] = at, best_q[std::size_t(m)] = qa;
+        }
+        const std::size_t jb = std::size_t(std::min_element(best_q.begin(), best_q.end()) - best_q.begin());
+        divergence = grid[std::size_t(js[jb])], r0 = best_r0[jb];
+        r1 = argmin(r1s, [&](double v) {
+            const std::vector<double> t = ties(r0, v);
+            return refine(g, divergence, nullptr, &t);
+        });
+        for (Side &sd : sides) sd.tie = ties(r0, r1);
+    }
+    if (any_tied) out.tie = {true, std::exp(r0), r1};
+
+    // The table: per used edge, step, divergence and fine position, the step's sse.
+    const int I = int(std::lround(2 * kFineHalf_m / kFine_m)) + 1;
+    std::vector<double> centre(found.size());
+    refine(g, divergence, &centre);
+    using Table = std::vector<std::vector<double>>;
+    std::vector<long> n_step(std::size_t(S), 0);
+    auto make_table = [&](const std::vector<double> *tie) {
+        Table table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+        for (std::size_t f = 0; f < found.size(); ++f) {
+            Placed p = place(g, sides[found[f].side]);
+            if (tie) p.tie = tie;
+            #pragma omp parallel for schedule(dynamic)
+            for (int j = 0; j < J; ++j)
+                for (int i = 0; i < I; ++i) {
+                    std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
+                    for (int k = 0; k < S; ++k)
+                        if (found[f].use[std::size_t(k)]) table[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
+                }
+            if (tie) continue;
+            std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
+            for (int k = 0; k < S; ++k)
+                if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
+        }
+        return table;
+    };
+    const Table table = make_table(nullptr);
+    // The divergence (index) and each edge's position index that minimise the weighted sse.
+    auto solve = [&](const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) {
+        double best = std::numeric_limits<double>::infinity();
+        int at = only_j;
+        for (int j = (only_j >= 0 ? only_j : 0); j < (only_j >= 0 ? only_j + 1 : J); ++j) {
+            double total = 0;
+            std::vector<int> where(found.size());
+            for (std::size_t f = 0; f < found.size(); ++f) {
+                double b = std::numeric_limits<double>::infinity();
+                for (int i = 0; i < I; ++i) {
+                    double t = 0;
+                    for (int k = 0; k < S; ++k)
+                        if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * tb[f][(std::size_t(k) * J + j) * I + i];
+                    if (t < b) b = t, where[f] = i;
+                }
+                total += b;
+            }
+            if (total < best) {
+                best = total, at = j;
+                if (pos) *pos = where;
+            }
+        }
+        if (sse) *sse = best;
+        return at;
+    };
+    std::vector<double> all(std::size_t(S), 1.0), share_sum(std::size_t(kProfileBins), 0.0), share_n(std::size_t(kProfileBins), 0.0);
+    std::vector<int> pos;
+    const int jhat = solve(table, all, -1, &pos, nullptr);
+    out.divergence_mrad = grid[std::size_t(jhat)];
+    for (std::size_t f = 0; f < found.size(); ++f) {
+        const Side &sd = sides[found[f].side];
+        KnifeEdgeSide es;
+        es.axis = sd.axis == 0 ? "u" : "v";
+        es.side = sd.sign;
+        es.position_m = sd.roi_end + sd.sign * (centre[f] - kFineHalf_m + pos[f] * kFine_m);
+        es.explained = found[f].explained;
+        es.steps = int(std::count(found[f].use.begin(), found[f].use.end(), 1));
+        // The contrast at the fit, and each return's share of the plate, (y - B) / (A - B),
+        // in the profile's bins of its offset in datasheet footprints.
+        Placed p = place(g, sd);
+        const double edge = centre[f] - kFineHalf_m + pos[f] * kFine_m;
+        std::vector<Sums> s = step_sums(p, edge, out.divergence_mrad, S);
+        std::vector<double> c, level_a(std::size_t(S), NAN), level_b(std::size_t(S), NAN);
+        for (int k = 0; k < S; ++k) {
+            if (!found[f].use[std::size_t(k)]) continue;
+            const Sums &q = s[std::size_t(k)];
+            es.returns += q.n;
+            for (const Cens &cz : q.cens) es.lost += cz.how == kLost, es.clipped += cz.how == kClipped;
+            double A, B;
+            if (!q.levels(A, B)) continue;
+            if (A + B > 0) c.push_back(2 * std::abs(A - B) / (A + B));
+            level_a[std::size_t(k)] = A, level_b[std::size_t(k)] = B;
+        }
+        if (!c.empty()) es.contrast = median(c);
+        for (std::size_t i = 0; i < p.x.size(); ++i) {
+            const std::size_t k = std::size_t(p.k[i]);
+            const double x = p.x[i] - edge, A = level_a[k], B = level_b[k];
+            if (!found[f].use[k] || p.cens[i] != kRead || std::abs(x) > kWindow_m || !(std::abs(A - B) > 0.1 * std::abs(A + B))) continue;
+            const double z = x / (p.s[i] * out.datasheet_mrad * 1e-3 / 4);
+            const int b = int(std::floor((z + kProfileReach) / (2 * kProfileReach) * kProfileBins));
+            if (b < 0 || b >= kProfileBins) continue;
+            share_sum[std::size_t(b)] += (p.y[i] - B) / (A - B);
+            share_n[std::size_t(b)] += 1;
+        }
+        out.returns += es.returns;
+        out.edges.push_back(es);
+    }
+
+    for (int b = 0; b < kProfileBins; ++b)
+        if (share_n[std::size_t(b)] >= 3) {
+            out.profile_z.push_back(-kProfileReach + (b + 0.5) * 2 * kProfileReach / kProfileBins);
+            out.profile_share.push_back(share_sum[std::size_t(b)] / share_n[std::size_t(b)]);
+        }
+
+    // Interval: block bootstrap over steps. Where levels are tied, each resample refits the
+    // ratio too, over kTieShifts about its fit (the slope held): the ratio and the divergence
+    // trade along a valley, and a ratio held at the full data's fit narrows the interval to
+    // the grid's one point (test_knife_edge.cpp checks an interval with width).
+    {
+        std::vector<Table> tables;
+        tables.push_back(table);
+        if (any_tied)
+            for (double shift : kTieShifts) {
+                const std::vector<double> t = ties(r0 + shift, r1);
+                tables.push_back(make_table(&t));
+            }
+        std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
+        const int blocks = (S + kBlock - 1) / kBlock;
+        std::uniform_int_distribution<int> pick(0, blocks - 1);
+        std::vector<double> d;
+        for (int b = 0; b < kBootstrap; ++b) {
+            std::vector<double> w(std::size_t(S), 0.0);
+            for (int q = 0; q < blocks; ++q) {
+                const int at = pick(rng);
+                for (int k = at * kBlock; k < std::min(S, (at + 1) * kBlock); ++k) w[std::size_t(k)] += 1;
+            }
+            double best = std::numeric_limits<double>::infinity(), sse = 0;
+            int at = 0;
+            for (const Table &t : tables)
+                if (const int j = solve(t, w, -1, nullptr, &sse); sse < best) best = sse, at = j;
+            d.push_back(grid[std::size_t(at)]);
+        }
+        std::sort(d.begin(), d.end());
+        out.lo_mrad = d[std::size_t(0.025 * (kBootstrap - 1))];
+        out.hi_mrad = d[std::size_t(0.975 * (kBootstrap - 1))];
+    }
+
+    // Held out: k-fold over steps, interleaved.
+    {
+        double sse_d = 0, sse_m = 0;
+        long n = 0;
+        for (int fold = 0; fold < o.folds; ++fold) {
+            std::vector<double> train(static_cast<std::size_t>(S), 0.0), test(static_cast<std::size_t>(S), 0.0);
+            for (int k = 0; k < S; ++k) (k % o.folds == fold ? test : train)[std::size_t(k)] = 1;
+            std::vector<int> at_d, at_m;
+            solve(table, train, j0, &at_d, nullptr);
+            const int jm = solve(table, train, -1, &at_m, nullptr);
+            for (std::size_t f = 0; f < found.size(); ++f)
+                for (int k = 0; k < S; ++k) {
+                    if (!test[std::size_t(k)] || !found[f].use[std::size_t(k)]) continue;
+                    sse_d += table[f][(std::size_t(k) * J + j0) * I + at_d[f]];
+                    sse_m += table[f][(std::size_t(k) * J + jm) * I + at_m[f]];
+                }
+            for (int k = 0; k < S; ++k)
+                if (test[std::size_t(k)]) n += n_step[std::size_t(k)];
+        }
+        if (n > 0) {
+            out.heldout_rmse_datasheet = std::sqrt(sse_d / double(n));
+            out.heldout_rmse_measured = std::sqrt(sse_m / double(n));
+            out.gain = out.heldout_rmse_datasheet > 0 ? 1 - out.heldout_rmse_measured / out.heldout_rmse_datasheet : 0;
+        }
+    }
+    out.measured = true;
+    return out;
+}
+
+} // namespace fitmat::diagnose

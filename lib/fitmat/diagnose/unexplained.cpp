@@ -1,0 +1,445 @@
+// The test ("Unexplained structure"):
+//   residual   z = (M - S) / sigma per (step, cell) power term before the step limit, the
+//              final model's expected grid S and the noise model's sigma (problem.h);
+//   statistic  binned means: the covariate cut into `bins` quantile bins (ties kept in one
+//              bin), T = sum_b n_b (mean_b - mean)^2 / s^2, s^2 the residuals' variance.
+//              For independent residuals T ~ chi^2(bins - 1) whatever the covariate.
+//   dependence neighbouring residuals are not independent: each return enters the windows
+//              of up to four grid positions, and a cell's albedo is fitted to all of its
+//              steps. The design effect deff = 1 + 2 sum_lag rho_lag over the lags
+//              (0, 1), (1, 0), (1, 1), (1, -1) within a step and one step along the sweep,
+//              rho from the residuals with this covariate's bin means removed, divides T;
+//              it inflates nothing when neighbours are independent and is conservative
+//              for covariates whose neighbours fall in different bins.
+//   p-value    the share of `permutations` shuffles of the residuals (fixed seed) whose T
+//              reaches T_obs / deff, with the add-one rule (Phipson and Smyth 2010).
+//   family     Holm's step-down correction over the covariates tested.
+//   flagged    adjusted p < alpha and a bin-means share of the variance >= min_share.
+#include <fitmat/diagnose/unexplained.h>
+#include <fitmat/grid/intensity_grid.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numeric>
+#include <random>
+
+namespace fitmat::diagnose {
+
+namespace {
+
+// Covariates whose rank correlation in a scan exceeds this cannot be told apart by it.
+constexpr double kMoveTogether = 0.9;
+// Sweeps of the backfit of the kept groups' bin means (additive; converged to 1e-3 of the
+// residual variance within three on the drift scans of tests/unit/test_diagnose.cpp).
+constexpr int kBackfitSweeps = 4;
+
+struct Covariate {
+    std::string name, unit, words;   // words: how a person reads it
+    std::string hint;                // what a dependence on it points at
+    std::vector<double> x;           // per term
+};
+
+// Spearman's rank correlation, average ranks for ties.
+std::vector<double> ranks(const std::vector<double> &x) {
+    std::vector<std::size_t> idx(x.size());
+    std::iota(idx.begin(), idx.end(), 0);
+    std::sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) { return x[a] < x[b]; });
+    std::vector<double> r(x.size());
+    for (std::size_t i = 0; i < idx.size();) {
+        std::size_t j = i;
+        while (j + 1 < idx.size() && x[idx[j + 1]] == x[idx[i]]) ++j;
+        for (std::size_t q = i; q <= j; ++q) r[idx[q]] = 0.5 * double(i + j);
+        i = j + 1;
+    }
+    return r;
+}
+
+double pearson(const std::vector<double> &a, const std::vector<double> &b) {
+    const double n = double(a.size());
+    if (n < 3) return 0;
+    double ma = std::accumulate(a.begin(), a.end(), 0.0) / n, mb = std::accumulate(b.begin(), b.end(), 0.0) / n;
+    double sab = 0, saa = 0, sbb = 0;
+    for (std::size_t i = 0; i < a.size(); ++i) {
+        sab += (a[i] - ma) * (b[i] - mb);
+        saa += (a[i] - ma) * (a[i] - ma);
+        sbb += (b[i] - mb) * (b[i] - mb);
+    }
+    return saa > 0 && sbb > 0 ? sab / std::sqrt(saa * sbb) : 0.0;
+}
+
+double spearman(const std::vector<double> &a, const std::vector<double> &b) { return pearson(ranks(a), ranks(b)); }
+
+// Quantile bins with ties in one bin: the cut points are the values at ranks b n / B.
+std::vector<int> quantile_bins(const std::vector<double> &x, int B, int &used) {
+    std::vector<double> s = x;
+    std::sort(s.begin(), s.end());
+    std::vector<double> cuts;
+    for (int b = 1; b < B; ++b) {
+        double c = s[std::size_t(double(b) * double(s.size()) / B)];
+        if (cuts.empty() || c > cuts.back()) cuts.push_back(c);
+    }
+    // A cut equal to the smallest value would leave its bin empty.
+    if (!cuts.empty() && cuts.front() <= s.front()) cuts.erase(cuts.begin());
+    std::vector<int> bin(x.size());
+    for (std::size_t i = 0; i < x.size(); ++i) bin[i] = int(std::upper_bound(cuts.begin(), cuts.end(), x[i]) - cuts.begin());
+    used = int(cuts.size()) + 1;
+    return bin;
+}
+
+double between(const std::vector<double> &z, const std::vector<int> &bin, int B, double mean) {
+    std::vector<double> sum(std::size_t(B), 0);
+    std::vector<long> n(std::size_t(B), 0);
+    for (std::size_t i = 0; i < z.size(); ++i) {
+        sum[std::size_t(bin[i])] += z[i];
+        ++n[std::size_t(bin[i])];
+    }
+    double t = 0;
+    for (int b = 0; b < B; ++b)
+        if (n[std::size_t(b)] > 0) {
+            double m = sum[std::size_t(b)] / double(n[std::size_t(b)]) - mean;
+            t += double(n[std::size_t(b)]) * m * m;
+        }
+    return t;
+}
+
+std::string num(double v, const char *f = "%.3g") {
+    char b[64];
+    std::snprintf(b, sizeof b, f, v);
+    return b;
+}
+
+std::string range_words(const CovariateTest::Bin &b, const std::string &unit) {
+    return num(b.lo) + "-" + num(b.hi) + (unit.empty() ? "" : " " + unit);
+}
+
+std::string over_under(double rel) {
+    return num(std::abs(100 * rel), "%.2g") + "% " + (rel >= 0 ? "above" : "below") + " the model";
+}
+
+// What the residual does along the covariate, in words.
+std::string describe(const CovariateTest &t, const Covariate &c) {
+    const auto &bins = t.bins;
+    std::vector<double> centre, mean;
+    for (const auto &b : bins) {
+        centre.push_back(0.5 * (b.lo + b.hi));
+        mean.push_back(b.mean_relative);
+    }
+    const double trend = spearman(centre, mean);
+    std::string s;
+    if (std::abs(trend) >= 0.8) {
+        s = "the measured power " + std::string(trend > 0 ? "rises" : "falls") + " against the model as " + c.words + " grows: " +
+            over_under(bins.front().mean_relative) + " at " + range_words(bins.front(), c.unit) + ", " +
+            over_under(bins.back().mean_relative) + " at " + range_words(bins.back(), c.unit);
+    } else {
+        std::size_t hi = 0, lo = 0;
+        for (std::size_t b = 1; b < bins.size(); ++b) {
+            if (bins[b].mean_relative > bins[hi].mean_relative) hi = b;
+            if (bins[b].mean_relative < bins[lo].mean_relative) lo = b;
+        }
+        s = "the measured power departs from the model along " + c.words + " without a steady trend: " +
+            over_under(bins[hi].mean_relative) + " at " + range_words(bins[hi], c.unit) + ", " + over_under(bins[lo].mean_relative) +
+            " at " + range_words(bins[lo], c.unit);
+    }
+    std::string profile;
+    for (const auto &b : bins) profile += (profile.empty() ? "" : ", ") + num(100 * b.mean_relative, "%+.2g");
+    return s + " (" + num(100 * t.share, "%.2g") + "% of the residual variance; by " + std::to_string(bins.size()) +
+           " equal-count bins from low to high, measured over model - 1 in %: " + profile + "). " + c.hint;
+}
+
+} // namespace
+
+nlohmann::json CovariateTest::json() const {
+    nlohmann::json b = nlohmann::json::array();
+    for (const auto &x : bins)
+        b.push_back({{"lo", x.lo}, {"hi", x.hi}, {"n", x.n}, {"mean_residual", x.mean_z}, {"mean_relative_residual", x.mean_relative}});
+    nlohmann::json j = {{"covariate", covariate},  {"unit", unit},       {"statistic", statistic},         {"p_value", p_value},
+                        {"p_adjusted", p_adjusted}, {"share", share},   {"design_effect", design_effect}, {"spearman", spearman},
+                        {"bins", b},               {"unexplained", unexplained}};
+    if (!moves_with.empty()) j["moves_with"] = moves_with;
+    if (!reported_with.empty()) j["reported_with"] = reported_with;
+    if (std::isfinite(p_conditional)) j["p_conditional"] = p_conditional;
+    if (!explained_by.empty()) j["explained_by"] = explained_by;
+    if (!description.empty()) j["description"] = description;
+    return j;
+}
+
+std::vector<CovariateTest> unexplained(Problem &P, const Model &model, const std::vector<float> &albedo, const UnexplainedOptions &o) {
+    const GridSet &g = P.reference();
+    const SimGrids sim = P.simulate(model, albedo);
+    const Sensor &sensor = P.experiment().sensor;
+    const int n = g.spec.n, C = g.cells(), L = g.step_limit;
+
+    // The terms, and their place for the neighbour correlations.
+    std::vector<double> z, rel;
+    std::vector<long> place(std::size_t(g.steps()) * C, -1);
+    std::vector<Covariate> cov = {
+        {"incidence_angle_deg", "deg", "the incidence angle", "The base BSDF's angular shape or the poses differ from the data in a way no named effect describes.", {}},
+        {"u_m", "m", "u", "A pattern across the sample that a per-cell albedo does not absorb: structure that changes with angle along u (a finish, a tilt about v).", {}},
+        {"v_m", "m", "v", "A pattern across the sample that a per-cell albedo does not absorb: structure that changes with angle along v (a finish, a tilt about u).", {}},
+        {"range_m", "m", "the range", "The range law (1/R^2) or a range-dependent receiver gain; a scan at another range tells which.", {}},
+        {"time_s", "s", "acquisition time", "The sensor's response or the source's power drifts during the scan (warm-up); a scan in the reverse order tells it from angle.", {}},
+        {"intensity_digits", "digits", "the intensity level", "The digits law (eq. 1) is off at these levels: the receiver is not the datasheet's exponential.", {}},
+        {"missing_fraction", "1", "the missing fraction", "Cells near dropouts are biased in a way the detection threshold does not describe.", {}},
+        {"returns", "returns", "the number of returns in a cell", "Cells with few returns are biased: the eq. 2-3 average or the footprint is not what the model assumes.", {}},
+    };
+    for (int k = 0; k < L; ++k) {
+        const glm::dvec3 oc = optical_centre_in_sample(P.experiment().steps[std::size_t(k)]);
+        for (int c = 0; c < C; ++c) {
+            const std::size_t at = g.at(k, c);
+            const double sg = P.noise().sigma[at], m = g.power[at];
+            if (!std::isfinite(sg) || !std::isfinite(m)) continue;
+            double s = sim.power[sim.at(0, k, c)];
+            s = std::isfinite(s) ? s : 0.0;
+            place[at] = long(z.size());
+            z.push_back((m - s) / sg);
+            rel.push_back(s > 0 ? (m - s) / s : NAN);
+            const glm::dvec2 uv = g.spec.position(c / n, c % n);
+            cov[0].x.push_back(g.theta_deg[at]);
+            cov[1].x.push_back(uv.x);
+            cov[2].x.push_back(uv.y);
+            cov[3].x.push_back(glm::length(oc - glm::dvec3(uv, 0)));
+            cov[4].x.push_back(g.time_s[std::size_t(k)]);
+            // The model's level, not the measured one: the measurement's own noise would
+            // correlate with its residual by construction.
+            cov[5].x.push_back(s > 0 ? sensor.digits(s) : 0.0);
+            cov[6].x.push_back(std::isfinite(g.missing_fraction[at]) ? g.missing_fraction[at] : 0.0);
+            cov[7].x.push_back(double(g.hits[at]));
+        }
+    }
+    std::vector<CovariateTest> out;
+    const std::size_t N = z.size();
+    if (N < 50) return out;
+    const double mean = std::accumulate(z.begin(), z.end(), 0.0) / double(N);
+    double s2 = 0;
+    for (double v : z) s2 += (v - mean) * (v - mean);
+    s2 /= double(N);
+    if (!(s2 > 0)) return out;
+
+    // Neighbour pairs for the design effect.
+    std::vector<std::pair<long, long>> pairs[5];
+    const int lag[5][3] = {{0, 0, 1}, {0, 1, 0}, {0, 1, 1}, {0, 1, -1}, {1, 0, 0}};
+    for (int k = 0; k < L; ++k)
+        for (int i = 0; i < n; ++i)
+            for (int j = 0; j < n; ++j) {
+                long a = place[g.at(k, i * n + j)];
+                if (a < 0) continue;
+                for (int q = 0; q < 5; ++q) {
+                    int k2 = k + lag[q][0], i2 = i + lag[q][1], j2 = j + lag[q][2];
+                    if (k2 >= L || i2 >= n || j2 < 0 || j2 >= n) continue;
+                    long b = place[g.at(k2, i2 * n + j2)];
+                    if (b >= 0) pairs[q].push_back({a, b});
+                }
+            }
+
+    struct Prepared { std::vector<int> bin; int B; };
+    std::vector<Prepared> prep;
+    std::vector<std::size_t> tested;
+    for (std::size_t q = 0; q < cov.size(); ++q) {
+        CovariateTest t;
+        t.covariate = cov[q].name;
+        t.unit = cov[q].unit;
+        const auto [mn, mx] = std::minmax_element(cov[q].x.begin(), cov[q].x.end());
+        int B = 0;
+        std::vector<int> bin;
+        if (*mx > *mn) bin = quantile_bins(cov[q].x, o.bins, B);
+        if (B < 2) {
+            t.description = "not tested: " + cov[q].words + " is the same for every term of this scan";
+            prep.push_back({{}, 0});
+            out.push_back(t);
+            continue;
+        }
+        // Bin means and ranges.
+        std::vector<double> sum(std::size_t(B), 0), sum_rel(std::size_t(B), 0), lo(std::size_t(B), 1e300), hi(std::size_t(B), -1e300);
+        std::vector<long> cnt(std::size_t(B), 0), cnt_rel(std::size_t(B), 0);
+        for (std::size_t i = 0; i < N; ++i) {
+            auto b = std::size_t(bin[i]);
+            sum[b] += z[i];
+            ++cnt[b];
+            if (std::isfinite(rel[i])) sum_rel[b] += rel[i], ++cnt_rel[b];
+            lo[b] = std::min(lo[b], cov[q].x[i]);
+            hi[b] = std::max(hi[b], cov[q].x[i]);
+        }
+        for (int b = 0; b < B; ++b)
+            if (cnt[std::size_t(b)] > 0)
+                t.bins.push_back({lo[std::size_t(b)], hi[std::size_t(b)], sum[std::size_t(b)] / double(cnt[std::size_t(b)]),
+                                  cnt_rel[std::size_t(b)] ? sum_rel[std::size_t(b)] / double(cnt_rel[std::size_t(b)]) : 0.0,
+                                  cnt[std::size_t(b)]});
+        // Design effect from the residuals less this covariate's bin means.
+        std::vector<double> r(N);
+        for (std::size_t i = 0; i < N; ++i) r[i] = z[i] - sum[std::size_t(bin[i])] / double(cnt[std::size_t(bin[i])]);
+        double rr = 0;
+        for (double v : r) rr += v * v;
+        rr /= double(N);
+        double rho_sum = 0;
+        for (const auto &pl : pairs) {
+            if (pl.size() < 10) continue;
+            double s = 0;
+            for (const auto &[a, b] : pl) s += r[std::size_t(a)] * r[std::size_t(b)];
+            rho_sum += rr > 0 ? s / double(pl.size()) / rr : 0.0;
+        }
+        t.design_effect = std::max(1.0, 1 + 2 * rho_sum);
+        const double between_ss = between(z, bin, B, mean);
+        t.share = between_ss / (s2 * double(N));
+        t.statistic = between_ss / s2 / t.design_effect;
+        t.spearman = spearman(cov[q].x, z);
+        prep.push_back({std::move(bin), B});
+        tested.push_back(q);
+        out.push_back(t);
+    }
+
+    // Permutations: the same shuffles for every covariate.
+    std::vector<long> reach(out.size(), 0);
+    std::mt19937_64 rng(o.seed);
+    std::vector<double> zp = z;
+    for (int p = 0; p < o.permutations; ++p) {
+        std::shuffle(zp.begin(), zp.end(), rng);
+        for (std::size_t q : tested)
+            if (between(zp, prep[q].bin, prep[q].B, mean) / s2 >= out[q].statistic) ++reach[q];
+    }
+    for (std::size_t q : tested) out[q].p_value = double(1 + reach[q]) / double(1 + o.permutations);
+
+    // Holm's step-down adjustment.
+    std::vector<std::size_t> order = tested;
+    std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return out[a].p_value < out[b].p_value; });
+    double running = 0;
+    for (std::size_t i = 0; i < order.size(); ++i) {
+        running = std::max(running, std::min(1.0, double(order.size() - i) * out[order[i]].p_value));
+        out[order[i]].p_adjusted = running;
+    }
+    std::vector<std::size_t> flagged;
+    for (std::size_t q : tested) {
+        CovariateTest &t = out[q];
+        t.unexplained = t.p_adjusted < o.alpha && t.share >= o.min_share;
+        if (t.unexplained) flagged.push_back(q);
+    }
+
+    // Groups: flagged covariates that move together (|rank correlation| > kMoveTogether),
+    // joined transitively; each is reported on its member with the largest share.
+    std::vector<std::size_t> group(out.size());
+    std::iota(group.begin(), group.end(), 0);
+    auto root = [&](std::size_t q) {
+        while (group[q] != q) q = group[q] = group[group[q]];
+        return q;
+    };
+    std::vector<std::vector<double>> rho(out.size(), std::vector<double>(out.size(), 0.0));
+    for (std::size_t a : flagged)
+        for (std::size_t b : flagged)
+            if (a < b) {
+                rho[a][b] = rho[b][a] = spearman(cov[a].x, cov[b].x);
+                if (std::abs(rho[a][b]) > kMoveTogether) group[root(a)] = root(b);
+            }
+    std::vector<std::vector<std::size_t>> groups;
+    std::vector<std::size_t> lead;
+    for (std::size_t q : flagged) {
+        const std::size_t r = root(q);
+        auto it = std::find_if(groups.begin(), groups.end(), [&](const auto &members) { return root(members.front()) == r; });
+        if (it == groups.end()) groups.push_back({q});
+        else it->push_back(q);
+    }
+    for (auto &members : groups) {
+        std::sort(members.begin(), members.end(), [&](std::size_t a, std::size_t b) { return out[a].share > out[b].share; });
+        lead.push_back(members.front());
+        for (std::size_t q : members)
+            for (std::size_t q2 : members)
+                if (q2 != q) out[q].moves_with.push_back(cov[q2].name);
+        for (std::size_t i = 1; i < members.size(); ++i) {
+            out[members[i]].reported_with = cov[members.front()].name;
+            out[members[i]].unexplained = false;
+        }
+    }
+
+    // Conditional tests: the groups in order of share; each is tested on the residuals less
+    // the bin means of the groups kept before it (backfitted: each kept group's means refitted
+    // on what the others leave, kBackfitSweeps times), by the same permutation test, and
+    // kept where its Holm-adjusted p stays below alpha and its share of those residuals at
+    // least min_share. The first is kept as flagged.
+    std::vector<std::size_t> order_g(groups.size());
+    std::iota(order_g.begin(), order_g.end(), 0);
+    std::sort(order_g.begin(), order_g.end(), [&](std::size_t a, std::size_t b) { return out[lead[a]].share > out[lead[b]].share; });
+    std::vector<std::size_t> kept;
+    auto bin_means = [&](const std::vector<double> &r, std::size_t q) {
+        std::vector<double> sum(std::size_t(prep[q].B), 0.0);
+        std::vector<long> cnt(std::size_t(prep[q].B), 0);
+        for (std::size_t i = 0; i < N; ++i) sum[std::size_t(prep[q].bin[i])] += r[i], ++cnt[std::size_t(prep[q].bin[i])];
+        for (std::size_t b = 0; b < sum.size(); ++b) sum[b] = cnt[b] ? sum[b] / double(cnt[b]) : 0.0;
+        return sum;
+    };
+    const std::size_t remaining = groups.size() > 0 ? groups.size() - 1 : 0;
+    std::size_t holm_rank = 0;
+    double holm_running = 0;
+    for (std::size_t gi = 0; gi < order_g.size(); ++gi) {
+        const std::size_t q = lead[order_g[gi]];
+        CovariateTest &t = out[q];
+        if (kept.empty()) {
+            kept.push_back(q);
+            continue;
+        }
+        // The kept groups' additive structure, by backfitting.
+        std::vector<std::vector<double>> effect(kept.size(), std::vector<double>());
+        std::vector<double> r = z;
+        for (int sweep = 0; sweep < kBackfitSweeps; ++sweep)
+            for (std::size_t j = 0; j < kept.size(); ++j) {
+                if (!effect[j].empty())
+                    for (std::size_t i = 0; i < N; ++i) r[i] += effect[j][std::size_t(prep[kept[j]].bin[i])];
+                effect[j] = bin_means(r, kept[j]);
+                for (std::size_t i = 0; i < N; ++i) r[i] -= effect[j][std::size_t(prep[kept[j]].bin[i])];
+            }
+        const double rm = std::accumulate(r.begin(), r.end(), 0.0) / double(N);
+        double rv = 0;
+        for (double v : r) rv += (v - rm) * (v - rm);
+        rv /= double(N);
+        if (!(rv > 0)) continue;
+        const double obs = between(r, prep[q].bin, prep[q].B, rm);
+        const double stat = obs / rv / t.design_effect, share = obs / (rv * double(N));
+        std::mt19937_64 rng_c(o.seed + 1 + gi);
+        std::vector<double> rp = r;
+        long reached = 0;
+        for (int p = 0; p < o.permutations; ++p) {
+            std::shuffle(rp.begin(), rp.end(), rng_c);
+            if (between(rp, prep[q].bin, prep[q].B, rm) / rv >= stat) ++reached;
+        }
+        const double pc = double(1 + reached) / double(1 + o.permutations);
+        // Holm over the groups tested conditionally, in the order they are tested (by share):
+        // a step-down on that fixed order.
+        holm_running = std::max(holm_running, std::min(1.0, double(remaining - holm_rank) * pc));
+        ++holm_rank;
+        t.p_conditional = holm_running;
+        if (t.p_conditional < o.alpha && share >= o.min_share) {
+            kept.push_back(q);
+            continue;
+        }
+        t.unexplained = false;
+        for (std::size_t k : kept) t.explained_by += (t.explained_by.empty() ? "" : ", ") + cov[k].name;
+        for (std::size_t m : groups[order_g[gi]])
+            if (m != q) out[m].explained_by = t.explained_by;
+    }
+
+    for (std::size_t q : tested) {
+        CovariateTest &t = out[q];
+        if (t.unexplained) {
+            t.description = describe(t, cov[q]);
+            // Covariates that move together in this scan cannot be told apart by it.
+            for (std::size_t q2 : tested) {
+                if (q2 == q) continue;
+                const double r = spearman(cov[q].x, cov[q2].x);
+                if (std::abs(r) > kMoveTogether)
+                    t.description += " In this scan " + cov[q].words + " and " + cov[q2].words + " move together (rank correlation " +
+                                     num(r, "%.2f") + "), so it cannot tell the two apart.";
+            }
+        } else if (!t.reported_with.empty()) {
+            t.description = "moves with " + t.reported_with + " in this scan (rank correlation " +
+                            num(spearman(cov[q].x, cov[std::size_t(std::find_if(cov.begin(), cov.end(), [&](const Covariate &c) {
+                                                                     return c.name == t.reported_with;
+                                                                 }) - cov.begin())].x),
+                                "%.2f") +
+                            "): one structure, reported there" + (t.explained_by.empty() ? "" : ", and explained by " + t.explained_by);
+        } else if (!t.explained_by.empty()) {
+            t.description = "its structure is explained by " + t.explained_by + ": removed, what is left along " + cov[q].words +
+                            " is not significant (conditional adjusted p = " + num(t.p_conditional, "%.2g") + ")";
+        }
+    }
+    return out;
+}
+
+} // namespace fitmat::diagnose

@@ -1,0 +1,30 @@
+// `fitmat simulate`: a fitted material scanned under any experiment description, as a
+// fitmat-scan/1 dataset. How a user checks a material under conditions it was not fitted
+// on, or against a second, independent scan.
+#pragma once
+
+#include <fitmat/engine/engine.h>
+#include <fitmat/model/material.h>
+#include <fitmat/scan/ply.h>
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+namespace fitmat {
+
+struct ScanOptions {
+    bool noise = false;                  // off: each return carries its expected value
+    std::uint64_t seed = 1;
+    double speckle = 0.05;               // relative 1 sigma of multiplicative speckle (noise on)
+    std::optional<double> threshold_digits;  // detection threshold; none: every hit returns
+    int subrays = 8;
+};
+
+// Per step, the returns of the material's sample in the sensor frame: one per beam that
+// hits the sample and is detected, at the beam's range (plus range noise when asked),
+// with its reading in digits (eq. 1 inverted, rounded, within 0..max_digits).
+std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material &material, const Experiment &experiment,
+                                                  const ScanOptions &options);
+
+} // namespace fitmat
