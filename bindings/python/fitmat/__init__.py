@@ -12,6 +12,7 @@ Handles are owned by their objects: use them as context managers, call close(), 
 the garbage collector release them. Errors raise fitmat.Error with the library's message.
 """
 import ctypes
+import enum
 import json
 import os
 import weakref
@@ -21,18 +22,74 @@ import numpy as np
 from . import _lib
 from ._lib import lib
 
-__all__ = ["Error", "Context", "Dataset", "Material", "fit", "simulate", "compare", "diagnose", "effects", "batch", "version"]
+__all__ = ["Status", "Error", "InvalidArgumentError", "BadInputError", "IOFailure", "LimitError", "DeviceError", "OutOfMemory",
+           "InternalError", "Cancelled", "Context", "Dataset", "Material", "fit", "simulate", "compare", "diagnose", "effects", "batch",
+           "version"]
 
-STATUS = {0: "ok", -1: "invalid argument", -2: "bad input", -3: "io", -4: "limit", -5: "device", -6: "out of memory", -7: "internal",
-          -8: "cancelled"}
+
+class Status(enum.IntEnum):
+    """fm_status of fitmat/fitmat.h: the pinned codes."""
+    OK = 0
+    INVALID_ARGUMENT = -1
+    BAD_INPUT = -2
+    IO = -3
+    LIMIT = -4
+    DEVICE = -5
+    OUT_OF_MEMORY = -6
+    INTERNAL = -7
+    CANCELLED = -8
 
 
 class Error(RuntimeError):
-    """A fitmat call failed: `status` is the fm_status, the message names what."""
+    """A fitmat call failed: `status` is its Status, the message names what. Each status has
+    its own subclass, so that callers can catch, say, BadInputError alone."""
+    status = None
 
     def __init__(self, status, message):
         super().__init__(message)
-        self.status = status
+        self.status = Status(status) if status in Status._value2member_map_ else status
+
+
+class InvalidArgumentError(Error, ValueError):
+    """NULL where a value is needed, a wrong size, a closed handle."""
+
+
+class BadInputError(Error):
+    """A file or an in-memory scan the library cannot accept."""
+
+
+class IOFailure(Error, OSError):
+    """Reading or writing failed."""
+
+
+class LimitError(Error):
+    """A documented cap was passed (docs/limits.md)."""
+
+
+class DeviceError(Error):
+    """No usable Vulkan device, or the device failed."""
+
+
+class OutOfMemory(Error, MemoryError):
+    pass
+
+
+class InternalError(Error):
+    """A bug: please report it with its message."""
+
+
+class Cancelled(Error):
+    """The progress callback asked the call to stop; it wrote nothing."""
+
+
+_ERRORS = {Status.INVALID_ARGUMENT: InvalidArgumentError, Status.BAD_INPUT: BadInputError, Status.IO: IOFailure,
+           Status.LIMIT: LimitError, Status.DEVICE: DeviceError, Status.OUT_OF_MEMORY: OutOfMemory,
+           Status.INTERNAL: InternalError, Status.CANCELLED: Cancelled}
+
+
+def _error(status, message):
+    """The Error subclass for `status` (Error itself for a code this package does not know)."""
+    return _ERRORS.get(status, Error)(status, message)
 
 
 def _check(status, context=None):
@@ -42,7 +99,7 @@ def _check(status, context=None):
         context._pending = None
         raise pending
     if status != 0:
-        raise Error(status, lib.fm_last_error().decode("utf-8", "replace") or STATUS.get(status, "error"))
+        raise _error(status, lib.fm_last_error().decode("utf-8", "replace") or f"fitmat error {status}")
 
 
 def _take_string(ptr):
@@ -239,6 +296,24 @@ class Material(_Handle):
         return power.reshape(shape), digits.reshape(shape)
 
 
+ENCODINGS = {"float": 0, "u8": 1, "u16": 2}
+
+
+def fit_options(grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False,
+                glossy="simple_glossy", diffuse_model="fujii", base="physical"):
+    """fm_fit_options filled by keyword and checked: what fit() and fitmat.batch() pass."""
+    if base not in ("physical", "single"):
+        raise ValueError("base must be physical or single")
+    if encoding not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {sorted(ENCODINGS)}")
+    if diffuse_model not in ("fujii", "classic"):
+        raise ValueError("diffuse_model must be fujii or classic")
+    return _lib.FitOptions(struct_size=ctypes.sizeof(_lib.FitOptions), grid=grid, encoding=ENCODINGS[encoding],
+                           optimizer=optimizer.encode(), folds=folds, smoothing_deg=smoothing_deg, correct=1 if correct else 0,
+                           glossy=glossy.encode(), classic_diffuse=1 if diffuse_model == "classic" else 0,
+                           single_base=1 if base == "single" else 0)
+
+
 def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False, glossy="simple_glossy",
         diffuse_model="fujii", base="physical"):
     """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict).
@@ -246,15 +321,8 @@ def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smo
     as `fitmat fit` does by default. glossy: simple_glossy, ggx or beckmann; diffuse_model:
     fujii (MDL SDK 2024.1+) or classic (up to 2024.0). base: physical (the sample's physical
     model, the factors its residual) or single (the paper's one-family base)."""
-    if base not in ("physical", "single"):
-        raise ValueError("base must be physical or single")
-    encodings = {"float": 0, "u8": 1, "u16": 2}
-    if encoding not in encodings:
-        raise ValueError(f"encoding must be one of {sorted(encodings)}")
-    if diffuse_model not in ("fujii", "classic"):
-        raise ValueError("diffuse_model must be fujii or classic")
-    o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), grid, encodings[encoding], optimizer.encode(), folds, smoothing_deg,
-                        1 if correct else 0, glossy.encode(), 1 if diffuse_model == "classic" else 0, 1 if base == "single" else 0)
+    o = fit_options(grid=grid, encoding=encoding, optimizer=optimizer, folds=folds, smoothing_deg=smoothing_deg, correct=correct,
+                    glossy=glossy, diffuse_model=diffuse_model, base=base)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
     _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
     return Material(ptr), json.loads(_take_string(rep))

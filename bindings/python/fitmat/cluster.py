@@ -21,25 +21,15 @@ import os
 import sys
 import time
 
-from . import _lib
+from . import ENCODINGS, _check, fit_options
+from . import _take_string as _take
 from ._lib import lib
-
-ENCODINGS = {"float": 0, "u8": 1, "u16": 2}
 
 # One context per worker process and backend, made on the first task that needs it.
 _contexts = {}
 
-
-def _check(status):
-    if status != 0:
-        raise RuntimeError(lib.fm_last_error().decode("utf-8", "replace"))
-
-
-def _take(ptr):
-    try:
-        return ctypes.string_at(ptr.value).decode("utf-8")
-    finally:
-        lib.fm_free(ptr)
+# The keyword arguments of fitmat.fit_options() that a batch passes on to each fit.
+FIT_KEYS = ("grid", "encoding", "optimizer", "folds", "smoothing_deg", "glossy", "diffuse_model", "base")
 
 
 def plan(datasets):
@@ -57,8 +47,7 @@ def fit_task(dataset, out, name, options, backend="auto"):
     if backend not in _contexts:
         _contexts[backend] = Context(backend)
     ctx = _contexts[backend]
-    o = _lib.FitOptions(ctypes.sizeof(_lib.FitOptions), options["grid"], ENCODINGS[options["encoding"]],
-                        options["optimizer"].encode(), options["folds"], options["smoothing_deg"], 1 if options["correct"] else 0)
+    o = fit_options(correct=options["correct"], **{k: options[k] for k in FIT_KEYS})
     p = ctypes.c_void_p()
     _check(lib.fm_batch_fit(ctypes.byref(p), ctx.handle, os.fsencode(dataset), os.fsencode(out), name.encode(), ctypes.byref(o),
                             1 if options["diagnose"] else 0))
@@ -74,25 +63,26 @@ def write_index(out, outcomes):
 
 
 def batch(datasets, out, client=None, scheduler=None, workers=None, grid=16, encoding="float", optimizer="neldermead", folds=5,
-          smoothing_deg=0.0, diagnose=True, correct=True, backend="auto", log=None):
+          smoothing_deg=0.0, glossy="simple_glossy", diffuse_model="fujii", base="physical", diagnose=True, correct=True,
+          backend="auto", log=None):
     """Fits every dataset as a task on dask.distributed and writes out/index.html.
 
     client: a dask.distributed.Client to use; scheduler: the address of an existing
     scheduler ("tcp://host:8786"); diagnose and correct as `fitmat batch`'s --no-diagnose and
-    --no-correct; neither client nor scheduler: a LocalCluster of `workers` single-threaded
+    --no-correct, the fit options as fitmat.fit's; neither client nor scheduler: a LocalCluster of `workers` single-threaded
     processes (default: one per CPU core, at most one per dataset). `log(line)` receives
     a progress line as each dataset ends (default: stderr). Returns the outcomes, in the
     order of `datasets`; each has name, dataset, status ("fitted", "skipped", "failed"),
     error and seconds."""
     from dask.distributed import Client, LocalCluster, as_completed
 
-    if encoding not in ENCODINGS:
-        raise ValueError(f"encoding must be one of {sorted(ENCODINGS)}")
+    fit_options(grid=grid, encoding=encoding, optimizer=optimizer, folds=folds, smoothing_deg=smoothing_deg, glossy=glossy,
+                diffuse_model=diffuse_model, base=base)   # checks them before any task starts
     log = log or (lambda line: print(line, file=sys.stderr, flush=True))
     items = plan(datasets)
     out = os.path.abspath(os.fspath(out))
     options = {"grid": grid, "encoding": encoding, "optimizer": optimizer, "folds": folds, "smoothing_deg": smoothing_deg,
-               "diagnose": bool(diagnose), "correct": bool(correct)}
+               "glossy": glossy, "diffuse_model": diffuse_model, "base": base, "diagnose": bool(diagnose), "correct": bool(correct)}
     cluster = own = None
     if client is None:
         if scheduler:
@@ -133,12 +123,16 @@ def main(argv=None):
     ap.add_argument("--optimizer", default="neldermead")
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--smoothing", type=float, default=0.0, help="Gaussian smoothing of the factor curves, deg")
+    ap.add_argument("--glossy", choices=["simple_glossy", "ggx", "beckmann"], default="simple_glossy")
+    ap.add_argument("--diffuse-model", choices=["fujii", "classic"], default="fujii")
+    ap.add_argument("--base", choices=["physical", "single"], default="physical")
     ap.add_argument("--no-diagnose", action="store_true")
     ap.add_argument("--no-correct", action="store_true", help="diagnose, but fit without its corrections")
     ap.add_argument("--backend", choices=["auto", "cpu", "vulkan"], default="auto")
     a = ap.parse_args(argv)
     outcomes = batch(a.datasets, a.out, scheduler=a.scheduler, workers=a.workers, grid=a.grid, encoding=a.encoding,
-                     optimizer=a.optimizer, folds=a.folds, smoothing_deg=a.smoothing, diagnose=not a.no_diagnose, correct=not a.no_correct, backend=a.backend)
+                     optimizer=a.optimizer, folds=a.folds, smoothing_deg=a.smoothing, glossy=a.glossy, diffuse_model=a.diffuse_model,
+                     base=a.base, diagnose=not a.no_diagnose, correct=not a.no_correct, backend=a.backend)
     counts = {s: sum(o["status"] == s for o in outcomes) for s in ("fitted", "skipped", "failed")}
     print(f"{len(outcomes)} datasets: {counts['fitted']} fitted, {counts['skipped']} unchanged, {counts['failed']} failed "
           f"-> {os.path.join(a.out, 'index.html')}")

@@ -84,8 +84,16 @@ def test_simulate_and_diagnose(scan, tmp_path):
     ds = fitmat.simulate(m, scan / "experiment.json", tmp_path / "sim")
     assert ds.steps == 30
     d = fitmat.diagnose(fitmat.Dataset(scan), grid=8, effects=["saturation"])
-    assert d["grid"] == 8 and isinstance(d["findings"], list)
+    assert d["grid"] == 8
     assert {c["effect"] for c in d["candidates"]} <= {"saturation"}
+    # The package's diagnosis is the CLI's on the same scan; synth clips nothing below its
+    # max_digits, so no ceiling is named.
+    run("diagnose", scan, "--grid", "8", "--effects", "saturation", "--json", tmp_path / "d.json")
+    cli = json.loads((tmp_path / "d.json").read_text())
+    assert [f["effect"] for f in d["findings"]] == [f["effect"] for f in cli["findings"]]
+    assert d["baseline"]["family"] == cli["baseline"]["family"]
+    assert d["baseline"]["rmse"] == pytest.approx(cli["baseline"]["rmse"], rel=1e-6)
+    assert "saturation" not in {f["effect"] for f in d["findings"]}
 
     import matplotlib
 
@@ -120,9 +128,10 @@ def test_compare_and_threshold_agree_with_the_cli(scan, tmp_path):
     for key in ("grid", "step_limit", "mre", "rmse_w", "mae_w", "corrections"):
         assert py[key] == cli[key], key
     # A threshold above every reading leaves no return in any step: the scan is refused.
-    with pytest.raises(fitmat.Error, match="no step has any point in the ROI"):
+    with pytest.raises(fitmat.BadInputError, match="no step has any point in the ROI") as e:
         fitmat.simulate(m, scan / "experiment.json", tmp_path / "none", threshold_digits=1e9)
-    with pytest.raises(fitmat.Error, match=re.escape(str(tmp_path / "cmp.json"))):
+    assert e.value.status is fitmat.Status.BAD_INPUT
+    with pytest.raises(fitmat.BadInputError, match=re.escape(str(tmp_path / "cmp.json"))):
         fitmat.simulate(m, tmp_path / "cmp.json", tmp_path / "bad")  # not an experiment: named by its path
     assert {"saturation", "specular_lobe"} <= {e["name"] for e in fitmat.effects()}
 
@@ -135,9 +144,10 @@ def test_progress_stops_a_fit(scan, tmp_path):
         return len(seen) < 2
 
     ctx = fitmat.Context("cpu", progress=progress)
-    with pytest.raises(fitmat.Error) as e:
+    with pytest.raises(fitmat.Cancelled) as e:
         fitmat.fit(fitmat.Dataset(scan, ctx), grid=2, folds=0)
-    assert e.value.status == -8 and len(seen) == 2 and seen[0] == "physical base"
+    assert e.value.status is fitmat.Status.CANCELLED and e.value.status == -8
+    assert len(seen) == 2 and seen[0] == "physical base"
 
     def raises(stage, fraction):
         raise KeyError(stage)
@@ -149,7 +159,12 @@ def test_progress_stops_a_fit(scan, tmp_path):
 def test_errors_raise_with_the_library_message(tmp_path):
     with pytest.raises(fitmat.Error) as e:
         fitmat.Dataset(tmp_path / "missing")
-    assert "missing" in str(e.value) and e.value.status in (-2, -3)
+    assert "missing" in str(e.value) and e.value.status in (fitmat.Status.BAD_INPUT, fitmat.Status.IO)
+    # Each status raises its own subclass, and the ones that mean a standard error are that too.
+    assert type(e.value) is {fitmat.Status.BAD_INPUT: fitmat.BadInputError, fitmat.Status.IO: fitmat.IOFailure}[e.value.status]
+    assert issubclass(fitmat.IOFailure, OSError) and issubclass(fitmat.InvalidArgumentError, ValueError)
+    with pytest.raises(ValueError, match="encoding must be one of"):
+        fitmat.fit_options(encoding="u12")
     with pytest.raises(fitmat.Error):
         fitmat.Material.load(tmp_path / "missing")
     with pytest.raises(ValueError):
