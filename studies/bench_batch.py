@@ -2,7 +2,7 @@
 `fitmat batch --jobs 2` and the Dask path (fitmat.batch on a two-worker LocalCluster),
 each into a fresh output folder from the same synthetic library.
 
-    python -m fitmat.bench_batch [--materials N] [--grid N] [--no-diagnose] [--json FILE]
+    .venv/bin/python studies/bench_batch.py [--materials N] [--grid N] [--no-diagnose] [--json FILE]
 """
 import argparse
 import json
@@ -15,9 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from . import cluster
+from fitmat import cluster
 
-ROOT = Path(__file__).resolve().parents[3]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def cli_path():
@@ -29,7 +29,7 @@ def cli_path():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m fitmat.bench_batch", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="studies/bench_batch.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--materials", type=int, default=11, help="how many of the synthetic library's materials (default: all 11)")
     ap.add_argument("--grid", type=int, default=16)
     ap.add_argument("--no-diagnose", action="store_true", help="fit only")

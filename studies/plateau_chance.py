@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """How often do unclipped readings put K or more returns on their highest digit? The
-diagnosis searches a ceiling only where at least 5 do (lib/diagnose/effects/saturation.cpp).
+diagnosis searches a ceiling only where at least 5 do (lib/fitmat/diagnose/effects/saturation.cpp).
 Readings are normal in digits with synth's speckle, 5 % of power, ln(1.05) / ln(1.00422) =
 11.6 digits, rounded to whole digits; 1000 seeded draws per sample size.
   .venv/bin/python3 studies/plateau_chance.py"""

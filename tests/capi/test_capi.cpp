@@ -291,8 +291,23 @@ TEST_CASE("C API: diagnosis returns the findings as JSON") {
     auto j = nlohmann::json::parse(json);
     fm_free(json);
     CHECK(j["grid"] == 8);
-    CHECK(j["findings"].is_array());
     for (const auto &cand : j["candidates"]) CHECK((cand["effect"] == "saturation" || cand["effect"] == "specular_lobe"));
+    // The C API's diagnosis is the CLI's: the same findings and baseline on the same scan.
+    const std::filesystem::path cli_json = scan_dir() / "diagnosis_cli.json";
+    const std::string cmd = std::string(FITMAT_CLI) + " diagnose '" + (scan_dir() / "scan").string() +
+                            "' --grid 8 --effects saturation,specular_lobe --json '" + cli_json.string() + "' > /dev/null";
+    REQUIRE(std::system(cmd.c_str()) == 0);
+    std::ifstream cf(cli_json);
+    const auto cli = nlohmann::json::parse(cf);
+    REQUIRE(cli["findings"].size() == j["findings"].size());
+    for (std::size_t i = 0; i < j["findings"].size(); ++i) {
+        CHECK(j["findings"][i]["effect"] == cli["findings"][i]["effect"]);
+        CHECK(double(j["findings"][i]["gain"]) == Approx(double(cli["findings"][i]["gain"])).epsilon(1e-6));
+    }
+    CHECK(j["baseline"]["family"] == cli["baseline"]["family"]);
+    CHECK(double(j["baseline"]["rmse"]) == Approx(double(cli["baseline"]["rmse"])).epsilon(1e-6));
+    // synth clips nothing below its max_digits: no ceiling is named on this scan.
+    for (const auto &f : j["findings"]) CHECK(f["effect"] != "saturation");
     o.effects = "glare";
     CHECK(fm_diagnose(&json, c.ctx, scan, &o) == FM_ERR_BAD_INPUT);
     CHECK_THAT(fm_last_error(), Catch::Contains("glare"));

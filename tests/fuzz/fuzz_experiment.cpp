@@ -1,4 +1,4 @@
-// libFuzzer: the experiment.json reader (lib/scan/experiment.cpp) on any text, and the
+// libFuzzer: the experiment.json reader (lib/fitmat/scan/experiment.cpp) on any text, and the
 // formatter on what it accepts: what is read must format and read back.
 #include "fuzz_input.h"
 

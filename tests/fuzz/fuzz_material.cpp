@@ -1,4 +1,4 @@
-// libFuzzer: the material-folder loader (lib/export/mdl_writer.cpp read_material) on a
+// libFuzzer: the material-folder loader (lib/fitmat/export/mdl_writer.cpp read_material) on a
 // folder made from the input: part 1 is material.json, part 2 the texture of cell (0, 0)
 // (written under both of its possible names), parts separated by a "---" line.
 #include "fuzz_input.h"

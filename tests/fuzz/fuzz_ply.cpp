@@ -1,4 +1,4 @@
-// libFuzzer: the PLY reader (lib/scan/ply.cpp) on any bytes. It must return vertices or
+// libFuzzer: the PLY reader (lib/fitmat/scan/ply.cpp) on any bytes. It must return vertices or
 // throw fitmat::Error; anything else (a crash, a sanitizer report, another exception)
 // is a finding.
 #include "fuzz_input.h"

@@ -129,7 +129,7 @@ TEST_CASE("diagnosis finds a hidden holder tilt", "[diagnose][slow]") {
 // The returns' ranges: each return's position along its ray is measured, and a wrong pose
 // puts the plate's plane elsewhere. Black paint's returns vanish at 40-50 deg, so it has no
 // grazing end for the power to show an offset or a tilt on, and before the range terms
-// (lib/diagnose/problem.cpp) neither was named on it from 1.4 deg and 3.8 deg. Tolerances:
+// (lib/fitmat/diagnose/problem.cpp) neither was named on it from 1.4 deg and 3.8 deg. Tolerances:
 // 0.15 deg, the largest error over 36 scans of studies/detection_rates.sh: such a
 // finding reports 0.03-0.10 deg (the range profile's curvature, at least half the finest
 // search grid's 0.0625 deg), and on black paint the grid terms near its vanishing angle,

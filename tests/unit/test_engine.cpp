@@ -1,6 +1,6 @@
 #include "helpers.h"
 
-#include <fitmat/engine/bench.h>
+#include <fitmat/bench/bench.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/lanes.h>
 #include <fitmat/engine/vulkan/context.h>
@@ -18,6 +18,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <cstdlib>
 #include <limits>
 #include <random>
 
@@ -83,11 +85,17 @@ std::vector<ParamSet> hard_thresholds(const std::vector<ParamSet> &batch) {
     return hard;
 }
 
-// A Vulkan engine with the validation layers on, or null with a note that the test is
-// skipped where there is no device. Tests that take the shape run the device's own (a CPU
+// A Vulkan engine with the validation layers on. Where there is no device the test is
+// skipped: under ctest, which sets FITMAT_TEST_SKIP_CODE and reads that exit code as
+// "skipped" (SKIP_RETURN_CODE, tests/CMakeLists.txt), the process ends with it; run by hand,
+// the case warns and returns null. Tests that take the shape run the device's own (a CPU
 // driver's on lavapipe) and a GPU's, whose invocations hold one beam and four sets.
 std::unique_ptr<Engine> validated_vulkan(VulkanShape shape = VulkanShape::device) {
     if (vulkan_available()) return make_vulkan_engine(-1, true, shape);
+    if (const char *code = std::getenv("FITMAT_TEST_SKIP_CODE")) {
+        std::fprintf(stderr, "skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)\n");
+        std::exit(std::atoi(code));
+    }
     WARN("skipped: no Vulkan device (install mesa-vulkan-drivers for lavapipe)");
     return nullptr;
 }

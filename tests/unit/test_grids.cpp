@@ -138,12 +138,9 @@ TEST_CASE("the step limit drops the first step missing more than 40% and all aft
     CHECK(step_limit({0.9}) == 0);
 }
 
-TEST_CASE("grids agree with the independent implementation's example (shared/examples)") {
-    std::filesystem::path dir = FITMAT_SHARED_DIR "/examples";
-    if (!std::filesystem::exists(dir / "white_paint.grids8.json")) {
-        WARN("shared/examples is not beside the project; skipped");
-        return;
-    }
+TEST_CASE("grids agree with an independent implementation's example (tests/data)") {
+    const std::filesystem::path dir = FITMAT_TEST_DATA;
+    REQUIRE(std::filesystem::exists(dir / "white_paint.grids8.json"));
     Dataset d = read_dataset(dir / "white_paint");
     GridSet g = compute_grids(d, 8);
     std::ifstream f(dir / "white_paint.grids8.json");

@@ -1,4 +1,4 @@
-// The beam's width from the plate's edges (lib/diagnose/knife_edge.h), on synth scans.
+// The beam's width from the plate's edges (lib/fitmat/diagnose/knife_edge.h), on synth scans.
 // synth's beam is a sunflower spiral of sub-rays whose spread is the nominal Gaussian's
 // (engine/layout.h, beam_footprint); with 256 of them a straight edge crossing it sees a
 // Gaussian's share closely, and the fit's divergence grid is an eighth of an octave (9%)

@@ -32,6 +32,7 @@ Dataset scan(std::uint64_t seed, const std::vector<std::string> &effects, bool o
 struct Transfer {
     Corrections corrections;
     double corrected_rmse, uncorrected_rmse;
+    std::vector<float> corrected_factors, uncorrected_factors;   // the materials' factor tables
     // Where a beam was measured: the corrected material's error with that beam applied to
     // the factors' simulation as well (NaN where none was measured).
     double beam_applied_rmse = std::numeric_limits<double>::quiet_NaN();
@@ -58,14 +59,15 @@ Transfer transfer(std::uint64_t seed, const std::vector<std::string> &effects, c
     }
     const GridSet ref = compute_grids(b, o.grid);
     const Layout L = make_layout(b.experiment, ref.spec, o.simulation);
-    auto predict = [&](const FitOptions &fo) {
+    auto predict = [&](const FitOptions &fo, std::vector<float> *factors = nullptr) {
         Material m = fit_dataset(a, fo, *engine).material;
+        if (factors) *factors = m.factors.values;
         SimGrids sim = simulate_material(*engine, L, m);   // B's own sensor and poses: no corrections of A
         return compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit).mean_rmse;
     };
-    t.uncorrected_rmse = predict(o);
+    t.uncorrected_rmse = predict(o, &t.uncorrected_factors);
     o.corrections = t.corrections;
-    t.corrected_rmse = predict(o);
+    t.corrected_rmse = predict(o, &t.corrected_factors);
     if (t.corrections.measured_divergence_mrad >= 0) {
         o.corrections.divergence_mrad = t.corrections.measured_divergence_mrad;
         t.beam_applied_rmse = predict(o);
@@ -120,7 +122,8 @@ TEST_CASE("a beam measured wider than the datasheet is recorded and not applied 
     CHECK(t.corrections.measured_divergence_mrad > 1.5);
     CHECK(t.corrections.divergence_mrad < 0);
     CHECK(t.corrections.json().contains("not_applied"));
-    CHECK(t.corrected_rmse <= 1.01 * t.uncorrected_rmse);
+    // Not applied: the corrected material's factors are the uncorrected one's, value for value.
+    CHECK(t.corrected_factors == t.uncorrected_factors);
     // Why it is not applied: applied, the material predicts B worse than without it. This
     // is studies/transfer.sh's figure (run with -s to see the values); seeded, so exact.
     CHECK(t.beam_applied_rmse > t.corrected_rmse);
