@@ -436,28 +436,95 @@ std::vector<double> divergence_grid(double datasheet) {
     return d;
 }
 
-} // namespace
+// The best of `values` by `sse`, in parallel.
+template <class F>
+double argmin(const std::vector<double> &values, const F &sse) {
+    std::vector<double> r(values.size());
+    #pragma omp parallel for schedule(dynamic)
+    for (int i = 0; i < int(values.size()); ++i) r[std::size_t(i)] = sse(values[std::size_t(i)]);
+    return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
+}
 
-KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> &returns, const KnifeEdgeOptions &o) {
+// One measurement, stage by stage: the readings' levels, the returns beside each side of
+// the ROI, the edges, the pose and the tied levels, the table of every step's sse over the
+// divergences and positions, and from it the fit, the interval and the held-out gain.
+class EdgeFit {
+public:
+    EdgeFit(const Experiment &experiment, const std::vector<StepPoints> &step_returns, const KnifeEdgeOptions &options)
+        : e(experiment), returns(step_returns), o(options), sensor(experiment.sensor), S(int(experiment.steps.size())), g(experiment) {}
+    KnifeEdge run();
+
+private:
+    using Table = std::vector<std::vector<double>>;
+    struct Found { std::size_t side; double edge; std::vector<char> use; double explained; };
+
+    void levels();
+    void collect();
+    bool find_edges();
+    void fit_pose_and_divergence();
+    Table make_table(const std::vector<double> *tie);
+    int solve(const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) const;
+    void describe_edges(const std::vector<int> &pos);
+    void interval();
+    void held_out();
+    double refine(const Geometry &geo, double divergence, std::vector<double> *where, const std::vector<double> *tie = nullptr) const;
+    std::vector<double> ties(double a, double b) const;
+
+    const Experiment &e;
+    const std::vector<StepPoints> &returns;
+    const KnifeEdgeOptions &o;
+    const Sensor &sensor;
+    const int S;
     KnifeEdge out;
+    std::vector<double> grid;   // the divergences, mrad
+    int J = 0, j0 = 0, I = 0;   // divergences, the datasheet's index, fine positions
+    float top = 0;              // the brightest reading's power
+    double sigma_rel = 0;
+    Geometry g;
+    std::vector<Side> sides;
+    bool lost = false, clipped = false, any_tied = false;
+    std::vector<Found> found;
+    double divergence = 0, r0 = 0, r1 = 0, mean_angle = 0;
+    std::vector<double> centre;
+    std::vector<long> n_step;
+    Table table;
+};
+
+KnifeEdge EdgeFit::run() {
     out.datasheet_mrad = e.sensor.beam_divergence_mrad;
     out.offset_deg = o.angle_offset_deg;
-    const int S = int(e.steps.size());
-    const Sensor &sensor = e.sensor;
     if (returns.size() != e.steps.size()) throw Error(ErrorKind::internal, "knife edge: returns for a different number of steps");
     if (!(out.datasheet_mrad > 0) || out.datasheet_mrad > kMaxDivergence) {
         out.reason = "the datasheet gives no usable beam divergence";
         return out;
     }
-    const std::vector<double> grid = divergence_grid(out.datasheet_mrad);
-    const int J = int(grid.size()), j0 = int(std::lround(std::log2(kBelowDatasheet) * kPerOctave));   // the datasheet's
+    grid = divergence_grid(out.datasheet_mrad);
+    J = int(grid.size()), j0 = int(std::lround(std::log2(kBelowDatasheet) * kPerOctave));
+    levels();
+    collect();
+    if (!find_edges()) return out;
+    fit_pose_and_divergence();
+    // The table: per used edge, step, divergence and fine position, the step's sse.
+    I = int(std::lround(2 * kFineHalf_m / kFine_m)) + 1;
+    centre.assign(found.size(), 0.0);
+    refine(g, divergence, &centre);
+    n_step.assign(std::size_t(S), 0);
+    table = make_table(nullptr);
+    std::vector<int> pos;
+    const std::vector<double> all(std::size_t(S), 1.0);
+    out.divergence_mrad = grid[std::size_t(solve(table, all, -1, &pos, nullptr))];
+    describe_edges(pos);
+    interval();
+    held_out();
+    out.measured = true;
+    return out;
+}
 
-    // The scan's ceiling, where its brightest reading is a plateau (kPlateau, on any step's
-    // side below), its lowest reading (the threshold's bound), and the readings' relative
-    // spread: each step's robust spread of ln power over its returns in the ROI, median over
-    // the steps (speckle and the texture; the angle's trend across the ROI is small beside
-    // them at most steps).
-    float top = 0;
+// The scan's ceiling, where its brightest reading is a plateau (kPlateau, on any step's side
+// below), and the readings' relative spread: each step's robust spread of ln power over its
+// returns in the ROI, median over the steps (speckle and the texture; the angle's trend
+// across the ROI is small beside them at most steps).
+void EdgeFit::levels() {
     std::vector<double> spreads;
     for (const StepPoints &st : returns) {
         std::vector<double> lp;
@@ -471,14 +538,14 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         for (double &v : lp) v = std::abs(v - med);
         spreads.push_back(kMadToSigma * median(lp));
     }
-    const double sigma_rel = spreads.empty() ? kSpreadFallback : std::max(1e-3, median(spreads));
+    sigma_rel = spreads.empty() ? kSpreadFallback : std::max(1e-3, median(spreads));
+}
 
-    // The returns beyond each of the ROI's four sides, within the reach the reader keeps, and
-    // the raster's beams there that returned nothing (lost below the threshold). A raster
-    // too large to walk (a real scanner's whole field) counts no lost beams.
-    Geometry g(e);
+// The returns beyond each of the ROI's four sides, within the reach the reader keeps, and the
+// raster's beams there that returned nothing (lost below the threshold). A raster too large
+// to walk (a real scanner's whole field) counts no lost beams.
+void EdgeFit::collect() {
     g.set_pose(o.angle_offset_deg, o.tilt_deg);
-    std::vector<Side> sides;
     for (int axis : {0, 1})
         for (int sign : {-1, 1}) {
             Side sd;
@@ -490,7 +557,7 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
     struct Got { float power; glm::vec3 dir; Censor cens; };
     for (int k = 0; k < S; ++k) {
         std::array<std::vector<Got>, 4> got;
-        auto collect = [&](int beam, float power, Censor cens) {
+        auto add = [&](int beam, float power, Censor cens) {
             const int ia = beam % sensor.azimuth.count(), ie = beam / sensor.azimuth.count();
             const glm::dvec3 dir = sensor.beam_direction(sensor.azimuth.value(ia), sensor.elevation.value(ie));
             for (std::size_t i = 0; i < sides.size(); ++i) {
@@ -503,13 +570,13 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         for (const SamplePoint &q : returns[std::size_t(k)].points) {
             if (q.beam < 0 || !(q.power > 0)) continue;
             if (walk) echoed[std::size_t(q.beam)] = 1;
-            collect(q.beam, q.power, kRead);
+            add(q.beam, q.power, kRead);
         }
         if (walk) {
             for (std::int32_t b : returns[std::size_t(k)].off_surface)
                 if (b >= 0 && b < raster) echoed[std::size_t(b)] = 1;
             for (long b = 0; b < raster; ++b)
-                if (!echoed[std::size_t(b)]) collect(int(b), 0.0f, kLost);
+                if (!echoed[std::size_t(b)]) add(int(b), 0.0f, kLost);
         }
         for (std::size_t i = 0; i < sides.size(); ++i) {
             Side &sd = sides[i];
@@ -526,23 +593,24 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
             for (const Got &q : got[i]) sd.r.push_back({k, q.power / med, q.dir, q.cens, q.cens == kRead && q.power == top});
         }
     }
-    const bool lost = std::any_of(sides.begin(), sides.end(), [](const Side &sd) {
+    lost = std::any_of(sides.begin(), sides.end(), [](const Side &sd) {
         return std::any_of(sd.r.begin(), sd.r.end(), [](const Return &q) { return q.cens == kLost; });
     });
     // A ceiling plateau on any step's side makes every reading at it censored, on all sides.
-    const bool clipped = std::any_of(sides.begin(), sides.end(), [](const Side &sd) { return std::count(sd.clipped.begin(), sd.clipped.end(), 1) > 0; });
+    clipped = std::any_of(sides.begin(), sides.end(), [](const Side &sd) { return std::count(sd.clipped.begin(), sd.clipped.end(), 1) > 0; });
     out.ceiling_digits = clipped ? sensor.digits(top) : std::numeric_limits<double>::quiet_NaN();
     if (clipped)
         for (Side &sd : sides)
             for (Return &q : sd.r)
                 if (q.at_top) q.cens = kClipped;
+}
 
-    // Each side's edge: the coarse position that explains the most, at twice the datasheet.
-    // Censored returns are no residuals but probabilities, and one on the wrong side of a
-    // wrong beam's crossing costs as much as a large residual: there the datasheet's beam,
-    // and twice and four times it, are tried, and the best taken.
-    struct Found { std::size_t side; double edge; std::vector<char> use; double explained; };
-    std::vector<Found> found;
+// Each side's edge: the coarse position that explains the most, at twice the datasheet.
+// Censored returns are no residuals but probabilities, and one on the wrong side of a wrong
+// beam's crossing costs as much as a large residual: there the datasheet's beam, and twice
+// and four times it, are tried, and the best taken. False, with the reason, where none
+// explains enough.
+bool EdgeFit::find_edges() {
     std::vector<double> coarse_beams = {2 * out.datasheet_mrad};
     if (lost || clipped) coarse_beams = {out.datasheet_mrad, 2 * out.datasheet_mrad, std::min(kMaxDivergence, 4 * out.datasheet_mrad)};
     for (std::size_t i = 0; i < sides.size(); ++i) {
@@ -560,73 +628,67 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         }
         if (best.explained >= kMinExplained) found.push_back(best);
     }
-    if (found.empty()) {
-        out.reason = "no edge of the plate within reach of the ROI explains " + std::to_string(int(100 * kMinExplained)) +
-                     "% of the returns' variance across it at " + std::to_string(kMinSteps) + " steps or more";
-        if (lost || clipped)
-            out.reason += std::string(" (") + (lost ? "the beams lost under the threshold counted for their sides" : "") +
-                          (lost && clipped ? ", " : "") + (clipped ? "the readings clipped at the ceiling counted as censored readings" : "") + ")";
-        return out;
-    }
+    if (!found.empty()) return true;
+    out.reason = "no edge of the plate within reach of the ROI explains " + std::to_string(int(100 * kMinExplained)) +
+                 "% of the returns' variance across it at " + std::to_string(kMinSteps) + " steps or more";
+    if (lost || clipped)
+        out.reason += std::string(" (") + (lost ? "the beams lost under the threshold counted for their sides" : "") +
+                      (lost && clipped ? ", " : "") + (clipped ? "the readings clipped at the ceiling counted as censored readings" : "") + ")";
+    return false;
+}
 
-    // Every edge refined at one divergence under one geometry: the total sse, and where.
-    auto refine = [&](const Geometry &geo, double divergence, std::vector<double> *where, const std::vector<double> *tie = nullptr) {
-        double total = 0;
-        for (std::size_t f = 0; f < found.size(); ++f) {
-            Placed p = place(geo, sides[found[f].side]);
-            if (tie) p.tie = tie;
-            double best = std::numeric_limits<double>::infinity(), at = found[f].edge;
-            for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) {
-                const double sse = score(p, x, divergence, found[f].use).sse;
-                if (sse < best) best = sse, at = x;
-            }
-            if (where) (*where)[f] = at;
-            total += best;
+// Every edge refined at one divergence under one geometry: the total sse, and where.
+double EdgeFit::refine(const Geometry &geo, double div, std::vector<double> *where, const std::vector<double> *tie) const {
+    double total = 0;
+    for (std::size_t f = 0; f < found.size(); ++f) {
+        Placed p = place(geo, sides[found[f].side]);
+        if (tie) p.tie = tie;
+        double best = std::numeric_limits<double>::infinity(), at = found[f].edge;
+        for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) {
+            const double sse = score(p, x, div, found[f].use).sse;
+            if (sse < best) best = sse, at = x;
         }
-        return total;
-    };
-    // The best of `values` by `sse`, in parallel.
-    auto argmin = [](const std::vector<double> &values, const auto &sse) {
-        std::vector<double> r(values.size());
-        #pragma omp parallel for schedule(dynamic)
-        for (int i = 0; i < int(values.size()); ++i) r[std::size_t(i)] = sse(values[std::size_t(i)]);
-        return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
-    };
-    double divergence = 2 * out.datasheet_mrad;
-    // The offset, then the tilt, each with the rest held, then the divergence; twice. The
-    // offset moves the edges across u by u tan(theta) per radian; the tilt puts the plate's
-    // rows at depths v sin(tilt), which move their hits across u by that times tan(theta), and
-    // either smears a straight edge into a wide one. Within kPoseHalfDeg of the model's: a
-    // sweep that moves no edge across the beams leaves them free, and they must not wander.
+        if (where) (*where)[f] = at;
+        total += best;
+    }
+    return total;
+}
+
+// The tied levels' ratio per step: ln rho = a + b (theta - mean) / 45 deg.
+std::vector<double> EdgeFit::ties(double a, double b) const {
+    std::vector<double> t(static_cast<std::size_t>(S));
+    for (int k = 0; k < S; ++k) t[std::size_t(k)] = std::exp(a + b * (e.steps[std::size_t(k)].angle_deg - mean_angle) / 45.0);
+    return t;
+}
+
+// The offset, then the tilt, each with the rest held, then the divergence; twice. The offset
+// moves the edges across u by u tan(theta) per radian; the tilt puts the plate's rows at
+// depths v sin(tilt), which move their hits across u by that times tan(theta), and either
+// smears a straight edge into a wide one. Within kPoseHalfDeg of the model's: a sweep that
+// moves no edge across the beams leaves them free, and they must not wander.
+// Steps where one side of the window reads nothing (every beam there lost, or every reading
+// clipped) have that side's level only bounded, and the crossing's one or two read columns
+// would let the level absorb it. There the beyond level is tied to the plate's by a ratio
+// smooth in the angle, ln rho = r0 + r1 (theta - mean) / 45 deg (both surfaces' returns
+// change slowly with it), fitted with the pose and then held.
+void EdgeFit::fit_pose_and_divergence() {
+    divergence = 2 * out.datasheet_mrad;
     out.offset_deg = o.angle_offset_deg;
     out.tilt_deg = o.tilt_deg;
-    auto around = [](double centre) {
+    auto around = [](double c) {
         std::vector<double> v;
-        for (double d = -kPoseHalfDeg; d <= kPoseHalfDeg + 1e-9; d += kPoseStepDeg) v.push_back(centre + d);
+        for (double d = -kPoseHalfDeg; d <= kPoseHalfDeg + 1e-9; d += kPoseStepDeg) v.push_back(c + d);
         return v;
     };
     const std::vector<double> offsets = around(o.angle_offset_deg), tilts = around(o.tilt_deg);
-    // Steps where one side of the window reads nothing (every beam there lost, or every
-    // reading clipped) have that side's level only bounded, and the crossing's one or two
-    // read columns would let the level absorb it. There the beyond level is tied to the
-    // plate's by a ratio smooth in the angle, ln rho = r0 + r1 (theta - mean) / 45 deg (both
-    // surfaces' returns change slowly with it), fitted with the pose and then held.
-    bool any_tied = false;
     for (const Found &f : found) {
         const std::vector<Sums> ss = step_sums(place(g, sides[f.side]), f.edge, 2 * out.datasheet_mrad, S);
         for (int k = 0; k < S; ++k)
             any_tied |= f.use[std::size_t(k)] && (ss[std::size_t(k)].plate_read < 2 || ss[std::size_t(k)].beyond_read < 2);
     }
-    double mean_angle = 0;
     for (const Step &st : e.steps) mean_angle += st.angle_deg / double(S);
-    auto ties = [&](double r0, double r1) {
-        std::vector<double> t(static_cast<std::size_t>(S));
-        for (int k = 0; k < S; ++k) t[std::size_t(k)] = std::exp(r0 + r1 * (e.steps[std::size_t(k)].angle_deg - mean_angle) / 45.0);
-        return t;
-    };
     std::vector<double> r1s;
     for (double v = -kSlopeReach; v <= kSlopeReach + 1e-9; v += kSlopeStep) r1s.push_back(v);
-    double r0 = 0, r1 = 0;
     for (int round = 0; round < (o.fit_pose || any_tied ? 2 : 0); ++round) {
         if (o.fit_pose) {
             out.offset_deg = argmin(offsets, [&](double d) {
@@ -681,62 +743,62 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         for (Side &sd : sides) sd.tie = ties(r0, r1);
     }
     if (any_tied) out.tie = {true, std::exp(r0), r1};
+}
 
-    // The table: per used edge, step, divergence and fine position, the step's sse.
-    const int I = int(std::lround(2 * kFineHalf_m / kFine_m)) + 1;
-    std::vector<double> centre(found.size());
-    refine(g, divergence, &centre);
-    using Table = std::vector<std::vector<double>>;
-    std::vector<long> n_step(std::size_t(S), 0);
-    auto make_table = [&](const std::vector<double> *tie) {
-        Table table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+// Per used edge, step, divergence and fine position about the edge's refined centre, the
+// step's sse; without a tie, also each step's count of terms (n_step).
+EdgeFit::Table EdgeFit::make_table(const std::vector<double> *tie) {
+    Table tb(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+    for (std::size_t f = 0; f < found.size(); ++f) {
+        Placed p = place(g, sides[found[f].side]);
+        if (tie) p.tie = tie;
+        #pragma omp parallel for schedule(dynamic)
+        for (int j = 0; j < J; ++j)
+            for (int i = 0; i < I; ++i) {
+                std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
+                for (int k = 0; k < S; ++k)
+                    if (found[f].use[std::size_t(k)]) tb[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
+            }
+        if (tie) continue;
+        std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
+        for (int k = 0; k < S; ++k)
+            if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
+    }
+    return tb;
+}
+
+// The divergence (index) and each edge's position index that minimise the sse, steps
+// weighted by w; only_j >= 0 holds the divergence at that index.
+int EdgeFit::solve(const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) const {
+    double best = std::numeric_limits<double>::infinity();
+    int at = only_j;
+    for (int j = (only_j >= 0 ? only_j : 0); j < (only_j >= 0 ? only_j + 1 : J); ++j) {
+        double total = 0;
+        std::vector<int> where(found.size());
         for (std::size_t f = 0; f < found.size(); ++f) {
-            Placed p = place(g, sides[found[f].side]);
-            if (tie) p.tie = tie;
-            #pragma omp parallel for schedule(dynamic)
-            for (int j = 0; j < J; ++j)
-                for (int i = 0; i < I; ++i) {
-                    std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
-                    for (int k = 0; k < S; ++k)
-                        if (found[f].use[std::size_t(k)]) table[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
-                }
-            if (tie) continue;
-            std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
-            for (int k = 0; k < S; ++k)
-                if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
-        }
-        return table;
-    };
-    const Table table = make_table(nullptr);
-    // The divergence (index) and each edge's position index that minimise the weighted sse.
-    auto solve = [&](const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) {
-        double best = std::numeric_limits<double>::infinity();
-        int at = only_j;
-        for (int j = (only_j >= 0 ? only_j : 0); j < (only_j >= 0 ? only_j + 1 : J); ++j) {
-            double total = 0;
-            std::vector<int> where(found.size());
-            for (std::size_t f = 0; f < found.size(); ++f) {
-                double b = std::numeric_limits<double>::infinity();
-                for (int i = 0; i < I; ++i) {
-                    double t = 0;
-                    for (int k = 0; k < S; ++k)
-                        if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * tb[f][(std::size_t(k) * J + j) * I + i];
-                    if (t < b) b = t, where[f] = i;
-                }
-                total += b;
+            double b = std::numeric_limits<double>::infinity();
+            for (int i = 0; i < I; ++i) {
+                double t = 0;
+                for (int k = 0; k < S; ++k)
+                    if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * tb[f][(std::size_t(k) * J + j) * I + i];
+                if (t < b) b = t, where[f] = i;
             }
-            if (total < best) {
-                best = total, at = j;
-                if (pos) *pos = where;
-            }
+            total += b;
         }
-        if (sse) *sse = best;
-        return at;
-    };
-    std::vector<double> all(std::size_t(S), 1.0), share_sum(std::size_t(kProfileBins), 0.0), share_n(std::size_t(kProfileBins), 0.0);
-    std::vector<int> pos;
-    const int jhat = solve(table, all, -1, &pos, nullptr);
-    out.divergence_mrad = grid[std::size_t(jhat)];
+        if (total < best) {
+            best = total, at = j;
+            if (pos) *pos = where;
+        }
+    }
+    if (sse) *sse = best;
+    return at;
+}
+
+// Each edge at the fit: its place, the contrast, the counts of censored returns, and each
+// return's share of the plate, (y - B) / (A - B), in the profile's bins of its offset in
+// datasheet footprints.
+void EdgeFit::describe_edges(const std::vector<int> &pos) {
+    std::vector<double> share_sum(std::size_t(kProfileBins), 0.0), share_n(std::size_t(kProfileBins), 0.0);
     for (std::size_t f = 0; f < found.size(); ++f) {
         const Side &sd = sides[found[f].side];
         KnifeEdgeSide es;
@@ -745,8 +807,6 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         es.position_m = sd.roi_end + sd.sign * (centre[f] - kFineHalf_m + pos[f] * kFine_m);
         es.explained = found[f].explained;
         es.steps = int(std::count(found[f].use.begin(), found[f].use.end(), 1));
-        // The contrast at the fit, and each return's share of the plate, (y - B) / (A - B),
-        // in the profile's bins of its offset in datasheet footprints.
         Placed p = place(g, sd);
         const double edge = centre[f] - kFineHalf_m + pos[f] * kFine_m;
         std::vector<Sums> s = step_sums(p, edge, out.divergence_mrad, S);
@@ -775,73 +835,76 @@ KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> 
         out.returns += es.returns;
         out.edges.push_back(es);
     }
-
     for (int b = 0; b < kProfileBins; ++b)
         if (share_n[std::size_t(b)] >= 3) {
             out.profile_z.push_back(-kProfileReach + (b + 0.5) * 2 * kProfileReach / kProfileBins);
             out.profile_share.push_back(share_sum[std::size_t(b)] / share_n[std::size_t(b)]);
         }
+}
 
-    // Interval: block bootstrap over steps. Where levels are tied, each resample refits the
-    // ratio too, over kTieShifts about its fit (the slope held): the ratio and the divergence
-    // trade along a valley, and a ratio held at the full data's fit narrows the interval to
-    // the grid's one point (test_knife_edge.cpp checks an interval with width).
-    {
-        std::vector<Table> tables;
-        tables.push_back(table);
-        if (any_tied)
-            for (double shift : kTieShifts) {
-                const std::vector<double> t = ties(r0 + shift, r1);
-                tables.push_back(make_table(&t));
-            }
-        std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
-        const int blocks = (S + kBlock - 1) / kBlock;
-        std::uniform_int_distribution<int> pick(0, blocks - 1);
-        std::vector<double> d;
-        for (int b = 0; b < kBootstrap; ++b) {
-            std::vector<double> w(std::size_t(S), 0.0);
-            for (int q = 0; q < blocks; ++q) {
-                const int at = pick(rng);
-                for (int k = at * kBlock; k < std::min(S, (at + 1) * kBlock); ++k) w[std::size_t(k)] += 1;
-            }
-            double best = std::numeric_limits<double>::infinity(), sse = 0;
-            int at = 0;
-            for (const Table &t : tables)
-                if (const int j = solve(t, w, -1, nullptr, &sse); sse < best) best = sse, at = j;
-            d.push_back(grid[std::size_t(at)]);
+// Interval: block bootstrap over steps. Where levels are tied, each resample refits the
+// ratio too, over kTieShifts about its fit (the slope held): the ratio and the divergence
+// trade along a valley, and a ratio held at the full data's fit narrows the interval to the
+// grid's one point (test_knife_edge.cpp checks an interval with width).
+void EdgeFit::interval() {
+    std::vector<Table> tables;
+    tables.push_back(table);
+    if (any_tied)
+        for (double shift : kTieShifts) {
+            const std::vector<double> t = ties(r0 + shift, r1);
+            tables.push_back(make_table(&t));
         }
-        std::sort(d.begin(), d.end());
-        out.lo_mrad = d[std::size_t(0.025 * (kBootstrap - 1))];
-        out.hi_mrad = d[std::size_t(0.975 * (kBootstrap - 1))];
+    std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
+    const int blocks = (S + kBlock - 1) / kBlock;
+    std::uniform_int_distribution<int> pick(0, blocks - 1);
+    std::vector<double> d;
+    for (int b = 0; b < kBootstrap; ++b) {
+        std::vector<double> w(std::size_t(S), 0.0);
+        for (int q = 0; q < blocks; ++q) {
+            const int at = pick(rng);
+            for (int k = at * kBlock; k < std::min(S, (at + 1) * kBlock); ++k) w[std::size_t(k)] += 1;
+        }
+        double best = std::numeric_limits<double>::infinity(), sse = 0;
+        int at = 0;
+        for (const Table &t : tables)
+            if (const int j = solve(t, w, -1, nullptr, &sse); sse < best) best = sse, at = j;
+        d.push_back(grid[std::size_t(at)]);
     }
+    std::sort(d.begin(), d.end());
+    out.lo_mrad = d[std::size_t(0.025 * (kBootstrap - 1))];
+    out.hi_mrad = d[std::size_t(0.975 * (kBootstrap - 1))];
+}
 
-    // Held out: k-fold over steps, interleaved.
-    {
-        double sse_d = 0, sse_m = 0;
-        long n = 0;
-        for (int fold = 0; fold < o.folds; ++fold) {
-            std::vector<double> train(static_cast<std::size_t>(S), 0.0), test(static_cast<std::size_t>(S), 0.0);
-            for (int k = 0; k < S; ++k) (k % o.folds == fold ? test : train)[std::size_t(k)] = 1;
-            std::vector<int> at_d, at_m;
-            solve(table, train, j0, &at_d, nullptr);
-            const int jm = solve(table, train, -1, &at_m, nullptr);
-            for (std::size_t f = 0; f < found.size(); ++f)
-                for (int k = 0; k < S; ++k) {
-                    if (!test[std::size_t(k)] || !found[f].use[std::size_t(k)]) continue;
-                    sse_d += table[f][(std::size_t(k) * J + j0) * I + at_d[f]];
-                    sse_m += table[f][(std::size_t(k) * J + jm) * I + at_m[f]];
-                }
-            for (int k = 0; k < S; ++k)
-                if (test[std::size_t(k)]) n += n_step[std::size_t(k)];
-        }
-        if (n > 0) {
-            out.heldout_rmse_datasheet = std::sqrt(sse_d / double(n));
-            out.heldout_rmse_measured = std::sqrt(sse_m / double(n));
-            out.gain = out.heldout_rmse_datasheet > 0 ? 1 - out.heldout_rmse_measured / out.heldout_rmse_datasheet : 0;
-        }
+// Held out: k-fold over steps, interleaved; the datasheet's beam against the fitted one.
+void EdgeFit::held_out() {
+    double sse_d = 0, sse_m = 0;
+    long n = 0;
+    for (int fold = 0; fold < o.folds; ++fold) {
+        std::vector<double> train(static_cast<std::size_t>(S), 0.0), test(static_cast<std::size_t>(S), 0.0);
+        for (int k = 0; k < S; ++k) (k % o.folds == fold ? test : train)[std::size_t(k)] = 1;
+        std::vector<int> at_d, at_m;
+        solve(table, train, j0, &at_d, nullptr);
+        const int jm = solve(table, train, -1, &at_m, nullptr);
+        for (std::size_t f = 0; f < found.size(); ++f)
+            for (int k = 0; k < S; ++k) {
+                if (!test[std::size_t(k)] || !found[f].use[std::size_t(k)]) continue;
+                sse_d += table[f][(std::size_t(k) * J + j0) * I + at_d[f]];
+                sse_m += table[f][(std::size_t(k) * J + jm) * I + at_m[f]];
+            }
+        for (int k = 0; k < S; ++k)
+            if (test[std::size_t(k)]) n += n_step[std::size_t(k)];
     }
-    out.measured = true;
-    return out;
+    if (n > 0) {
+        out.heldout_rmse_datasheet = std::sqrt(sse_d / double(n));
+        out.heldout_rmse_measured = std::sqrt(sse_m / double(n));
+        out.gain = out.heldout_rmse_datasheet > 0 ? 1 - out.heldout_rmse_measured / out.heldout_rmse_datasheet : 0;
+    }
+}
+
+} // namespace
+
+KnifeEdge measure_knife_edge(const Experiment &e, const std::vector<StepPoints> &returns, const KnifeEdgeOptions &o) {
+    return EdgeFit(e, returns, o).run();
 }
 
 } // namespace fitmat::diagnose

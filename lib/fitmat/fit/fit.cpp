@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <numeric>
+#include <optional>
 
 namespace fitmat {
 
@@ -268,63 +269,113 @@ SimGrids simulate_material(Engine &engine, const Layout &layout, const Material 
     return engine.simulate(layout, {&p, 1}, &m.factors);
 }
 
-FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, const std::function<void(const std::string &, double)> &progress) {
-    auto say = [&](const std::string &s, double x) { if (progress) progress(s, x); };
+namespace {
+
+// One fit, stage by stage: the reference grids at the corrected angles, the paper's single
+// base (grid search, NLopt, the final choice by the material's reward), the physical base
+// against it, the factors, the held-out error and smoothing, what each encoding costs, and
+// the report.
+class FitRun {
+public:
+    FitRun(const Dataset &dataset, const FitOptions &options, Engine &eng, const std::function<void(const std::string &, double)> &prog)
+        : d(dataset), e(dataset.experiment), o(options), corr(options.corrections), engine(eng), progress(prog) {}
+    FitResult run();
+
+private:
+    void say(const std::string &s, double x) const { if (progress) progress(s, x); }
+    void reference();
+    void single_base_search();
+    void choose_base();
+    void factors();
+    void held_out_and_smoothing();
+    void encodings_and_own_fits();
+    nlohmann::json own_fit(Encoding enc);
+    void report();
+
+    const Dataset &d;
+    const Experiment &e;
+    const FitOptions &o;
+    const Corrections &corr;
+    Engine &engine;
+    const std::function<void(const std::string &, double)> &progress;
     FitResult r;
-    check_grid_against_beams(d.experiment, o.grid, d.folder);
+    std::optional<Layout> L;
+    ParamSet base;
+    GridSearchSpec spec;
+    nlohmann::json runs = nlohmann::json::array(), finalists = nlohmann::json::array(), bases = nlohmann::json::object(),
+                   heldout = nullptr, encodings = nlohmann::json::object();
+    std::uint32_t best_family = 0;
+    double best_value = 0, best_rough = 0;
+    std::string chosen_by;
+    GridMetrics base_only;
+    Factors f;
+    double smoothing = 0;
+};
+
+FitResult FitRun::run() {
+    reference();
+    single_base_search();
+    choose_base();
+    factors();
+    held_out_and_smoothing();
+    encodings_and_own_fits();
+    report();
+    say("done", 1);
+    return std::move(r);
+}
+
+// The reference grids. Under a corrected geometry each position sees another incidence
+// angle than the nominal poses say: the factor curves are placed at the corrected angles.
+void FitRun::reference() {
+    check_grid_against_beams(e, o.grid, d.folder);
     r.reference = compute_grids(d, o.grid);
-    const Experiment &e = d.experiment;
-    const Corrections &corr = o.corrections;
-    Layout L = make_layout(e, r.reference.spec, corr.apply(o.simulation));
-    // Under a corrected geometry each position sees another incidence angle than the
-    // nominal poses say: the factor curves are placed at the corrected angles.
-    if (corr.offset_deg != 0 || corr.tilt_deg != 0) {
-        const SimOptions so = corr.apply(o.simulation);
-        for (int s = 0; s < r.reference.steps(); ++s) {
-            glm::dmat4 pose = turned_pose(e, s, so.angle_offset_deg) * so.sample_correction;
-            glm::dvec3 centre(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
-            for (int i = 0; i < r.reference.spec.n; ++i)
-                for (int j = 0; j < r.reference.spec.n; ++j) {
-                    double &t = r.reference.theta_deg[r.reference.at(s, i * r.reference.spec.n + j)];
-                    if (std::isfinite(t)) t = incidence_angle_deg(centre, r.reference.spec.position(i, j));
-                }
-        }
+    L.emplace(make_layout(e, r.reference.spec, corr.apply(o.simulation)));
+    if (corr.offset_deg == 0 && corr.tilt_deg == 0) return;
+    const SimOptions so = corr.apply(o.simulation);
+    for (int s = 0; s < r.reference.steps(); ++s) {
+        glm::dmat4 pose = turned_pose(e, s, so.angle_offset_deg) * so.sample_correction;
+        glm::dvec3 centre(glm::affineInverse(pose) * glm::dvec4(0, 0, 0, 1));
+        for (int i = 0; i < r.reference.spec.n; ++i)
+            for (int j = 0; j < r.reference.spec.n; ++j) {
+                double &t = r.reference.theta_deg[r.reference.at(s, i * r.reference.spec.n + j)];
+                if (std::isfinite(t)) t = incidence_angle_deg(centre, r.reference.spec.position(i, j));
+            }
     }
-    ParamSet base = corr.apply(base_params(kernel::FM_DIFFUSE_FUJII, 1, 0, e));
+}
+
+// The paper's base (sections 4.2-4.3): a grid search over two families, NLopt per family
+// with multi-start within a share of the grid search's evaluations, then the final choice
+// among their best candidates by the reward of the material itself (the searches score
+// bases by a grid-level model of the material they make).
+void FitRun::single_base_search() {
+    base = corr.apply(base_params(kernel::FM_DIFFUSE_FUJII, 1, 0, e));
     const std::uint32_t diffuse = o.classic_diffuse ? kernel::FM_DIFFUSE_CLASSIC : kernel::FM_DIFFUSE_FUJII;
     const std::uint32_t glossy = bsdf_family(o.glossy).id;
     if (!bsdf_family(glossy).glossy) throw Error(ErrorKind::bad_input, "--glossy must name a glossy family");
-
-    GridSearchSpec spec;
     spec.families = {diffuse, glossy};
     spec.values = o.values;
     spec.roughnesses = o.roughnesses;
     spec.encoding = o.encoding;
     say("grid search", 0);
-    r.search = grid_search(engine, L, r.reference, base, spec, [&](double x) { say("grid search", x); });
-
-    // NLopt per family with multi-start, within a share of the grid search's evaluations.
+    r.search = grid_search(engine, *L, r.reference, base, spec, [&](double x) { say("grid search", x); });
     const int budget = std::max(8, int(o.optimizer_share * double(r.search.evaluations)) / int(spec.families.size()));
-    nlohmann::json runs = nlohmann::json::array();
     runs.push_back({{"algorithm", "grid"}, {"family", bsdf_family(r.search.best_family).name}, {"value", r.search.best_value},
                     {"roughness", r.search.best_roughness}, {"reward", r.search.best_reward},
                     {"evaluations", r.search.evaluations}, {"seconds", r.search.seconds}});
     std::vector<Candidate> candidates = top_of_grid(r.search, kCandidatesPerFamily);
     for (std::uint32_t fam : spec.families) {
         say(o.optimizer + " " + bsdf_family(fam).name, 0);
-        OptimizerRun run = optimize_base(engine, L, r.reference, base, fam, o.optimizer, o.starts, budget, o.encoding);
+        OptimizerRun run = optimize_base(engine, *L, r.reference, base, fam, o.optimizer, o.starts, budget, o.encoding);
         runs.push_back({{"algorithm", run.algorithm}, {"family", bsdf_family(fam).name}, {"value", run.value},
                         {"roughness", run.roughness}, {"reward", run.reward}, {"evaluations", run.evaluations},
                         {"seconds", run.seconds}});
         candidates.push_back({fam, run.value, run.roughness, run.algorithm});
     }
-    // The searches score bases by a grid-level model of the material they make; the final
-    // choice among their best candidates is by the reward of the material itself.
     say("choosing the base", 0);
-    std::uint32_t best_family = candidates.front().family;
-    double best_value = candidates.front().value, best_rough = candidates.front().roughness, best_reward = -1;
-    std::string chosen_by = candidates.front().by;
-    nlohmann::json finalists = nlohmann::json::array();
+    best_family = candidates.front().family;
+    best_value = candidates.front().value, best_rough = candidates.front().roughness;
+    double best_reward = -1;
+    chosen_by = candidates.front().by;
     for (const Candidate &c : candidates) {
         Material trial;
         trial.name = e.material;
@@ -332,7 +383,7 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         trial.family = c.family;
         trial.value = float(c.value);
         trial.roughness = float(c.roughness);
-        double reward = true_reward(engine, L, r.reference, trial, o.encoding, corr);
+        double reward = true_reward(engine, *L, r.reference, trial, o.encoding, corr);
         say("choosing the base", double(finalists.size() + 1) / double(candidates.size()));
         finalists.push_back({{"family", bsdf_family(c.family).name}, {"value", c.value}, {"roughness", c.roughness}, {"from", c.by},
                              {"material_reward", reward}});
@@ -344,20 +395,21 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             chosen_by = c.by;
         }
     }
+}
 
-    // The physical base, where there is one, against the paper's single base: each one's
-    // material in-sample (with its clipping) and held out, unsmoothed. The physical base is
-    // taken unless its factors clip under the encoding and the single base's do not.
+// The physical base, where there is one, against the paper's single base: each one's
+// material in-sample (with its clipping) and held out, unsmoothed. The physical base is
+// taken unless its factors clip under the encoding and the single base's do not.
+void FitRun::choose_base() {
     const Material single = single_base(e.material, o.grid, best_family, best_value, best_rough);
-    nlohmann::json bases = nlohmann::json::object();
     Material chosen_base = single;
     std::string base_reason = "--base single";
     if (o.base == BaseMode::physical && !o.physical) base_reason = "no physical model was fitted";
     if (o.base == BaseMode::physical && o.physical) {
         say("physical base", 0);
         const Material phys = physical_material(e.material, o.grid, *o.physical);
-        const BaseSummary ps = summarize(engine, L, r.reference, phys, o.encoding, o.folds, corr);
-        const BaseSummary ss = summarize(engine, L, r.reference, single, o.encoding, o.folds, corr);
+        const BaseSummary ps = summarize(engine, *L, r.reference, phys, o.encoding, o.folds, corr);
+        const BaseSummary ss = summarize(engine, *L, r.reference, single, o.encoding, o.folds, corr);
         bases = {{"physical", ps.json}, {"single", ss.json}};
         bases["physical"]["base"] = base_json(phys);
         bases["physical"]["fitted"] = o.physical_report;
@@ -373,43 +425,47 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
     }
     bases["chosen"] = chosen_base.cell_scale.empty() ? "single" : "physical";
     bases["why"] = base_reason;
-    say("factors", 0);
-    Material &m = r.material;
-    m = chosen_base;
-    m.encoding = o.encoding;
-    ParamSet chosen = material_params(m, corr);
-    SimGrids base_sim = engine.simulate(L, {&chosen, 1}, nullptr);
-    GridMetrics base_only = compare_power(r.reference.power, std::span<const float>(base_sim.power), r.reference.cells(), r.reference.step_limit);
-    r.base_grids = base_sim;
-    Factors f;
-    f.table = fit_factors(engine, L, r.reference, m, base_sim, corr);
-    f.from_data = compute_factors(r.reference, base_sim, 0, kTextureRows).from_data;
+    r.material = chosen_base;
+    r.material.encoding = o.encoding;
+}
 
-    // Held-out error and the smoothing it recommends.
-    nlohmann::json heldout = nullptr;
-    double smoothing = std::max(0.0, o.smoothing_deg);
+// The measured factors of the chosen base (paper section 4.2).
+void FitRun::factors() {
+    say("factors", 0);
+    ParamSet chosen = material_params(r.material, corr);
+    r.base_grids = engine.simulate(*L, {&chosen, 1}, nullptr);
+    base_only = compare_power(r.reference.power, std::span<const float>(r.base_grids.power), r.reference.cells(), r.reference.step_limit);
+    f.table = fit_factors(engine, *L, r.reference, r.material, r.base_grids, corr);
+    f.from_data = compute_factors(r.reference, r.base_grids, 0, kTextureRows).from_data;
+}
+
+// Held-out error per smoothing width, and the smoothing it recommends (--smoothing auto).
+void FitRun::held_out_and_smoothing() {
+    smoothing = std::max(0.0, o.smoothing_deg);
     if (o.folds >= 2) {
         say("held-out error", 0);
-        heldout = held_out(engine, L, r.reference, m, base_sim, o.encoding, o.folds, kSmoothingCandidates, corr);
+        nlohmann::json by = held_out(engine, *L, r.reference, r.material, r.base_grids, o.encoding, o.folds, kSmoothingCandidates, corr);
         double best = INFINITY, best_w = 0;
-        for (const auto &h : heldout)
+        for (const auto &h : by)
             if (double(h["rmse_w"]) < best) { best = h["rmse_w"]; best_w = h["smoothing_deg"]; }
         if (o.smoothing_deg < 0) smoothing = best_w;
-        heldout = {{"folds", o.folds}, {"by_smoothing", heldout}, {"best_smoothing_deg", best_w},
-                   {"unsmoothed_rmse_w", heldout[0]["rmse_w"]}, {"unsmoothed_mre", heldout[0]["mre"]}, {"best_rmse_w", best},
-                   {"smoothing_gain", 1.0 - best / double(heldout[0]["rmse_w"])}};
+        heldout = {{"folds", o.folds}, {"by_smoothing", by}, {"best_smoothing_deg", best_w},
+                   {"unsmoothed_rmse_w", by[0]["rmse_w"]}, {"unsmoothed_mre", by[0]["mre"]}, {"best_rmse_w", best},
+                   {"smoothing_gain", 1.0 - best / double(by[0]["rmse_w"])}};
     }
     f.table = smooth(f.table, smoothing);
+}
 
-    // What the encoding costs: the chosen base under each encoding (clipping and
-    // quantisation of the same factors), and, unless skipped, each encoding's own fit
-    // (its own base from a grid search on its own reward) with its gain over u8.
-    nlohmann::json encodings = nlohmann::json::object();
+// What the encoding costs: the chosen base under each encoding (clipping and quantisation
+// of the same factors), and, unless skipped, each encoding's own fit (its own base from a
+// grid search on its own reward) with its gain over u8.
+void FitRun::encodings_and_own_fits() {
+    Material &m = r.material;
     for (Encoding enc : {Encoding::u8, Encoding::u16, Encoding::floating}) {
         EncodingCost cost;
         Material trial = m;
         store_factors(trial, f.table, enc, &cost);
-        SimGrids sim = simulate_material(engine, L, trial, corr);
+        SimGrids sim = simulate_material(engine, *L, trial, corr);
         GridMetrics gm = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
         encodings[encoding_name(enc)] = {{"clipped_share", cost.clipped_share}, {"max_quantization", cost.max_quantization},
                                          {"in_sample", metrics_json(gm)}};
@@ -418,39 +474,46 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
             m.cell_scale = trial.cell_scale;
             r.material_grids = std::move(sim);
         }
-        if (!o.compare_encodings) continue;
-        nlohmann::json own = encodings[encoding_name(enc)]["in_sample"];
-        nlohmann::json own_base = base_json(m);
-        if (enc != o.encoding) {
-            say("fit for " + encoding_name(enc), 0);
-            GridSearchSpec es = spec;
-            es.encoding = enc;
-            GridSearchResult g = grid_search(engine, L, r.reference, base, es, [&](double x) { say("fit for " + encoding_name(enc), x); });
-            Material other = m;
-            double other_best = -1;
-            // Its own grid search's best, and the main fit's base, compete on the
-            // material reward under this encoding.
-            std::vector<Material> own_candidates;
-            for (const Candidate &c : top_of_grid(g, kCandidatesPerFamily))
-                own_candidates.push_back(single_base(e.material, o.grid, c.family, c.value, c.roughness));
-            own_candidates.push_back(m);
-            for (const Material &t : own_candidates) {
-                double rw = true_reward(engine, L, r.reference, t, enc, corr);
-                say("fit for " + encoding_name(enc), 1);
-                if (rw > other_best) { other_best = rw; other = t; }
-            }
-            ParamSet op = material_params(other, corr);
-            store_factors(other, smooth(fit_factors(engine, L, r.reference, other, engine.simulate(L, {&op, 1}, nullptr), corr), smoothing), enc);
-            SimGrids os = simulate_material(engine, L, other, corr);
-            own = metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit));
-            own_base = base_json(other);
-        }
-        encodings[encoding_name(enc)]["own_fit"] = {{"base", own_base}, {"in_sample", own}};
+        if (o.compare_encodings) encodings[encoding_name(enc)]["own_fit"] = own_fit(enc);
     }
     if (o.compare_encodings) {
         double u8 = encodings["u8"]["own_fit"]["in_sample"]["rmse_w"];
         for (auto &[name, en] : encodings.items()) en["own_fit"]["gain_over_u8"] = 1.0 - double(en["own_fit"]["in_sample"]["rmse_w"]) / u8;
     }
+}
+
+// Under another encoding than the fit's: its own grid search's best and the main fit's
+// base compete on the material reward under that encoding.
+nlohmann::json FitRun::own_fit(Encoding enc) {
+    const Material &m = r.material;
+    if (enc == o.encoding) return {{"base", base_json(m)}, {"in_sample", encodings[encoding_name(enc)]["in_sample"]}};
+    say("fit for " + encoding_name(enc), 0);
+    GridSearchSpec es = spec;
+    es.encoding = enc;
+    GridSearchResult g = grid_search(engine, *L, r.reference, base, es, [&](double x) { say("fit for " + encoding_name(enc), x); });
+    Material other = m;
+    double other_best = -1;
+    std::vector<Material> own_candidates;
+    for (const Candidate &c : top_of_grid(g, kCandidatesPerFamily))
+        own_candidates.push_back(single_base(e.material, o.grid, c.family, c.value, c.roughness));
+    own_candidates.push_back(m);
+    for (const Material &t : own_candidates) {
+        double rw = true_reward(engine, *L, r.reference, t, enc, corr);
+        say("fit for " + encoding_name(enc), 1);
+        if (rw > other_best) { other_best = rw; other = t; }
+    }
+    ParamSet op = material_params(other, corr);
+    store_factors(other, smooth(fit_factors(engine, *L, r.reference, other, engine.simulate(*L, {&op, 1}, nullptr), corr), smoothing), enc);
+    SimGrids os = simulate_material(engine, *L, other, corr);
+    return {{"base", base_json(other)},
+            {"in_sample", metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(),
+                                                     r.reference.step_limit))}};
+}
+
+// fit.json and the material's metadata: the metrics as recorded and corrected, whether the
+// material reproduces its scan (the paper's 2 %) and if not why, and the warnings.
+void FitRun::report() {
+    Material &m = r.material;
     const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
     // The material under the experiment as recorded, none of the corrections applied: what
     // a simulator that knows only the recorded poses and the datasheet would see.
@@ -460,7 +523,6 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         SimGrids us = simulate_material(engine, nominal, m, Corrections{});
         uncorrected = metrics_json(compare_power(r.reference.power, std::span<const float>(us.power), r.reference.cells(), r.reference.step_limit));
     }
-    // Whether the material reproduces its scan (the paper's 2 %), and if not, why.
     const double clipped = encodings[encoding_name(o.encoding)]["clipped_share"];
     const double mre = in_sample["mre"];
     nlohmann::json warnings = nlohmann::json::array();
@@ -492,7 +554,8 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
         m.metadata["sensor"].update({{"digits_law", "table"}, {"table_digits", e.sensor.table_digits}, {"table_power_w", e.sensor.table_power_w}});
     nlohmann::json chosen_json = base_json(m);
     chosen_json["chosen_by"] = m.cell_scale.empty() ? chosen_by : std::string("physical fit");
-    r.report = {{"material", e.material},
+    r.report = {{"schema", "fitmat-fit/1"},
+                {"material", e.material},
                 {"grid", o.grid},
                 {"encoding", encoding_name(o.encoding)},
                 {"base", chosen_json},
@@ -510,8 +573,12 @@ FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, con
                 {"smoothing_deg", smoothing},
                 {"corrections", corr.json()},
                 {"held_out", heldout}};
-    say("done", 1);
-    return r;
+}
+
+} // namespace
+
+FitResult fit_dataset(const Dataset &d, const FitOptions &o, Engine &engine, const std::function<void(const std::string &, double)> &progress) {
+    return FitRun(d, o, engine, progress).run();
 }
 
 } // namespace fitmat
