@@ -10,10 +10,11 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/identifier.h>
 #include <fitmat/export/mdl_writer.h>
-#include <fitmat/fit/evaluate.h>
+#include <fitmat/grid/grid_spec.h>
+#include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/fit/calibrate.h>
-#include <fitmat/fit/simulate.h>
+#include <fitmat/simulate/scan_material.h>
 #include <fitmat/grid/grid_json.h>
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/grid/metrics.h>
@@ -210,7 +211,7 @@ template <class F> fm_status guard(const char *function, F &&body) {
 fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nullptr) {
     const fm_fit_options o = versioned<fm_fit_options>(options, FM_FIT_OPTIONS_INIT);
     if (correct) *correct = o.correct != 0;
-    if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
+    if (!fitmat::valid_grid_size(o.grid)) throw ArgError{"options.grid must be " + fitmat::grid_size_range()};
     if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
     if (!(o.smoothing_deg <= 45)) throw ArgError{"options.smoothing_deg must be at most 45 (degrees; < 0: the held-out best)"};
     if (o.smoothing_deg < 0 && o.folds < 2) throw ArgError{"options.smoothing_deg < 0 (the held-out best) needs options.folds of 2 or more"};
@@ -237,7 +238,7 @@ fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nu
 }
 
 void need_grid(int n) {
-    if (n < 1 || n > fitmat::limits::max_grid) throw ArgError{"n must be 1.." + std::to_string(fitmat::limits::max_grid)};
+    if (!fitmat::valid_grid_size(n)) throw ArgError{"n must be " + fitmat::grid_size_range()};
 }
 
 // What fm_fit and fm_fit_folder run: with options.correct a diagnosis first, then the fit
@@ -595,16 +596,7 @@ fm_status fm_compare(char **comparison_json, const fm_material *material, const 
         need_handle(material, "material");
         need_handle(measured, "measured");
         need_handle(simulated, "simulated");
-        const fitmat::Material &m = material->material;
-        if (measured->dataset.steps.size() != simulated->dataset.steps.size())
-            throw fitmat::Error(fitmat::ErrorKind::bad_input, "fm_compare: the measured scan has " + std::to_string(measured->dataset.steps.size()) +
-                                                                  " steps and the simulated one " +
-                                                                  std::to_string(simulated->dataset.steps.size()));
-        const fitmat::GridSet ref = fitmat::compute_grids(measured->dataset, m.grid), sim = fitmat::compute_grids(simulated->dataset, m.grid);
-        const fitmat::GridMetrics gm = fitmat::compare_power(ref.power, std::span<const double>(sim.power), ref.cells(), ref.step_limit);
-        const nlohmann::json j = {{"grid", m.grid}, {"step_limit", gm.step_limit}, {"mre", gm.mean_mre}, {"rmse_w", gm.mean_rmse},
-                                  {"mae_w", gm.mean_mae}, {"corrections", m.metadata.value("corrections", nlohmann::json::object())}};
-        *comparison_json = copy_string(j.dump(1));
+        *comparison_json = copy_string(fitmat::compare_scans(material->material, measured->dataset, simulated->dataset).dump(1));
     });
 }
 
@@ -616,7 +608,7 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         need_handle(scan, "scan");
         need_options(options, "options");
         const fm_diagnose_options o = versioned<fm_diagnose_options>(options, FM_DIAGNOSE_OPTIONS_INIT);
-        if (o.grid < 1 || o.grid > 64) throw ArgError{"options.grid must be 1..64"};
+        if (!fitmat::valid_grid_size(o.grid)) throw ArgError{"options.grid must be " + fitmat::grid_size_range()};
         if (o.folds < 2 || o.folds > 30) throw ArgError{"options.folds must be 2..30"};
         if (!(o.min_gain >= 0 && o.min_gain < 1)) throw ArgError{"options.min_gain must be 0..1"};
         fitmat::diagnose::Options d;
@@ -624,7 +616,7 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         d.folds = o.folds;
         d.min_gain = o.min_gain;
         for (const auto &name : split_names(o.effects))
-            d.candidates.push_back(name == fitmat::diagnose::kSubcellFeature ? name : fitmat::diagnose::find_effect(name).name);
+            d.candidates.push_back(fitmat::diagnose::find_returns_effect(name) ? name : fitmat::diagnose::find_effect(name).name);
         for (const auto &name : split_names(o.families)) d.families.push_back(fitmat::bsdf_family(name).id);
         fitmat::diagnose::Problem problem(scan->dataset, d.grid, *ctx->engine, d.simulation);
         const auto r = fitmat::diagnose::diagnose(problem, d, progress_of(ctx, ""));
@@ -638,19 +630,7 @@ fm_status fm_diagnose_effects(char **effects_json) {
     return guard("fm_diagnose_effects", [&] {
         need(effects_json, "effects_json is NULL");
         *effects_json = nullptr;
-        nlohmann::json list = nlohmann::json::array();
-        for (const auto &e : fitmat::diagnose::effects()) {
-            nlohmann::json ps = nlohmann::json::array();
-            for (const auto &p : e.parameters) ps.push_back({{"name", p.name}, {"unit", p.unit}});
-            list.push_back({{"name", e.name}, {"meaning", e.meaning}, {"parameters", ps}});
-        }
-        list.push_back({{"name", fitmat::diagnose::kSubcellFeature},
-                        {"meaning", "structure smaller than a grid cell, found in the returns that land on it; the finding gives its "
-                                    "place and the grid that would resolve it"},
-                        {"parameters", {{{"name", "u_m"}, {"unit", "m"}},
-                                        {{"name", "v_m"}, {"unit", "m"}},
-                                        {{"name", "width_m"}, {"unit", "m"}},
-                                        {{"name", "contrast"}, {"unit", "1"}}}}});
+        const nlohmann::json list = fitmat::diagnose::effects_json();
         *effects_json = copy_string(list.dump());
     });
 }

@@ -1,7 +1,6 @@
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/diagnose/physical_base.h>
 #include <fitmat/diagnose/knife_edge.h>
-#include <fitmat/diagnose/subcell.h>
 #include <fitmat/engine/layout.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/minimize.h>
@@ -587,28 +586,34 @@ struct Trial {
     std::optional<ShapeSearch> shape;   // fitted under the free shape (shape_searched)
 };
 
-// The candidates a diagnosis tries, and whether it searches for a sub-cell feature after.
-// subcell_feature is tested on the returns after the grid model's selection: no expected
-// grid of a per-cell albedo can show it (effects/subcell_feature.cpp).
+// The candidates a diagnosis tries in its stages, and those it tests on the returns after
+// the selection (returns_effects: no expected grid of a per-cell albedo can show them).
 // A scan whose every window reads the same, within a digit (a sensor clipped at every
 // angle), says only that the sample is brighter than the ceiling everywhere. A model bright
 // enough to be clipped wherever the data are fits it exactly, whatever else it carries (a
 // lobe, an offset, a tilt or a sub-cell feature beside the ceiling). Only the sensor's
-// candidates (the ceiling, the threshold) are tried there, and no sub-cell feature is
-// searched.
-std::pair<std::vector<const Effect *>, bool> candidate_set(const Problem &P, const Options &o) {
-    std::vector<const Effect *> candidates;
+// candidates (the ceiling, the threshold) are tried there, and nothing is searched in the
+// returns.
+std::pair<std::vector<const Effect *>, std::vector<const ReturnsEffect *>> candidate_set(const Problem &P, const Options &o) {
+    std::vector<const Effect *> staged;
+    std::vector<const ReturnsEffect *> in_returns;
     const bool clipped = P.evidence().max_digits - P.evidence().min_digits < 1.0;
-    bool try_subcell = o.candidates.empty() && !clipped;
-    if (o.candidates.empty())
-        for (const auto &e : effects()) {
-            if (!clipped || sensor_effect(e)) candidates.push_back(&e);
-        }
-    else
+    auto add = [&](const Effect &e) {
+        if (!clipped || sensor_effect(e)) staged.push_back(&e);
+    };
+    if (o.candidates.empty()) {
+        for (const auto &e : effects()) add(e);
+        for (const auto &e : returns_effects())
+            if (!clipped) in_returns.push_back(&e);
+    } else {
         for (const auto &n : o.candidates)
-            if (n == kSubcellFeature) try_subcell = !clipped;
-            else if (!clipped || sensor_effect(find_effect(n))) candidates.push_back(&find_effect(n));
-    return {candidates, try_subcell};
+            if (const ReturnsEffect *r = find_returns_effect(n)) {
+                if (!clipped) in_returns.push_back(r);
+            } else {
+                add(find_effect(n));
+            }
+    }
+    return {staged, in_returns};
 }
 
 // The selection, stage by stage: the state one diagnosis carries from the baseline to its
@@ -637,7 +642,7 @@ private:
     nlohmann::json finding_json(const Trial &pick, const Stage &cur, const std::vector<double> &u,
                                 const std::map<const Trial *, nlohmann::json> &shape_tests) const;
     void refit_family_under_geometry(const Trial &pick, int n);
-    void subcell();
+    void in_returns();
     void unexplained_structure();
     nlohmann::json report() const;
 
@@ -662,7 +667,7 @@ private:
     const int K;
     const Clock::time_point t_start = Clock::now();
     std::vector<const Effect *> candidates;
-    bool try_subcell = false;
+    std::vector<const ReturnsEffect *> returns_candidates;
     std::vector<std::string> held;   // findings held out of the later stages' knobs
     KnifeEdge edge;
     bool want_beam = false;
@@ -681,13 +686,13 @@ private:
 };
 
 Diagnosis Selection::run() {
-    std::tie(candidates, try_subcell) = candidate_set(P, o);
+    std::tie(candidates, returns_candidates) = candidate_set(P, o);
     measure_beam();
     baseline();
     if (edge.wider()) beam_finding();
     for (int n = 1; n <= int(candidates.size()); ++n)
         if (!stage(n)) break;
-    if (try_subcell) subcell();
+    in_returns();
     unexplained_structure();
     out.report = report();
     say("done", 1);
@@ -1091,39 +1096,15 @@ void Selection::refit_family_under_geometry(const Trial &pick, int n) {
     timing.push_back({{"stage", "stage " + std::to_string(n) + " base family"}, {"seconds", since(tr)}});
 }
 
-// A feature smaller than a cell, in the returns (effects/subcell_feature.cpp): kept when
-// the box test passes and the feature predicts held-out steps' returns near it better than
-// the cell model does.
-void Selection::subcell() {
-    say("sub-cell features", 0.98);
-    const auto tf = Clock::now();
-    const Stage &last = out.stages.back();
-    Subcell f = find_subcell_feature(P, last.model, last.albedo, K);
-    if (f.found && f.gain > 0) {
-        nlohmann::json fnd = {
-            {"effect", kSubcellFeature},
-            {"parameters", {{"u_m", f.u_m}, {"v_m", f.v_m}, {"width_m", f.width_m}, {"contrast", f.contrast}}},
-            {"uncertainty", {{"u_m", f.u_sigma}, {"v_m", f.v_sigma}, {"width_m", f.width_sigma}, {"contrast", f.contrast_sigma}}},
-            {"heldout_rmse_before", f.heldout_rmse_before},
-            {"heldout_rmse_after", f.heldout_rmse_after},
-            {"gain", f.gain},
-            {"resolving_grid", f.resolving_grid},
-            {"meaning", "structure smaller than a grid cell: the returns that land on it disagree with the rest of the cell beyond "
-                        "the noise"},
-            {"evidence",
-             {{"log10_p", f.log10_p}, {"steps_seen", f.steps_seen}, {"outlier_returns", f.outliers}, {"returns", f.returns},
-              {"return_sigma", f.sigma}, {"raster_spacing_m", f.raster_spacing_m},
-              {"rmse_units", "robust sigmas of ln(measured / expected) of the held-out returns near the feature"}}}};
-        const double spacing = std::max(P.reference().spec.roi.size.x, P.reference().spec.roi.size.y) / f.resolving_grid;
-        char words[256];
-        std::snprintf(words, sizeof words, "a %d x %d grid resolves it (cells of half its width)%s", f.resolving_grid, f.resolving_grid,
-                      spacing < f.raster_spacing_m ? "; they are finer than the beams' spacing on the sample, so a closer scan or a "
-                                                     "finer raster is needed as well"
-                                                   : "");
-        fnd["resolution"] = words;
-        findings.push_back(fnd);
+// The candidates found in the returns (returns_effects), each against the final model.
+void Selection::in_returns() {
+    for (const ReturnsEffect *e : returns_candidates) {
+        say(e->name, 0.98);
+        const auto t = Clock::now();
+        const Stage &last = out.stages.back();
+        if (nlohmann::json f = e->find(P, last.model, last.albedo, K); !f.is_null()) findings.push_back(std::move(f));
+        timing.push_back({{"stage", e->name}, {"seconds", since(t)}});
     }
-    timing.push_back({{"stage", "subcell_feature"}, {"seconds", since(tf)}});
 }
 
 // Unexplained structure: the final model's residuals against every covariate.
@@ -1146,7 +1127,8 @@ nlohmann::json Selection::report() const {
     const Stage &first = out.stages.front(), &last = out.stages.back();
     nlohmann::json families_kept = nlohmann::json::array();
     for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
-    return {{"material", P.experiment().material},
+    return {{"schema", "fitmat-diagnosis/1"},
+            {"material", P.experiment().material},
             {"grid", P.reference().spec.n},
             {"baseline",
              {{"family", bsdf_family(first.model.family).name},

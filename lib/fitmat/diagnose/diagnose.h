@@ -19,8 +19,6 @@
 
 namespace fitmat::diagnose {
 
-// The one candidate tested on the returns rather than as a grid model (subcell.h).
-inline constexpr const char *kSubcellFeature = "subcell_feature";
 // The stage name of a revised base (family, roughness) that a lobe trial found without a
 // lobe: adopted, reported in "base_revisions", never named as a finding or corrected for.
 inline constexpr const char *kBaseRevision = "base_revision";

@@ -1,5 +1,4 @@
 #include <fitmat/diagnose/model.h>
-#include <fitmat/core/named.h>
 #include <fitmat/core/error.h>
 
 
@@ -52,8 +51,36 @@ const std::vector<Effect> &effects() {
     return all;
 }
 
+const std::vector<ReturnsEffect> &returns_effects() {
+    static const std::vector<ReturnsEffect> all = {subcell_feature_effect()};
+    return all;
+}
+
 const Effect &find_effect(const std::string &name) {
-    return find_named(effects(), name, "effect");
+    for (const auto &e : effects())
+        if (e.name == name) return e;
+    std::string known;
+    for (const auto &e : effects()) known += (known.empty() ? "" : ", ") + e.name;
+    for (const auto &e : returns_effects()) known += ", " + e.name;
+    throw Error(ErrorKind::bad_input, "unknown effect '" + name + "' (known: " + known + ")");
+}
+
+const ReturnsEffect *find_returns_effect(const std::string &name) {
+    for (const auto &e : returns_effects())
+        if (e.name == name) return &e;
+    return nullptr;
+}
+
+nlohmann::json effects_json() {
+    nlohmann::json list = nlohmann::json::array();
+    auto add = [&](const std::string &name, const std::string &meaning, const std::vector<Parameter> &parameters) {
+        nlohmann::json ps = nlohmann::json::array();
+        for (const auto &p : parameters) ps.push_back({{"name", p.name}, {"unit", p.unit}});
+        list.push_back({{"name", name}, {"meaning", meaning}, {"parameters", ps}});
+    };
+    for (const auto &e : effects()) add(e.name, e.meaning, e.parameters);
+    for (const auto &e : returns_effects()) add(e.name, e.meaning, e.parameters);
+    return list;
 }
 
 } // namespace fitmat::diagnose

@@ -8,6 +8,8 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/fit/corrections.h>
 
+#include <nlohmann/json.hpp>
+
 #include <cstdint>
 #include <span>
 #include <string>
@@ -87,16 +89,35 @@ struct Effect {
     std::pair<double, double> (*range)(const Evidence &, const Parameter &) = nullptr;
 };
 
-// The candidate extensions, in the issues' order.
-const std::vector<Effect> &effects();
-const Effect &find_effect(const std::string &name);
+class Problem;
 
-// Effects of this issue and the next, one file each.
+// A candidate found in the returns, after the grid model's selection, where no expected grid
+// of a per-cell albedo can show it. `find` tests the final model's residuals and gives the
+// finding's entry of the report (null when there is none).
+struct ReturnsEffect {
+    std::string name, meaning;
+    std::vector<Parameter> parameters;
+    nlohmann::json (*find)(Problem &, const Model &, const std::vector<float> &albedo, int folds) = nullptr;
+};
+
+// The candidate extensions of the grid model, one file each in effects/, and the candidates
+// found in the returns: a new one is its file and one line in effects() or returns_effects().
+const std::vector<Effect> &effects();
+const std::vector<ReturnsEffect> &returns_effects();
+// Throws a bad-input Error naming every candidate when `name` is neither.
+const Effect &find_effect(const std::string &name);
+// Null when `name` is not a returns effect.
+const ReturnsEffect *find_returns_effect(const std::string &name);
+// Every candidate with its meaning and parameters (name, unit), as fm_diagnose_effects
+// lists them.
+nlohmann::json effects_json();
+
 Effect detection_threshold_effect();
 Effect saturation_effect();
 Effect angle_offset_effect();
 Effect holder_tilt_effect();
 Effect specular_lobe_effect();
 Effect beam_divergence_effect();
+ReturnsEffect subcell_feature_effect();
 
 } // namespace fitmat::diagnose

@@ -30,6 +30,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 
 namespace fitmat::diagnose {
@@ -259,6 +260,46 @@ Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<f
     out.width_sigma = jk(fw, footprint / 2);
     out.contrast_sigma = jk(fc, out.sigma);
     return out;
+}
+
+ReturnsEffect subcell_feature_effect() {
+    ReturnsEffect e;
+    e.name = "subcell_feature";
+    e.meaning = "structure smaller than a grid cell, found in the returns that land on it; the finding gives its place and the grid "
+                "that would resolve it";
+    e.parameters = {{"u_m", "m", -1, 1, "the feature's centre along u"},
+                    {"v_m", "m", -1, 1, "the feature's centre along v"},
+                    {"width_m", "m", 0, 1, "its width"},
+                    {"contrast", "1", -1, 10, "its reading over the rest of its cells', less 1"}};
+    // Kept when the box test passes and the feature predicts held-out steps' returns near
+    // it better than the cell model does.
+    e.find = [](Problem &P, const Model &model, const std::vector<float> &albedo, int folds) -> nlohmann::json {
+        const Subcell f = find_subcell_feature(P, model, albedo, folds);
+        if (!(f.found && f.gain > 0)) return nullptr;
+        nlohmann::json fnd = {
+            {"effect", "subcell_feature"},
+            {"parameters", {{"u_m", f.u_m}, {"v_m", f.v_m}, {"width_m", f.width_m}, {"contrast", f.contrast}}},
+            {"uncertainty", {{"u_m", f.u_sigma}, {"v_m", f.v_sigma}, {"width_m", f.width_sigma}, {"contrast", f.contrast_sigma}}},
+            {"heldout_rmse_before", f.heldout_rmse_before},
+            {"heldout_rmse_after", f.heldout_rmse_after},
+            {"gain", f.gain},
+            {"resolving_grid", f.resolving_grid},
+            {"meaning", "structure smaller than a grid cell: the returns that land on it disagree with the rest of the cell beyond "
+                        "the noise"},
+            {"evidence",
+             {{"log10_p", f.log10_p}, {"steps_seen", f.steps_seen}, {"outlier_returns", f.outliers}, {"returns", f.returns},
+              {"return_sigma", f.sigma}, {"raster_spacing_m", f.raster_spacing_m},
+              {"rmse_units", "robust sigmas of ln(measured / expected) of the held-out returns near the feature"}}}};
+        const double spacing = std::max(P.reference().spec.roi.size.x, P.reference().spec.roi.size.y) / f.resolving_grid;
+        char words[256];
+        std::snprintf(words, sizeof words, "a %d x %d grid resolves it (cells of half its width)%s", f.resolving_grid, f.resolving_grid,
+                      spacing < f.raster_spacing_m ? "; they are finer than the beams' spacing on the sample, so a closer scan or a "
+                                                     "finer raster is needed as well"
+                                                   : "");
+        fnd["resolution"] = words;
+        return fnd;
+    };
+    return e;
 }
 
 } // namespace fitmat::diagnose
