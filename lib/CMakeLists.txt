@@ -49,8 +49,8 @@ add_library(fitmat_core
   fitmat/fit/factors.cpp
   fitmat/fit/optimize.cpp
   fitmat/fit/fit.cpp
-  fitmat/fit/simulate.cpp
-  fitmat/fit/evaluate.cpp
+  fitmat/simulate/scan_material.cpp
+  fitmat/simulate/evaluate_hits.cpp
   fitmat/fit/corrections.cpp
   fitmat/fit/calibrate.cpp
   fitmat/batch/batch.cpp
@@ -99,7 +99,7 @@ endforeach()
 target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET_OBJECTS:fitmat_kernel_scalar>)
 # The per-hit evaluation's CPU path is vectorised over hits like the kernels (without
 # -ffast-math: it tests its inputs for NaN and infinity).
-set_source_files_properties(fitmat/fit/evaluate.cpp PROPERTIES COMPILE_OPTIONS
+set_source_files_properties(fitmat/simulate/evaluate_hits.cpp PROPERTIES COMPILE_OPTIONS
   "-fno-trapping-math;-fno-math-errno;-ffp-contract=off;$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
 # The Vulkan engine's copy of the grids out of the device's layout transposes them in AVX
 # registers where the machine has them (fitmat/engine/lanes.h).

@@ -1,6 +1,6 @@
 // The per-frame call of an embedding simulator (fm_material_evaluate): a
 // material's expected return for a batch of ray hits, one invocation per hit. The same
-// arithmetic as lib/fitmat/fit/evaluate.cpp's CPU path:
+// arithmetic as lib/fitmat/simulate/evaluate_hits.cpp's CPU path:
 //   power  = K f cos(theta) / R^2 (W), f = base BSDF (body plus lobe) in retro-reflection (fm/bsdf) times
 //            the cell's measured factor at theta (bilinear at texel centres, MDL.md);
 //   digits = (ln power - ln scale) / ln base (paper eq. 1 inverted), clipped to 0..max.

@@ -4,7 +4,7 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/lanes.h>
 #include <fitmat/engine/vulkan/context.h>
-#include <fitmat/fit/evaluate.h>
+#include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/fit/grid_search.h>
 #include <fitmat/grid/metrics.h>
 #include <fitmat/grid/intensity_grid.h>

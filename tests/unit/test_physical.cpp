@@ -5,7 +5,7 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/calibrate.h>
-#include <fitmat/fit/evaluate.h>
+#include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/measured.h>
 #include <fitmat/synth/synth.h>

@@ -4,7 +4,7 @@
 #include <fitmat/core/error.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/bench/bench.h>
-#include <fitmat/fit/evaluate.h>
+#include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/synth/synth.h>
 
 #include <algorithm>

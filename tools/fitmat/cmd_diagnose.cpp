@@ -1,4 +1,5 @@
 #include "commands.h"
+#include <fitmat/grid/grid_spec.h>
 
 #include <fitmat/core/atomic_output.h>
 
@@ -29,7 +30,7 @@ Runner add_diagnose(CLI::App &app) {
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
-    cmd->add_option("--grid", a->o.grid, "grid size N, 1..64")->capture_default_str();
+    cmd->add_option("--grid", a->o.grid, "grid size N, " + fitmat::grid_size_range())->capture_default_str();
     cmd->add_option("--json", a->json, "write the findings as JSON to FILE ('-' for standard output)");
     cmd->add_option("--report", a->report, "write report.html with residual plots to this folder (replaced whole)");
     cmd->add_option("--folds", a->o.folds, "k-fold over steps for the held-out error, 2 or more")->capture_default_str();
@@ -65,7 +66,7 @@ Runner add_diagnose(CLI::App &app) {
                 "each that still explains them is an 'unexplained' entry, in words.\n"
                 "Effects:\n" + list);
     return [a, known]() {
-        if (a->o.grid < 1 || a->o.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+        if (!fitmat::valid_grid_size(a->o.grid)) throw CLI::ValidationError("--grid", "must be " + fitmat::grid_size_range());
         if (a->o.folds < 2 || a->o.folds > 30) throw CLI::ValidationError("--folds", "must be 2..30");
         if (!(a->o.min_gain >= 0 && a->o.min_gain < 1)) throw CLI::ValidationError("--min-gain", "must be 0..1");
         // Named before the scan is read, which may take a while.

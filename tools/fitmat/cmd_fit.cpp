@@ -1,4 +1,7 @@
 #include "commands.h"
+#include <fitmat/core/error.h>
+#include <fitmat/grid/grid_spec.h>
+#include <fitmat/model/material.h>
 
 #include <nlohmann/json.hpp>
 
@@ -9,7 +12,7 @@
 namespace fitmat::cli {
 
 void add_fit_options(CLI::App *cmd, FitArgs &a) {
-    cmd->add_option("--grid", a.grid, "grid size N, 1..64")->capture_default_str();
+    cmd->add_option("--grid", a.grid, "grid size N, " + fitmat::grid_size_range())->capture_default_str();
     cmd->add_option("--encoding", a.encoding, "factor textures: u8 (PNG, the paper's), u16 (PNG), float (EXR)")->capture_default_str();
     cmd->add_option("--optimizer", a.optimizer, "NLopt refinement: neldermead, sbplx, bobyqa, cobyla, direct, crs2")->capture_default_str();
     cmd->add_option("--glossy", a.glossy, "glossy base family: simple_glossy, ggx, beckmann")->capture_default_str();
@@ -25,12 +28,15 @@ void add_fit_options(CLI::App *cmd, FitArgs &a) {
 
 fm_fit_options fit_options(const FitArgs &a, bool correct) {
     fm_fit_options o = FM_FIT_OPTIONS_INIT;
-    if (a.grid < 1 || a.grid > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+    if (!fitmat::valid_grid_size(a.grid)) throw CLI::ValidationError("--grid", "must be " + fitmat::grid_size_range());
     o.grid = a.grid;
-    if (a.encoding == "u8") o.encoding = FM_ENCODING_U8;
-    else if (a.encoding == "u16") o.encoding = FM_ENCODING_U16;
-    else if (a.encoding == "float") o.encoding = FM_ENCODING_FLOAT;
-    else throw CLI::ValidationError("--encoding", "u8, u16 or float");
+    fitmat::Encoding e;
+    try {
+        e = fitmat::parse_encoding(a.encoding);
+    } catch (const fitmat::Error &ex) {
+        throw CLI::ValidationError("--encoding", ex.what());
+    }
+    o.encoding = e == fitmat::Encoding::u8 ? FM_ENCODING_U8 : e == fitmat::Encoding::u16 ? FM_ENCODING_U16 : FM_ENCODING_FLOAT;
     o.optimizer = a.optimizer.c_str();
     o.glossy = a.glossy.c_str();
     if (a.diffuse != "fujii" && a.diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");

@@ -1,4 +1,5 @@
 #include "commands.h"
+#include <fitmat/grid/grid_spec.h>
 
 #include <fitmat/core/atomic_output.h>
 
@@ -51,16 +52,16 @@ Runner add_grids(CLI::App &app) {
     struct Args { std::string dataset, json, png; int n = 16; bool quiet = false; };
     auto a = std::make_shared<Args>();
     cmd->add_option("DATASET", a->dataset, "fitmat-scan/1 folder")->required();
-    cmd->add_option("--grid", a->n, "grid size N (N x N positions over the ROI), 1..64")->capture_default_str();
+    cmd->add_option("--grid", a->n, "grid size N (N x N positions over the ROI), " + fitmat::grid_size_range())->capture_default_str();
     cmd->add_option("--json", a->json, "write the grids as JSON to FILE");
     cmd->add_option("--png", a->png, "write heat maps and curves as PNG into folder DIR");
     cmd->add_flag("--quiet", a->quiet, "no per-step summary on stdout");
-    cmd->footer("JSON: {\"grid\": N, \"step_limit\": k, \"steps\": [{\"angle_deg\", \"time_s\", \"power\" (W), \"theta_deg\",\n"
+    cmd->footer("JSON fitmat-grids/1 (docs/schemas): {\"schema\", \"grid\": N, \"step_limit\": k, \"steps\": [{\"angle_deg\", \"time_s\", \"power\" (W), \"theta_deg\",\n"
                 "\"hits\", \"missing_fraction\", \"roi_missing_fraction\"}]}; arrays are N rows along +v (row 0 at the\n"
                 "lowest v) by N columns along +u, null for no value. The step limit is the first step whose ROI\n"
                 "misses more than 40% of its beams; it and all later steps are ignored by the metrics.");
     return [a]() {
-        if (a->n < 1 || a->n > 64) throw CLI::ValidationError("--grid", "must be 1..64");
+        if (!fitmat::valid_grid_size(a->n)) throw CLI::ValidationError("--grid", "must be " + fitmat::grid_size_range());
         fm::Context ctx = open_context("cpu", true);   // grids need no device
         fm::Scan scan = fm::Scan::open(ctx, a->dataset);
         if (!a->json.empty() || !a->quiet) {

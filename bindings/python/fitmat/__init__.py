@@ -21,8 +21,9 @@ import numpy as np
 
 from . import _lib
 from ._lib import lib
+from .results import Base, Diagnosis, Finding, FitReport, Metrics, Unexplained
 
-__all__ = ["Status", "Error", "InvalidArgumentError", "BadInputError", "IOFailure", "LimitError", "DeviceError", "OutOfMemory",
+__all__ = ["Base", "Diagnosis", "Finding", "FitReport", "Metrics", "Unexplained", "Status", "Error", "InvalidArgumentError", "BadInputError", "IOFailure", "LimitError", "DeviceError", "OutOfMemory",
            "InternalError", "Cancelled", "Context", "Dataset", "Material", "fit", "simulate", "compare", "diagnose", "effects", "batch",
            "version"]
 
@@ -121,9 +122,17 @@ def _path(p):
 class _Handle:
     _destroy = None
 
-    def __init__(self, ptr):
+    def _own(self, ptr):
         self._ptr = ptr
         self._finalizer = weakref.finalize(self, type(self)._destroy, ptr)
+
+    @classmethod
+    def _adopt(cls, ptr, **attributes):
+        """An object around a handle the library made (no public constructor takes one)."""
+        obj = cls.__new__(cls)
+        obj.__dict__.update(attributes)
+        obj._own(ptr)
+        return obj
 
     @property
     def handle(self):
@@ -172,7 +181,7 @@ class Context(_Handle):
                                    None)
         ptr = ctypes.c_void_p()
         _check(lib.fm_context_create(ctypes.byref(ptr), ctypes.byref(opts)))
-        super().__init__(ptr)
+        self._own(ptr)
 
     @property
     def device(self):
@@ -194,13 +203,11 @@ class Dataset(_Handle):
 
     _destroy = staticmethod(lib.fm_scan_destroy)
 
-    def __init__(self, path=None, context=None, _ptr=None):
+    def __init__(self, path, context=None):
         self.context = context or Context.default()
-        if _ptr is None:
-            ptr = ctypes.c_void_p()
-            _check(lib.fm_scan_open(ctypes.byref(ptr), self.context.handle, _path(path)))
-            _ptr = ptr
-        super().__init__(_ptr)
+        ptr = ctypes.c_void_p()
+        _check(lib.fm_scan_open(ctypes.byref(ptr), self.context.handle, _path(path)))
+        self._own(ptr)
 
     @classmethod
     def from_memory(cls, experiment, clouds, context=None):
@@ -214,7 +221,7 @@ class Dataset(_Handle):
             steps[i] = _lib.StepPoints(a.ctypes.data_as(ctypes.POINTER(ctypes.c_float)), a.shape[0])
         ptr = ctypes.c_void_p()
         _check(lib.fm_scan_from_memory(ctypes.byref(ptr), context.handle, text.encode(), steps, len(arrays)))
-        return cls(context=context, _ptr=ptr)
+        return cls._adopt(ptr, context=context)
 
     @property
     def steps(self):
@@ -251,14 +258,14 @@ class Material(_Handle):
 
     _destroy = staticmethod(lib.fm_material_destroy)
 
-    def __init__(self, _ptr):
-        super().__init__(_ptr)
+    def __init__(self, *args, **kwargs):
+        raise TypeError("a Material comes from Material.load(folder) or fitmat.fit()")
 
     @classmethod
     def load(cls, folder):
         ptr = ctypes.c_void_p()
         _check(lib.fm_material_load(ctypes.byref(ptr), _path(folder)))
-        return cls(ptr)
+        return cls._adopt(ptr)
 
     def save(self, folder):
         _check(lib.fm_material_save(self.handle, _path(folder)))
@@ -316,7 +323,7 @@ def fit_options(grid=16, encoding="float", optimizer="neldermead", folds=5, smoo
 
 def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False, glossy="simple_glossy",
         diffuse_model="fujii", base="physical"):
-    """Fits a material to the dataset (paper sections 4.2-4.3): (Material, fit.json as a dict).
+    """Fits a material to the dataset (paper sections 4.2-4.3): (Material, FitReport: fit.json as a dict with typed views).
     correct=True diagnoses first and fits under the sensor and geometry corrections found,
     as `fitmat fit` does by default. glossy: simple_glossy, ggx or beckmann; diffuse_model:
     fujii (MDL SDK 2024.1+) or classic (up to 2024.0). base: physical (the sample's physical
@@ -325,7 +332,7 @@ def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smo
                     glossy=glossy, diffuse_model=diffuse_model, base=base)
     ptr, rep = ctypes.c_void_p(), ctypes.c_void_p()
     _check(lib.fm_fit(ctypes.byref(ptr), ctypes.byref(rep), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
-    return Material(ptr), json.loads(_take_string(rep))
+    return Material._adopt(ptr), FitReport(json.loads(_take_string(rep)))
 
 
 def simulate(material, experiment, out, noise=False, seed=1, threshold_digits=None, context=None):
@@ -358,7 +365,8 @@ def compare(material, measured, simulated):
 
 
 def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.0, report=None):
-    """What the simulation gets wrong (docs/method.md), as a dict. `effects`:
+    """What the simulation gets wrong (docs/method.md), as a Diagnosis (the dict of
+    `fitmat diagnose --json`, with typed views). `effects`:
     the candidate effects to try (default: all, see effects()); `families`: the base
     families the baseline tries (default: all five); `report`: a folder for report.html."""
     names = ",".join(effects).encode() if effects else None
@@ -366,7 +374,7 @@ def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.
     o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names, fams, min_gain, _path(report) if report else None)
     p = ctypes.c_void_p()
     _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
-    return json.loads(_take_string(p))
+    return Diagnosis(json.loads(_take_string(p)))
 
 
 def effects():

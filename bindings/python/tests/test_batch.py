@@ -13,7 +13,7 @@ import fitmat
 from fitmat import cluster
 
 ROOT = Path(__file__).resolve().parents[3]
-CLI = os.environ.get("FITMAT_CLI", str(next(ROOT.glob("build*/tools/fitmat"))))
+CLI = os.environ.get("FITMAT_CLI") or str(ROOT / "build" / "tools" / "fitmat")
 CHROMIUM, CHROMEDRIVER = "/usr/bin/chromium", "/usr/bin/chromedriver"
 
 # Small enough for CI: 30 steps, 4 sub-rays, a 4 x 4 grid, 2 folds.

@@ -12,7 +12,7 @@ import pytest
 import fitmat
 
 ROOT = Path(__file__).resolve().parents[3]
-CLI = os.environ.get("FITMAT_CLI") or str(next(ROOT.glob("build*/tools/fitmat")))
+CLI = os.environ.get("FITMAT_CLI") or str(ROOT / "build" / "tools" / "fitmat")
 
 
 def run(*args):
@@ -64,6 +64,10 @@ def test_fit_agrees_with_the_cli(scan, tmp_path):
         material, report = fitmat.fit(ds, grid=4, folds=0)
     assert report["base"] == cli["base"]
     assert report["metrics"] == cli["metrics"]
+    # The typed views read the same document.
+    assert report.base.family == cli["base"]["family"] and report.base.value == pytest.approx(cli["base"]["value"])
+    assert report.in_sample.mre == pytest.approx(cli["metrics"]["in_sample"]["mre"])
+    assert report.reproduces == cli["reproduction"]["reproduces"]
     material.save(tmp_path / "py")
     assert (tmp_path / "py" / "material.json").exists()
     assert "df::measured_factor" in material.mdl()
@@ -94,6 +98,8 @@ def test_simulate_and_diagnose(scan, tmp_path):
     assert d["baseline"]["family"] == cli["baseline"]["family"]
     assert d["baseline"]["rmse"] == pytest.approx(cli["baseline"]["rmse"], rel=1e-6)
     assert "saturation" not in {f["effect"] for f in d["findings"]}
+    assert [f.effect for f in d.findings] == [f["effect"] for f in d["findings"]]
+    assert d.baseline_family == cli["baseline"]["family"] and d.named("saturation") is None
 
     import matplotlib
 
@@ -169,6 +175,8 @@ def test_errors_raise_with_the_library_message(tmp_path):
         fitmat.Material.load(tmp_path / "missing")
     with pytest.raises(ValueError):
         fitmat.Context("tpu")
+    with pytest.raises(TypeError, match="Material.load"):
+        fitmat.Material()   # only the library makes one
 
 
 def test_closed_handles_raise(scan):

@@ -119,7 +119,7 @@ struct HitMaterial {
 };
 
 // The per-hit evaluation on a Vulkan engine (shaders/evaluate.comp; what it computes is
-// lib/fitmat/fit/evaluate.h's evaluate_hits). Returns false, doing nothing, when `engine` is not
+// lib/fitmat/simulate/evaluate_hits.h's evaluate_hits). Returns false, doing nothing, when `engine` is not
 // a Vulkan engine. Either output may be null.
 bool vulkan_evaluate_hits(Engine &engine, const HitMaterial &material, const float *u, const float *v, const float *theta_deg,
                           const float *range_m, std::size_t count, float *power, float *digits);

@@ -34,7 +34,7 @@ std::string format_grids_json(const GridSet &g) {
                          {"hits", rows(g, g.hits, s)},
                          {"missing_fraction", rows(g, g.missing_fraction, s)},
                          {"roi_missing_fraction", g.roi_missing_fraction[s]}});
-    nlohmann::json root = {{"grid", g.spec.n}, {"step_limit", g.step_limit}, {"steps", steps}};
+    nlohmann::json root = {{"schema", "fitmat-grids/1"}, {"grid", g.spec.n}, {"step_limit", g.step_limit}, {"steps", steps}};
     return root.dump() + "\n";
 }
 

@@ -19,9 +19,10 @@ int GridSpec::window_indices(double x, double lo, double s, int n, int out[2]) {
     return k;
 }
 
+std::string grid_size_range() { return "1.." + std::to_string(limits::max_grid); }
+
 GridSpec make_grid_spec(const Roi &roi, int n) {
-    if (n < 1 || n > limits::max_grid)
-        throw Error(ErrorKind::bad_input, "grid size " + std::to_string(n) + " is outside 1.." + std::to_string(limits::max_grid));
+    if (!valid_grid_size(n)) throw Error(ErrorKind::bad_input, "grid size " + std::to_string(n) + " is outside " + grid_size_range());
     return GridSpec{n, roi};
 }
 

@@ -3,6 +3,7 @@
 // cell k = i * N + j.
 #pragma once
 
+#include <fitmat/core/limits.h>
 #include <fitmat/scan/experiment.h>
 
 #include <glm/vec2.hpp>
@@ -26,7 +27,12 @@ struct GridSpec {
     static int window_indices(double x, double lo, double spacing, int n, int out[2]);
 };
 
-// Throws fitmat::Error (usage kind: bad_input) unless 1 <= n <= limits::max_grid.
+// The grid sizes every front end accepts, 1 <= n <= limits::max_grid, and that range in
+// words ("1..64") for their messages: checked here once.
+inline bool valid_grid_size(int n) { return n >= 1 && n <= limits::max_grid; }
+std::string grid_size_range();
+
+// Throws fitmat::Error (usage kind: bad_input) unless valid_grid_size(n).
 GridSpec make_grid_spec(const Roi &roi, int n);
 
 } // namespace fitmat

@@ -1,4 +1,4 @@
-#include <fitmat/fit/evaluate.h>
+#include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/engine/kernel.h>
 #include <fitmat/scan/experiment.h>
 

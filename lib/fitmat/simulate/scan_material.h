@@ -5,7 +5,10 @@
 
 #include <fitmat/engine/engine.h>
 #include <fitmat/model/material.h>
+#include <fitmat/scan/dataset.h>
 #include <fitmat/scan/ply.h>
+
+#include <nlohmann/json.hpp>
 
 #include <cstdint>
 #include <optional>
@@ -26,5 +29,12 @@ struct ScanOptions {
 // with its reading in digits (eq. 1 inverted, rounded, within 0..max_digits).
 std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material &material, const Experiment &experiment,
                                                   const ScanOptions &options);
+
+// How well `simulated` (a scan of the material) predicts `measured` (a scan of the same
+// experiment): both gridded alike at the material's grid (eqs. 2-3), the paper's metrics
+// over the measured scan's step limit. JSON fitmat-comparison/1 (docs/capi.md): {"schema",
+// "grid", "step_limit", "mre", "rmse_w" (W), "mae_w" (W), "corrections" (the material's)}.
+// Throws a bad-input Error when the two have different numbers of steps.
+nlohmann::json compare_scans(const Material &material, const Dataset &measured, const Dataset &simulated);
 
 } // namespace fitmat
