@@ -155,7 +155,6 @@ class Context(_Handle):
     """The compute device: backend "auto", "cpu" or "vulkan" (device_index for vulkan)."""
 
     _destroy = staticmethod(lib.fm_context_destroy)
-    _default = None
 
     def __init__(self, backend="auto", device_index=-1, log=None, progress=None):
         """`log(level, message)`: 0 progress, 1 info, 2 warning. `progress(stage, fraction)`
@@ -177,8 +176,8 @@ class Context(_Handle):
                 return 1
 
         self._progress = _lib.PROGRESS_FN(relay) if progress else _lib.PROGRESS_FN()
-        opts = _lib.ContextOptions(ctypes.sizeof(_lib.ContextOptions), backends[backend], device_index, self._log, None, self._progress,
-                                   None)
+        opts = _lib.ContextOptions(struct_size=ctypes.sizeof(_lib.ContextOptions), backend=backends[backend], device_index=device_index,
+                                   log=self._log, progress=self._progress)
         ptr = ctypes.c_void_p()
         _check(lib.fm_context_create(ctypes.byref(ptr), ctypes.byref(opts)))
         self._own(ptr)
@@ -190,13 +189,6 @@ class Context(_Handle):
         _check(lib.fm_context_device(ctypes.byref(b), ctypes.byref(d), self.handle))
         return b.value.decode(), d.value.decode()
 
-    @classmethod
-    def default(cls):
-        """A shared context on the cpu backend, made on first use."""
-        if cls._default is None:
-            cls._default = cls("cpu")
-        return cls._default
-
 
 class Dataset(_Handle):
     """A fitmat-scan/1 dataset, from a folder or (from_memory) from arrays."""
@@ -204,7 +196,7 @@ class Dataset(_Handle):
     _destroy = staticmethod(lib.fm_scan_destroy)
 
     def __init__(self, path, context=None):
-        self.context = context or Context.default()
+        self.context = context or Context("cpu")
         ptr = ctypes.c_void_p()
         _check(lib.fm_scan_open(ctypes.byref(ptr), self.context.handle, _path(path)))
         self._own(ptr)
@@ -213,12 +205,12 @@ class Dataset(_Handle):
     def from_memory(cls, experiment, clouds, context=None):
         """`experiment`: experiment.json's text or a dict; `clouds`: per step an array
         [n, 4] of x, y, z (m, sensor frame) and digits."""
-        context = context or Context.default()
+        context = context or Context("cpu")
         text = experiment if isinstance(experiment, str) else json.dumps(experiment)
         arrays = [np.ascontiguousarray(c, dtype=np.float32).reshape(-1, 4) for c in clouds]
         steps = (_lib.StepPoints * max(1, len(arrays)))()
         for i, a in enumerate(arrays):
-            steps[i] = _lib.StepPoints(a.ctypes.data_as(ctypes.POINTER(ctypes.c_float)), a.shape[0])
+            steps[i] = _lib.StepPoints(xyzd=a.ctypes.data_as(ctypes.POINTER(ctypes.c_float)), count=a.shape[0])
         ptr = ctypes.c_void_p()
         _check(lib.fm_scan_from_memory(ctypes.byref(ptr), context.handle, text.encode(), steps, len(arrays)))
         return cls._adopt(ptr, context=context)
@@ -244,7 +236,7 @@ class Dataset(_Handle):
         out = {k: np.empty((steps, n, n)) for k in ("power", "theta_deg", "missing_fraction")}
         out["hits"] = np.empty((steps, n, n), dtype=np.int32)
         out["angle_deg"] = np.empty(steps)
-        g = _lib.Grids(steps, n)
+        g = _lib.Grids(steps=steps, n=n)
         dbl = ctypes.POINTER(ctypes.c_double)
         g.power, g.theta_deg, g.missing_fraction, g.angle_deg = (out[k].ctypes.data_as(dbl) for k in ("power", "theta_deg", "missing_fraction", "angle_deg"))
         g.hits = out["hits"].ctypes.data_as(ctypes.POINTER(ctypes.c_int32))
@@ -292,7 +284,7 @@ class Material(_Handle):
     def evaluate(self, u, v, theta_deg, range_m, context=None):
         """Expected power (W) and reading (digits) for hits at texture coordinates u, v
         (0..1), incidence angles (deg) and ranges (m); arrays broadcast to one shape."""
-        context = context or Context.default()
+        context = context or Context("cpu")
         arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float32) for a in (u, v, theta_deg, range_m)))
         shape = arrays[0].shape
         flat = [np.ascontiguousarray(a).ravel() for a in arrays]
@@ -339,7 +331,7 @@ def simulate(material, experiment, out, noise=False, seed=1, threshold_digits=No
     """Scans the material under `experiment` (experiment.json's text, a dict or a path)
     and writes a fitmat-scan/1 dataset to `out`; returns Dataset(out). threshold_digits:
     the detection threshold (None: every hit returns)."""
-    context = context or Context.default()
+    context = context or Context("cpu")
     name = None
     if isinstance(experiment, dict):
         text = json.dumps(experiment)
@@ -349,8 +341,8 @@ def simulate(material, experiment, out, noise=False, seed=1, threshold_digits=No
         with open(experiment, encoding="utf-8") as f:
             text = f.read()
         name = _path(experiment)
-    o = _lib.SimulateOptions(ctypes.sizeof(_lib.SimulateOptions), 1 if noise else 0, seed,
-                             -1.0 if threshold_digits is None else float(threshold_digits), name)
+    o = _lib.SimulateOptions(struct_size=ctypes.sizeof(_lib.SimulateOptions), noise=1 if noise else 0, seed=seed,
+                             threshold_digits=-1.0 if threshold_digits is None else float(threshold_digits), experiment_name=name)
     _check(lib.fm_simulate(None, context.handle, material.handle, text.encode(), _path(out), ctypes.byref(o)))
     return Dataset(out, context)
 
@@ -371,7 +363,8 @@ def diagnose(dataset, grid=16, folds=5, effects=None, families=None, min_gain=0.
     families the baseline tries (default: all five); `report`: a folder for report.html."""
     names = ",".join(effects).encode() if effects else None
     fams = ",".join(families).encode() if families else None
-    o = _lib.DiagnoseOptions(ctypes.sizeof(_lib.DiagnoseOptions), grid, folds, names, fams, min_gain, _path(report) if report else None)
+    o = _lib.DiagnoseOptions(struct_size=ctypes.sizeof(_lib.DiagnoseOptions), grid=grid, folds=folds, effects=names, families=fams,
+                             min_gain=min_gain, report_folder=_path(report) if report else None)
     p = ctypes.c_void_p()
     _check(lib.fm_diagnose(ctypes.byref(p), dataset.context.handle, dataset.handle, ctypes.byref(o)), dataset.context)
     return Diagnosis(json.loads(_take_string(p)))
