@@ -1,15 +1,15 @@
 #!/usr/bin/env python3
 """Diagnoses scans of the measured retro-reflection shapes, with nothing hidden in them or with
-one geometric effect of a drawn strength, and writes what the diagnosis named, with each sensor
+one sensor or geometric effect of a drawn strength, and writes what the diagnosis named, with each sensor
 and geometry candidate's free-shape test.
 
     studies/diagnosis_rates.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
-                               [--effect NAME:LO:HI]
+                               [--effect NAME:LO:HI[:positive]]
 
 The scans come from fitmat synth --material measured:NAME: real measured shapes that no
 family of the diagnosis shares, under synth's sensor. With --effect, each scan hides NAME with
-a strength drawn uniformly from [LO, HI] with a random sign (Python's random, seeded by the
-scan's seed and shape, so a run repeats); it counts as detected when NAME is named within
+a strength drawn uniformly from [LO, HI] with a random sign, or positive with :positive (a
+ceiling; Python's random, seeded by the scan's seed and shape, so a run repeats); it counts as detected when NAME is named within
 three of its own standard errors of the truth, or 0.2 of its unit. Any other sensor or
 geometry finding is a false alarm, with one exception: synth's sensor has a detection
 threshold on every scan (its truth file says where), so a named threshold is a detection; how
@@ -42,9 +42,10 @@ def one(fitmat, name, grid, seed, work, effect):
     d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
     extra, hidden = [], None
     if effect:
-        en, lo, hi = effect
+        en, lo, hi, positive = effect
         rng = random.Random("%s/%d/%s" % (name, seed, en))
-        hidden = (en, rng.choice((-1, 1)) * rng.uniform(lo, hi))
+        sign = 1 if positive else rng.choice((-1, 1))
+        hidden = (en, sign * rng.uniform(lo, hi))
         extra = ["--effect", "%s=%.4f" % hidden]
     subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)] + extra, capture_output=True, text=True, check=True)
     p = subprocess.run([fitmat, "diagnose", d, "--grid", str(grid), "--json", d + ".json"], capture_output=True, text=True)
@@ -84,7 +85,8 @@ def main():
     ap.add_argument("--seeds", default="1", help="comma-separated synth seeds")
     ap.add_argument("--only", default="", help="comma-separated measured names")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--effect", default="", help="NAME:LO:HI, e.g. angle_offset:0.5:3")
+    ap.add_argument("--effect", default="", help="NAME:LO:HI[:positive], e.g. angle_offset:0.5:3 (either sign) or "
+                                                 "saturation:2000:3500:positive")
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
@@ -92,8 +94,10 @@ def main():
     seeds = [int(s) for s in a.seeds.split(",")]
     effect = None
     if a.effect:
-        en, lo, hi = a.effect.split(":")
-        effect = (en, float(lo), float(hi))
+        en, lo, hi, *sign = a.effect.split(":")
+        if sign not in ([], ["positive"]):
+            ap.error("--effect: NAME:LO:HI or NAME:LO:HI:positive")
+        effect = (en, float(lo), float(hi), bool(sign))
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effect) for s in seeds for n in todo]
         recs = []
@@ -107,7 +111,8 @@ def main():
                   file=sys.stderr, flush=True)
     ok = [r for r in recs if "error" not in r]
     summary = {"generator": "fitmat synth --material measured:NAME (seeds %s), %s" % (
-                   a.seeds, "hidden: %s, strength %g-%g of either sign" % effect if effect else "nothing hidden"), "grid": a.grid,
+                   a.seeds, "hidden: %s, strength %g-%g %s" % (effect[0], effect[1], effect[2], "positive" if effect[3] else "of either sign")
+                   if effect else "nothing hidden"), "grid": a.grid,
                "detected": sum(bool(r["detected"]) for r in ok) if effect else None,
                "scans": len(recs), "errors": len(recs) - len(ok), "false_alarm_scans": sum(bool(r["false"]) for r in ok),
                "false_alarms": sum(len(r["false"]) for r in ok),
