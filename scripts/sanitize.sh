@@ -46,8 +46,8 @@ case "$what" in
     # (ASan slows the cpu path more), whose JIT-compiled shaders allocate from code LSan
     # cannot name ("<unknown module>"), so no suppression can single them out.
     # The statistical cases (Catch2 tag [slow]) are left out: they run the code of the fast
-    # diagnosis and fit tests for minutes each, ten times slower under ASan, which would not
-    # fit CI's 90 minutes. scripts/test.sh runs them without sanitizers. Their names come from
+    # diagnosis and fit tests for minutes each, ten times slower under ASan, where together
+    # they would take hours. scripts/test.sh runs them without sanitizers. Their names come from
     # the test binary, each escaped for ctest's regular expressions.
     # Catch2 v2 exits from a listing with the number of tests it listed, so that code is
     # checked against the count instead of read as a failure.

@@ -13,9 +13,10 @@ scripts/python.sh
 # their time in OpenMP's spin-waits (a diagnosis ran 4x slower beside another than alone;
 # one thread each, two at once, is faster than one at a time with both).
 OMP_NUM_THREADS=1 ctest --test-dir build --output-on-failure -j2
-.venv/bin/python -m pytest -q bindings/python/tests
+.venv/bin/python -m pytest -q -p no:cacheprovider bindings/python/tests
 # libFuzzer: every harness's corpus and past findings, replayed once under ASan and UBSan
 # (clang, build-san/); nothing random, so a change that does not touch the readers cannot
-# fail here by chance. Open-ended fuzzing is its own command (scripts/sanitize.sh fuzz).
-# CI also runs the whole suite there (scripts/sanitize.sh test).
+# fail here by chance. Open-ended fuzzing (scripts/sanitize.sh fuzz) and the whole suite under
+# the sanitizers (scripts/sanitize.sh test, tsan) are commands of their own: about 35 more
+# minutes, outside the test command's budget.
 scripts/sanitize.sh replay

@@ -37,12 +37,16 @@ def fitmat(path=None):
     return launcher
 
 
-def write_json(path, document):
-    """Writes `document` to `path` atomically (a temporary sibling, then a rename)."""
+def write_text(path, text):
+    """Writes `text` to `path` atomically (a temporary sibling, then a rename)."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".study.")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
-        json.dump(document, f, indent=1)
-        f.write("\n")
+        f.write(text)
     os.replace(tmp, path)
+
+
+def write_json(path, document):
+    """Writes `document` to `path` as JSON, atomically."""
+    write_text(path, json.dumps(document, indent=1) + "\n")

@@ -14,7 +14,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 
 import common
 
@@ -84,10 +83,14 @@ def main():
         subprocess.run([common.fitmat(a.fitmat), "bench", "--rounds", str(a.rounds), "--json", a.json], check=True)
     with open(a.json, encoding="utf-8") as f:
         j = json.load(f)
-    commit = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    if subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                      text=True).stdout.strip():
-        commit += " with uncommitted changes"
+    if not a.source:
+        # The code the bench ran, kept in its JSON so that a later --from names it.
+        j["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        if subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                          text=True).stdout.strip():
+            j["commit"] += " with uncommitted changes"
+        common.write_json(a.json, j)
+    commit = j.get("commit", "unknown")
     with open(DOC, encoding="utf-8") as f:
         doc = f.read()
     if BEGIN not in doc or END not in doc:
@@ -95,10 +98,7 @@ def main():
     head, rest = doc.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     new = head + BEGIN + "\n" + block(j, commit, command) + "\n" + END + tail
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(DOC), prefix=".performance.md.")
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(new)
-    os.replace(tmp, DOC)
+    common.write_text(DOC, new)
 
 
 if __name__ == "__main__":

@@ -284,7 +284,11 @@ class Material(_Handle):
     def evaluate(self, u, v, theta_deg, range_m, context=None):
         """Expected power (W) and reading (digits) for hits at texture coordinates u, v
         (0..1), incidence angles (deg) and ranges (m); arrays broadcast to one shape."""
-        context = context or Context("cpu")
+        if context is None:
+            # The material's own cpu context, made once: a simulator calls this every frame.
+            if getattr(self, "_context", None) is None:
+                self._context = Context("cpu")
+            context = self._context
         arrays = np.broadcast_arrays(*(np.asarray(a, dtype=np.float32) for a in (u, v, theta_deg, range_m)))
         shape = arrays[0].shape
         flat = [np.ascontiguousarray(a).ravel() for a in arrays]
