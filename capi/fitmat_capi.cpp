@@ -14,6 +14,7 @@
 #include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/fit/calibrate.h>
+#include <fitmat/fit/base_problem.h>
 #include <fitmat/simulate/scan_material.h>
 #include <fitmat/grid/grid_json.h>
 #include <fitmat/grid/intensity_grid.h>
@@ -59,6 +60,11 @@ struct fm_scan {
         if (!grids || grids->spec.n != n) grids = fitmat::compute_grids(dataset, n);
         return *grids;
     }
+};
+
+struct fm_base_problem {
+    fm_context *ctx;
+    fitmat::BaseProblem problem;
 };
 
 struct fm_material {
@@ -526,6 +532,55 @@ fm_status fm_material_mdl(char **mdl_source, const fm_material *material) {
         need(mdl_source, "mdl_source is NULL");
         need_handle(material, "material");
         *mdl_source = copy_string(fitmat::mdl_module(material->material));
+    });
+}
+
+fm_status fm_base_problem_create(fm_base_problem **out, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options) {
+    return guard("fm_base_problem_create", [&] {
+        need(out, "out is NULL");
+        *out = nullptr;
+        need_handle(ctx, "ctx");
+        need_handle(scan, "scan");
+        need_options(options, "options");
+        auto p = std::unique_ptr<fm_base_problem>(new fm_base_problem{ctx, fitmat::BaseProblem(scan->dataset, fit_options(options), *ctx->engine)});
+        track(p.get());
+        *out = p.release();
+    });
+}
+
+void fm_base_problem_destroy(fm_base_problem *problem) {
+    if (problem && untrack(problem)) delete problem;
+}
+
+fm_status fm_base_problem_shape(size_t *steps, int *n, int *step_limit, const fm_base_problem *problem) {
+    return guard("fm_base_problem_shape", [&] {
+        need_handle(problem, "problem");
+        const fitmat::GridSet &g = problem->problem.reference();
+        if (steps) *steps = size_t(g.steps());
+        if (n) *n = g.spec.n;
+        if (step_limit) *step_limit = g.step_limit;
+    });
+}
+
+fm_status fm_base_problem_reference(double *power, const fm_base_problem *problem) {
+    return guard("fm_base_problem_reference", [&] {
+        need(power, "power is NULL");
+        need_handle(problem, "problem");
+        const fitmat::GridSet &g = problem->problem.reference();
+        std::copy(g.power.begin(), g.power.end(), power);
+    });
+}
+
+fm_status fm_base_problem_evaluate(double *rewards, float *power, fm_base_problem *problem, const fm_base *bases, size_t count) {
+    return guard("fm_base_problem_evaluate", [&] {
+        need_handle(problem, "problem");
+        need_handle(problem->ctx, "the problem's ctx");
+        need(count == 0 || (rewards && bases), "rewards and bases must not be NULL");
+        std::vector<fitmat::BaseChoice> choices(count);
+        for (size_t k = 0; k < count; ++k) choices[k] = {bases[k].glossy != 0, bases[k].value, bases[k].roughness};
+        std::vector<float> sim;
+        problem->problem.evaluate(choices, {rewards, count}, power ? &sim : nullptr);
+        if (power) std::copy(sim.begin(), sim.end(), power);
     });
 }
 

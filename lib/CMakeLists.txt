@@ -49,6 +49,7 @@ add_library(fitmat_core
   fitmat/fit/factors.cpp
   fitmat/fit/optimize.cpp
   fitmat/fit/fit.cpp
+  fitmat/fit/base_problem.cpp
   fitmat/simulate/scan_material.cpp
   fitmat/simulate/evaluate_hits.cpp
   fitmat/fit/corrections.cpp

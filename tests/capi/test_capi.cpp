@@ -710,3 +710,53 @@ TEST_CASE("C++ wrapper: progress stops a fit, and an exception thrown in a callb
     CHECK(m.name() == "white_paint");
     CHECK_THAT(m.mdl(), Catch::Contains("df::measured_factor"));
 }
+
+TEST_CASE("C API: the base-choice problem scores bases as the fit's search and refuses bad ones") {
+    Ctx c;
+    fm_scan *scan = nullptr;
+    REQUIRE(fm_scan_open(&scan, c.ctx, (scan_dir() / "scan").c_str()) == FM_OK);
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 4;
+    fo.encoding = FM_ENCODING_U8;
+    fm_base_problem *p = nullptr;
+    REQUIRE(fm_base_problem_create(&p, c.ctx, scan, &fo) == FM_OK);
+    size_t steps = 0;
+    int n = 0, limit = 0;
+    REQUIRE(fm_base_problem_shape(&steps, &n, &limit, p) == FM_OK);
+    CHECK(steps == 20);
+    CHECK(n == 4);
+    // The reference is the scan's grids at that size, NaN where they have no value.
+    std::vector<double> ref(steps * 16), grid_power(steps * 16);
+    REQUIRE(fm_base_problem_reference(ref.data(), p) == FM_OK);
+    fm_grids g{};
+    g.steps = steps;
+    g.n = 4;
+    g.power = grid_power.data();
+    REQUIRE(fm_scan_grids(&g, scan, 4, 0) == FM_OK);
+    CHECK(g.step_limit == limit);
+    for (size_t i = 0; i < ref.size(); ++i) CHECK(((std::isnan(ref[i]) && std::isnan(grid_power[i])) || ref[i] == grid_power[i]));
+    // A bright base beats a black one; the same base in a batch of others and alone gets
+    // one reward (rays are shared per roughness, and a value is a pure factor).
+    const fm_base bases[3] = {{0, 0.9, 0.3}, {0, 0.02, 0.3}, {1, 0.9, 0.6}};
+    double rewards[3] = {0, 0, 0}, again = 0;
+    std::vector<float> power(3 * steps * 16);
+    REQUIRE(fm_base_problem_evaluate(rewards, power.data(), p, bases, 3) == FM_OK);
+    CHECK(rewards[0] > rewards[1]);
+    CHECK(rewards[1] > 0);
+    REQUIRE(fm_base_problem_evaluate(&again, nullptr, p, bases, 1) == FM_OK);
+    CHECK(again == Approx(rewards[0]).epsilon(1e-5));
+    // The simulated grids come back with the rewards.
+    CHECK(std::any_of(power.begin(), power.begin() + long(steps * 16), [](float x) { return std::isfinite(x) && x > 0; }));
+    const fm_base bad = {0, 1.5, 0.3};
+    CHECK(fm_base_problem_evaluate(rewards, nullptr, p, &bad, 1) == FM_ERR_BAD_INPUT);
+    CHECK(std::string(fm_last_error()).find("[0, 1]") != std::string::npos);
+    CHECK(fm_base_problem_evaluate(nullptr, nullptr, p, bases, 1) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(fm_base_problem_evaluate(rewards, nullptr, nullptr, bases, 1) == FM_ERR_INVALID_ARGUMENT);
+    fm_base_problem *none = nullptr;
+    fo.grid = 0;
+    CHECK(fm_base_problem_create(&none, c.ctx, scan, &fo) == FM_ERR_INVALID_ARGUMENT);
+    CHECK(none == nullptr);
+    fm_base_problem_destroy(p);
+    CHECK(fm_base_problem_shape(&steps, &n, &limit, p) == FM_ERR_INVALID_ARGUMENT);
+    fm_scan_destroy(scan);
+}

@@ -24,7 +24,7 @@ from ._lib import lib
 from .results import Base, Diagnosis, Finding, FitReport, Metrics, Unexplained
 
 __all__ = ["Base", "Diagnosis", "Finding", "FitReport", "Metrics", "Unexplained", "Status", "Error", "InvalidArgumentError", "BadInputError", "IOFailure", "LimitError", "DeviceError", "OutOfMemory",
-           "InternalError", "Cancelled", "Context", "Dataset", "Material", "fit", "simulate", "compare", "diagnose", "effects", "batch",
+           "InternalError", "Cancelled", "Context", "Dataset", "Material", "BaseProblem", "fit", "simulate", "compare", "diagnose", "effects", "batch",
            "version"]
 
 
@@ -315,6 +315,48 @@ def fit_options(grid=16, encoding="float", optimizer="neldermead", folds=5, smoo
                            optimizer=optimizer.encode(), folds=folds, smoothing_deg=smoothing_deg, correct=1 if correct else 0,
                            glossy=glossy.encode(), classic_diffuse=1 if diffuse_model == "classic" else 0,
                            single_base=1 if base == "single" else 0)
+
+
+class BaseProblem(_Handle):
+    """The paper's choice of base parameters (section 4.3) as a function: the reward of any
+    base (glossy or diffuse, value, roughness), 1 / mean RMSE (1/W) of the material it
+    makes under `encoding`, exactly as `fitmat fit`'s grid search scores it. For agents
+    and optimizers that drive the choice from outside."""
+
+    _destroy = staticmethod(lib.fm_base_problem_destroy)
+
+    def __init__(self, dataset, grid=16, encoding="u8", glossy="simple_glossy", diffuse_model="fujii"):
+        self.dataset = dataset
+        options = fit_options(grid=grid, encoding=encoding, glossy=glossy, diffuse_model=diffuse_model, folds=0)
+        ptr = ctypes.c_void_p()
+        _check(lib.fm_base_problem_create(ctypes.byref(ptr), dataset.context.handle, dataset.handle, ctypes.byref(options)))
+        self._own(ptr)
+        steps, n, limit = ctypes.c_size_t(), ctypes.c_int(), ctypes.c_int()
+        _check(lib.fm_base_problem_shape(ctypes.byref(steps), ctypes.byref(n), ctypes.byref(limit), self.handle))
+        self.shape = (steps.value, n.value, n.value)
+        self.step_limit = limit.value
+        ref = np.empty(self.shape)
+        _check(lib.fm_base_problem_reference(ref.ctypes.data_as(ctypes.POINTER(ctypes.c_double)), self.handle))
+        self.reference = ref
+        ref.flags.writeable = False
+
+    def evaluate(self, glossy, value, roughness, power=False):
+        """Rewards of the bases given by three arrays (broadcast to one shape), in one
+        batch; with power=True also each base's simulated grids before the factors,
+        [..., steps, n, n] W (NaN where no return is expected)."""
+        arrays = np.broadcast_arrays(np.asarray(glossy), np.asarray(value, dtype=float), np.asarray(roughness, dtype=float))
+        shape = arrays[0].shape
+        count = arrays[0].size
+        bases = (_lib.Base * max(1, count))()
+        for k, (g, v, r) in enumerate(zip(*(a.ravel() for a in arrays))):
+            bases[k] = _lib.Base(glossy=int(bool(g)), value=float(v), roughness=float(r))
+        rewards = np.empty(count)
+        sim = np.empty((count,) + self.shape, np.float32) if power else None
+        _check(lib.fm_base_problem_evaluate(rewards.ctypes.data_as(ctypes.POINTER(ctypes.c_double)),
+                                            sim.ctypes.data_as(ctypes.POINTER(ctypes.c_float)) if power else None,
+                                            self.handle, bases, count))
+        rewards = rewards.reshape(shape)
+        return (rewards, sim.reshape(shape + self.shape)) if power else rewards
 
 
 def fit(dataset, grid=16, encoding="float", optimizer="neldermead", folds=5, smoothing_deg=0.0, correct=False, glossy="simple_glossy",

@@ -69,6 +69,10 @@ class SimulateOptions(ctypes.Structure):
                 ("experiment_name", c_char_p)]
 
 
+class Base(ctypes.Structure):
+    _fields_ = [("glossy", c_int), ("value", c_double), ("roughness", c_double)]
+
+
 # name: (restype, argtypes). Every function the bindings call is declared here.
 PROTOTYPES = {
     "fm_version": (None, [P(c_int), P(c_int), P(c_int)]),
@@ -89,6 +93,11 @@ PROTOTYPES = {
     "fm_grids_release": (None, [P(Grids)]),
     "fm_fit": (c_int, [P(c_void_p), P(c_void_p), c_void_p, c_void_p, P(FitOptions)]),
     "fm_fit_folder": (c_int, [P(c_void_p), c_void_p, c_void_p, P(FitOptions), c_char_p]),
+    "fm_base_problem_create": (c_int, [P(c_void_p), c_void_p, c_void_p, P(FitOptions)]),
+    "fm_base_problem_destroy": (None, [c_void_p]),
+    "fm_base_problem_shape": (c_int, [P(c_size), P(c_int), P(c_int), c_void_p]),
+    "fm_base_problem_reference": (c_int, [P(c_double), c_void_p]),
+    "fm_base_problem_evaluate": (c_int, [P(c_double), P(c_float), c_void_p, P(Base), c_size]),
     "fm_material_load": (c_int, [P(c_void_p), c_char_p]),
     "fm_material_save": (c_int, [c_void_p, c_char_p]),
     "fm_material_mdl": (c_int, [P(c_void_p), c_void_p]),

@@ -194,6 +194,32 @@ FM_API fm_status fm_calibrate(char **result_json, fm_context *ctx, const fm_scan
  * other key, atomically (replaced whole or not at all). */
 FM_API fm_status fm_dataset_set_radiometric_constant(const char *dataset, double k);
 
+/* The paper's choice of base parameters (section 4.3) as a function, for agents and
+ * optimizers that drive it from outside: the reward of any base, 1 / mean RMSE (1/W) of
+ * the material that base makes under options.encoding, exactly as `fitmat fit`'s grid
+ * search scores it. Uses options.grid, encoding, glossy and classic_diffuse. `ctx` must
+ * outlive the problem; a problem is used by one thread at a time. */
+typedef struct fm_base_problem fm_base_problem;
+
+typedef struct fm_base {
+    int glossy;       /* 1: options.glossy's family; 0: the diffuse one */
+    double value;     /* tint, [0, 1] */
+    double roughness; /* [0, 1] */
+} fm_base;
+
+FM_API fm_status fm_base_problem_create(fm_base_problem **out, fm_context *ctx, const fm_scan *scan, const fm_fit_options *options);
+FM_API void fm_base_problem_destroy(fm_base_problem *problem);
+/* The grids' size: steps, n (n x n positions) and the step limit (steps from it on count
+ * in no reward). */
+FM_API fm_status fm_base_problem_shape(size_t *steps, int *n, int *step_limit, const fm_base_problem *problem);
+/* The reference power, [steps][n][n] W, NaN where the scan has no value (as fm_scan_grids). */
+FM_API fm_status fm_base_problem_reference(double *power, const fm_base_problem *problem);
+/* rewards[k] of bases[k], in one batch. `power` (may be NULL): each base's simulated grids
+ * before the factors, [count][steps][n][n] floats, W, NaN where no return is expected.
+ * FM_ERR_BAD_INPUT for a value or roughness outside [0, 1]. */
+FM_API fm_status fm_base_problem_evaluate(double *rewards, float *power, fm_base_problem *problem, const fm_base *bases,
+                                          size_t count);
+
 /* A material folder written by fm_material_save or `fitmat fit`. */
 FM_API fm_status fm_material_load(fm_material **out, const char *folder);
 /* Writes the folder atomically: <name>.mdl, textures/, material.json. */
