@@ -1,0 +1,442 @@
+#!/usr/bin/env python3
+"""Why the paper's TD3 agent failed (section 4.3, Table 1, Figs. 7-9): the agent rerun on
+fitmat's environment, one change at a time, and the fixed agent on held-out materials
+against grid search, Nelder-Mead and CMA-ES.
+
+    studies/rl/study.py OUT_DIR [--steps 6000] [--seeds 3] [--grid 2] [--jobs 2] [--fixed A,B] [--quick]
+    studies/rl/study.py OUT_DIR --from OUT_DIR/rl.json      (tables and figures only)
+
+Writes OUT_DIR/rl.json (every run's numbers), the figures OUT_DIR/*.png, and, unless
+--quick, the tables between `<!-- rl -->` and `<!-- end rl -->` in docs/rl.md. Needs the
+packages of `pip install -e bindings/python[rl-study]` (studies/rl/run.sh installs them).
+The references are fitmat synth scans (seed 1) of library materials and of real measured
+retro-reflection shapes; the rewards are the paper's, under the paper's u8 encoding.
+"""
+import argparse
+import concurrent.futures
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import common  # noqa: E402
+
+TRAIN = ["astroquartz", "white_paint", "black_paint", "silica_black", "kapton", "honeycomb", "brushed_aluminium", "cfrp",
+         "measured:merl/orange-paint", "measured:merl/pvc", "measured:nielsen/cardboard", "measured:rgl-isotropic/cm_white_rgb"]
+HELD_OUT = ["mli_foil", "kapton_netting", "solar_cell", "measured:merl/pink-fabric2", "measured:merl/polyethylene",
+            "measured:rgl-isotropic/paper_red_rgb", "measured:nielsen/yellowpaper"]
+
+# One change at a time from the paper's TD3 #2 (the faster network; TD3 #1 is run as the
+# paper ran it too). env: BaseChoiceEnv options; agent: PaperTD3 settings; grid: the grids'
+# size instead of --grid.
+CONDITIONS = {
+    "paper_td3_1": {"network": "td3_1"},
+    "paper_td3_2": {},
+    "reward_relative": {"env": {"reward_scale": "relative"}},
+    "reward_negative_relative": {"env": {"reward_scale": "negative_relative"}},
+    "loss_mse": {"agent": {"loss": "mse"}},
+    "replay_100k_batch_256": {"agent": {"buffer_size": 100000, "batch_size": 256}},
+    "gamma_0": {"agent": {"gamma": 0.0}},
+    "family_fixed_diffuse": {"env": {"family": "diffuse"}},
+    "observation_relative": {"env": {"observation_scale": "relative"}},
+    "no_simulated_grids": {"env": {"observe_simulated": False}},
+    "grid_4x4": {"grid": 4},
+}
+
+
+def make_scans(fitmat_bin, work, names):
+    paths = []
+    for name in names:
+        d = os.path.join(work, name.replace("/", "_").replace(":", "_"))
+        if not os.path.isdir(d):
+            subprocess.run([fitmat_bin, "synth", d, "--material", name, "--seed", "1"], capture_output=True, text=True, check=True)
+        paths.append(d)
+    return paths
+
+
+class World:
+    """The reference scans as BaseProblems, with each one's grid-search reward map."""
+
+    def __init__(self, paths, names, grid):
+        import fitmat
+        self.names = names
+        self.context = fitmat.Context("cpu")
+        self.problems = [fitmat.BaseProblem(fitmat.Dataset(p, self.context), grid=grid, encoding="u8") for p in paths]
+        from fitmat.rl import BaseChoiceEnv
+        env = BaseChoiceEnv(self.problems)
+        self.maps, self.values, self.roughnesses = [], None, None
+        for i in range(len(self.problems)):
+            m, self.values, self.roughnesses = env.reward_map(i)
+            self.maps.append(m)
+        self.best = [float(m.max()) for m in self.maps]
+        # A uniform random base's mean reward, as a share of the grid search's best.
+        self.random_share = [float(m.mean() / b) for m, b in zip(self.maps, self.best)]
+
+
+class Recorder:
+    """Wraps the environment and keeps, per episode, the material, the start and every
+    action with its reward as a share of that material's grid-search best."""
+
+    def __init__(self, env, best):
+        import gymnasium
+
+        class Wrapped(gymnasium.Wrapper):
+            def reset(w, **kw):
+                obs, info = w.env.reset(**kw)
+                self.episodes.append({"material": info["material"], "start": self._share(info), "actions": [], "shares": []})
+                return obs, info
+
+            def step(w, action):
+                obs, r, term, trunc, info = w.env.step(action)
+                e = self.episodes[-1]
+                e["actions"].append([info["glossy"], info["value"], info["roughness"]])
+                e["shares"].append(self._share(info))
+                return obs, r, term, trunc, info
+
+        self.best = best
+        self.episodes = []
+        self.env = Wrapped(env)
+
+    def _share(self, info):
+        return info["reward_w"] / self.best[info["material"]]
+
+
+def evaluate_policy(model, env, best, starts=5, seed=1000):
+    """The trained policy, deterministic, from `starts` random bases on every material:
+    per material the share of the grid-search best after the first action and after 10."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for m in range(len(env.problems)):
+        first, last = [], []
+        for _ in range(starts):
+            obs, _ = env.reset(options={"material": m, "action": rng.uniform(0, 1, 3)})
+            for k in range(env.episode_length):
+                action, _ = model.predict(obs, deterministic=True)
+                obs, _, _, _, info = env.step(action)
+                share = info["reward_w"] / best[m]
+                if k == 0:
+                    first.append(share)
+            last.append(share)
+        out.append({"first": float(np.mean(first)), "last": float(np.mean(last))})
+    return out
+
+
+def train_one(job):
+    """One training run: (condition, seed, steps, grid, training scans, held-out scans),
+    evaluated on both. Runs in its own process, one thread."""
+    import torch
+    torch.set_num_threads(1)
+    from agent import PaperTD3
+    from fitmat.rl import BaseChoiceEnv
+    cond, seed, steps, grid, paths, held_paths = job
+    spec = CONDITIONS[cond]
+    world = World(paths, TRAIN, spec.get("grid", grid))
+    env = BaseChoiceEnv(world.problems, **spec.get("env", {}))
+    rec = Recorder(env, world.best)
+    rec.env.reset(seed=seed)
+    t0 = time.time()
+    model = PaperTD3(rec.env, network=spec.get("network", "td3_2"), seed=seed, **spec.get("agent", {}))
+    model.learn(total_timesteps=steps)
+    seconds = time.time() - t0
+    eval_env = BaseChoiceEnv(world.problems, **spec.get("env", {}))
+    ev = evaluate_policy(model, eval_env, world.best)
+    # The materials it never saw: the paper's aim, parameters for a new sample without a search.
+    held = World(held_paths, HELD_OUT, spec.get("grid", grid))
+    t0 = time.time()
+    hev = evaluate_policy(model, BaseChoiceEnv(held.problems, **spec.get("env", {})), held.best)
+    held_seconds = (time.time() - t0) / (5 * len(held.problems))
+    # After the replay buffer's random phase: episodes whose actions the agent chose.
+    learned = [e for e in rec.episodes if len(e["shares"]) == env.episode_length][model.learning_starts // env.episode_length:]
+    tail = learned[-100:]
+    sat = model.collect_saturation[-1000:]
+    return {
+        "condition": cond, "seed": seed, "steps": steps, "seconds": seconds,
+        "episodes": [{"material": e["material"], "start": e["start"], "shares": e["shares"], "actions": e["actions"]}
+                     for e in rec.episodes],
+        "eval": ev,
+        "eval_first_mean": float(np.mean([x["first"] for x in ev])),
+        "eval_last_mean": float(np.mean([x["last"] for x in ev])),
+        "held_out": dict(zip(HELD_OUT, hev)),
+        "held_out_first_mean": float(np.mean([x["first"] for x in hev])),
+        "held_out_last_mean": float(np.mean([x["last"] for x in hev])),
+        "held_out_seconds_per_episode": held_seconds,
+        "tail_mean_share": float(np.mean([np.mean(e["shares"]) for e in tail])) if tail else None,
+        "tail_worse_than_start": float(np.mean([e["shares"][-1] < e["start"] for e in tail])) if tail else None,
+        "saturated_outputs": float(np.mean(sat)) if sat else None,
+        "glossy_share": float(np.mean([a[0] for e in tail for a in e["actions"]])) if tail else None,
+        "td_beyond_delta": float(np.mean(model.td_beyond_delta[-1000:])) if model.td_beyond_delta else None,
+        "td_target_scale": float(np.mean(model.td_target_scale[-1000:])) if model.td_target_scale else None,
+    }
+
+
+def searches(world, index):
+    """Grid search, Nelder-Mead (NLopt, per family from the centre) and CMA-ES (cma, per
+    family) on one material: simulations to reach 99 % of the grid search's best reward,
+    the share reached, and wall time."""
+    import cma
+    import nlopt
+    p, best = world.problems[index], world.best[index]
+    out = {}
+    t0 = time.time()
+    v = np.linspace(1.0 / 64, 1.0, 64)
+    r = np.linspace(0.0, 1.0, 64)
+    vv, rr = np.meshgrid(v, r, indexing="ij")
+    grid_best = max(float(p.evaluate(g, vv, rr).max()) for g in (0, 1))
+    out["grid"] = {"simulations": 2 * 64 * 64, "share": grid_best / best, "seconds": time.time() - t0}
+
+    def run(minimise_family, name):
+        count, reached, top = 0, None, 0.0
+        t = time.time()
+        for glossy in (0, 1):
+            def f(x, *_):
+                nonlocal count, reached, top
+                count += 1
+                w = float(p.evaluate(glossy, float(np.clip(x[0], 0, 1)), float(np.clip(x[1], 0, 1))))
+                top = max(top, w / best)
+                if reached is None and top >= 0.99:
+                    reached = count
+                return w
+            minimise_family(f)
+        return {"simulations": count, "to_99": reached, "share": top, "seconds": time.time() - t}
+
+    def nelder_mead(f):
+        o = nlopt.opt(nlopt.LN_NELDERMEAD, 2)
+        o.set_lower_bounds([0, 0])
+        o.set_upper_bounds([1, 1])
+        o.set_max_objective(lambda x, grad: f(x))
+        o.set_maxeval(200)
+        o.set_xtol_rel(1e-4)
+        o.optimize([0.5, 0.5])
+
+    def cmaes(f):
+        es = cma.CMAEvolutionStrategy([0.5, 0.5], 0.3, {"bounds": [0, 1], "maxfevals": 200, "seed": 1, "verbose": -9})
+        while not es.stop():
+            xs = es.ask()
+            es.tell(xs, [-f(x) for x in xs])
+
+    out["neldermead"] = run(nelder_mead, "neldermead")
+    out["cmaes"] = run(cmaes, "cmaes")
+    return out
+
+
+def figures(doc, world, out):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    runs = doc["runs"]
+    # Fig. 7 of the paper: each line an episode's shares over its steps (0: the random start).
+    for cond in ("paper_td3_2", "paper_td3_1", "fixed"):
+        rs = [x for x in runs if x["condition"] == cond and x["seed"] == 1]
+        if not rs:
+            continue
+        eps = rs[0]["episodes"]
+        fig, ax = plt.subplots(figsize=(7, 4))
+        cmap = plt.get_cmap("viridis")
+        for k, e in enumerate(eps):
+            if len(e["shares"]) < 10:
+                continue
+            colour = "lightblue" if k < 20 else cmap(k / len(eps))
+            ax.plot(range(11), [e["start"]] + e["shares"], color=colour, lw=0.4, alpha=0.5)
+        ax.set_xlabel("step in episode (0: random start)")
+        ax.set_ylabel("reward / grid search's best")
+        ax.set_title(f"{cond}, seed 1: episodes coloured by number (light blue: random phase)")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"episodes_{cond}.png"), dpi=110)
+        plt.close(fig)
+    # Figs. 8-9: the chosen (value, roughness) over astroquartz's reward map.
+    aq = world.names.index("astroquartz")
+    for cond in ("paper_td3_2", "fixed"):
+        rs = [x for x in runs if x["condition"] == cond and x["seed"] == 1]
+        if not rs:
+            continue
+        eps = [e for e in rs[0]["episodes"] if e["material"] == aq and len(e["actions"]) == 10]
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        for fam, ax in enumerate(axes):
+            m = world.maps[aq][fam] / world.best[aq]
+            im = ax.imshow(np.maximum(m, 1e-3), origin="lower", extent=[0, 1, world.values[0], 1], aspect="auto",
+                           norm=matplotlib.colors.LogNorm(1e-3, 1), cmap="magma")
+            for part, colour in ((eps[:10], "cyan"), (eps[-10:], "lime")):
+                pts = [a for e in part for a in e["actions"] if a[0] == fam]
+                if pts:
+                    ax.scatter([a[2] for a in pts], [a[1] for a in pts], s=8, color=colour)
+            ax.set_title(("diffuse" if fam == 0 else "glossy") + " base: reward / best (log)")
+            ax.set_xlabel("base_roughness")
+            ax.set_ylabel("base_value")
+        fig.colorbar(im, ax=axes)
+        fig.suptitle(f"{cond}, seed 1, astroquartz: actions of its first 10 (cyan) and last 10 (green) episodes")
+        fig.savefig(os.path.join(out, f"actions_{cond}.png"), dpi=110)
+        plt.close(fig)
+    # The ablation: each condition's evaluated share per seed.
+    conds = [c for c in list(CONDITIONS) + ["fixed"] if any(x["condition"] == c for x in runs)]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i, c in enumerate(conds):
+        ys = [x["eval_first_mean"] for x in runs if x["condition"] == c]
+        ax.scatter([i] * len(ys), ys, color="k", s=12)
+        ax.plot([i - 0.3, i + 0.3], [np.mean(ys)] * 2, color="C1")
+    ax.axhline(np.mean(world.random_share), color="grey", ls="--", label="a random base")
+    ax.set_xticks(range(len(conds)), conds, rotation=30, ha="right")
+    ax.set_ylabel("reward / grid search's best")
+    ax.set_ylim(0, 1.05)
+    ax.legend()
+    ax.set_title("trained policy, first action from random starts, training materials")
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "ablation.png"), dpi=110)
+    plt.close(fig)
+
+
+def summarise(runs):
+    s = {}
+    for c in sorted({x["condition"] for x in runs}):
+        rs = [x for x in runs if x["condition"] == c]
+        s[c] = {k: {"mean": float(np.mean([x[k] for x in rs])), "min": float(np.min([x[k] for x in rs])),
+                    "max": float(np.max([x[k] for x in rs]))}
+                for k in ("eval_first_mean", "eval_last_mean", "tail_mean_share", "tail_worse_than_start", "saturated_outputs",
+                          "held_out_first_mean", "held_out_last_mean", "glossy_share", "td_beyond_delta", "td_target_scale", "seconds")}
+        s[c]["seeds"] = len(rs)
+    return s
+
+
+DOC = os.path.join(common.ROOT, "docs", "rl.md")
+BEGIN, END = "<!-- rl -->", "<!-- end rl -->"
+CHANGES = {
+    "paper_td3_1": "none: Table 1's TD3 #1",
+    "paper_td3_2": "none: Table 1's TD3 #2",
+    "reward_relative": "reward times the reference's mean power (1 / relative RMSE)",
+    "reward_negative_relative": "reward minus the relative RMSE (bounded by 0)",
+    "loss_mse": "critic loss squared error instead of Huber",
+    "replay_100k_batch_256": "replay buffer 100,000, batch 256",
+    "gamma_0": "discount 0 (a contextual bandit)",
+    "family_fixed_diffuse": "no rounded boolean: diffuse always",
+    "observation_relative": "grids divided by the reference's mean power",
+    "no_simulated_grids": "observation the reference alone",
+    "grid_4x4": "grids 4 x 4 instead of 2 x 2",
+}
+
+
+def span(summary, key, digits=2):
+    x = summary[key]
+    if x["mean"] is None:
+        return "–"
+    return f"{x['mean']:.{digits}f} [{x['min']:.{digits}f}, {x['max']:.{digits}f}]"
+
+
+def doc_block(doc):
+    s = doc["summary"]
+    random_share = float(np.mean(doc["random_share"]))
+    lines = [f"Machine: {doc['machine']}. Commit {doc['commit']}, `{doc['command']}`: {doc['steps']} environment steps "
+             f"({doc['steps'] // 10} episodes) per run, grids {doc['grid']} x {doc['grid']} unless the row says otherwise, "
+             f"the u8 encoding, {len(doc['train'])} training and {len(doc['held_out'])} held-out materials (fitmat synth "
+             "scans, seed 1, of library materials and of real measured retro-reflection shapes).", "",
+             "Shares are of the grid search's best reward on each material (1: the grid search's base), mean over the "
+             f"materials and five random starts; a uniform random base scores {random_share:.2f}. Each cell: mean over "
+             "seeds [lowest, highest].", "",
+             "| condition | changed from the paper | seeds | first action, training materials | first action, held-out "
+             "| last 100 episodes: final action worse than the random start | policy outputs at a bound "
+             "| TD errors past Huber's delta | mean TD target |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for c in list(CHANGES) + ["fixed"]:
+        if c not in s:
+            continue
+        what = CHANGES.get(c) or ("all of: " + ", ".join(CHANGES[x] for x in doc["fixed"]))
+        lines.append(f"| {c} | {what} | {s[c]['seeds']} | {span(s[c], 'eval_first_mean')} | {span(s[c], 'held_out_first_mean')} "
+                     f"| {span(s[c], 'tail_worse_than_start')} | {span(s[c], 'saturated_outputs')} "
+                     f"| {span(s[c], 'td_beyond_delta')} | {span(s[c], 'td_target_scale', 3 if s[c]['td_target_scale']['mean'] < 100 else 0)} |")
+    lines += ["", "Held-out materials: simulations to reach 99 % of the grid search's best reward (– : never), the best share "
+              "reached, and wall time. Nelder-Mead (NLopt) and CMA-ES (cma) run per family, 200 simulations each at most.", ""]
+    fixed = [r for r in doc["runs"] if r["condition"] == "fixed"]
+    head = "| material | grid search | Nelder-Mead | CMA-ES |" + (" fixed agent, first action (2 simulations) |" if fixed else "")
+    lines += [head, "| --- | --- | --- | --- |" + (" --- |" if fixed else "")]
+    for m, r in doc["searches"].items():
+        cells = [f"{r['grid']['simulations']} sims, {r['grid']['seconds']:.2f} s"]
+        for k in ("neldermead", "cmaes"):
+            x = r[k]
+            cells.append(f"{x['to_99'] if x['to_99'] is not None else '–'} of {x['simulations']} sims, "
+                         f"{x['share']:.3f}, {x['seconds']:.3f} s")
+        if fixed:
+            shares = [f["held_out"][m]["first"] for f in fixed]
+            secs = np.mean([f["held_out_seconds_per_episode"] for f in fixed]) / 10
+            cells.append(f"{np.mean(shares):.3f} [{min(shares):.3f}, {max(shares):.3f}], {secs * 1000:.1f} ms")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def write_doc(doc):
+    text = open(DOC, encoding="utf-8").read()
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    common.write_text(DOC, head + BEGIN + "\n" + doc_block(doc) + "\n" + END + tail)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("out")
+    ap.add_argument("--steps", type=int, default=6000, help="environment steps per training run (10 per episode)")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--grid", type=int, default=2, help="the paper's low-resolution grid, 2 x 2")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--conditions", default="", help="comma-separated subset of the conditions (default: all)")
+    ap.add_argument("--fixed", default="", help="the fix: comma-separated conditions whose changes are combined")
+    ap.add_argument("--quick", action="store_true", help="a smoke run: 600 steps, one seed, two conditions, docs untouched")
+    ap.add_argument("--from", dest="source", help="no training: the figures and docs/rl.md's tables from this rl.json")
+    common.add_fitmat_option(ap)
+    a = ap.parse_args()
+    if a.source:
+        doc = json.load(open(a.source))
+        figures(doc, World(make_scans(common.fitmat(a.fitmat), tempfile.mkdtemp(prefix="fitmat-rl."), TRAIN), TRAIN, doc["grid"]), a.out)
+        write_doc(doc)
+        return
+    command = "studies/rl/study.py " + " ".join(sys.argv[1:])
+    binary = common.fitmat(a.fitmat)
+    # The bindings load the private copy's library, not the tree's build.
+    os.environ.setdefault("FITMAT_LIBRARY", os.path.join(os.path.dirname(binary), "libfitmat.so.0"))
+    if a.quick:
+        a.steps, a.seeds, a.conditions = 600, 1, a.conditions or "paper_td3_2,reward_relative"
+    conds = a.conditions.split(",") if a.conditions else list(CONDITIONS)
+    if a.fixed:
+        fix = {"env": {}, "agent": {}}
+        for c in a.fixed.split(","):
+            for part in ("env", "agent"):
+                fix[part].update(CONDITIONS[c].get(part, {}))
+            if "grid" in CONDITIONS[c]:
+                fix["grid"] = CONDITIONS[c]["grid"]
+        CONDITIONS["fixed"] = fix
+        conds.append("fixed")
+    work = tempfile.mkdtemp(prefix="fitmat-rl.")
+    names = TRAIN + HELD_OUT
+    paths = make_scans(binary, work, names)
+    train_paths, held_paths = paths[: len(TRAIN)], paths[len(TRAIN):]
+    jobs = [(c, s, a.steps, a.grid, train_paths, held_paths) for c in conds for s in range(1, a.seeds + 1)]
+    runs = []
+    with concurrent.futures.ProcessPoolExecutor(a.jobs) as pool:
+        for r in pool.map(train_one, jobs):
+            runs.append(r)
+            print(f"{r['condition']} seed {r['seed']}: first action {r['eval_first_mean']:.3f} of the best, "
+                  f"worse than start {r['tail_worse_than_start']}, {r['seconds']:.0f} s", flush=True)
+    world = World(train_paths, TRAIN, a.grid)
+    held = World(held_paths, HELD_OUT, a.grid)
+    commit = subprocess.run(["git", "-C", common.ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    if subprocess.run(["git", "-C", common.ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                      text=True).stdout.strip():
+        commit += " with uncommitted changes"
+    model = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.machine())
+    machine = f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, no GPU used (PyTorch on the CPU)"
+    doc = {"schema": "fitmat-rl-study/1", "machine": machine, "commit": commit, "command": command,
+           "fixed": a.fixed.split(",") if a.fixed else [], "grid": a.grid, "steps": a.steps, "encoding": "u8", "train": TRAIN, "held_out": HELD_OUT,
+           "conditions": {c: CONDITIONS[c] for c in conds}, "random_share": world.random_share,
+           "summary": summarise(runs), "runs": runs}
+    doc["searches"] = {n: searches(held, i) for i, n in enumerate(HELD_OUT)}
+    common.write_json(os.path.join(a.out, "rl.json"), doc)
+    figures(doc, world, a.out)
+    if not a.quick:
+        write_doc(doc)
+    print("wrote", os.path.join(a.out, "rl.json"))
+
+
+if __name__ == "__main__":
+    main()
