@@ -175,10 +175,11 @@ def train_one(job):
     }
 
 
-def searches(world, index):
+def searches(world, index, predicted=None):
     """Grid search, Nelder-Mead (NLopt, per family from the centre) and CMA-ES (cma, per
     family) on one material: simulations to reach 99 % of the grid search's best reward,
-    the share reached, and wall time."""
+    the share reached, and wall time. With `predicted` (glossy, value, roughness, seconds
+    to predict): that base alone, and Nelder-Mead in its family from it."""
     import cma
     import nlopt
     p, best = world.problems[index], world.best[index]
@@ -190,10 +191,10 @@ def searches(world, index):
     grid_best = max(float(p.evaluate(g, vv, rr).max()) for g in (0, 1))
     out["grid"] = {"simulations": 2 * 64 * 64, "share": grid_best / best, "seconds": time.time() - t0}
 
-    def run(minimise_family, name):
+    def run(minimise_family, families=(0, 1), start=(0.5, 0.5), extra_seconds=0.0):
         count, reached, top = 0, None, 0.0
         t = time.time()
-        for glossy in (0, 1):
+        for glossy in families:
             def f(x, *_):
                 nonlocal count, reached, top
                 count += 1
@@ -202,27 +203,94 @@ def searches(world, index):
                 if reached is None and top >= 0.99:
                     reached = count
                 return w
-            minimise_family(f)
-        return {"simulations": count, "to_99": reached, "share": top, "seconds": time.time() - t}
+            minimise_family(f, start)
+        return {"simulations": count, "to_99": reached, "share": top, "seconds": time.time() - t + extra_seconds}
 
-    def nelder_mead(f):
+    def nelder_mead(f, start):
         o = nlopt.opt(nlopt.LN_NELDERMEAD, 2)
         o.set_lower_bounds([0, 0])
         o.set_upper_bounds([1, 1])
         o.set_max_objective(lambda x, grad: f(x))
         o.set_maxeval(200)
         o.set_xtol_rel(1e-4)
-        o.optimize([0.5, 0.5])
+        o.optimize(list(start))
 
-    def cmaes(f):
-        es = cma.CMAEvolutionStrategy([0.5, 0.5], 0.3, {"bounds": [0, 1], "maxfevals": 200, "seed": 1, "verbose": -9})
+    def cmaes(f, start):
+        es = cma.CMAEvolutionStrategy(list(start), 0.3, {"bounds": [0, 1], "maxfevals": 200, "seed": 1, "verbose": -9})
         while not es.stop():
             xs = es.ask()
             es.tell(xs, [-f(x) for x in xs])
 
-    out["neldermead"] = run(nelder_mead, "neldermead")
-    out["cmaes"] = run(cmaes, "cmaes")
+    out["neldermead"] = run(nelder_mead)
+    out["cmaes"] = run(cmaes)
+    if predicted is not None:
+        glossy, value, roughness, seconds = predicted
+        out["direct"] = run(lambda f, start: f(start), (glossy,), (value, roughness), seconds)
+        out["direct_then_neldermead"] = run(nelder_mead, (glossy,), (value, roughness), seconds)
     return out
+
+
+def all_materials(binary):
+    listing = subprocess.run([binary, "synth", "--list"], capture_output=True, text=True, check=True).stdout
+    names = []
+    for line in listing.splitlines():
+        word = line.strip().split(":")[0] if not line.strip().startswith("measured:") else line.strip()
+        if line.startswith("    ") and word and " " not in word and not word.startswith("panel_"):
+            names.append(word)
+    return names
+
+
+def features(problem):
+    """A scan's reference grids as a network's input: log10 of the power (W), a floor of
+    1e-12 W where a grid has no value."""
+    return np.log10(np.maximum(np.nan_to_num(problem.reference, nan=0.0), 1e-12)).ravel().astype(np.float32)
+
+
+def direct_model(binary, work, grid, seeds):
+    """What the paper wanted without reinforcement learning: a network that maps a scan's
+    reference grids to its base in one step, trained by regression on the grid search's
+    best base of fitmat synth scans (every library material and measured shape but the
+    held-out ones and the calibration panels, `seeds` each)."""
+    import torch
+    torch.manual_seed(1)
+    names = [n for n in all_materials(binary) if n not in HELD_OUT]
+    import fitmat
+    context = fitmat.Context("cpu")
+    xs, ys = [], []
+    for seed in seeds:
+        for n in names:
+            d = os.path.join(work, f"direct_{seed}_" + n.replace("/", "_").replace(":", "_"))
+            if not os.path.isdir(d):
+                subprocess.run([binary, "synth", d, "--material", n, "--seed", str(seed)], capture_output=True, text=True, check=True)
+            p = fitmat.BaseProblem(fitmat.Dataset(d, context), grid=grid, encoding="u8")
+            v = np.linspace(1.0 / 64, 1.0, 64)
+            r = np.linspace(0.0, 1.0, 64)
+            vv, rr = np.meshgrid(v, r, indexing="ij")
+            maps = np.stack([p.evaluate(g, vv, rr) for g in (0, 1)])
+            f, i, j = np.unravel_index(maps.argmax(), maps.shape)
+            xs.append(features(p))
+            ys.append([f, v[i], r[j]])
+    x = torch.tensor(np.array(xs))
+    y = torch.tensor(np.array(ys, dtype=np.float32))
+    mean, std = x.mean(0), x.std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(x.shape[1], 64), torch.nn.ReLU(), torch.nn.Linear(64, 64), torch.nn.ReLU(),
+                              torch.nn.Linear(64, 3))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, weight_decay=1e-4)
+    for _ in range(3000):
+        out = net((x - mean) / std)
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(out[:, 0], y[:, 0]) + \
+            torch.nn.functional.mse_loss(torch.sigmoid(out[:, 1:]), y[:, 1:])
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    def predict(problem):
+        t = time.time()
+        with torch.no_grad():
+            o = net((torch.tensor(features(problem))[None] - mean) / std)[0]
+        return int(o[0] > 0), float(torch.sigmoid(o[1])), float(torch.sigmoid(o[2])), time.time() - t
+
+    return predict, {"scans": len(xs), "materials": len(names), "seeds": list(seeds), "final_loss": loss.item()}
 
 
 def figures(doc, world, out):
@@ -348,13 +416,17 @@ def doc_block(doc):
                      f"| {span(s[c], 'tail_worse_than_start')} | {span(s[c], 'saturated_outputs')} "
                      f"| {span(s[c], 'td_beyond_delta')} | {span(s[c], 'td_target_scale', 3 if s[c]['td_target_scale']['mean'] < 100 else 0)} |")
     lines += ["", "Held-out materials: simulations to reach 99 % of the grid search's best reward (– : never), the best share "
-              "reached, and wall time. Nelder-Mead (NLopt) and CMA-ES (cma) run per family, 200 simulations each at most.", ""]
+              "reached, and wall time. Nelder-Mead (NLopt) and CMA-ES (cma) run per family from the centre, 200 "
+              "simulations each at most. The direct network maps the reference grids to a base in one step (trained on "
+              f"{doc['direct_model']['scans']} synth scans of {doc['direct_model']['materials']} other materials); Nelder-Mead "
+              "then polishes its base in its family.", ""]
     fixed = [r for r in doc["runs"] if r["condition"] == "fixed"]
-    head = "| material | grid search | Nelder-Mead | CMA-ES |" + (" fixed agent, first action (2 simulations) |" if fixed else "")
-    lines += [head, "| --- | --- | --- | --- |" + (" --- |" if fixed else "")]
+    head = ("| material | grid search | Nelder-Mead | CMA-ES | direct network (1 simulation) | direct network, then Nelder-Mead |"
+            + (" fixed agent, first action (2 simulations): share, time per action |" if fixed else ""))
+    lines += [head, "| --- | --- | --- | --- | --- | --- |" + (" --- |" if fixed else "")]
     for m, r in doc["searches"].items():
         cells = [f"{r['grid']['simulations']} sims, {r['grid']['seconds']:.2f} s"]
-        for k in ("neldermead", "cmaes"):
+        for k in ("neldermead", "cmaes", "direct", "direct_then_neldermead"):
             x = r[k]
             cells.append(f"{x['to_99'] if x['to_99'] is not None else '–'} of {x['simulations']} sims, "
                          f"{x['share']:.3f}, {x['seconds']:.3f} s")
@@ -430,7 +502,10 @@ def main():
            "fixed": a.fixed.split(",") if a.fixed else [], "grid": a.grid, "steps": a.steps, "encoding": "u8", "train": TRAIN, "held_out": HELD_OUT,
            "conditions": {c: CONDITIONS[c] for c in conds}, "random_share": world.random_share,
            "summary": summarise(runs), "runs": runs}
-    doc["searches"] = {n: searches(held, i) for i, n in enumerate(HELD_OUT)}
+    import torch
+    torch.set_num_threads(1)
+    predict, doc["direct_model"] = direct_model(binary, work, a.grid, (1, 2, 3) if not a.quick else (1,))
+    doc["searches"] = {n: searches(held, i, predict(held.problems[i])) for i, n in enumerate(HELD_OUT)}
     common.write_json(os.path.join(a.out, "rl.json"), doc)
     figures(doc, world, a.out)
     if not a.quick:
