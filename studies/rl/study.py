@@ -303,17 +303,28 @@ def figures(doc, world, out):
         rs = [x for x in runs if x["condition"] == cond and x["seed"] == 1]
         if not rs:
             continue
-        eps = rs[0]["episodes"]
-        fig, ax = plt.subplots(figsize=(7, 4))
+        eps = [e for e in rs[0]["episodes"] if len(e["shares"]) == 10]
+        fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 4))
         cmap = plt.get_cmap("viridis")
+        random_phase = CONDITIONS.get(cond, {}).get("agent", {}).get("learning_starts", 200) // 10
         for k, e in enumerate(eps):
-            if len(e["shares"]) < 10:
-                continue
-            colour = "lightblue" if k < 20 else cmap(k / len(eps))
-            ax.plot(range(11), [e["start"]] + e["shares"], color=colour, lw=0.4, alpha=0.5)
+            colour = "lightblue" if k < random_phase else cmap(k / len(eps))
+            ax.plot(range(11), [e["start"]] + e["shares"], color=colour, lw=0.4, alpha=0.4)
         ax.set_xlabel("step in episode (0: random start)")
         ax.set_ylabel("reward / grid search's best")
-        ax.set_title(f"{cond}, seed 1: episodes coloured by number (light blue: random phase)")
+        ax.set_title("each line an episode, coloured by number (light blue: random phase)", fontsize=9)
+        k = np.arange(len(eps))
+        bx.plot(k, [np.mean(e["shares"]) for e in eps], ".", ms=2, color="C0", label="mean of the episode's 10 actions")
+        bx.plot(k, [e["start"] for e in eps], ".", ms=2, color="grey", alpha=0.5, label="its random start")
+        w = 25
+        if len(eps) > w:
+            roll = np.convolve([np.mean(e["shares"]) for e in eps], np.ones(w) / w, mode="valid")
+            bx.plot(k[w - 1:], roll, color="C1", label=f"mean of {w} episodes")
+        bx.axvline(random_phase, color="lightblue")
+        bx.set_xlabel("episode")
+        bx.set_ylim(0, 1.05)
+        bx.legend(fontsize=8)
+        fig.suptitle(f"{cond}, seed 1 (the paper's Fig. 7)")
         fig.tight_layout()
         fig.savefig(os.path.join(out, f"episodes_{cond}.png"), dpi=110)
         plt.close(fig)
@@ -323,13 +334,16 @@ def figures(doc, world, out):
         rs = [x for x in runs if x["condition"] == cond and x["seed"] == 1]
         if not rs:
             continue
-        eps = [e for e in rs[0]["episodes"] if e["material"] == aq and len(e["actions"]) == 10]
+        # As the paper's Fig. 8: ten of its episodes from the 100th on, and its last ten.
+        numbered = [(k, e) for k, e in enumerate(rs[0]["episodes"]) if e["material"] == aq and len(e["actions"]) == 10]
+        early = [e for k, e in numbered if k >= 100][:10]
+        late = [e for _, e in numbered[-10:]]
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         for fam, ax in enumerate(axes):
             m = world.maps[aq][fam] / world.best[aq]
             im = ax.imshow(np.maximum(m, 1e-3), origin="lower", extent=[0, 1, world.values[0], 1], aspect="auto",
                            norm=matplotlib.colors.LogNorm(1e-3, 1), cmap="magma")
-            for part, colour in ((eps[:10], "cyan"), (eps[-10:], "lime")):
+            for part, colour in ((early, "cyan"), (late, "lime")):
                 pts = [a for e in part for a in e["actions"] if a[0] == fam]
                 if pts:
                     ax.scatter([a[2] for a in pts], [a[1] for a in pts], s=8, color=colour)
@@ -337,22 +351,27 @@ def figures(doc, world, out):
             ax.set_xlabel("base_roughness")
             ax.set_ylabel("base_value")
         fig.colorbar(im, ax=axes)
-        fig.suptitle(f"{cond}, seed 1, astroquartz: actions of its first 10 (cyan) and last 10 (green) episodes")
+        fig.suptitle(f"{cond}, seed 1, astroquartz: actions taken (with exploration) in 10 of its episodes from the 100th "
+                     "(cyan) and its last 10 (green)", fontsize=9)
         fig.savefig(os.path.join(out, f"actions_{cond}.png"), dpi=110)
         plt.close(fig)
     # The ablation: each condition's evaluated share per seed.
-    conds = [c for c in list(CONDITIONS) + ["fixed"] if any(x["condition"] == c for x in runs)]
+    conds = [c for c in dict.fromkeys(list(CHANGES) + ["fixed"]) if any(x["condition"] == c for x in runs)]
     fig, ax = plt.subplots(figsize=(8, 4))
     for i, c in enumerate(conds):
         ys = [x["eval_first_mean"] for x in runs if x["condition"] == c]
-        ax.scatter([i] * len(ys), ys, color="k", s=12)
-        ax.plot([i - 0.3, i + 0.3], [np.mean(ys)] * 2, color="C1")
+        hs = [x["held_out_first_mean"] for x in runs if x["condition"] == c and "held_out_first_mean" in x]
+        ax.scatter([i - 0.1] * len(ys), ys, color="k", s=12, label="training materials" if i == 0 else None)
+        ax.plot([i - 0.35, i + 0.05], [np.mean(ys)] * 2, color="k")
+        if hs:
+            ax.scatter([i + 0.1] * len(hs), hs, color="C1", s=12, label="held-out materials" if i == 0 else None)
+            ax.plot([i - 0.05, i + 0.35], [np.mean(hs)] * 2, color="C1")
     ax.axhline(np.mean(world.random_share), color="grey", ls="--", label="a random base")
     ax.set_xticks(range(len(conds)), conds, rotation=30, ha="right")
     ax.set_ylabel("reward / grid search's best")
     ax.set_ylim(0, 1.05)
     ax.legend()
-    ax.set_title("trained policy, first action from random starts, training materials")
+    ax.set_title("trained policy's first action from random starts, per seed")
     fig.tight_layout()
     fig.savefig(os.path.join(out, "ablation.png"), dpi=110)
     plt.close(fig)

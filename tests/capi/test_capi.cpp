@@ -760,3 +760,21 @@ TEST_CASE("C API: the base-choice problem scores bases as the fit's search and r
     CHECK(fm_base_problem_shape(&steps, &n, &limit, p) == FM_ERR_INVALID_ARGUMENT);
     fm_scan_destroy(scan);
 }
+
+TEST_CASE("C++ wrapper: the base-choice problem gives the C API's rewards and throws on a bad base") {
+    fm::Context ctx(FM_BACKEND_CPU);
+    fm::Scan scan = fm::Scan::open(ctx, (scan_dir() / "scan").string());
+    fm_fit_options fo = FM_FIT_OPTIONS_INIT;
+    fo.grid = 2;
+    fo.encoding = FM_ENCODING_U8;
+    fm::BaseProblem p(ctx, scan, fo);
+    CHECK(p.steps() == 20);
+    CHECK(p.n() == 2);
+    CHECK(p.reference().size() == 20 * 4);
+    std::vector<float> power;
+    const std::vector<double> r = p.evaluate({{0, 0.9, 0.3}, {1, 0.5, 0.5}}, &power);
+    REQUIRE(r.size() == 2);
+    CHECK(power.size() == 2 * 20 * 4);
+    CHECK(r[0] > 0);
+    CHECK_THROWS_AS(p.evaluate({{0, 2.0, 0.3}}), fm::Error);
+}

@@ -220,6 +220,39 @@ private:
     detail::Handle<fm_material, fm_material_destroy> handle_;
 };
 
+// fm_base_problem: the reward of any base as the fit's grid search scores it. `ctx` must
+// outlive the problem.
+class BaseProblem {
+public:
+    BaseProblem(const Context &ctx, const Scan &scan, const fm_fit_options &options) {
+        fm_base_problem *p = nullptr;
+        ctx.check(fm_base_problem_create(&p, ctx.get(), scan.get(), &options));
+        handle_.reset(p);
+        detail::check(fm_base_problem_shape(&steps_, &n_, &step_limit_, handle_.get()));
+    }
+    std::size_t steps() const noexcept { return steps_; }
+    int n() const noexcept { return n_; }
+    int step_limit() const noexcept { return step_limit_; }
+    // [steps][n][n] W, NaN where the scan has no value.
+    std::vector<double> reference() const {
+        std::vector<double> r(steps_ * std::size_t(n_) * std::size_t(n_));
+        detail::check(fm_base_problem_reference(r.data(), handle_.get()));
+        return r;
+    }
+    // One reward per base; `power` (may be null) receives [bases][steps][n][n] floats.
+    std::vector<double> evaluate(const std::vector<fm_base> &bases, std::vector<float> *power = nullptr) {
+        std::vector<double> rewards(bases.size());
+        if (power) power->resize(bases.size() * steps_ * std::size_t(n_) * std::size_t(n_));
+        detail::check(fm_base_problem_evaluate(rewards.data(), power ? power->data() : nullptr, handle_.get(), bases.data(), bases.size()));
+        return rewards;
+    }
+
+private:
+    detail::Handle<fm_base_problem, fm_base_problem_destroy> handle_;
+    std::size_t steps_ = 0;
+    int n_ = 0, step_limit_ = 0;
+};
+
 // fm_fit: the material, and fit.json's text in *report when report is not null.
 inline Material fit(const Context &ctx, const Scan &scan, const fm_fit_options &options, std::string *report = nullptr) {
     fm_material *m = nullptr;
