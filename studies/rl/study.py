@@ -6,7 +6,8 @@ against grid search, Nelder-Mead and CMA-ES.
     studies/rl/study.py OUT_DIR [--steps 6000] [--seeds 3] [--grid 2] [--jobs 2] [--fixed A,B] [--quick]
     studies/rl/study.py OUT_DIR --from OUT_DIR/rl.json      (tables and figures only)
 
-Writes OUT_DIR/rl.json (every run's numbers), the figures OUT_DIR/*.png, and, unless
+Writes OUT_DIR/rl.json (every run's numbers), OUT_DIR/episodes.json.gz (every training
+episode's actions and rewards), the figures OUT_DIR/*.png, and, unless
 --quick, the tables between `<!-- rl -->` and `<!-- end rl -->` in docs/rl.md. Needs the
 packages of `pip install -e bindings/python[rl-study]` (studies/rl/run.sh installs them).
 The references are fitmat synth scans (seed 1) of library materials and of real measured
@@ -77,6 +78,17 @@ class World:
         self.best = [float(m.max()) for m in self.maps]
         # A uniform random base's mean reward, as a share of the grid search's best.
         self.random_share = [float(m.mean() / b) for m, b in zip(self.maps, self.best)]
+
+    def shares(self):
+        """[material][family][value][roughness]: each base's reward over the material's best."""
+        return np.stack([m / b for m, b in zip(self.maps, self.best)])
+
+    def best_constant(self):
+        """The one base that scores best on all these materials together (mean share), as
+        (family, value index, roughness index), and that mean share."""
+        mean = self.shares().mean(0)
+        f, i, j = np.unravel_index(mean.argmax(), mean.shape)
+        return (int(f), int(i), int(j)), float(mean.max())
 
 
 class Recorder:
@@ -413,16 +425,41 @@ def span(summary, key, digits=2):
     return f"{x['mean']:.{digits}f} [{x['min']:.{digits}f}, {x['max']:.{digits}f}]"
 
 
+def baselines(world, held):
+    """A base chosen without looking at the scan: uniform random, and the one base best on
+    all training materials together (also scored on the held-out ones)."""
+    (f, i, j), train = world.best_constant()
+    return {"random_share_mean": float(np.mean(world.random_share)),
+            "constant_base": {"glossy": f, "value": float(world.values[i]), "roughness": float(world.roughnesses[j]),
+                              "train_share": train, "held_out_share": float(held.shares()[:, f, i, j].mean())}}
+
+
+def modal_actions(doc, condition):
+    """Per seed: the most frequent action of the last 100 training episodes, and its share."""
+    import collections
+    out = []
+    for r in doc["runs"]:
+        if r["condition"] != condition:
+            continue
+        acts = [(bool(a[0]), round(a[1], 2), round(a[2], 2)) for e in r["episodes"][-100:] for a in e["actions"]]
+        (g, v, ro), n = collections.Counter(acts).most_common(1)[0]
+        out.append(f"seed {r['seed']}: {'glossy' if g else 'diffuse'}, value {v:.2f}, roughness {ro:.2f} ({n / len(acts):.0%})")
+    return "; ".join(out)
+
+
 def doc_block(doc):
     s = doc["summary"]
-    random_share = float(np.mean(doc["random_share"]))
+    random_share = doc["baselines"]["random_share_mean"]
+    cb = doc["baselines"]["constant_base"]
     lines = [f"Machine: {doc['machine']}. Commit {doc['commit']}, `{doc['command']}`: {doc['steps']} environment steps "
              f"({doc['steps'] // 10} episodes) per run, grids {doc['grid']} x {doc['grid']} unless the row says otherwise, "
              f"the u8 encoding, {len(doc['train'])} training and {len(doc['held_out'])} held-out materials (fitmat synth "
              "scans, seed 1, of library materials and of real measured retro-reflection shapes).", "",
              "Shares are of the grid search's best reward on each material (1: the grid search's base), mean over the "
-             f"materials and five random starts; a uniform random base scores {random_share:.2f}. Each cell: mean over "
-             "seeds [lowest, highest].", "",
+             f"materials and five random starts. A uniform random base scores {random_share:.2f}; the one base best on "
+             f"all training materials together ({'glossy' if cb['glossy'] else 'diffuse'}, value {cb['value']:.2f}, roughness "
+             f"{cb['roughness']:.2f}) scores {cb['train_share']:.2f} on them and {cb['held_out_share']:.2f} on the held-out "
+             "ones. Each cell: mean over seeds [lowest, highest].", "",
              "| condition | changed from the paper | seeds | first action, training materials | first action, held-out "
              "| last 100 episodes: final action worse than the random start | policy outputs at a bound "
              "| TD errors past Huber's delta | mean TD target |",
@@ -434,6 +471,11 @@ def doc_block(doc):
         lines.append(f"| {c} | {what} | {s[c]['seeds']} | {span(s[c], 'eval_first_mean')} | {span(s[c], 'held_out_first_mean')} "
                      f"| {span(s[c], 'tail_worse_than_start')} | {span(s[c], 'saturated_outputs')} "
                      f"| {span(s[c], 'td_beyond_delta')} | {span(s[c], 'td_target_scale', 3 if s[c]['td_target_scale']['mean'] < 100 else 0)} |")
+    lines += ["", "The most frequent action of the last 100 training episodes, and the share of the actions exactly "
+              "there (epsilon-greedy and the exploration noise spread the others):", ""]
+    for c in ("paper_td3_1", "paper_td3_2", "reward_relative", "reward_negative_relative", "fixed"):
+        if c in s:
+            lines.append(f"- {c}: {modal_actions(doc, c)}")
     lines += ["", "Held-out materials: simulations to reach 99 % of the grid search's best reward (– : never), the best share "
               "reached, and wall time. Nelder-Mead (NLopt) and CMA-ES (cma) run per family from the centre, 200 "
               "simulations each at most. The direct network maps the reference grids to a base in one step (trained on "
@@ -457,6 +499,34 @@ def doc_block(doc):
     return "\n".join(lines)
 
 
+def save(doc, folder):
+    """rl.json without the episodes, and the episodes (rounded to 4 digits) gzipped beside it
+    in episodes.json.gz, keyed as the runs: the per-episode record is most of the data."""
+    import gzip
+    def r4(x):
+        return round(x, 4) if isinstance(x, float) else x
+    episodes = [[{"material": e["material"], "start": r4(e["start"]), "shares": [r4(x) for x in e["shares"]],
+                  "actions": [[a[0]] + [r4(x) for x in a[1:]] for a in e["actions"]]} for e in run["episodes"]]
+                for run in doc["runs"]]
+    light = dict(doc, runs=[{k: v for k, v in run.items() if k != "episodes"} for run in doc["runs"]])
+    common.write_json(os.path.join(folder, "rl.json"), light)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".study.")
+    with os.fdopen(fd, "wb") as f:
+        f.write(gzip.compress(json.dumps(episodes, separators=(",", ":")).encode()))
+    os.replace(tmp, os.path.join(folder, "episodes.json.gz"))
+
+
+def load(path):
+    """rl.json with its runs' episodes from episodes.json.gz beside it, where they are not in it."""
+    import gzip
+    doc = json.load(open(path))
+    side = os.path.join(os.path.dirname(os.path.abspath(path)), "episodes.json.gz")
+    if doc["runs"] and "episodes" not in doc["runs"][0] and os.path.exists(side):
+        for run, eps in zip(doc["runs"], json.loads(gzip.decompress(open(side, "rb").read()))):
+            run["episodes"] = eps
+    return doc
+
+
 def write_doc(doc):
     text = open(DOC, encoding="utf-8").read()
     head, rest = text.split(BEGIN, 1)
@@ -478,11 +548,24 @@ def main():
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     if a.source:
-        doc = json.load(open(a.source))
-        figures(doc, World(make_scans(common.fitmat(a.fitmat), tempfile.mkdtemp(prefix="fitmat-rl."), TRAIN), TRAIN, doc["grid"]), a.out)
+        doc = load(a.source)
+        binary = common.fitmat(a.fitmat)
+        os.environ.setdefault("FITMAT_LIBRARY", os.path.join(os.path.dirname(binary), "libfitmat.so.0"))
+        work = tempfile.mkdtemp(prefix="fitmat-rl.")
+        world = World(make_scans(binary, work, TRAIN), TRAIN, doc["grid"])
+        if "baselines" not in doc:
+            # Grid-search numbers alone (no training): added to a JSON written before they were.
+            doc["baselines"] = baselines(world, World(make_scans(binary, work, HELD_OUT), HELD_OUT, doc["grid"]))
+        save(doc, os.path.dirname(os.path.abspath(a.source)))
+        figures(doc, world, a.out)
         write_doc(doc)
         return
     command = "studies/rl/study.py " + " ".join(sys.argv[1:])
+    # The code that runs is the tree's now, not when the runs end.
+    commit = subprocess.run(["git", "-C", common.ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    if subprocess.run(["git", "-C", common.ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                      text=True).stdout.strip():
+        commit += " with uncommitted changes"
     binary = common.fitmat(a.fitmat)
     # The bindings load the private copy's library, not the tree's build.
     os.environ.setdefault("FITMAT_LIBRARY", os.path.join(os.path.dirname(binary), "libfitmat.so.0"))
@@ -511,10 +594,6 @@ def main():
                   f"worse than start {r['tail_worse_than_start']}, {r['seconds']:.0f} s", flush=True)
     world = World(train_paths, TRAIN, a.grid)
     held = World(held_paths, HELD_OUT, a.grid)
-    commit = subprocess.run(["git", "-C", common.ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    if subprocess.run(["git", "-C", common.ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                      text=True).stdout.strip():
-        commit += " with uncommitted changes"
     model = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), platform.machine())
     machine = f"{model}, {os.cpu_count()} cores, Python {platform.python_version()}, no GPU used (PyTorch on the CPU)"
     doc = {"schema": "fitmat-rl-study/1", "machine": machine, "commit": commit, "command": command,
@@ -525,7 +604,9 @@ def main():
     torch.set_num_threads(1)
     predict, doc["direct_model"] = direct_model(binary, work, a.grid, (1, 2, 3) if not a.quick else (1,))
     doc["searches"] = {n: searches(held, i, predict(held.problems[i])) for i, n in enumerate(HELD_OUT)}
-    common.write_json(os.path.join(a.out, "rl.json"), doc)
+    doc["baselines"] = baselines(world, held)
+    os.makedirs(a.out, exist_ok=True)
+    save(doc, a.out)
     figures(doc, world, a.out)
     if not a.quick:
         write_doc(doc)
