@@ -48,6 +48,7 @@ CONDITIONS = {
     "observation_relative": {"env": {"observation_scale": "relative"}},
     "no_simulated_grids": {"env": {"observe_simulated": False}},
     "grid_4x4": {"grid": 4},
+    "grid_16x16": {"grid": 16},
 }
 
 
@@ -415,6 +416,7 @@ CHANGES = {
     "observation_relative": "grids divided by the reference's mean power",
     "no_simulated_grids": "observation the reference alone",
     "grid_4x4": "grids 4 x 4 instead of 2 x 2",
+    "grid_16x16": "grids 16 x 16 instead of 2 x 2",
 }
 
 
@@ -544,6 +546,8 @@ def main():
     ap.add_argument("--conditions", default="", help="comma-separated subset of the conditions (default: all)")
     ap.add_argument("--fixed", default="", help="the fix: comma-separated conditions whose changes are combined")
     ap.add_argument("--quick", action="store_true", help="a smoke run: 600 steps, one seed, two conditions, docs untouched")
+    ap.add_argument("--training-only", action="store_true",
+                    help="the training runs alone: no searches, no direct network, docs untouched (for long runs of one condition)")
     ap.add_argument("--from", dest="source", help="no training: the figures and docs/rl.md's tables from this rl.json")
     common.add_fitmat_option(ap)
     a = ap.parse_args()
@@ -571,7 +575,11 @@ def main():
     os.environ.setdefault("FITMAT_LIBRARY", os.path.join(os.path.dirname(binary), "libfitmat.so.0"))
     if a.quick:
         a.steps, a.seeds, a.conditions = 600, 1, a.conditions or "paper_td3_2,reward_relative"
-    conds = a.conditions.split(",") if a.conditions else list(CONDITIONS)
+    # 16 x 16 grids take about 40 times as long per step: named with --conditions only.
+    conds = a.conditions.split(",") if a.conditions else [c for c in CONDITIONS if c != "grid_16x16"]
+    unknown = [c for c in conds + (a.fixed.split(",") if a.fixed else []) if c not in CONDITIONS]
+    if unknown:
+        sys.exit(f"study: unknown condition(s) {', '.join(unknown)}; known: {', '.join(CONDITIONS)}")
     if a.fixed:
         fix = {"env": {}, "agent": {}}
         for c in a.fixed.split(","):
@@ -600,6 +608,10 @@ def main():
            "fixed": a.fixed.split(",") if a.fixed else [], "grid": a.grid, "steps": a.steps, "encoding": "u8", "train": TRAIN, "held_out": HELD_OUT,
            "conditions": {c: CONDITIONS[c] for c in conds}, "random_share": world.random_share,
            "summary": summarise(runs), "runs": runs}
+    if a.training_only:
+        save(doc, a.out)
+        print("wrote", os.path.join(a.out, "rl.json"))
+        return
     import torch
     torch.set_num_threads(1)
     predict, doc["direct_model"] = direct_model(binary, work, a.grid, (1, 2, 3) if not a.quick else (1,))
