@@ -4,13 +4,15 @@ one sensor or geometric effect of a drawn strength, and writes what the diagnosi
 and geometry candidate's free-shape test.
 
     studies/diagnosis_rates.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
-                               [--effect NAME:LO:HI[:positive]]
+                               [--effect NAME:LO:HI[:positive]] [--synth "ARGS"]
 
 The scans come from fitmat synth --material measured:NAME: real measured shapes that no
 family of the diagnosis shares, under synth's sensor. With --effect, each scan hides NAME with
 a strength drawn uniformly from [LO, HI] with a random sign, or positive with :positive (a
 ceiling; Python's random, seeded by the scan's seed and shape, so a run repeats); it counts as detected when NAME is named within
-three of its own standard errors of the truth, or 0.2 of its unit. Any other sensor or
+three of its own standard errors of the truth, or 0.2 of its unit. --synth passes further options
+to fitmat synth (a receiver or beam the model does not share: "--beam-profile tophat
+--range-report strongest", "--digits-law table", "--max-digits 255"). Any other sensor or
 geometry finding is a false alarm, with one exception: synth's sensor has a detection
 threshold on every scan (its truth file says where), so a named threshold is a detection; how
 far it lies from synth's is recorded, and the summary counts those more than 50 digits off. A lobe or a sub-cell feature belongs to the sample and
@@ -21,6 +23,7 @@ import concurrent.futures
 import json
 import os
 import random
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -38,7 +41,7 @@ def names(fitmat):
     return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
 
 
-def one(fitmat, name, grid, seed, work, effect):
+def one(fitmat, name, grid, seed, work, effect, synth_args):
     d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
     extra, hidden = [], None
     if effect:
@@ -47,7 +50,7 @@ def one(fitmat, name, grid, seed, work, effect):
         sign = 1 if positive else rng.choice((-1, 1))
         hidden = (en, sign * rng.uniform(lo, hi))
         extra = ["--effect", "%s=%.4f" % hidden]
-    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)] + extra, capture_output=True, text=True, check=True)
+    subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)] + extra + synth_args, capture_output=True, text=True, check=True)
     p = subprocess.run([fitmat, "diagnose", d, "--grid", str(grid), "--json", d + ".json"], capture_output=True, text=True)
     if p.returncode != 0:
         return {"material": name, "seed": seed, "error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "exit %d" % p.returncode}
@@ -87,6 +90,7 @@ def main():
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--effect", default="", help="NAME:LO:HI[:positive], e.g. angle_offset:0.5:3 (either sign) or "
                                                  "saturation:2000:3500:positive")
+    ap.add_argument("--synth", default="", help="further fitmat synth options, one string")
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
@@ -99,7 +103,7 @@ def main():
             ap.error("--effect: NAME:LO:HI or NAME:LO:HI:positive")
         effect = (en, float(lo), float(hi), bool(sign))
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effect) for s in seeds for n in todo]
+        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effect, shlex.split(a.synth)) for s in seeds for n in todo]
         recs = []
         for f in futs:
             r = f.result()
@@ -110,8 +114,8 @@ def main():
                                                                                    "detected" if r["detected"] else "MISSED"))),
                   file=sys.stderr, flush=True)
     ok = [r for r in recs if "error" not in r]
-    summary = {"generator": "fitmat synth --material measured:NAME (seeds %s), %s" % (
-                   a.seeds, "hidden: %s, strength %g-%g %s" % (effect[0], effect[1], effect[2], "positive" if effect[3] else "of either sign")
+    summary = {"generator": "fitmat synth --material measured:NAME%s (seeds %s), %s" % (
+                   " " + a.synth if a.synth else "", a.seeds, "hidden: %s, strength %g-%g %s" % (effect[0], effect[1], effect[2], "positive" if effect[3] else "of either sign")
                    if effect else "nothing hidden"), "grid": a.grid,
                "detected": sum(bool(r["detected"]) for r in ok) if effect else None,
                "scans": len(recs), "errors": len(recs) - len(ok), "false_alarm_scans": sum(bool(r["false"]) for r in ok),

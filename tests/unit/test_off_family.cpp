@@ -31,13 +31,7 @@ struct Run {
     nlohmann::json report, truth;
 };
 
-Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
-                      const std::string &digits_law = "exponential", double max_digits = 4095) {
-    synth::Options o;
-    o.material = material;
-    o.seed = seed;
-    o.digits_law = digits_law;
-    o.max_digits = max_digits;
+Run diagnose_scan(synth::Options o, const std::vector<std::string> &effects) {
     for (const auto &e : effects) synth::add_effect(o, e);
     synth::Scan scan = synth::synthesize(o);
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
@@ -45,6 +39,27 @@ Run diagnose_measured(const std::string &material, std::uint64_t seed, const std
     diagnose::Options opts;
     opts.grid = 8;
     return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
+}
+
+Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,
+                      const std::string &digits_law = "exponential", double max_digits = 4095) {
+    synth::Options o;
+    o.material = material;
+    o.seed = seed;
+    o.digits_law = digits_law;
+    o.max_digits = max_digits;
+    return diagnose_scan(o, effects);
+}
+
+// A scan of a real shape under a beam or a range report that fitmat's model does not share.
+Run diagnose_receiver(const std::string &material, std::uint64_t seed, const std::string &profile, const std::string &range_report,
+                      const std::vector<std::string> &effects) {
+    synth::Options o;
+    o.material = material;
+    o.seed = seed;
+    o.beam_profile = profile;
+    o.range_report = range_report;
+    return diagnose_scan(o, effects);
 }
 
 const nlohmann::json *finding(const nlohmann::json &report, const std::string &effect) {
@@ -170,4 +185,29 @@ TEST_CASE("a reading outside a tabulated law is an error naming the cloud", "[of
         CHECK(e.kind() == ErrorKind::bad_input);
         CHECK_THAT(e.what(), Catch::Contains("steps/000.ply") && Catch::Contains("outside sensor.power_from_digits' table"));
     }
+}
+
+TEST_CASE("under a top-hat or an elliptical beam, or strongest-return ranges, a null scan gets no sensor or geometry finding",
+          "[diagnose][offfamily][slow]") {
+    // fitmat's model has a round Gaussian beam (sigma a quarter of the divergence) and
+    // power-weighted ranges; synth's top-hat has the same second moment, its elliptical beam
+    // the same area, and a strongest-return receiver reports one part of the footprint.
+    for (auto [profile, ranges] : {std::pair<const char *, const char *>{"tophat", "mean"}, {"elliptical", "mean"}, {"gaussian", "strongest"}}) {
+        CAPTURE(profile, ranges);
+        Run r = diagnose_receiver("measured:merl/alumina-oxide", 6, profile, ranges, {});
+        INFO(r.report["findings"].dump());
+        CHECK(sensor_or_geometry(r).empty());
+    }
+}
+
+TEST_CASE("a turntable offset is named under a top-hat beam with strongest-return ranges", "[diagnose][offfamily][slow]") {
+    Run r = diagnose_receiver("measured:rgl-isotropic/acrylic_felt_purple_rgb", 7, "tophat", "strongest", {"angle_offset=-1.2"});
+    INFO(r.report["findings"].dump());
+    const auto *f = finding(r.report, "angle_offset");
+    REQUIRE(f);
+    const double u = (*f)["uncertainty"]["offset_deg"];
+    CHECK(std::abs(double((*f)["parameters"]["offset_deg"]) + 1.2) < std::max(0.3, 3 * u));
+    auto others = sensor_or_geometry(r);
+    others.erase("angle_offset");
+    CHECK(others.empty());
 }

@@ -41,6 +41,15 @@ Runner add_synth(CLI::App &app) {
         ->capture_default_str();
     cmd->add_option("--max-digits", o->max_digits, "the receiver's full-scale reading (255: 8 bits, 4095: 12, 65535: 16)")->capture_default_str();
     cmd->add_option("--subrays", o->subrays, "sub-rays per beam footprint")->capture_default_str();
+    cmd->add_option("--beam-profile", o->beam_profile,
+                    "gaussian (fitmat's model: sigma a quarter of the divergence), tophat (a uniform disc as wide as the divergence) "
+                    "or elliptical (a Gaussian sqrt 2 wider along azimuth, sqrt 2 narrower along elevation)")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"gaussian", "tophat", "elliptical"}));
+    cmd->add_option("--range-report", o->range_report,
+                    "the range a return reports: mean (power-weighted over its footprint, fitmat's model) or strongest (its strongest part's)")
+        ->capture_default_str()
+        ->check(CLI::IsMember({"mean", "strongest"}));
     cmd->add_option("--threshold", o->threshold_digits, "detection threshold of the sensor, in digits of the paper's law (eq. 1) whatever --digits-law")->capture_default_str();
     cmd->add_flag("--no-noise", [o](std::int64_t) { o->noise = false; }, "no speckle, range or threshold noise");
     cmd->add_flag("--no-texture", [o](std::int64_t) { o->texture = false; }, "a uniform sample without spatial texture");

@@ -183,20 +183,43 @@ double sample_bsdf(const Truth &t, std::uint64_t seed, glm::dvec2 uv, double the
 
 struct Beam {
     double power = 0;   // W, before speckle
-    double range = 0;   // m, power-weighted over the footprint
+    double range = 0;   // m, as the receiver reports it (Options::range_report)
 };
+
+// The footprint's sub-ray offsets (radians, along beam_axes' two axes) for Options::beam_profile.
+// gaussian is the model's own (engine/layout.h); the others are drawn here.
+std::vector<glm::dvec2> footprint(const std::string &profile, int n, double divergence_mrad, std::uint64_t seed) {
+    if (profile == "gaussian" || n <= 1) return beam_footprint(n, divergence_mrad, seed);
+    const double D = divergence_mrad * 1e-3;
+    std::vector<glm::dvec2> d;
+    if (profile == "tophat") {
+        // Equal-area rings (a sunflower pattern): r = (D / 2) sqrt((i + 1/2) / n).
+        const double golden = std::numbers::pi * (3 - std::sqrt(5.0));
+        std::mt19937_64 rng(seed);
+        const double turn = std::uniform_real_distribution<double>(0, 2 * std::numbers::pi)(rng);
+        for (int i = 0; i < n; ++i) {
+            const double r = 0.5 * D * std::sqrt((i + 0.5) / n);
+            d.push_back(r * glm::dvec2(std::cos(turn + i * golden), std::sin(turn + i * golden)));
+        }
+        return d;
+    }
+    // elliptical: the round Gaussian's offsets stretched along the first axis, squeezed along the second.
+    for (const glm::dvec2 &q : beam_footprint(n, divergence_mrad, seed)) d.push_back({q.x * std::sqrt(2.0), q.y / std::sqrt(2.0)});
+    return d;
+}
 
 class Tracer {
 public:
-    Tracer(const Experiment &e, const Truth &t, const Scene &s, std::uint64_t seed, int subrays)
-        : e_(e), t_(t), s_(s), seed_(seed), pattern_(beam_footprint(subrays, t.divergence_mrad, seed ^ 0x5eedULL)) {}
+    Tracer(const Experiment &e, const Truth &t, const Scene &s, std::uint64_t seed, const Options &o)
+        : e_(e), t_(t), s_(s), seed_(seed), strongest_(o.range_report == "strongest"),
+          pattern_(footprint(o.beam_profile, o.subrays, t.divergence_mrad, seed ^ 0x5eedULL)) {}
 
     Beam beam(const glm::dmat4 &to_sample, glm::dvec3 dir) const {
         const auto [a, b] = beam_axes(dir);
         glm::dvec3 o = glm::dvec3(to_sample * glm::dvec4(0, 0, 0, 1));
         glm::dmat3 r(to_sample);
         Beam out;
-        double wr = 0;
+        double wr = 0, strongest = 0, strongest_range = 0;
         for (const auto &q : pattern_) {
             glm::dvec3 d = glm::normalize(dir + q.x * a + q.y * b);
             Hit h = trace_mount(s_, o, r * d);
@@ -213,8 +236,9 @@ public:
             double p = e_.sensor.radiometric_constant * f * cos_t / (h.t * h.t) / double(pattern_.size());
             out.power += p;
             wr += p * h.t;
+            if (p > strongest) strongest = p, strongest_range = h.t;
         }
-        out.range = out.power > 0 ? wr / out.power : 0;
+        out.range = strongest_ ? strongest_range : out.power > 0 ? wr / out.power : 0;
         return out;
     }
 
@@ -223,6 +247,7 @@ private:
     const Truth &t_;
     const Scene &s_;
     std::uint64_t seed_;
+    bool strongest_;
     std::vector<glm::dvec2> pattern_;
 };
 
@@ -243,7 +268,8 @@ json truth_json(const Options &o, const Truth &t, const Experiment &e) {
                         {"digits_law", o.digits_law}, {"max_digits", e.sensor.max_digits},
                         {"threshold_noise_digits", t.threshold_noise}, {"ceiling_digits", std::min(t.ceiling, e.sensor.max_digits)},
                         {"divergence_mrad", t.divergence_mrad}, {"speckle", o.noise ? o.speckle : 0.0},
-                        {"range_noise_m", o.noise ? e.sensor.range_noise_m : 0.0}, {"subrays", o.subrays}}},
+                        {"range_noise_m", o.noise ? e.sensor.range_noise_m : 0.0}, {"subrays", o.subrays},
+                        {"beam_profile", o.beam_profile}, {"range_report", o.range_report}}},
             {"geometry", {{"range_m", o.range_m}, {"horizontal_axis", o.horizontal_axis}, {"interleaved", o.interleaved}, {"angle_offset_deg", t.offset_deg},
                           {"holder_tilt_deg", t.tilt_deg}}},
             {"effects", fx}};
@@ -255,13 +281,17 @@ Scan synthesize(const Options &o) {
     if (o.steps < 1 || o.steps > 90) throw Error(ErrorKind::bad_input, "synth: --steps must be 1..90");
     if (o.subrays < 1 || o.subrays > 1024) throw Error(ErrorKind::bad_input, "synth: --subrays must be 1..1024");
     if (!(o.range_m > 0.2 && o.range_m < 2.0)) throw Error(ErrorKind::bad_input, "synth: --range must be between 0.2 and 2 m");
+    if (o.beam_profile != "gaussian" && o.beam_profile != "tophat" && o.beam_profile != "elliptical")
+        throw Error(ErrorKind::bad_input, "synth: --beam-profile must be gaussian, tophat or elliptical, not '" + o.beam_profile + "'");
+    if (o.range_report != "mean" && o.range_report != "strongest")
+        throw Error(ErrorKind::bad_input, "synth: --range-report must be mean or strongest, not '" + o.range_report + "'");
     Scan scan;
     scan.experiment = make_experiment(o);
     const Experiment &e = scan.experiment;
     std::mt19937_64 rng(o.seed);
     Truth t = make_truth(o, e, rng);
     Scene scene = Scene::around_roi(e.roi.center, e.roi.size);
-    Tracer tracer(e, t, scene, o.seed, o.subrays);
+    Tracer tracer(e, t, scene, o.seed, o);
     const Sensor &s = e.sensor;
     double ceiling = std::min(t.ceiling, s.max_digits);
     scan.clouds.resize(e.steps.size());

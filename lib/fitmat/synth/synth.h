@@ -37,6 +37,15 @@ struct Options {
     // that time and angle no longer move together.
     bool interleaved = false;
     int subrays = 16;               // beam footprint samples
+    // The beam's profile across its footprint, of full-angle divergence D (the datasheet's):
+    // gaussian, as fitmat's model (sigma = D / 4, the 1/e^2 diameter D); tophat, a uniform
+    // disc of diameter D; elliptical, a Gaussian of sigma sqrt(2) D / 4 along the raster's
+    // azimuth and D / (4 sqrt(2)) along its elevation (the same area as the round one).
+    std::string beam_profile = "gaussian";
+    // The range a return reports: mean, the power-weighted mean over its footprint (fitmat's
+    // model); strongest, the range of the footprint's strongest part (a receiver that times
+    // the pulse's peak).
+    std::string range_report = "mean";
     double speckle = 0.05;          // relative 1-sigma of the multiplicative speckle
     double threshold_digits = 1300; // detection threshold every LiDAR has, in the paper's law's digits (digits_law)
     double threshold_noise_digits = 12;   // the same
