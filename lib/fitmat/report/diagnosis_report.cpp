@@ -63,38 +63,41 @@ Series binned_range(const std::vector<diagnose::Problem::RangeResidual> &r, int 
     return bin_means(sum, n, lo, hi);
 }
 
-} // namespace
+// The residual figures' covariates: where each term (step k, cell c) falls.
+struct Covariate {
+    std::string file, label;
+    std::function<double(int, int)> f;
+    double lo, hi;
+    int bins;
+};
 
-void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const diagnose::Diagnosis &d) {
-    AtomicOutput out(folder, true);
+std::vector<Covariate> covariates(const diagnose::Problem &P, const std::vector<SimGrids> &sims) {
     const GridSet &g = P.reference();
-    std::vector<SimGrids> sims;
-    std::vector<std::string> names;
-    for (const auto &st : d.stages) {
-        sims.push_back(P.simulate(st.model, st.albedo));
-        names.push_back(st.effect.empty() ? "baseline" : "+ " + st.effect);
-    }
     const int n = g.spec.n;
-    double lo_d = P.evidence().min_digits, hi_d = P.evidence().max_digits + 1;
-    struct Cov { std::string file, label; std::function<double(int, int)> f; double lo, hi; int bins; };
+    const double lo_d = P.evidence().min_digits, hi_d = P.evidence().max_digits + 1;
     const Sensor &sensor = P.experiment().sensor;
-    std::vector<Cov> covs = {
-        {"report_residual_angle.png", "incidence angle (deg)", [&](int k, int c) { return g.theta_deg[g.at(k, c)]; }, 0, 90, 90},
-        {"report_residual_u.png", "u (m)", [&](int, int c) { return g.spec.position(c / n, c % n).x; }, g.spec.roi.lo().x, g.spec.roi.hi().x, n},
-        {"report_residual_v.png", "v (m)", [&](int, int c) { return g.spec.position(c / n, c % n).y; }, g.spec.roi.lo().y, g.spec.roi.hi().y, n},
+    return {
+        {"report_residual_angle.png", "incidence angle (deg)", [&g](int k, int c) { return g.theta_deg[g.at(k, c)]; }, 0, 90, 90},
+        {"report_residual_u.png", "u (m)", [&g, n](int, int c) { return g.spec.position(c / n, c % n).x; }, g.spec.roi.lo().x, g.spec.roi.hi().x, n},
+        {"report_residual_v.png", "v (m)", [&g, n](int, int c) { return g.spec.position(c / n, c % n).y; }, g.spec.roi.lo().y, g.spec.roi.hi().y, n},
         // The final model's level: binned by the measured one, the measurement's own noise
         // would tilt every curve upwards.
         {"report_residual_level.png", "intensity level of the final model (digits)",
-         [&](int k, int c) {
+         [&sims, &sensor](int k, int c) {
              double s = sims.back().power[sims.back().at(0, k, c)];
              return std::isfinite(s) && s > 0 ? sensor.digits(s) : -1.0;
          },
          lo_d, hi_d, 40},
-        {"report_residual_time.png", "acquisition time (s)", [&](int k, int) { return g.time_s[std::size_t(k)]; }, 0,
+        {"report_residual_time.png", "acquisition time (s)", [&g](int k, int) { return g.time_s[std::size_t(k)]; }, 0,
          std::max(1.0, g.time_s[std::size_t(std::max(0, g.step_limit - 1))] + 1e-9), 30},
-        {"report_residual_returns.png", "returns in the cell", [&](int k, int c) { return double(g.hits[g.at(k, c)]); }, 0,
+        {"report_residual_returns.png", "returns in the cell", [&g](int k, int c) { return double(g.hits[g.at(k, c)]); }, 0,
          double(*std::max_element(g.hits.begin(), g.hits.end())) + 1, 30},
     };
+}
+
+// Mean noise-normalised residual by each covariate, a line per stage.
+void residual_figures(const fs::path &dir, const diagnose::Problem &P, const std::vector<SimGrids> &sims,
+                      const std::vector<std::string> &names, const std::vector<Covariate> &covs) {
     for (const auto &cv : covs) {
         LinePlot p;
         p.title = "mean residual (measured - simulated) / noise, by " + cv.label;
@@ -108,65 +111,66 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
             p.legend.push_back(names[s]);
         }
         p.series.push_back({{cv.lo, cv.hi}, {0, 0}, 0x000000, 1, 0.5});
-        write_png(out.path() / cv.file, p);
+        write_png(dir / cv.file, p);
     }
-    // The range terms' residuals along u and v, before and after each finding.
-    struct RangeFig { std::string file, label; int axis; };
-    const std::vector<RangeFig> range_figs = {{"report_range_u.png", "u (m)", 0}, {"report_range_v.png", "v (m)", 1}};
-    {
-        std::vector<std::vector<diagnose::Problem::RangeResidual>> rr;
-        for (const auto &st : d.stages) rr.push_back(P.range_residuals(st.model));
-        for (const auto &f : range_figs) {
-            const double lo = f.axis == 0 ? g.spec.roi.lo().x : g.spec.roi.lo().y, hi = f.axis == 0 ? g.spec.roi.hi().x : g.spec.roi.hi().y;
-            LinePlot p;
-            p.title = "mean range residual (measured - simulated, each step's median off), by " + f.label;
-            p.x_label = f.label;
-            p.y_label = "range residual (mm)";
-            for (std::size_t s = 0; s < rr.size(); ++s) {
-                Series ser = binned_range(rr[s], f.axis, lo, hi, n);   // the raster's rows lie 4 mm apart
-                ser.rgb = kColours[s % 7];
-                ser.thickness = s + 1 == rr.size() ? 2 : 1;
-                p.series.push_back(std::move(ser));
-                p.legend.push_back(names[s]);
-            }
-            p.series.push_back({{lo, hi}, {0, 0}, 0x000000, 1, 0.5});
-            write_png(out.path() / f.file, p);
-        }
-    }
-    const auto &j = d.report;
-    // The beam's crossing of the plate's edges (diagnose/knife_edge.h), with the datasheet's
-    // and the measured beam's Gaussian share.
-    const bool beam_plot = j.contains("beam_width") && j["beam_width"].is_object() && j["beam_width"].value("measured", false) &&
-                           !j["beam_width"]["profile"]["offset_sigmas"].empty();
-    if (beam_plot) {
-        const auto &b = j["beam_width"];
-        const std::vector<double> z = b["profile"]["offset_sigmas"], share = b["profile"]["plate_share"];
-        const double ratio = double(b["datasheet_mrad"]) / double(b["divergence_mrad"]);
+}
+
+// The range terms' residuals along u and v, before and after each finding.
+struct RangeFigure { std::string file, label; int axis; };
+const std::vector<RangeFigure> kRangeFigures = {{"report_range_u.png", "u (m)", 0}, {"report_range_v.png", "v (m)", 1}};
+
+void range_figures(const fs::path &dir, diagnose::Problem &P, const diagnose::Diagnosis &d, const std::vector<std::string> &names) {
+    const GridSet &g = P.reference();
+    const int n = g.spec.n;
+    std::vector<std::vector<diagnose::Problem::RangeResidual>> rr;
+    for (const auto &st : d.stages) rr.push_back(P.range_residuals(st.model));
+    for (const auto &f : kRangeFigures) {
+        const double lo = f.axis == 0 ? g.spec.roi.lo().x : g.spec.roi.lo().y, hi = f.axis == 0 ? g.spec.roi.hi().x : g.spec.roi.hi().y;
         LinePlot p;
-        p.title = "returns across the plate's edges: share of the plate by offset beyond the edge";
-        p.x_label = "offset beyond the edge (sigmas of the datasheet's footprint)";
-        p.y_label = "share of the plate";
-        p.series.push_back({z, share, 0x000000, 2});
-        p.legend.push_back("returns, bin means");
-        Series ds{{}, {}, 0x7f7f7f, 1}, fit{{}, {}, 0xd62728, 1};
-        for (double x = z.front(); x <= z.back() + 1e-9; x += (z.back() - z.front()) / 400) {
-            ds.x.push_back(x), ds.y.push_back(0.5 * std::erfc(x / std::sqrt(2.0)));
-            fit.x.push_back(x), fit.y.push_back(0.5 * std::erfc(x * ratio / std::sqrt(2.0)));
+        p.title = "mean range residual (measured - simulated, each step's median off), by " + f.label;
+        p.x_label = f.label;
+        p.y_label = "range residual (mm)";
+        for (std::size_t s = 0; s < rr.size(); ++s) {
+            Series ser = binned_range(rr[s], f.axis, lo, hi, n);   // the raster's rows lie 4 mm apart
+            ser.rgb = kColours[s % 7];
+            ser.thickness = s + 1 == rr.size() ? 2 : 1;
+            p.series.push_back(std::move(ser));
+            p.legend.push_back(names[s]);
         }
-        p.series.push_back(std::move(ds));
-        p.legend.push_back("datasheet, " + fmt(double(b["datasheet_mrad"])) + " mrad");
-        p.series.push_back(std::move(fit));
-        p.legend.push_back("measured, " + fmt(double(b["divergence_mrad"])) + " mrad");
-        write_png(out.path() / "report_beam_edge.png", p);
+        p.series.push_back({{lo, hi}, {0, 0}, 0x000000, 1, 0.5});
+        write_png(dir / f.file, p);
     }
-    std::ofstream h(out.path() / "report.html");
-    h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())
-      << "</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}td,th{padding:2px 8px;text-align:right}"
-         "</style></head><body>\n";
-    h << "<h1>Diagnosis: " << html(j["material"].get<std::string>()) << "</h1>\n";
-    h << "<p>Baseline: <span id=\"family\">" << html(j["baseline"]["family"].get<std::string>()) << "</span>, roughness "
-      << fmt(double(j["baseline"]["roughness"])) << ", per-cell albedo, datasheet sensor, nominal poses. Held-out RMS "
-      << fmt(double(j["baseline"]["heldout_rmse"])) << " (" << html(j["rmse_units"].get<std::string>()) << ").</p>\n";
+}
+
+// The beam's crossing of the plate's edges (diagnose/knife_edge.h), with the datasheet's
+// and the measured beam's Gaussian share. False when the beam was not measured.
+bool beam_figure(const fs::path &dir, const nlohmann::json &j) {
+    if (!(j.contains("beam_width") && j["beam_width"].is_object() && j["beam_width"].value("measured", false) &&
+          !j["beam_width"]["profile"]["offset_sigmas"].empty()))
+        return false;
+    const auto &b = j["beam_width"];
+    const std::vector<double> z = b["profile"]["offset_sigmas"], share = b["profile"]["plate_share"];
+    const double ratio = double(b["datasheet_mrad"]) / double(b["divergence_mrad"]);
+    LinePlot p;
+    p.title = "returns across the plate's edges: share of the plate by offset beyond the edge";
+    p.x_label = "offset beyond the edge (sigmas of the datasheet's footprint)";
+    p.y_label = "share of the plate";
+    p.series.push_back({z, share, 0x000000, 2});
+    p.legend.push_back("returns, bin means");
+    Series ds{{}, {}, 0x7f7f7f, 1}, fit{{}, {}, 0xd62728, 1};
+    for (double x = z.front(); x <= z.back() + 1e-9; x += (z.back() - z.front()) / 400) {
+        ds.x.push_back(x), ds.y.push_back(0.5 * std::erfc(x / std::sqrt(2.0)));
+        fit.x.push_back(x), fit.y.push_back(0.5 * std::erfc(x * ratio / std::sqrt(2.0)));
+    }
+    p.series.push_back(std::move(ds));
+    p.legend.push_back("datasheet, " + fmt(double(b["datasheet_mrad"])) + " mrad");
+    p.series.push_back(std::move(fit));
+    p.legend.push_back("measured, " + fmt(double(b["divergence_mrad"])) + " mrad");
+    write_png(dir / "report_beam_edge.png", p);
+    return true;
+}
+
+void findings_html(std::ostream &h, const nlohmann::json &j) {
     h << "<h2>Findings</h2>\n";
     if (j["findings"].empty()) h << "<p>None: the baseline explains the data.</p>\n";
     else {
@@ -184,33 +188,38 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
             if (f.contains("resolution"))
                 h << "<p>" << html(f["effect"].get<std::string>()) << ": " << html(f["resolution"].get<std::string>()) << ".</p>\n";
     }
-    if (j.contains("beam_width") && j["beam_width"].is_object()) {
-        const auto &b = j["beam_width"];
-        h << "<h2>Beam width at the plate's edges</h2>\n";
-        if (!b.value("measured", false))
-            h << "<p>Not measured: " << html(b["reason"].get<std::string>()) << ". The beam, if a candidate, was fitted to the grids.</p>\n";
-        else {
-            h << "<p id=\"beam_width\">" << fmt(double(b["divergence_mrad"])) << " mrad (95% interval " << fmt(double(b["interval_mrad"][0])) << "&ndash;"
-              << fmt(double(b["interval_mrad"][1])) << "), datasheet " << fmt(double(b["datasheet_mrad"])) << " mrad: "
-              << (b["wider_than_datasheet"].get<bool>() ? "wider than the datasheet" : "not wider than the datasheet") << ". Rule: "
-              << html(b["rule"].get<std::string>()) << ". Held-out gain on the edges' returns " << fmt(100 * double(b["gain"]), "%.1f%%")
-              << ", from " << b["edges"].size() << " edge(s) and " << b["returns"].get<long>() << " returns.</p>\n";
-            long lost = 0, clipped = 0;
-            for (const auto &e : b["edges"]) lost += e.value("lost", 0L), clipped += e.value("clipped", 0L);
-            if (lost > 0 || clipped > 0) {
-                const auto &c = b["censored"];
-                h << "<p>" << lost << " beams there were lost under the detection threshold (no value; they count for their side) and " << clipped
-                  << " readings were clipped at the ceiling";
-                if (c["ceiling_digits"].is_number()) h << " (" << fmt(double(c["ceiling_digits"]), "%.0f") << " digits)";
-                h << ", these counted as censored readings.";
-                if (b["tied_levels"]["used"].get<bool>())
-                    h << " Where a side of a step's crossing read nothing, its level was tied to the other's (beyond over plate "
-                      << fmt(double(b["tied_levels"]["ratio_at_mean_angle"]), "%.3f") << " at the mean angle).";
-                h << "</p>\n";
-            }
-            if (beam_plot) h << "<p><img src=\"report_beam_edge.png\" alt=\"share of the plate across its edges\"></p>\n";
+}
+
+void beam_html(std::ostream &h, const nlohmann::json &j, bool beam_plot) {
+    if (!(j.contains("beam_width") && j["beam_width"].is_object())) return;
+    const auto &b = j["beam_width"];
+    h << "<h2>Beam width at the plate's edges</h2>\n";
+    if (!b.value("measured", false))
+        h << "<p>Not measured: " << html(b["reason"].get<std::string>()) << ". The beam, if a candidate, was fitted to the grids.</p>\n";
+    else {
+        h << "<p id=\"beam_width\">" << fmt(double(b["divergence_mrad"])) << " mrad (95% interval " << fmt(double(b["interval_mrad"][0])) << "&ndash;"
+          << fmt(double(b["interval_mrad"][1])) << "), datasheet " << fmt(double(b["datasheet_mrad"])) << " mrad: "
+          << (b["wider_than_datasheet"].get<bool>() ? "wider than the datasheet" : "not wider than the datasheet") << ". Rule: "
+          << html(b["rule"].get<std::string>()) << ". Held-out gain on the edges' returns " << fmt(100 * double(b["gain"]), "%.1f%%")
+          << ", from " << b["edges"].size() << " edge(s) and " << b["returns"].get<long>() << " returns.</p>\n";
+        long lost = 0, clipped = 0;
+        for (const auto &e : b["edges"]) lost += e.value("lost", 0L), clipped += e.value("clipped", 0L);
+        if (lost > 0 || clipped > 0) {
+            const auto &c = b["censored"];
+            h << "<p>" << lost << " beams there were lost under the detection threshold (no value; they count for their side) and " << clipped
+              << " readings were clipped at the ceiling";
+            if (c["ceiling_digits"].is_number()) h << " (" << fmt(double(c["ceiling_digits"]), "%.0f") << " digits)";
+            h << ", these counted as censored readings.";
+            if (b["tied_levels"]["used"].get<bool>())
+                h << " Where a side of a step's crossing read nothing, its level was tied to the other's (beyond over plate "
+                  << fmt(double(b["tied_levels"]["ratio_at_mean_angle"]), "%.3f") << " at the mean angle).";
+            h << "</p>\n";
         }
+        if (beam_plot) h << "<p><img src=\"report_beam_edge.png\" alt=\"share of the plate across its edges\"></p>\n";
     }
+}
+
+void unexplained_html(std::ostream &h, const nlohmann::json &j) {
     h << "<h2>Unexplained structure</h2>\n";
     if (j["unexplained"].empty())
         h << "<p>None: after the findings, no covariate still explains the residuals.</p>\n";
@@ -227,13 +236,41 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
           << fmt(double(t["p_value"]), "%.2g") << "</td><td>" << fmt(double(t["p_adjusted"]), "%.2g") << "</td><td>"
           << fmt(100 * double(t["share"]), "%.2f%%") << "</td><td>" << fmt(double(t["design_effect"]), "%.2f") << "</td></tr>\n";
     h << "</table>\n";
+}
+
+} // namespace
+
+void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const diagnose::Diagnosis &d) {
+    AtomicOutput out(folder, true);
+    std::vector<SimGrids> sims;
+    std::vector<std::string> names;
+    for (const auto &st : d.stages) {
+        sims.push_back(P.simulate(st.model, st.albedo));
+        names.push_back(st.effect.empty() ? "baseline" : "+ " + st.effect);
+    }
+    const std::vector<Covariate> covs = covariates(P, sims);
+    residual_figures(out.path(), P, sims, names, covs);
+    range_figures(out.path(), P, d, names);
+    const auto &j = d.report;
+    const bool beam_plot = beam_figure(out.path(), j);
+    std::ofstream h(out.path() / "report.html");
+    h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())
+      << "</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:auto}img{max-width:100%}td,th{padding:2px 8px;text-align:right}"
+         "</style></head><body>\n";
+    h << "<h1>Diagnosis: " << html(j["material"].get<std::string>()) << "</h1>\n";
+    h << "<p>Baseline: <span id=\"family\">" << html(j["baseline"]["family"].get<std::string>()) << "</span>, roughness "
+      << fmt(double(j["baseline"]["roughness"])) << ", per-cell albedo, datasheet sensor, nominal poses. Held-out RMS "
+      << fmt(double(j["baseline"]["heldout_rmse"])) << " (" << html(j["rmse_units"].get<std::string>()) << ").</p>\n";
+    findings_html(h, j);
+    beam_html(h, j, beam_plot);
+    unexplained_html(h, j);
     h << "<h2>Residuals, before and after each finding</h2>\n<p>Mean of (measured - simulated) / noise per bin; grey is the baseline, "
          "the thick line the final model.</p>\n";
     for (const auto &cv : covs) h << "<p><img src=\"" << cv.file << "\" alt=\"residual by " << html(cv.label) << "\"></p>\n";
     h << "<h2>Range residuals, before and after each finding</h2>\n<p>Mean of each return's measured range less the range at which "
          "its ray meets the model's plane (each step's median taken off), in mm, by where the ray meets the nominal plane. A "
          "turntable offset tilts the plane along u, a holder tilt along v.</p>\n";
-    for (const auto &f : range_figs) h << "<p><img src=\"" << f.file << "\" alt=\"range residual by " << html(f.label) << "\"></p>\n";
+    for (const auto &f : kRangeFigures) h << "<p><img src=\"" << f.file << "\" alt=\"range residual by " << html(f.label) << "\"></p>\n";
     h << "<p>Everything above is in <a href=\"diagnosis.json\">diagnosis.json</a>.</p>\n</body></html>\n";
     h.close();
     if (!h) fail(ErrorKind::io, folder / "report.html", "write failed");
