@@ -6,6 +6,7 @@
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 #include <fitmat/core/limits.h>
+#include <fitmat/core/option_rules.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/identifier.h>
@@ -13,6 +14,7 @@
 #include <fitmat/grid/grid_spec.h>
 #include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/fit/fit.h>
+#include <fitmat/fit/fit_scan.h>
 #include <fitmat/fit/calibrate.h>
 #include <fitmat/fit/base_problem.h>
 #include <fitmat/simulate/scan_material.h>
@@ -21,6 +23,7 @@
 #include <fitmat/grid/metrics.h>
 #include <fitmat/model/bsdf.h>
 #include <fitmat/report/diagnosis_report.h>
+#include <fitmat/report/fit_json.h>
 #include <fitmat/report/fit_report.h>
 #include <fitmat/report/grid_figures.h>
 #include <fitmat/scan/dataset.h>
@@ -218,9 +221,8 @@ fitmat::FitOptions fit_options(const fm_fit_options *options, bool *correct = nu
     const fm_fit_options o = versioned<fm_fit_options>(options, FM_FIT_OPTIONS_INIT);
     if (correct) *correct = o.correct != 0;
     if (!fitmat::valid_grid_size(o.grid)) throw ArgError{"options.grid must be " + fitmat::grid_size_range()};
-    if (o.folds < 0 || o.folds == 1) throw ArgError{"options.folds must be 0 or 2 and more"};
-    if (!(o.smoothing_deg <= 45)) throw ArgError{"options.smoothing_deg must be at most 45 (degrees; < 0: the held-out best)"};
-    if (o.smoothing_deg < 0 && o.folds < 2) throw ArgError{"options.smoothing_deg < 0 (the held-out best) needs options.folds of 2 or more"};
+    if (auto e = fitmat::rules::folds(o.folds, true); !e.empty()) throw ArgError{"options.folds " + e};
+    if (auto e = fitmat::rules::smoothing_deg(o.smoothing_deg, o.folds); !e.empty()) throw ArgError{"options.smoothing_deg " + e};
     fitmat::FitOptions f;
     f.grid = o.grid;
     const int encoding = raw_enum(o.encoding);
@@ -249,11 +251,11 @@ void need_grid(int n) {
 
 // What fm_fit and fm_fit_folder run: with options.correct a diagnosis first, then the fit
 // under the corrections it found.
-using FitRun = fitmat::diagnose::FittedScan;
+using FitRun = fitmat::FittedScan;
 FitRun run_fit(fm_context *ctx, const fm_scan *scan, const fm_fit_options *options) {
     bool correct = false;
     fitmat::FitOptions f = fit_options(options, &correct);
-    return fitmat::diagnose::fit_scan(scan->dataset, f, correct, correct, *ctx->engine, progress_of(ctx, ""));
+    return fitmat::fit_scan(scan->dataset, f, correct, correct, *ctx->engine, progress_of(ctx, ""));
 }
 
 char *copy_string(const std::string &s) {
@@ -461,7 +463,7 @@ fm_status fm_fit(fm_material **out, char **report_json, fm_context *ctx, const f
         need_handle(scan, "scan");
         need_options(options, "options");
         FitRun r = run_fit(ctx, scan, options);
-        char *text = report_json ? copy_string(r.fit.report.dump(1)) : nullptr;
+        char *text = report_json ? copy_string(fitmat::report::fit_json(r.fit).dump(1)) : nullptr;
         auto m = std::make_unique<fm_material>();
         m->material = std::move(r.fit.material);
         track(m.get());
@@ -478,7 +480,7 @@ fm_status fm_fit_folder(char **report_json, fm_context *ctx, const fm_scan *scan
         need_options(options, "options");
         need(out_folder, "out_folder is NULL");
         const FitRun r = run_fit(ctx, scan, options);
-        char *text = report_json ? copy_string(r.fit.report.dump(1)) : nullptr;
+        char *text = report_json ? copy_string(fitmat::report::fit_json(r.fit).dump(1)) : nullptr;
         try {
             fitmat::report::write_fit_folder(out_folder, r.fit, &r.diagnosis);
         } catch (...) {
@@ -664,8 +666,8 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         need_options(options, "options");
         const fm_diagnose_options o = versioned<fm_diagnose_options>(options, FM_DIAGNOSE_OPTIONS_INIT);
         if (!fitmat::valid_grid_size(o.grid)) throw ArgError{"options.grid must be " + fitmat::grid_size_range()};
-        if (o.folds < 2 || o.folds > 30) throw ArgError{"options.folds must be 2..30"};
-        if (!(o.min_gain >= 0 && o.min_gain < 1)) throw ArgError{"options.min_gain must be 0..1"};
+        if (auto e = fitmat::rules::folds(o.folds, false); !e.empty()) throw ArgError{"options.folds " + e};
+        if (auto e = fitmat::rules::min_gain(o.min_gain); !e.empty()) throw ArgError{"options.min_gain " + e};
         fitmat::diagnose::Options d;
         d.grid = o.grid;
         d.folds = o.folds;

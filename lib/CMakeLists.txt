@@ -33,6 +33,7 @@ add_library(fitmat_core
   fitmat/report/heatmap.cpp
   fitmat/report/grid_figures.cpp
   fitmat/report/fit_report.cpp
+  fitmat/report/fit_json.cpp
   fitmat/report/diagnosis_report.cpp
   fitmat/synth/materials.cpp
   fitmat/synth/measured.cpp
@@ -52,8 +53,9 @@ add_library(fitmat_core
   fitmat/fit/base_problem.cpp
   fitmat/simulate/scan_material.cpp
   fitmat/simulate/evaluate_hits.cpp
-  fitmat/fit/corrections.cpp
+  fitmat/model/corrections.cpp
   fitmat/fit/calibrate.cpp
+  fitmat/fit/fit_scan.cpp
   fitmat/batch/batch.cpp
   fitmat/export/identifier.cpp
   fitmat/diagnose/model.cpp

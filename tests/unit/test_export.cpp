@@ -4,6 +4,7 @@
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/fit.h>
 #include <fitmat/grid/metrics.h>
+#include <fitmat/report/fit_json.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/synth.h>
 
@@ -153,7 +154,7 @@ TEST_CASE("a fitted material loads back and reproduces its fitted grids within t
     auto engine = make_cpu_engine();
     FitResult r = fit_dataset(d, fo, *engine);
     TempDir dir;
-    write_material(dir / "mat", r.material, {{"fit.json", r.report.dump()}});
+    write_material(dir / "mat", r.material, {{"fit.json", report::fit_json(r).dump()}});
     Material back = read_material(dir / "mat");
     Layout L = make_layout(d.experiment, r.reference.spec);
     SimGrids a = simulate_material(*engine, L, r.material), b = simulate_material(*engine, L, back);
@@ -162,7 +163,7 @@ TEST_CASE("a fitted material loads back and reproduces its fitted grids within t
         CHECK(b.power[i] == Approx(a.power[i]).epsilon(1e-6));  // the same u8 codes come back
     }
     // Noiseless data: the in-sample relative error is small (u8: 1/255 steps).
-    CHECK(double(r.report["metrics"]["in_sample"]["mre"]) < 0.02);
+    CHECK(double(report::fit_json(r)["metrics"]["in_sample"]["mre"]) < 0.02);
 }
 
 TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches the grid search cheaply") {
@@ -180,9 +181,9 @@ TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches
         fo.folds = 0;                  // other encodings' own fits), to keep the test short
         FitResult r = fit_dataset(d, fo, *engine);
         INFO(mat.name);
-        CHECK(double(r.report["metrics"]["in_sample"]["mre"]) < 0.02);
+        CHECK(double(report::fit_json(r)["metrics"]["in_sample"]["mre"]) < 0.02);
         double grid_best = 0, nm_best = 0;
-        for (const auto &run : r.report["optimizers"]) {
+        for (const auto &run : report::fit_json(r)["optimizers"]) {
             if (run["algorithm"] == "grid") grid_best = run["reward"];
             else nm_best = std::max(nm_best, double(run["reward"]));
         }

@@ -2,6 +2,7 @@
 #include <fitmat/grid/grid_spec.h>
 
 #include <fitmat/core/atomic_output.h>
+#include <fitmat/core/option_rules.h>
 
 #include <nlohmann/json.hpp>
 
@@ -67,8 +68,8 @@ Runner add_diagnose(CLI::App &app) {
                 "Effects:\n" + list);
     return [a, known]() {
         if (!fitmat::valid_grid_size(a->o.grid)) throw CLI::ValidationError("--grid", "must be " + fitmat::grid_size_range());
-        if (a->o.folds < 2 || a->o.folds > 30) throw CLI::ValidationError("--folds", "must be 2..30");
-        if (!(a->o.min_gain >= 0 && a->o.min_gain < 1)) throw CLI::ValidationError("--min-gain", "must be 0..1");
+        if (auto e = fitmat::rules::folds(a->o.folds, false); !e.empty()) throw CLI::ValidationError("--folds", e);
+        if (auto e = fitmat::rules::min_gain(a->o.min_gain); !e.empty()) throw CLI::ValidationError("--min-gain", e);
         // Named before the scan is read, which may take a while.
         for (const auto &e : a->effects) {
             bool found = false;

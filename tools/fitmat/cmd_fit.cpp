@@ -1,5 +1,6 @@
 #include "commands.h"
 #include <fitmat/core/error.h>
+#include <fitmat/core/option_rules.h>
 #include <fitmat/grid/grid_spec.h>
 #include <fitmat/model/material.h>
 
@@ -41,7 +42,7 @@ fm_fit_options fit_options(const FitArgs &a, bool correct) {
     o.glossy = a.glossy.c_str();
     if (a.diffuse != "fujii" && a.diffuse != "classic") throw CLI::ValidationError("--diffuse-model", "fujii or classic");
     o.classic_diffuse = a.diffuse == "classic";
-    if (a.folds < 0 || a.folds == 1) throw CLI::ValidationError("--folds", "0 (skip) or 2 and more");
+    if (auto why = fitmat::rules::folds(a.folds, true); !why.empty()) throw CLI::ValidationError("--folds", why);
     o.folds = a.folds;
     if (a.smoothing == "off") o.smoothing_deg = 0;
     else if (a.smoothing == "auto") o.smoothing_deg = -1;
@@ -51,9 +52,9 @@ fm_fit_options fit_options(const FitArgs &a, bool correct) {
         } catch (const std::exception &) {
             throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
         }
-        if (!(o.smoothing_deg >= 0 && o.smoothing_deg <= 45)) throw CLI::ValidationError("--smoothing", "0..45 degrees");
+        if (!(o.smoothing_deg >= 0)) throw CLI::ValidationError("--smoothing", "off, auto or a width in degrees");
     }
-    if (a.smoothing == "auto" && a.folds < 2) throw CLI::ValidationError("--smoothing", "auto needs --folds of 2 or more");
+    if (auto why = fitmat::rules::smoothing_deg(o.smoothing_deg, a.folds); !why.empty()) throw CLI::ValidationError("--smoothing", why);
     o.correct = correct ? 1 : 0;
     if (a.base != "physical" && a.base != "single") throw CLI::ValidationError("--base", "physical or single");
     o.single_base = a.base == "single" ? 1 : 0;

@@ -3,6 +3,7 @@
 #include <fitmat/core/error.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/export/identifier.h>
+#include <fitmat/fit/fit_scan.h>
 #include <fitmat/model/bsdf.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/report/fit_report.h>
@@ -227,7 +228,7 @@ Outcome fit_one(const Item &item, const fs::path &out_root, const Options &o, En
         remove_stale_temporaries(out_root, item.name);
         Dataset d = read_dataset(item.dataset);
         // The diagnosis first: its sensor and geometry findings correct the fit.
-        diagnose::FittedScan run = diagnose::fit_scan(d, o.fit, o.diagnose, o.correct, engine, [&](const std::string &s, double x) {
+        FittedScan run = fit_scan(d, o.fit, o.diagnose, o.correct, engine, [&](const std::string &s, double x) {
             say(s.rfind("diagnose: ", 0) == 0 ? s : "fit: " + s, x);
         });
         diagnose::ForFit &dg = run.diagnosis;

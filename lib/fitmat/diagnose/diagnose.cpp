@@ -3,6 +3,7 @@
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/engine/layout.h>
 #include <fitmat/core/error.h>
+#include <fitmat/core/option_rules.h>
 #include <fitmat/core/minimize.h>
 #include <fitmat/model/bsdf.h>
 
@@ -22,9 +23,6 @@
 
 namespace fitmat::diagnose {
 
-namespace {
-
-using Clock = std::chrono::steady_clock;
 // The baseline's sensor: the datasheet's ceiling, the survivors' speckle bias from the
 // returns' spread (fm/sensor.h), no threshold, the nominal geometry.
 Model datasheet_model(const Problem &P) {
@@ -35,6 +33,9 @@ Model datasheet_model(const Problem &P) {
     return m;
 }
 
+namespace {
+
+using Clock = std::chrono::steady_clock;
 double since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
 
 // The intervals of geometry_search's first grid over a geometric knob's range, and those
@@ -1181,7 +1182,8 @@ nlohmann::json Selection::report() const {
 } // namespace
 
 Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
-    if (o.folds < 2) throw Error(ErrorKind::bad_input, "diagnose: --folds must be 2 or more");
+    if (auto e = rules::folds(o.folds, false); !e.empty()) throw Error(ErrorKind::bad_input, "diagnose: folds " + e);
+    if (auto e = rules::min_gain(o.min_gain); !e.empty()) throw Error(ErrorKind::bad_input, "diagnose: min_gain " + e);
     return Selection(P, o, progress).run();
 }
 
@@ -1199,35 +1201,6 @@ ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progre
     ForFit r;
     r.problem = std::make_unique<Problem>(d, grid, engine, o.simulation);
     r.diagnosis = diagnose(*r.problem, o, progress);
-    return r;
-}
-
-FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool correct, Engine &engine, const Progress &progress) {
-    auto say = [&](const std::string &prefix) {
-        return [&progress, prefix](const std::string &s, double x) { if (progress) progress(prefix + s, x); };
-    };
-    FittedScan r;
-    check_grid_against_beams(d.experiment, f.grid, d.folder);   // before minutes of diagnosis
-    if (run_diagnosis) {
-        r.diagnosis = diagnose_for_fit(d, f.grid, engine, say("diagnose: "));
-        if (correct) f.corrections = corrections(r.diagnosis.diagnosis);
-    }
-    if (f.base == BaseMode::physical) {
-        std::unique_ptr<Problem> own;
-        if (!r.diagnosis.problem) own = std::make_unique<Problem>(d, f.grid, engine, Options::default_simulation());
-        Problem &P = r.diagnosis.problem ? *r.diagnosis.problem : *own;
-        // The sensor and geometry the physical model is fitted under: the diagnosis
-        // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
-        // corrections the fit applies.
-        Model sensor = datasheet_model(P);
-        sensor.apply(f.corrections);
-        if (progress) progress("physical base", 0);
-        PhysicalOptions po;
-        po.classic_diffuse = f.classic_diffuse;
-        po.folds = std::max(2, f.folds);
-        f.physical = fit_physical_base(P, sensor, po, &f.physical_report);
-    }
-    r.fit = fit_dataset(d, f, engine, say(""));
     return r;
 }
 

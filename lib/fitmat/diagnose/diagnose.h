@@ -7,7 +7,7 @@
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/diagnose/unexplained.h>
 #include <fitmat/engine/engine.h>
-#include <fitmat/fit/fit.h>
+#include <fitmat/model/corrections.h>
 #include <fitmat/scan/dataset.h>
 
 #include <nlohmann/json.hpp>
@@ -94,15 +94,10 @@ struct ForFit {
 };
 ForFit diagnose_for_fit(const Dataset &dataset, int grid, Engine &engine, const Progress &progress = {});
 
-// `fitmat fit` whole: with `diagnose` a diagnosis first (ForFit), whose sensor and
-// geometry findings correct the fit when `correct`; with options.base physical the
-// sample's physical model (physical_base.h) fitted under those corrections; then the fit.
-struct FittedScan {
-    ForFit diagnosis;                  // empty problem when not diagnosed
-    FitResult fit;
-};
-FittedScan fit_scan(const Dataset &dataset, FitOptions options, bool diagnose, bool correct, Engine &engine,
-                    const Progress &progress = {});
+// The baseline's sensor and geometry: the datasheet's ceiling (max_digits), the
+// survivors' speckle bias from the returns' spread (fm/sensor.h), no threshold, the
+// nominal poses.
+Model datasheet_model(const Problem &problem);
 
 // The corrections of a diagnosis's findings about the sensor and the geometry, from its
 // final model, for the fit. Empty when it found none.

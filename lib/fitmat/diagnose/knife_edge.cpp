@@ -165,7 +165,7 @@ public:
     explicit Geometry(const Experiment &e) : e_(e) {}
 
     // The poses turned by a turntable offset, the sample tilted about its own +u axis first
-    // (as fit/corrections.cpp applies a holder tilt), deg.
+    // (as model/corrections.cpp applies a holder tilt), deg.
     void set_pose(double offset_deg, double tilt_deg) {
         to_sample_.clear();
         const glm::dmat4 tilt = glm::rotate(glm::dmat4(1), glm::radians(tilt_deg), glm::dvec3(1, 0, 0));

@@ -6,7 +6,7 @@
 #pragma once
 
 #include <fitmat/engine/engine.h>
-#include <fitmat/fit/corrections.h>
+#include <fitmat/model/corrections.h>
 
 #include <nlohmann/json.hpp>
 

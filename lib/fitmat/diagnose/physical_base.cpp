@@ -106,16 +106,23 @@ std::vector<double> held_out(Problem &P, const Model &sensor, const std::vector<
     return out;
 }
 
-nlohmann::json shape_json(const Shape &s, double value) {
-    nlohmann::json j = {{"family", bsdf_family(s.family).name}, {"roughness", clamp_rough(s.family, s.roughness)}};
-    if (s.lobe_ratio > 0)
-        j["lobe"] = {{"family", bsdf_family(kLobeFamily).name}, {"weight", std::min(1.0, s.lobe_ratio * value)}, {"roughness", s.lobe_roughness}};
-    return j;
+// A candidate shape as a base, at the flat field's tint `value`.
+PhysicalBase as_base(const Shape &s, double value) {
+    PhysicalBase b;
+    b.family = s.family;
+    b.value = value;
+    b.roughness = clamp_rough(s.family, s.roughness);
+    if (s.lobe_ratio > 0) {
+        b.lobe_family = kLobeFamily;
+        b.lobe_weight = std::min(1.0, s.lobe_ratio * value);
+        b.lobe_roughness = s.lobe_roughness;
+    }
+    return b;
 }
 
 } // namespace
 
-PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOptions &o, nlohmann::json *report) {
+PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOptions &o, PhysicalFitReport *report) {
     const std::uint32_t diffuse = o.classic_diffuse ? kernel::FM_DIFFUSE_CLASSIC : kernel::FM_DIFFUSE_FUJII;
     // The start albedo: a diffuse body's, profiled once from a flat field.
     std::vector<float> albedo(std::size_t(P.cells()), 0.5f);
@@ -170,13 +177,7 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     }
     out.from = "physical fit";
     if (report)
-        *report = {{"without_lobe", shape_json(a.shape, value)}, {"with_lobe", shape_json(b.shape, value)},
-                   {"chi2_power", {{"without_lobe", a.chi2}, {"with_lobe", b.chi2}}},
-                   {"heldout_chi2_power", {{"without_lobe", h[0]}, {"with_lobe", h[1]}}},
-                   {"lobe_heldout_gain", gain}, {"min_lobe_gain", o.min_lobe_gain}, {"lobe_kept", keep_lobe}, {"folds", o.folds},
-                   {"rule", "each family alone and a diffuse body with a GGX lobe, fitted by batched grids to the power residuals "
-                            "with the per-cell albedo profiled; the lobe is kept when its k-fold held-out power chi^2 (albedo "
-                            "profiled on the other steps) is at least min_lobe_gain below the best family alone"}};
+        *report = {as_base(a.shape, value), as_base(b.shape, value), a.chi2, b.chi2, h[0], h[1], gain, o.min_lobe_gain, keep_lobe, o.folds};
     return out;
 }
 

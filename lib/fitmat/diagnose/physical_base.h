@@ -6,9 +6,7 @@
 #pragma once
 
 #include <fitmat/diagnose/problem.h>
-#include <fitmat/fit/fit.h>
-
-#include <nlohmann/json.hpp>
+#include <fitmat/model/material.h>
 
 namespace fitmat::diagnose {
 
@@ -22,10 +20,20 @@ struct PhysicalOptions {
     int budget = 60;                // Nelder-Mead evaluations per refinement
 };
 
+// How fit_physical_base chose (fit.json's bases.physical.fitted).
+struct PhysicalFitReport {
+    PhysicalBase without_lobe, with_lobe;   // the best of each kind, at the flat field's tint
+    double chi2_without_lobe = 0, chi2_with_lobe = 0;                   // in-sample power chi^2
+    double heldout_chi2_without_lobe = 0, heldout_chi2_with_lobe = 0;   // k-fold over steps
+    double lobe_heldout_gain = 0, min_lobe_gain = 0;
+    bool lobe_kept = false;
+    int folds = 0;
+};
+
 // `sensor` carries the sensor and geometry the fit simulates under (its corrections);
 // family, roughness and lobe are what this fits. `report` (optional) gets the candidates'
 // scores and the choice.
 PhysicalBase fit_physical_base(Problem &problem, const Model &sensor, const PhysicalOptions &options,
-                               nlohmann::json *report = nullptr);
+                               PhysicalFitReport *report = nullptr);
 
 } // namespace fitmat::diagnose

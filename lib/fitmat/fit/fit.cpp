@@ -31,10 +31,6 @@ std::string fixed(double x, int digits) {
     return b;
 }
 
-nlohmann::json metrics_json(const GridMetrics &m) {
-    return {{"mae_w", m.mean_mae}, {"mre", m.mean_mre}, {"rmse_w", m.mean_rmse}, {"reward", m.reward}, {"step_limit", m.step_limit}};
-}
-
 // A material's base as the fit simulates it: no detection threshold and no ceiling, since
 // the factors carry what the reference kept (section 4.2), unless a diagnosis found them
 // (the corrections): then the factors carry only what the sample did.
@@ -99,15 +95,6 @@ Material physical_material(const std::string &name, int grid, const PhysicalBase
     return m;
 }
 
-nlohmann::json base_json(const Material &m) {
-    nlohmann::json j = {{"family", bsdf_family(m.family).name}, {"mdl", bsdf_family(m.family).mdl}, {"value", m.value}, {"roughness", m.roughness}};
-    if (m.has_lobe())
-        j["lobe"] = {{"family", bsdf_family(m.lobe_family).name}, {"mdl", bsdf_family(m.lobe_family).mdl}, {"weight", m.lobe_weight},
-                     {"roughness", m.lobe_roughness}};
-    j["kind"] = m.cell_scale.empty() ? "single" : "physical";
-    return j;
-}
-
 // Gaussian smoothing of every cell's factor curve along the angle, sigma in degrees.
 FactorTable smooth(const FactorTable &t, double sigma_deg) {
     if (sigma_deg <= 0) return t;
@@ -163,10 +150,10 @@ GridSet only_steps(const GridSet &g, const std::function<bool(int)> &keep) {
 
 // Held-out error, k-fold over steps: the factors of each fold are built without its
 // steps (the resampling bridges their angles) and scored on them alone, for each
-// smoothing width. Returns per width the pooled {mre, rmse} over folds.
-nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, const Material &m, const SimGrids &base_sim,
-                        Encoding enc, int folds, const std::vector<double> &widths, const Corrections &c) {
-    nlohmann::json out = nlohmann::json::array();
+// smoothing width. Returns per width the mean {mre, rmse} over folds.
+std::vector<SmoothingScore> held_out(Engine &engine, const Layout &L, const GridSet &ref, const Material &m, const SimGrids &base_sim,
+                                     Encoding enc, int folds, const std::vector<double> &widths, const Corrections &c) {
+    std::vector<SmoothingScore> out;
     std::vector<FactorTable> fold_factors;
     for (int f = 0; f < folds; ++f)
         fold_factors.push_back(fit_factors(engine, L, only_steps(ref, [&](int s) { return s % folds != f; }), m, base_sim, c));
@@ -184,7 +171,7 @@ nlohmann::json held_out(Engine &engine, const Layout &L, const GridSet &ref, con
             rmse += gm.mean_rmse;
             ++n;
         }
-        out.push_back({{"smoothing_deg", w}, {"mre", n ? mre / n : kNoValue}, {"rmse_w", n ? rmse / n : kNoValue}});
+        out.push_back({w, n ? mre / n : kNoValue, n ? rmse / n : kNoValue});
     }
     return out;
 }
@@ -205,29 +192,23 @@ double true_reward(Engine &engine, const Layout &L, const GridSet &ref, Material
     return compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit).reward;
 }
 
-struct BaseSummary {
-    nlohmann::json json;
-    double clipped_share = 0, heldout_mre = kNoValue;
-};
-
 // A base's material at a glance: its factors through the pipeline, stored under the
 // encoding, simulated and scored in-sample; and, with folds, its unsmoothed k-fold
 // held-out error.
-BaseSummary summarize(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc, int folds, const Corrections &c) {
-    BaseSummary out;
+BaseScore summarize(Engine &engine, const Layout &L, const GridSet &ref, Material m, Encoding enc, int folds, const Corrections &c) {
+    BaseScore out;
+    out.base = m;
     ParamSet p = material_params(m, c);
     SimGrids base_sim = engine.simulate(L, {&p, 1}, nullptr);
     EncodingCost cost;
     store_factors(m, fit_factors(engine, L, ref, m, base_sim, c), enc, &cost);
     SimGrids sim = simulate_material(engine, L, m, c);
-    GridMetrics gm = compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit);
-    GridMetrics bo = compare_power(ref.power, std::span<const float>(base_sim.power), ref.cells(), ref.step_limit);
+    out.in_sample = compare_power(ref.power, std::span<const float>(sim.power), ref.cells(), ref.step_limit);
+    out.base_only = compare_power(ref.power, std::span<const float>(base_sim.power), ref.cells(), ref.step_limit);
     out.clipped_share = cost.clipped_share;
-    out.json = {{"in_sample", metrics_json(gm)}, {"base_only", metrics_json(bo)}, {"clipped_share", cost.clipped_share}};
     if (folds >= 2) {
-        nlohmann::json h = held_out(engine, L, ref, m, base_sim, enc, folds, {0.0}, c);
-        out.heldout_mre = h[0]["mre"];
-        out.json["held_out"] = {{"folds", folds}, {"mre", h[0]["mre"]}, {"rmse_w", h[0]["rmse_w"]}};
+        const SmoothingScore h = held_out(engine, L, ref, m, base_sim, enc, folds, {0.0}, c)[0];
+        out.held_out = HeldOutScore{folds, h.mre, h.rmse_w};
     }
     return out;
 }
@@ -289,7 +270,7 @@ private:
     void factors();
     void held_out_and_smoothing();
     void encodings_and_own_fits();
-    nlohmann::json own_fit(Encoding enc);
+    EncodingScore::OwnFit own_fit(Encoding enc, const EncodingScore &score);
     void report();
 
     const Dataset &d;
@@ -302,14 +283,10 @@ private:
     std::optional<Layout> L;
     ParamSet base;
     GridSearchSpec spec;
-    nlohmann::json runs = nlohmann::json::array(), finalists = nlohmann::json::array(), bases = nlohmann::json::object(),
-                   heldout = nullptr, encodings = nlohmann::json::object();
+    FitSummary &sum = r.summary;
     std::uint32_t best_family = 0;
     double best_value = 0, best_rough = 0;
-    std::string chosen_by;
-    GridMetrics base_only;
     Factors f;
-    double smoothing = 0;
 };
 
 FitResult FitRun::run() {
@@ -359,23 +336,20 @@ void FitRun::single_base_search() {
     say("grid search", 0);
     r.search = grid_search(engine, *L, r.reference, base, spec, [&](double x) { say("grid search", x); });
     const int budget = std::max(8, int(o.optimizer_share * double(r.search.evaluations)) / int(spec.families.size()));
-    runs.push_back({{"algorithm", "grid"}, {"family", bsdf_family(r.search.best_family).name}, {"value", r.search.best_value},
-                    {"roughness", r.search.best_roughness}, {"reward", r.search.best_reward},
-                    {"evaluations", r.search.evaluations}, {"seconds", r.search.seconds}});
+    sum.optimizers.push_back({"grid", r.search.best_family, r.search.best_value, r.search.best_roughness, r.search.best_reward,
+                              long(r.search.evaluations), r.search.seconds});
     std::vector<Candidate> candidates = top_of_grid(r.search, kCandidatesPerFamily);
     for (std::uint32_t fam : spec.families) {
         say(o.optimizer + " " + bsdf_family(fam).name, 0);
         OptimizerRun run = optimize_base(engine, *L, r.reference, base, fam, o.optimizer, o.starts, budget, o.encoding);
-        runs.push_back({{"algorithm", run.algorithm}, {"family", bsdf_family(fam).name}, {"value", run.value},
-                        {"roughness", run.roughness}, {"reward", run.reward}, {"evaluations", run.evaluations},
-                        {"seconds", run.seconds}});
+        sum.optimizers.push_back({run.algorithm, fam, run.value, run.roughness, run.reward, long(run.evaluations), run.seconds});
         candidates.push_back({fam, run.value, run.roughness, run.algorithm});
     }
     say("choosing the base", 0);
     best_family = candidates.front().family;
     best_value = candidates.front().value, best_rough = candidates.front().roughness;
     double best_reward = -1;
-    chosen_by = candidates.front().by;
+    sum.chosen_by = candidates.front().by;
     for (const Candidate &c : candidates) {
         Material trial;
         trial.name = e.material;
@@ -384,15 +358,14 @@ void FitRun::single_base_search() {
         trial.value = float(c.value);
         trial.roughness = float(c.roughness);
         double reward = true_reward(engine, *L, r.reference, trial, o.encoding, corr);
-        say("choosing the base", double(finalists.size() + 1) / double(candidates.size()));
-        finalists.push_back({{"family", bsdf_family(c.family).name}, {"value", c.value}, {"roughness", c.roughness}, {"from", c.by},
-                             {"material_reward", reward}});
+        say("choosing the base", double(sum.finalists.size() + 1) / double(candidates.size()));
+        sum.finalists.push_back({c.family, c.value, c.roughness, c.by, reward});
         if (reward > best_reward) {
             best_reward = reward;
             best_family = c.family;
             best_value = c.value;
             best_rough = c.roughness;
-            chosen_by = c.by;
+            sum.chosen_by = c.by;
         }
     }
 }
@@ -403,28 +376,25 @@ void FitRun::single_base_search() {
 void FitRun::choose_base() {
     const Material single = single_base(e.material, o.grid, best_family, best_value, best_rough);
     Material chosen_base = single;
-    std::string base_reason = "--base single";
-    if (o.base == BaseMode::physical && !o.physical) base_reason = "no physical model was fitted";
+    BaseComparison &b = sum.bases;
+    b.why = "--base single";
+    if (o.base == BaseMode::physical && !o.physical) b.why = "no physical model was fitted";
     if (o.base == BaseMode::physical && o.physical) {
         say("physical base", 0);
         const Material phys = physical_material(e.material, o.grid, *o.physical);
-        const BaseSummary ps = summarize(engine, *L, r.reference, phys, o.encoding, o.folds, corr);
-        const BaseSummary ss = summarize(engine, *L, r.reference, single, o.encoding, o.folds, corr);
-        bases = {{"physical", ps.json}, {"single", ss.json}};
-        bases["physical"]["base"] = base_json(phys);
-        bases["physical"]["fitted"] = o.physical_report;
-        bases["single"]["base"] = base_json(single);
-        if (ps.clipped_share > 0 && ss.clipped_share == 0) {
-            base_reason = "the physical base's factors clip under " + encoding_name(o.encoding) + " and the single base's do not";
+        b.physical = summarize(engine, *L, r.reference, phys, o.encoding, o.folds, corr);
+        b.single = summarize(engine, *L, r.reference, single, o.encoding, o.folds, corr);
+        b.physical_fitted = o.physical_report;
+        if (b.physical->clipped_share > 0 && b.single->clipped_share == 0) {
+            b.why = "the physical base's factors clip under " + encoding_name(o.encoding) + " and the single base's do not";
         } else {
             chosen_base = phys;
-            base_reason = "the sample's physical model";
+            b.why = "the sample's physical model";
         }
-        if (o.folds >= 2 && std::isfinite(ps.heldout_mre) && std::isfinite(ss.heldout_mre))
-            bases["heldout_gain_of_physical"] = 1.0 - ps.heldout_mre / ss.heldout_mre;
+        if (b.physical->held_out && b.single->held_out && std::isfinite(b.physical->held_out->mre) && std::isfinite(b.single->held_out->mre))
+            b.heldout_gain_of_physical = 1.0 - b.physical->held_out->mre / b.single->held_out->mre;
     }
-    bases["chosen"] = chosen_base.cell_scale.empty() ? "single" : "physical";
-    bases["why"] = base_reason;
+    b.physical_chosen = !chosen_base.cell_scale.empty();
     r.material = chosen_base;
     r.material.encoding = o.encoding;
 }
@@ -434,26 +404,26 @@ void FitRun::factors() {
     say("factors", 0);
     ParamSet chosen = material_params(r.material, corr);
     r.base_grids = engine.simulate(*L, {&chosen, 1}, nullptr);
-    base_only = compare_power(r.reference.power, std::span<const float>(r.base_grids.power), r.reference.cells(), r.reference.step_limit);
+    sum.base_only = compare_power(r.reference.power, std::span<const float>(r.base_grids.power), r.reference.cells(), r.reference.step_limit);
     f.table = fit_factors(engine, *L, r.reference, r.material, r.base_grids, corr);
     f.from_data = compute_factors(r.reference, r.base_grids, 0, kTextureRows).from_data;
 }
 
 // Held-out error per smoothing width, and the smoothing it recommends (--smoothing auto).
 void FitRun::held_out_and_smoothing() {
-    smoothing = std::max(0.0, o.smoothing_deg);
+    sum.smoothing_deg = std::max(0.0, o.smoothing_deg);
     if (o.folds >= 2) {
         say("held-out error", 0);
-        nlohmann::json by = held_out(engine, *L, r.reference, r.material, r.base_grids, o.encoding, o.folds, kSmoothingCandidates, corr);
-        double best = INFINITY, best_w = 0;
-        for (const auto &h : by)
-            if (double(h["rmse_w"]) < best) { best = h["rmse_w"]; best_w = h["smoothing_deg"]; }
-        if (o.smoothing_deg < 0) smoothing = best_w;
-        heldout = {{"folds", o.folds}, {"by_smoothing", by}, {"best_smoothing_deg", best_w},
-                   {"unsmoothed_rmse_w", by[0]["rmse_w"]}, {"unsmoothed_mre", by[0]["mre"]}, {"best_rmse_w", best},
-                   {"smoothing_gain", 1.0 - best / double(by[0]["rmse_w"])}};
+        HeldOutBySmoothing h;
+        h.folds = o.folds;
+        h.by_smoothing = held_out(engine, *L, r.reference, r.material, r.base_grids, o.encoding, o.folds, kSmoothingCandidates, corr);
+        h.best_rmse_w = INFINITY;
+        for (const SmoothingScore &w : h.by_smoothing)
+            if (w.rmse_w < h.best_rmse_w) h.best_rmse_w = w.rmse_w, h.best_smoothing_deg = w.smoothing_deg;
+        if (o.smoothing_deg < 0) sum.smoothing_deg = h.best_smoothing_deg;
+        sum.held_out = std::move(h);
     }
-    f.table = smooth(f.table, smoothing);
+    f.table = smooth(f.table, sum.smoothing_deg);
 }
 
 // What the encoding costs: the chosen base under each encoding (clipping and quantisation
@@ -466,27 +436,32 @@ void FitRun::encodings_and_own_fits() {
         Material trial = m;
         store_factors(trial, f.table, enc, &cost);
         SimGrids sim = simulate_material(engine, *L, trial, corr);
-        GridMetrics gm = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
-        encodings[encoding_name(enc)] = {{"clipped_share", cost.clipped_share}, {"max_quantization", cost.max_quantization},
-                                         {"in_sample", metrics_json(gm)}};
+        EncodingScore score;
+        score.encoding = enc;
+        score.clipped_share = cost.clipped_share;
+        score.max_quantization = cost.max_quantization;
+        score.in_sample = compare_power(r.reference.power, std::span<const float>(sim.power), r.reference.cells(), r.reference.step_limit);
         if (enc == o.encoding) {
             m.factors = trial.factors;
             m.cell_scale = trial.cell_scale;
             r.material_grids = std::move(sim);
+            sum.in_sample = score.in_sample;
+            sum.reproduction.clipped_share = score.clipped_share;
         }
-        if (o.compare_encodings) encodings[encoding_name(enc)]["own_fit"] = own_fit(enc);
+        if (o.compare_encodings) score.own_fit = own_fit(enc, score);
+        sum.encodings.push_back(std::move(score));
     }
     if (o.compare_encodings) {
-        double u8 = encodings["u8"]["own_fit"]["in_sample"]["rmse_w"];
-        for (auto &[name, en] : encodings.items()) en["own_fit"]["gain_over_u8"] = 1.0 - double(en["own_fit"]["in_sample"]["rmse_w"]) / u8;
+        const double u8 = sum.encodings.front().own_fit->in_sample.mean_rmse;
+        for (EncodingScore &en : sum.encodings) en.own_fit->gain_over_u8 = 1.0 - en.own_fit->in_sample.mean_rmse / u8;
     }
 }
 
 // Under another encoding than the fit's: its own grid search's best and the main fit's
 // base compete on the material reward under that encoding.
-nlohmann::json FitRun::own_fit(Encoding enc) {
+EncodingScore::OwnFit FitRun::own_fit(Encoding enc, const EncodingScore &score) {
     const Material &m = r.material;
-    if (enc == o.encoding) return {{"base", base_json(m)}, {"in_sample", encodings[encoding_name(enc)]["in_sample"]}};
+    if (enc == o.encoding) return {m, score.in_sample, 0.0};
     say("fit for " + encoding_name(enc), 0);
     GridSearchSpec es = spec;
     es.encoding = enc;
@@ -503,46 +478,47 @@ nlohmann::json FitRun::own_fit(Encoding enc) {
         if (rw > other_best) { other_best = rw; other = t; }
     }
     ParamSet op = material_params(other, corr);
-    store_factors(other, smooth(fit_factors(engine, *L, r.reference, other, engine.simulate(*L, {&op, 1}, nullptr), corr), smoothing), enc);
+    store_factors(other, smooth(fit_factors(engine, *L, r.reference, other, engine.simulate(*L, {&op, 1}, nullptr), corr), sum.smoothing_deg), enc);
     SimGrids os = simulate_material(engine, *L, other, corr);
-    return {{"base", base_json(other)},
-            {"in_sample", metrics_json(compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(),
-                                                     r.reference.step_limit))}};
+    return {other, compare_power(r.reference.power, std::span<const float>(os.power), r.reference.cells(), r.reference.step_limit), 0.0};
 }
 
-// fit.json and the material's metadata: the metrics as recorded and corrected, whether the
-// material reproduces its scan (the paper's 2 %) and if not why, and the warnings.
+// The summary's last records and the material's metadata: the metrics as recorded and
+// corrected, whether the material reproduces its scan (the paper's 2 %) and if not why, and
+// the warnings.
 void FitRun::report() {
     Material &m = r.material;
-    const nlohmann::json &in_sample = encodings[encoding_name(o.encoding)]["in_sample"];
+    sum.corrections = corr;
+    sum.reflectance_absolute = e.sensor.radiometric_calibrated;
     // The material under the experiment as recorded, none of the corrections applied: what
     // a simulator that knows only the recorded poses and the datasheet would see.
-    nlohmann::json uncorrected = in_sample;
+    sum.in_sample_uncorrected = sum.in_sample;
     if (corr.any()) {
         const Layout nominal = make_layout(e, r.reference.spec, o.simulation);
         SimGrids us = simulate_material(engine, nominal, m, Corrections{});
-        uncorrected = metrics_json(compare_power(r.reference.power, std::span<const float>(us.power), r.reference.cells(), r.reference.step_limit));
+        sum.in_sample_uncorrected = compare_power(r.reference.power, std::span<const float>(us.power), r.reference.cells(), r.reference.step_limit);
     }
-    const double clipped = encodings[encoding_name(o.encoding)]["clipped_share"];
-    const double mre = in_sample["mre"];
-    nlohmann::json warnings = nlohmann::json::array();
+    const double clipped = sum.reproduction.clipped_share;
+    const double mre = sum.in_sample.mean_mre;
     if (clipped > 0)
-        warnings.push_back(fixed(100 * clipped, 3) + " % of the factor texels exceed what " +
-                           encoding_name(o.encoding) + " holds (" + (o.encoding == Encoding::floating ? "the cap of 64" : "1.0") +
-                           ") and were clipped");
-    const bool reproduces = std::isfinite(mre) && mre <= kReproduceMre;
-    std::string why;
-    if (!reproduces) {
-        if (clipped > 0) why = "factors clipped by the encoding";
-        else if (!std::isfinite(mre)) why = "no cell has a value within the step limit";
-        else why = "the factors cannot follow the scan between its windows (beams shared by neighbouring cells under eq. 3)";
-        warnings.push_back("the material does not reproduce its scan: in-sample MRE " + fixed(100 * mre, 2) +
-                           " % is above the paper's 2 % (" + why + ")");
+        sum.warnings.push_back(fixed(100 * clipped, 3) + " % of the factor texels exceed what " + encoding_name(o.encoding) + " holds (" +
+                               (o.encoding == Encoding::floating ? "the cap of 64" : "1.0") + ") and were clipped");
+    Reproduction &rp = sum.reproduction;
+    rp.mre = mre;
+    rp.reproduces = std::isfinite(mre) && mre <= kReproduceMre;
+    if (!rp.reproduces) {
+        if (clipped > 0) rp.why = "factors clipped by the encoding";
+        else if (!std::isfinite(mre)) rp.why = "no cell has a value within the step limit";
+        else rp.why = "the factors cannot follow the scan between its windows (beams shared by neighbouring cells under eq. 3)";
+        sum.warnings.push_back("the material does not reproduce its scan: in-sample MRE " + fixed(100 * mre, 2) +
+                               " % is above the paper's 2 % (" + rp.why + ")");
     }
     if (!e.sensor.radiometric_calibrated)
-        warnings.push_back("the scan has no sensor.radiometric_constant: the reflectances are relative (fitmat calibrate)");
+        sum.warnings.push_back("the scan has no sensor.radiometric_constant: the reflectances are relative (fitmat calibrate)");
+    if (!m.cell_scale.empty()) sum.chosen_by = "physical fit";
+    sum.measured_texels = double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size());
     m.metadata = {{"corrections", corr.json()},
-                  {"metrics", {{"in_sample_mre", in_sample["mre"]}, {"in_sample_rmse_w", in_sample["rmse_w"]}}},
+                  {"metrics", {{"in_sample_mre", sum.in_sample.mean_mre}, {"in_sample_rmse_w", sum.in_sample.mean_rmse}}},
                   {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"},
                   {"reflectance", e.sensor.radiometric_calibrated ? "absolute (calibrated radiometric constant)"
                                                                  : "relative (no calibrated radiometric constant)"},
@@ -552,27 +528,6 @@ void FitRun::report() {
     if (e.sensor.law == DigitsLaw::linear) m.metadata["sensor"]["digits_law"] = "linear";
     if (e.sensor.law == DigitsLaw::table)
         m.metadata["sensor"].update({{"digits_law", "table"}, {"table_digits", e.sensor.table_digits}, {"table_power_w", e.sensor.table_power_w}});
-    nlohmann::json chosen_json = base_json(m);
-    chosen_json["chosen_by"] = m.cell_scale.empty() ? chosen_by : std::string("physical fit");
-    r.report = {{"schema", "fitmat-fit/1"},
-                {"material", e.material},
-                {"grid", o.grid},
-                {"encoding", encoding_name(o.encoding)},
-                {"base", chosen_json},
-                {"bases", bases},
-                {"step_limit", r.reference.step_limit},
-                {"optimizers", runs},
-                {"finalists", finalists},
-                {"metrics", {{"base_only", metrics_json(base_only)}, {"in_sample", in_sample}, {"in_sample_uncorrected", uncorrected}}},
-                {"reproduction", {{"reproduces", reproduces}, {"mre", mre}, {"threshold_mre", kReproduceMre}, {"why", why},
-                                  {"clipped_share", clipped}}},
-                {"warnings", warnings},
-                {"reflectance", e.sensor.radiometric_calibrated ? "absolute" : "relative"},
-                {"encodings", encodings},
-                {"measured_texels", double(std::count(f.from_data.begin(), f.from_data.end(), 1)) / double(f.from_data.size())},
-                {"smoothing_deg", smoothing},
-                {"corrections", corr.json()},
-                {"held_out", heldout}};
 }
 
 } // namespace

@@ -3,9 +3,11 @@
 // and the material is scored in the paper's terms after encoding.
 #pragma once
 
+#include <fitmat/diagnose/physical_base.h>
 #include <fitmat/engine/engine.h>
+#include <fitmat/grid/metrics.h>
 #include <fitmat/model/material.h>
-#include <fitmat/fit/corrections.h>
+#include <fitmat/model/corrections.h>
 #include <fitmat/fit/factors.h>
 #include <fitmat/fit/grid_search.h>
 #include <fitmat/fit/optimize.h>
@@ -17,16 +19,6 @@
 #include <string>
 
 namespace fitmat {
-
-// A base with the sample's physical shape (diagnose/physical_base.h): the body's family,
-// tint and roughness, and a glossy lobe beside it (lobe_family FM_NO_LOBE: none).
-struct PhysicalBase {
-    std::uint32_t family = kernel::FM_DIFFUSE_FUJII;
-    double value = 1, roughness = 0;
-    std::uint32_t lobe_family = kernel::FM_NO_LOBE;
-    double lobe_weight = 0, lobe_roughness = 0;
-    std::string from;
-};
 
 enum class BaseMode {
     physical,   // the sample's physical model with per-cell albedo; the factors hold the residual
@@ -53,7 +45,7 @@ struct FitOptions {
     // the paper's single-family search runs beside it for comparison (fit.json "bases").
     BaseMode base = BaseMode::physical;
     std::optional<PhysicalBase> physical;
-    nlohmann::json physical_report;         // how the physical base was chosen, for fit.json
+    std::optional<diagnose::PhysicalFitReport> physical_report;   // how the physical base was chosen, for fit.json
 
     // Range samples on: the factors must reproduce a noisy reader's grids.
     static SimOptions default_simulation() {
@@ -63,9 +55,86 @@ struct FitOptions {
     }
 };
 
+// What a fit found and how it chose, record by record; report/fit_json.h writes it as
+// fit.json (docs/schemas/fit.schema.json).
+struct OptimizerRecord {
+    std::string algorithm;          // "grid" or the NLopt algorithm
+    std::uint32_t family = 0;
+    double value = 0, roughness = 0, reward = 0;   // reward 1/W (the paper's 1 / mean RMSE)
+    long evaluations = 0;
+    double seconds = 0;
+};
+struct FinalistRecord {
+    std::uint32_t family = 0;
+    double value = 0, roughness = 0;
+    std::string from;               // the search that proposed it
+    double material_reward = 0;     // 1/W, of the material it makes
+};
+struct HeldOutScore {
+    int folds = 0;
+    double mre = 0, rmse_w = 0;
+};
+// A base's material: in-sample, its base alone, its clipping, and unsmoothed held out.
+struct BaseScore {
+    Material base;
+    GridMetrics in_sample, base_only;
+    double clipped_share = 0;
+    std::optional<HeldOutScore> held_out;
+};
+// The physical base against the paper's single one (both set where a physical model was
+// fitted), and the choice.
+struct BaseComparison {
+    std::optional<BaseScore> physical, single;
+    std::optional<diagnose::PhysicalFitReport> physical_fitted;
+    std::optional<double> heldout_gain_of_physical;   // 1 - physical / single held-out MRE
+    bool physical_chosen = false;
+    std::string why;
+};
+struct SmoothingScore {
+    double smoothing_deg = 0, mre = 0, rmse_w = 0;
+};
+struct HeldOutBySmoothing {
+    int folds = 0;
+    std::vector<SmoothingScore> by_smoothing;   // the first unsmoothed
+    double best_smoothing_deg = 0, best_rmse_w = 0;
+};
+// The chosen base's factors stored under one encoding, and that encoding's own fit.
+struct EncodingScore {
+    Encoding encoding = Encoding::floating;
+    double clipped_share = 0, max_quantization = 0;
+    GridMetrics in_sample;
+    struct OwnFit {
+        Material base;
+        GridMetrics in_sample;
+        double gain_over_u8 = 0;   // 1 - RMSE / u8's own fit's RMSE
+    };
+    std::optional<OwnFit> own_fit;
+};
+struct Reproduction {
+    bool reproduces = false;   // in-sample MRE within kReproduceMre
+    double mre = 0;
+    std::string why;           // when it does not
+    double clipped_share = 0;
+};
+struct FitSummary {
+    std::string chosen_by;                     // the search that found the base, or "physical fit"
+    BaseComparison bases;
+    std::vector<OptimizerRecord> optimizers;   // the grid search, then one per family
+    std::vector<FinalistRecord> finalists;
+    GridMetrics base_only, in_sample, in_sample_uncorrected;   // uncorrected: under the experiment as recorded
+    Reproduction reproduction;
+    std::vector<std::string> warnings;
+    std::vector<EncodingScore> encodings;      // u8, u16, float
+    double measured_texels = 0;                // share of texels measured rather than extended
+    double smoothing_deg = 0;
+    bool reflectance_absolute = false;         // the scan's radiometric constant was calibrated
+    Corrections corrections;
+    std::optional<HeldOutBySmoothing> held_out;
+};
+
 struct FitResult {
     Material material;
-    nlohmann::json report;   // fit.json
+    FitSummary summary;      // fit.json: report/fit_json.h
     GridSet reference;
     GridSearchResult search;
     SimGrids base_grids, material_grids;   // the chosen base alone, and the encoded material

@@ -19,6 +19,16 @@ enum class Encoding { u8, u16, floating };
 Encoding parse_encoding(const std::string &name);   // "u8", "u16", "float"
 std::string encoding_name(Encoding e);
 
+// A base with the sample's physical shape (fitted by diagnose/physical_base.h): the body's family,
+// tint and roughness, and a glossy lobe beside it (lobe_family FM_NO_LOBE: none).
+struct PhysicalBase {
+    std::uint32_t family = kernel::FM_DIFFUSE_FUJII;
+    double value = 1, roughness = 0;
+    std::uint32_t lobe_family = kernel::FM_NO_LOBE;
+    double lobe_weight = 0, lobe_roughness = 0;
+    std::string from;
+};
+
 // f(theta) at cell c = factor_c(theta) (body(value, roughness) + lobe(lobe_weight,
 // lobe_roughness)), each term its family's retro form (shaders/fm/bsdf, libbsdf). With a lobe
 // or per-cell scales the module writes each cell's base as a df::normalized_mix of tint-1

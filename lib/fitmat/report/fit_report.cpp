@@ -1,4 +1,5 @@
 #include <fitmat/report/fit_report.h>
+#include <fitmat/report/fit_json.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/report/html.h>
@@ -79,7 +80,7 @@ void reward_maps(const fs::path &folder, const FitResult &r, std::vector<std::st
 } // namespace
 
 void write_fit_report(const fs::path &folder, const FitResult &r) {
-    const nlohmann::json &j = r.report;
+    const nlohmann::json j = fit_json(r);
     curves(folder / "report_curves.png", r, r.material_grids, "material");
     curves(folder / "report_base_curves.png", r, r.base_grids, "base alone");
     error_map(folder / "report_error_material.png", r, r.material_grids, "material");
@@ -151,7 +152,7 @@ void write_fit_thumbnail(const fs::path &file, const FitResult &r) { curves(file
 void write_fit_folder(const fs::path &dir, const FitResult &fit, const diagnose::ForFit *diagnosis,
                       const std::function<void(const fs::path &)> &also) {
     const bool diagnosed = diagnosis && diagnosis->problem;
-    std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit.report.dump(1) + "\n"}};
+    std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit_json(fit).dump(1) + "\n"}};
     if (diagnosed) files.emplace_back("diagnosis.json", diagnosis->diagnosis.report.dump(1) + "\n");
     write_material(dir, fit.material, files, [&](const fs::path &d) {
         write_fit_report(d, fit);

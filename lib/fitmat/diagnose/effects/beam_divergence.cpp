@@ -16,7 +16,7 @@ Effect beam_divergence_effect() {
     e.geometric = true;
     e.set = [](Model &m, std::span<const double> x) { m.divergence_mrad = x[0]; };
     e.get = [](const Model &m) { return std::vector<double>{m.divergence_mrad}; };
-    // Recorded, not applied to the factors (fit/corrections.h).
+    // Recorded, not applied to the factors (model/corrections.h).
     e.correct = [](const Model &m, Corrections &c) { c.measured_divergence_mrad = m.divergence_mrad; };
     e.active = [](const Model &m) { return m.divergence_mrad >= 0; };
     // Around the datasheet's value and up to eight times it, never past the range.

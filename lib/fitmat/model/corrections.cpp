@@ -1,4 +1,4 @@
-#include <fitmat/fit/corrections.h>
+#include <fitmat/model/corrections.h>
 
 #include <glm/gtc/matrix_transform.hpp>
 
