@@ -22,6 +22,8 @@
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/grid/metrics.h>
 #include <fitmat/model/bsdf.h>
+#include <fitmat/report/diagnosis_json.h>
+#include <fitmat/report/result_json.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/report/fit_json.h>
 #include <fitmat/report/fit_report.h>
@@ -497,7 +499,7 @@ fm_status fm_calibrate(char **result_json, fm_context *ctx, const fm_scan *panel
         *result_json = nullptr;
         need_handle(ctx, "ctx");
         need_handle(panel, "panel");
-        *result_json = copy_string(fitmat::calibrate(panel->dataset, *ctx->engine).json().dump(1));
+        *result_json = copy_string(fitmat::report::calibration_json(fitmat::calibrate(panel->dataset, *ctx->engine)).dump(1));
     });
 }
 
@@ -653,7 +655,9 @@ fm_status fm_compare(char **comparison_json, const fm_material *material, const 
         need_handle(material, "material");
         need_handle(measured, "measured");
         need_handle(simulated, "simulated");
-        *comparison_json = copy_string(fitmat::compare_scans(material->material, measured->dataset, simulated->dataset).dump(1));
+        *comparison_json = copy_string(
+            fitmat::report::comparison_json(material->material, fitmat::compare_scans(material->material, measured->dataset, simulated->dataset))
+                .dump(1));
     });
 }
 
@@ -677,7 +681,7 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         for (const auto &name : split_names(o.families)) d.families.push_back(fitmat::bsdf_family(name).id);
         fitmat::diagnose::Problem problem(scan->dataset, d.grid, *ctx->engine, d.simulation);
         const auto r = fitmat::diagnose::diagnose(problem, d, progress_of(ctx, ""));
-        std::string text = r.report.dump(1);
+        std::string text = fitmat::report::diagnosis_json(r).dump(1);
         if (o.report_folder) fitmat::report::write_diagnosis_report(o.report_folder, problem, r);
         *findings_json = copy_string(text);
     });

@@ -34,6 +34,8 @@ add_library(fitmat_core
   fitmat/report/grid_figures.cpp
   fitmat/report/fit_report.cpp
   fitmat/report/fit_json.cpp
+  fitmat/report/diagnosis_json.cpp
+  fitmat/report/result_json.cpp
   fitmat/report/diagnosis_report.cpp
   fitmat/synth/materials.cpp
   fitmat/synth/measured.cpp

@@ -4,13 +4,15 @@ one sensor or geometric effect of a drawn strength, and writes what the diagnosi
 and geometry candidate's free-shape test.
 
     studies/diagnosis_rates.py OUT.json [--grid 8] [--seeds 1] [--only NAME,...] [--fitmat PATH]
-                               [--effect NAME:LO:HI[:positive]] [--synth "ARGS"]
+                               [--effect NAME:LO:HI[:positive] ...] [--synth "ARGS"]
 
 The scans come from fitmat synth --material measured:NAME: real measured shapes that no
 family of the diagnosis shares, under synth's sensor. With --effect, each scan hides NAME with
 a strength drawn uniformly from [LO, HI] with a random sign, or positive with :positive (a
 ceiling; Python's random, seeded by the scan's seed and shape, so a run repeats); it counts as detected when NAME is named within
-three of its own standard errors of the truth, or 0.2 of its unit. --synth passes further options
+three of its own standard errors of the truth, or 0.2 of its unit. --effect may be given more than
+once: each scan then hides all of them together (a pair found jointly), and a scan counts as
+detected when every one is named so. --synth passes further options
 to fitmat synth (a receiver or beam the model does not share: "--beam-profile tophat
 --range-report strongest", "--digits-law table", "--max-digits 255"). Any other sensor or
 geometry finding is a false alarm, with one exception: synth's sensor has a detection
@@ -41,15 +43,14 @@ def names(fitmat):
     return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
 
 
-def one(fitmat, name, grid, seed, work, effect, synth_args):
+def one(fitmat, name, grid, seed, work, effects, synth_args):
     d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
-    extra, hidden = [], None
-    if effect:
-        en, lo, hi, positive = effect
+    extra, hidden = [], []
+    for en, lo, hi, positive in effects:
         rng = random.Random("%s/%d/%s" % (name, seed, en))
         sign = 1 if positive else rng.choice((-1, 1))
-        hidden = (en, sign * rng.uniform(lo, hi))
-        extra = ["--effect", "%s=%.4f" % hidden]
+        hidden.append((en, sign * rng.uniform(lo, hi)))
+        extra += ["--effect", "%s=%.4f" % hidden[-1]]
     subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)] + extra + synth_args, capture_output=True, text=True, check=True)
     p = subprocess.run([fitmat, "diagnose", d, "--grid", str(grid), "--json", d + ".json"], capture_output=True, text=True)
     if p.returncode != 0:
@@ -57,17 +58,17 @@ def one(fitmat, name, grid, seed, work, effect, synth_args):
     r = json.load(open(d + ".json"))
     truth = json.load(open(d + ".truth.json"))
     named = [f["effect"] for f in r.get("findings", [])]
-    false, threshold_error, detected = [], None, None
-    if hidden:
-        detected = False
+    false, threshold_error = [], None
+    found = {en: False for en, _ in hidden}
     for f in r.get("findings", []):
         if f["effect"] in SAMPLE_EFFECTS:
             continue
-        if hidden and f["effect"] == hidden[0]:
+        if f["effect"] in found:
+            truth_value = dict(hidden)[f["effect"]]
             (pn, v), = [(k, x) for k, x in f["parameters"].items()][:1]
             u = f["uncertainty"][pn]
-            detected = abs(v - hidden[1]) <= max(3 * u, 0.2)
-            if not detected:
+            found[f["effect"]] = abs(v - truth_value) <= max(3 * u, 0.2)
+            if not found[f["effect"]]:
                 false.append(f["effect"] + " (misplaced)")
             continue
         if f["effect"] == "detection_threshold":
@@ -76,7 +77,8 @@ def one(fitmat, name, grid, seed, work, effect, synth_args):
         false.append(f["effect"])
     tested = [{"stage": c["stage"], "effect": c["effect"], "gain": c["gain"], "z": c["z"], "free_shape": c["free_shape"]}
               for c in r.get("candidates", []) if "free_shape" in c]
-    return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "detected": detected, "named": named,
+    return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "found": found,
+            "detected": all(found.values()) if hidden else None, "named": named,
             "false": false, "threshold_error_digits": threshold_error, "free_shape_tests": tested,
             "seconds": r["timing"]["seconds"]}
 
@@ -88,36 +90,37 @@ def main():
     ap.add_argument("--seeds", default="1", help="comma-separated synth seeds")
     ap.add_argument("--only", default="", help="comma-separated measured names")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--effect", default="", help="NAME:LO:HI[:positive], e.g. angle_offset:0.5:3 (either sign) or "
-                                                 "saturation:2000:3500:positive")
+    ap.add_argument("--effect", action="append", default=[], help="NAME:LO:HI[:positive], e.g. angle_offset:0.5:3 (either sign) "
+                                                                  "or saturation:2000:3500:positive; repeat to hide several together")
     ap.add_argument("--synth", default="", help="further fitmat synth options, one string")
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
     todo = a.only.split(",") if a.only else names(a.fitmat)
     seeds = [int(s) for s in a.seeds.split(",")]
-    effect = None
-    if a.effect:
-        en, lo, hi, *sign = a.effect.split(":")
+    effects = []
+    for spec in a.effect:
+        en, lo, hi, *sign = spec.split(":")
         if sign not in ([], ["positive"]):
             ap.error("--effect: NAME:LO:HI or NAME:LO:HI:positive")
-        effect = (en, float(lo), float(hi), bool(sign))
+        effects.append((en, float(lo), float(hi), bool(sign)))
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
-        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effect, shlex.split(a.synth)) for s in seeds for n in todo]
+        futs = [pool.submit(one, a.fitmat, n, a.grid, s, work, effects, shlex.split(a.synth)) for s in seeds for n in todo]
         recs = []
         for f in futs:
             r = f.result()
             recs.append(r)
             print("%-55s seed %d  %s" % (r["material"], r["seed"], "error: " + r["error"] if "error" in r else
                   "named %s%s" % (",".join(r["named"]) or "nothing",
-                                  "" if not r["hidden"] else "  (hidden %s=%.3f: %s)" % (r["hidden"][0], r["hidden"][1],
-                                                                                   "detected" if r["detected"] else "MISSED"))),
+                                  "".join("  (hidden %s=%.3f: %s)" % (en, v, "detected" if r["found"][en] else "MISSED")
+                                          for en, v in r["hidden"]))),
                   file=sys.stderr, flush=True)
     ok = [r for r in recs if "error" not in r]
+    hidden_words = " and ".join("%s, strength %g-%g %s" % (e[0], e[1], e[2], "positive" if e[3] else "of either sign") for e in effects)
     summary = {"generator": "fitmat synth --material measured:NAME%s (seeds %s), %s" % (
-                   " " + a.synth if a.synth else "", a.seeds, "hidden: %s, strength %g-%g %s" % (effect[0], effect[1], effect[2], "positive" if effect[3] else "of either sign")
-                   if effect else "nothing hidden"), "grid": a.grid,
-               "detected": sum(bool(r["detected"]) for r in ok) if effect else None,
+                   " " + a.synth if a.synth else "", a.seeds, "hidden: " + hidden_words if effects else "nothing hidden"), "grid": a.grid,
+               "detected": sum(bool(r["detected"]) for r in ok) if effects else None,
+               "detected_by_effect": {e[0]: sum(r["found"][e[0]] for r in ok) for e in effects},
                "scans": len(recs), "errors": len(recs) - len(ok), "false_alarm_scans": sum(bool(r["false"]) for r in ok),
                "false_alarms": sum(len(r["false"]) for r in ok),
                "false_alarms_by_effect": {e: sum(e in r["false"] for r in ok) for e in sorted({e for r in ok for e in r["false"]})},

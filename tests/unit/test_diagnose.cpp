@@ -10,6 +10,7 @@
 #include "helpers.h"
 
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/scan/dataset.h>
@@ -52,7 +53,7 @@ Run diagnose_synth(const std::string &material, std::uint64_t seed, const std::v
                    const std::vector<std::string> &candidates = {}) {
     auto [d, truth] = synth_dataset(material, seed, effects);
     auto engine = make_cpu_engine();
-    return {diagnose::diagnose(d, grid16(candidates), *engine).report, truth};
+    return {report::diagnosis_json(diagnose::diagnose(d, grid16(candidates), *engine)), truth};
 }
 
 const nlohmann::json *finding(const nlohmann::json &report, const std::string &effect) {
@@ -209,7 +210,7 @@ TEST_CASE("a tilt on a sweep about the horizontal axis is found past the clamps 
     synth::Scan scan = synth::synthesize(so);
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-white_paint");
     auto engine = make_cpu_engine();
-    const nlohmann::json report = diagnose::diagnose(d, grid16({"angle_offset", "holder_tilt"}), *engine).report;
+    const nlohmann::json report = report::diagnosis_json(diagnose::diagnose(d, grid16({"angle_offset", "holder_tilt"}), *engine));
     const auto *o = finding(report, "angle_offset");
     const auto *t = finding(report, "holder_tilt");
     REQUIRE((o != nullptr) != (t != nullptr));
@@ -345,7 +346,7 @@ TEST_CASE("diagnosis names nothing on the null scan where a lobe trial once won 
     auto engine = make_cpu_engine();
     diagnose::Options opts;
     opts.grid = 16;
-    Run r{diagnose::diagnose(d, opts, *engine).report, scan.truth};
+    Run r{report::diagnosis_json(diagnose::diagnose(d, opts, *engine)), scan.truth};
     auto n = named(r.report);
     n.erase("detection_threshold");
     INFO(r.report["findings"].dump());
@@ -483,7 +484,7 @@ TEST_CASE("in an interleaved sweep a drift is reported along time alone", "[diag
     synth::Scan scan = synth::synthesize(o);
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-interleaved");
     auto engine = make_cpu_engine();
-    const nlohmann::json report = diagnose::diagnose(d, grid16(), *engine).report;
+    const nlohmann::json report = report::diagnosis_json(diagnose::diagnose(d, grid16(), *engine));
     INFO(report["unexplained"].dump());
     REQUIRE(report["unexplained"].size() == 1);
     const auto &u = report["unexplained"][0];

@@ -8,6 +8,7 @@
 #include "helpers.h"
 
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/diagnose/knife_edge.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/scan/dataset.h>
@@ -104,17 +105,18 @@ TEST_CASE("the diagnosis names the measured beam and its report plots the crossi
     opts.grid = 16;
     opts.candidates = {"beam_divergence"};
     diagnose::Problem P(d, opts.grid, *engine, opts.simulation);
-    const diagnose::Diagnosis r = diagnose::diagnose(P, opts);
-    REQUIRE(r.report["findings"].size() == 1);
-    const auto &f = r.report["findings"][0];
+    const diagnose::Diagnosis dg = diagnose::diagnose(P, opts);
+    const nlohmann::json j = report::diagnosis_json(dg);
+    REQUIRE(j["findings"].size() == 1);
+    const auto &f = j["findings"][0];
     CHECK(f["effect"] == "beam_divergence");
     CHECK(double(f["parameters"]["divergence_mrad"]) == Approx(6).epsilon(0.15));
     CHECK(double(f["heldout_rmse_after"]) < double(f["heldout_rmse_before"]));
     // The model carries it from the start, and no grids' trial of it was run.
-    CHECK(r.stages.at(1).effect == "beam_divergence");
-    CHECK(r.report["candidates"].empty());
+    CHECK(dg.stages.at(1).effect == "beam_divergence");
+    CHECK(j["candidates"].empty());
     test::TempDir dir;
-    report::write_diagnosis_report(dir / "rep", P, r);
+    report::write_diagnosis_report(dir / "rep", P, dg);
     std::ifstream in(dir / "rep/report.html");
     const std::string page((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     CHECK(page.find("src=\"report_beam_edge.png\"") != std::string::npos);
@@ -131,7 +133,7 @@ TEST_CASE("the knife edge says why where a scan holds no edge", "[diagnose][knif
     CHECK_FALSE(k.measured);
     CHECK_FALSE(k.wider());
     CHECK(k.reason.find("no edge") != std::string::npos);
-    CHECK(k.json()["reason"] == k.reason);
+    CHECK(report::knife_edge_json(k)["reason"] == k.reason);
 }
 
 TEST_CASE("the knife edge reads the crossing through a ceiling and under a raised threshold", "[diagnose][knife_edge]") {
@@ -151,7 +153,7 @@ TEST_CASE("the knife edge reads the crossing through a ceiling and under a raise
     long clipped_n = 0;
     for (const auto &e : c.edges) clipped_n += e.clipped;
     CHECK(clipped_n > 100);
-    CHECK(c.json()["censored"]["ceiling_digits"].is_number());
+    CHECK(report::knife_edge_json(c)["censored"]["ceiling_digits"].is_number());
 
     const Dataset lost = fine_beam_scan(47, {"beam_divergence=8", "detection_threshold=1700"});
     const diagnose::KnifeEdge t = diagnose::measure_knife_edge(lost.experiment, lost.steps);
@@ -172,7 +174,7 @@ TEST_CASE("the knife edge reads the crossing through a ceiling and under a raise
     // The same ceiling with the datasheet's beam: measured, and no wider one.
     const Dataset ceiling = fine_beam_scan(46, {"saturation=1850"});
     const diagnose::KnifeEdge n = diagnose::measure_knife_edge(ceiling.experiment, ceiling.steps);
-    INFO(n.json().dump());
+    INFO(report::knife_edge_json(n).dump());
     REQUIRE(n.measured);
     CHECK(n.divergence_mrad < 1.5);
     CHECK_FALSE(n.wider());
@@ -183,7 +185,7 @@ TEST_CASE("the knife edge reads the crossing through a ceiling and under a raise
     // alone (test_diagnose.cpp, "diagnosis finds a raised detection threshold").
     const Dataset threshold = fine_beam_scan(47, {"detection_threshold=1700"});
     const diagnose::KnifeEdge m = diagnose::measure_knife_edge(threshold.experiment, threshold.steps);
-    INFO(m.json().dump());
+    INFO(report::knife_edge_json(m).dump());
     CHECK_FALSE(m.measured);
     CHECK_FALSE(m.wider());
     CHECK(m.reason.find("lost under the threshold") != std::string::npos);

@@ -9,6 +9,7 @@
 #include "helpers.h"
 
 #include <fitmat/diagnose/diagnose.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
@@ -38,7 +39,7 @@ Run diagnose_scan(synth::Options o, const std::vector<std::string> &effects) {
     auto engine = make_cpu_engine();
     diagnose::Options opts;
     opts.grid = 8;
-    return {diagnose::diagnose(d, opts, *engine).report, scan.truth};
+    return {report::diagnosis_json(diagnose::diagnose(d, opts, *engine)), scan.truth};
 }
 
 Run diagnose_measured(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects,

@@ -4,6 +4,7 @@
 #include <fitmat/core/error.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/bench/bench.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/synth/synth.h>
 
@@ -128,11 +129,9 @@ Runner add_bench(CLI::App &app) {
             auto engine = make_cpu_engine();
             diagnose::Options dopt;
             auto r = diagnose::diagnose(d, dopt, *engine);
-            j["diagnose"] = r.report["timing"];
-            for (const auto &st : r.report["timing"]["stages"])
-                std::printf("diagnose %-10s %6.1f s\n", st["stage"].get<std::string>().c_str(), double(st["seconds"]));
-            std::printf("diagnose total      %6.1f s (%d simulations)\n", double(r.report["timing"]["seconds_with_grids"]),
-                        int(r.report["timing"]["simulations"]));
+            j["diagnose"] = report::diagnosis_json(r)["timing"];
+            for (const auto &st : r.timing) std::printf("diagnose %-10s %6.1f s\n", st.stage.c_str(), st.seconds);
+            std::printf("diagnose total      %6.1f s (%ld simulations)\n", r.seconds_with_grids.value_or(r.seconds), r.simulations);
         }
         print_table(j);
         if (!json->empty()) {

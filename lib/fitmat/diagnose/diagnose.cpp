@@ -342,32 +342,6 @@ HeldOut held_out(Problem &P, const FitOut &full, const std::vector<Knob> &knobs,
     return h;
 }
 
-nlohmann::json model_json(const Model &m) {
-    nlohmann::json j = {{"family", bsdf_family(m.family).name}, {"roughness", m.roughness}};
-    for (const auto &e : effects()) {
-        if (!e.active(m)) continue;
-        nlohmann::json p;
-        auto v = e.get(m);
-        for (std::size_t i = 0; i < v.size(); ++i) p[e.parameters[i].name] = v[i];
-        j["effects"][e.name] = p;
-    }
-    return j;
-}
-
-// A `base_revisions` entry: the base family and roughness before and after, with the
-// held-out figures of the revision and why it was made.
-nlohmann::json revision_json(int stage, const Model &from, const Model &to, double heldout_before, double heldout_after, double gain,
-                             double delta_bic, const std::string &why) {
-    return {{"stage", stage},
-            {"from", {{"family", bsdf_family(from.family).name}, {"roughness", from.roughness}}},
-            {"to", {{"family", bsdf_family(to.family).name}, {"roughness", to.roughness}}},
-            {"heldout_rmse_before", heldout_before},
-            {"heldout_rmse_after", heldout_after},
-            {"gain", gain},
-            {"delta_bic", delta_bic},
-            {"why", why}};
-}
-
 Stage make_stage(const std::string &effect, const FitOut &f, const HeldOut &h, std::size_t first_param,
                  Clock::time_point t0) {
     Stage s;
@@ -490,23 +464,6 @@ bool shape_searched(const Effect &e) { return e.name == "angle_offset" || e.name
 // finer grids of a quarter of the spacing each, +-3 points around the best.
 constexpr double kShapeCoarseDeg = 0.5;
 
-struct ShapeSearch {
-    double value = 0, uncertainty = 0;    // all folds' best (training steps summed), 1 sigma
-    std::vector<double> fold_values;      // per fold, the value its own training steps choose
-    double rms_before = 0, rms_after = 0, gain = 0, z = 0;
-    // The same gain in the likelihood's weights (Score::chi2: a range term counts as one
-    // independent value, as in the paired z), which the selection and the z are made in.
-    double gain_likelihood = 0;
-    int points = 0;
-    double seconds = 0;
-    nlohmann::json json(const std::string &name) const {
-        return {{"search", true}, {name, value}, {"uncertainty", uncertainty}, {"fold_values", fold_values},
-                {"heldout_rmse_before", rms_before}, {"heldout_rmse_after", rms_after}, {"gain", gain},
-                {"gain_likelihood", gain_likelihood}, {"z", z},
-                {"points", points}, {"seconds", seconds}};
-    }
-};
-
 // Nested k-fold: per value, the free shape and the albedo are fitted on each fold's training
 // steps (free_shape_folds); each fold then takes the value its training steps score best and
 // is scored on its own steps at that value, against the same at the null value (0). So the
@@ -544,6 +501,7 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
             if (i != 0) at(b + i * step);
     }
     ShapeSearch out;
+    out.parameter = par.name;
     out.points = int(pts.size());
     out.value = best_all();
     std::vector<float> before, after;
@@ -636,16 +594,16 @@ private:
     std::vector<const Trial *> ranked(const std::vector<Trial> &trials) const;
     std::vector<double> uncertainty(const Trial &t, const Stage &cur);
     const Trial *pick(const std::vector<const Trial *> &ranked, const Stage &cur, int n, std::vector<double> &pick_uncertainty,
-                      std::map<const Trial *, nlohmann::json> &shape_tests);
+                      std::map<const Trial *, FreeShapeTest> &shape_tests);
     void record(const std::vector<Trial> &trials, const Trial *pick, const Stage &cur, int n,
-                const std::map<const Trial *, nlohmann::json> &shape_tests);
+                const std::map<const Trial *, FreeShapeTest> &shape_tests);
     bool revises_instead(const Trial &pick, const Stage &cur, int n, Clock::time_point ts);
-    nlohmann::json finding_json(const Trial &pick, const Stage &cur, const std::vector<double> &u,
-                                const std::map<const Trial *, nlohmann::json> &shape_tests) const;
+    Finding finding(const Trial &pick, const Stage &cur, const std::vector<double> &u,
+                    const std::map<const Trial *, FreeShapeTest> &shape_tests) const;
     void refit_family_under_geometry(const Trial &pick, int n);
     void in_returns();
     void unexplained_structure();
-    nlohmann::json report() const;
+    void summary();
 
     // The significance rule (docs/method.md): held-out z, held-out gain, quasi-BIC, and a
     // held-out gain that the in-sample gain accounts for.
@@ -676,9 +634,6 @@ private:
     std::vector<const FitOut *> close;
     Diagnosis out;
     HeldOut h0;
-    nlohmann::json timing = nlohmann::json::array(), tried = nlohmann::json::array(), findings = nlohmann::json::array(),
-                   considered = nlohmann::json::array(), revisions = nlohmann::json::array(),
-                   unexplained_found = nlohmann::json::array(), covariate_tests = nlohmann::json::array();
     // Candidates ruled out for the rest of the selection, and why.
     std::map<std::string, std::string> excluded;
     // Free-shape searches by the model's sensor and geometry: a stage that changed neither
@@ -695,7 +650,7 @@ Diagnosis Selection::run() {
         if (!stage(n)) break;
     in_returns();
     unexplained_structure();
-    out.report = report();
+    summary();
     say("done", 1);
     return std::move(out);
 }
@@ -730,7 +685,7 @@ void Selection::baseline() {
         Model m = base;
         m.family = fam;
         FitOut f = fit(P, m, std::vector<float>(std::size_t(P.cells()), 0.5f), rough, rough_starts, {}, 30, 2);
-        tried.push_back({{"family", bsdf_family(fam).name}, {"roughness", f.model.roughness}, {"rms", f.score.rms()}});
+        out.families_tried.push_back({fam, f.model.roughness, f.score.rms()});
         if (per_family.empty() || f.score.chi2() < per_family[best].score.chi2()) best = per_family.size();
         per_family.push_back(std::move(f));
     }
@@ -744,7 +699,7 @@ void Selection::baseline() {
         if ((f.score.chi2() - b.score.chi2()) / (kTermsPerIndependentValue * phi) < o.min_bic_drop) close.push_back(&f);
     h0 = held_out(P, b, rough, K, 16);
     out.stages.push_back(make_stage("", b, h0, 1, t0));
-    timing.push_back({{"stage", "baseline"}, {"seconds", out.stages.back().seconds}});
+    out.timing.push_back({"baseline", out.stages.back().seconds});
 }
 
 // The measured beam enters the model before the selection, held there; the base is
@@ -763,18 +718,19 @@ void Selection::beam_finding() {
     const Effect &e = find_effect(kBeamDivergence);
     // The interval on the fit's grid (an eighth of an octave), as a standard error.
     const double se = std::max((edge.hi_mrad - edge.lo_mrad) / (2 * 1.96), edge.divergence_mrad * (std::exp2(1.0 / 8) - 1) / 2);
-    nlohmann::json ev = edge.json();
-    ev["grid_heldout_rmse_before"] = h0.rms;
-    ev["grid_heldout_rmse_after"] = h.rms;
-    findings.push_back({{"effect", e.name},
-                        {"parameters", {{"divergence_mrad", edge.divergence_mrad}}},
-                        {"uncertainty", {{"divergence_mrad", se}}},
-                        {"heldout_rmse_before", edge.heldout_rmse_datasheet},
-                        {"heldout_rmse_after", edge.heldout_rmse_measured},
-                        {"gain", edge.gain},
-                        {"meaning", e.meaning},
-                        {"evidence", ev}});
-    timing.push_back({{"stage", kBeamDivergence}, {"seconds", out.stages.back().seconds}});
+    Finding fnd;
+    fnd.effect = e.name;
+    fnd.meaning = e.meaning;
+    fnd.parameters = {{"divergence_mrad", edge.divergence_mrad}};
+    fnd.uncertainty = {{"divergence_mrad", se}};
+    fnd.heldout_rmse_before = edge.heldout_rmse_datasheet;
+    fnd.heldout_rmse_after = edge.heldout_rmse_measured;
+    fnd.gain = edge.gain;
+    fnd.edge = edge;
+    fnd.grid_heldout_rmse_before = h0.rms;
+    fnd.grid_heldout_rmse_after = h.rms;
+    out.findings.push_back(std::move(fnd));
+    out.timing.push_back({kBeamDivergence, out.stages.back().seconds});
 }
 
 // Stage n: every candidate not yet in the model is tried beside it; the significant one
@@ -799,14 +755,14 @@ bool Selection::stage(int n) {
         trials.push_back(shape_searched(*e) ? try_searched(*e, cur, knobs) : try_fitted(*e, cur, knobs, n));
     }
     std::vector<double> u;
-    std::map<const Trial *, nlohmann::json> shape_tests;
+    std::map<const Trial *, FreeShapeTest> shape_tests;
     const Trial *p = pick(ranked(trials), cur, n, u, shape_tests);
     record(trials, p, cur, n, shape_tests);
-    timing.push_back({{"stage", "stage " + std::to_string(n)}, {"seconds", since(ts)}});
+    out.timing.push_back({"stage " + std::to_string(n), since(ts)});
     if (!p) return false;
     if (revises_instead(*p, cur, n, ts)) return true;
     out.stages.push_back(make_stage(p->e->name, p->fit, p->held, 0, ts));
-    findings.push_back(finding_json(*p, cur, u, shape_tests));
+    out.findings.push_back(finding(*p, cur, u, shape_tests));
     if (p->e->geometric) refit_family_under_geometry(*p, n);
     return true;
 }
@@ -920,7 +876,7 @@ std::vector<double> Selection::uncertainty(const Trial &t, const Stage &cur) {
 // the family's; under a free shape there is no difference left to soak up. One the free
 // shape explains is not tried again; nor is one whose 95 % interval holds its null.
 const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Stage &cur, int n, std::vector<double> &pick_uncertainty,
-                             std::map<const Trial *, nlohmann::json> &shape_tests) {
+                             std::map<const Trial *, FreeShapeTest> &shape_tests) {
     std::optional<Score> shape_before;
     for (const Trial *t : ranked) {
         if (t->shape) {
@@ -948,8 +904,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
         const Score after = P.free_shape_heldout(per_fold, t->fit.albedo, K);
         const double gain = 1 - after.rms() / shape_before->rms(), z = paired_z(shape_before->terms, after.terms);
         const bool passes = z > o.min_z && gain >= o.min_shape_gain;
-        shape_tests[t] = {{"heldout_rmse_before", shape_before->rms()}, {"heldout_rmse_after", after.rms()}, {"gain", gain},
-                          {"z", z}, {"min_gain", o.min_shape_gain}, {"passes", passes}, {"seconds", since(tt)}};
+        shape_tests[t] = {shape_before->rms(), after.rms(), gain, z, o.min_shape_gain, passes, since(tt)};
         if (!passes) {
             excluded[t->e->name] = "a free angular shape of the sample explains what it gains";
             continue;
@@ -966,24 +921,30 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
     return nullptr;
 }
 
-// Every trial of the stage into `candidates` of the report, the kept one marked.
+// Every trial of the stage into the diagnosis's candidates, the kept one marked.
 void Selection::record(const std::vector<Trial> &trials, const Trial *pick, const Stage &cur, int n,
-                       const std::map<const Trial *, nlohmann::json> &shape_tests) {
+                       const std::map<const Trial *, FreeShapeTest> &shape_tests) {
     for (const auto &t : trials) {
-        nlohmann::json params;
+        CandidateRecord c;
+        c.stage = n;
+        c.effect = t.e->name;
         auto v = t.e->get(t.fit.model);
-        for (std::size_t i = 0; i < v.size(); ++i) params[t.e->parameters[i].name] = v[i];
-        params["base_roughness"] = t.fit.model.roughness;
-        considered.push_back({{"stage", n}, {"effect", t.e->name}, {"parameters", params}, {"gain", t.gain}, {"delta_bic", t.dbic},
-                              {"z", t.z}, {"seconds", t.seconds}, {"rmse", t.fit.score.rms()}, {"rmse_before", cur.in_sample.rms()},
-                              {"in_sample_gain", t.in_gain}, {"heldout_rmse_after", t.held.rms}, {"fold_rmse", t.held.fold_rms},
-                              {"kept", &t == pick}});
-        if (auto it = shape_tests.find(&t); it != shape_tests.end()) considered.back()["free_shape"] = it->second;
-        if (t.shape) {
-            considered.back()["free_shape"] = t.shape->json(t.e->parameters[0].name);
-            considered.back()["free_shape"]["passes"] = shape_passes(*t.shape, t.dbic);
-        }
-        if (&t != pick && excluded.count(t.e->name)) considered.back()["why_not"] = excluded.at(t.e->name);
+        for (std::size_t i = 0; i < v.size(); ++i) c.parameters.push_back({t.e->parameters[i].name, v[i]});
+        c.base_roughness = t.fit.model.roughness;
+        c.gain = t.gain;
+        c.delta_bic = t.dbic;
+        c.z = t.z;
+        c.seconds = t.seconds;
+        c.rmse = t.fit.score.rms();
+        c.rmse_before = cur.in_sample.rms();
+        c.in_sample_gain = t.in_gain;
+        c.heldout_rmse_after = t.held.rms;
+        c.fold_rmse = t.held.fold_rms;
+        c.kept = &t == pick;
+        if (auto it = shape_tests.find(&t); it != shape_tests.end()) c.free_shape = FreeShape{it->second, std::nullopt, it->second.passes};
+        if (t.shape) c.free_shape = FreeShape{std::nullopt, *t.shape, shape_passes(*t.shape, t.dbic)};
+        if (&t != pick && excluded.count(t.e->name)) c.why_not = excluded.at(t.e->name);
+        out.candidates.push_back(std::move(c));
     }
 }
 
@@ -999,59 +960,52 @@ bool Selection::revises_instead(const Trial &pick, const Stage &cur, int n, Cloc
     revised.model.lobe_family = kernel::FM_NO_LOBE;
     revised.model.lobe_weight = 0;
     out.stages.push_back(make_stage(kBaseRevision, revised, pick.held, 0, ts));
-    revisions.push_back(revision_json(n, cur.model, revised.model, cur.heldout_rms, out.stages.back().heldout_rms, pick.gain, pick.dbic,
-                                      "the specular_lobe trial, which refits the base family, won with a lobe of weight " +
-                                          std::to_string(pick.fit.model.lobe_weight) +
-                                          ": its gain is the base's, so the base is revised and no lobe is named"));
+    Revision rv;
+    rv.stage = n;
+    rv.from = cur.model;
+    rv.to = revised.model;
+    rv.heldout_rmse_before = cur.heldout_rms;
+    rv.heldout_rmse_after = out.stages.back().heldout_rms;
+    rv.gain = pick.gain;
+    rv.delta_bic = pick.dbic;
+    rv.why = "the specular_lobe trial, which refits the base family, won with a lobe of weight " + std::to_string(pick.fit.model.lobe_weight) +
+             ": its gain is the base's, so the base is revised and no lobe is named";
+    out.revisions.push_back(std::move(rv));
     return true;
 }
 
-// The finding's entry of the report: its values and uncertainties, its held-out RMS before
-// and after, and what applies to it (the lobe's BSDF, a sensor's own readings, the free
-// shape's figures, the rotation a tilt shares with an offset).
-nlohmann::json Selection::finding_json(const Trial &pick, const Stage &cur, const std::vector<double> &u,
-                                       const std::map<const Trial *, nlohmann::json> &shape_tests) const {
+// The finding: its values and uncertainties, its held-out RMS before and after, and what
+// applies to it (the lobe's BSDF, a sensor's own readings, the free shape's figures, the
+// rotation a tilt shares with an offset).
+Finding Selection::finding(const Trial &pick, const Stage &cur, const std::vector<double> &u,
+                           const std::map<const Trial *, FreeShapeTest> &shape_tests) const {
     const Stage &now = out.stages.back();
-    nlohmann::json params, unc;
+    Finding f;
+    f.effect = pick.e->name;
+    f.meaning = pick.e->meaning;
     auto v = pick.e->get(now.model);
     for (std::size_t i = 0; i < v.size(); ++i) {
-        params[pick.e->parameters[i].name] = v[i];
-        unc[pick.e->parameters[i].name] = u[i];
+        f.parameters.push_back({pick.e->parameters[i].name, v[i]});
+        f.uncertainty.push_back({pick.e->parameters[i].name, u[i]});
     }
-    nlohmann::json fnd = {{"effect", pick.e->name},
-                          {"parameters", params},
-                          {"uncertainty", unc},
-                          {"heldout_rmse_before", cur.heldout_rms},
-                          {"heldout_rmse_after", now.heldout_rms},
-                          {"gain", pick.gain},
-                          {"delta_bic", pick.dbic},
-                          {"meaning", pick.e->meaning}};
-    if (pick.e->name == "specular_lobe") fnd["bsdf"] = bsdf_family(now.model.lobe_family).name;
-    // A sensor finding in the dataset's own readings, where its law is not the engine's.
+    f.heldout_rmse_before = cur.heldout_rms;
+    f.heldout_rmse_after = now.heldout_rms;
+    f.gain = pick.gain;
+    f.delta_bic = pick.dbic;
+    if (pick.e->name == "specular_lobe") f.bsdf = bsdf_family(now.model.lobe_family).name;
     if (const Sensor &rs = P.reading_sensor(); rs.law != DigitsLaw::exponential && sensor_effect(*pick.e)) {
-        nlohmann::json r;
         if (pick.e->name == "detection_threshold") {
             const double thr = rs.digits_from_engine(now.model.threshold_digits);
-            r = {{"threshold_digits", thr}, {"noise_digits", rs.digits_noise_from_engine(now.model.noise_digits, thr)}};
+            f.readings = {{"threshold_digits", thr}, {"noise_digits", rs.digits_noise_from_engine(now.model.noise_digits, thr)}};
         } else {
-            r = {{"ceiling_digits", rs.digits_from_engine(now.model.ceiling_digits)}};
+            f.readings = {{"ceiling_digits", rs.digits_from_engine(now.model.ceiling_digits)}};
         }
-        fnd["readings"] = r;
-        fnd["digits"] = "parameters are in the digits of the exponential law the engine models this sensor with (through its "
-                        "readings at the low end and at max_digits); 'readings' gives them in the sensor's own";
     }
-    if (auto it = shape_tests.find(&pick); it != shape_tests.end()) fnd["free_shape"] = it->second;
-    if (pick.shape) {
-        fnd["free_shape"] = pick.shape->json(pick.e->parameters[0].name);
-        fnd["free_shape"]["passes"] = true;
-    }
-    if ((pick.e->name == "angle_offset" || pick.e->name == "holder_tilt") && offset_is_tilt(P.experiment())) {
-        fnd["same_rotation_as"] = pick.e->name == "angle_offset" ? "holder_tilt" : "angle_offset";
-        fnd["note"] = "the turntable turns about the sample's own +u axis on this sweep, so a turntable offset and a holder "
-                      "tilt are the same rotation and no data of this scan can tell them apart; a second scan about the other "
-                      "axis can";
-    }
-    return fnd;
+    if (auto it = shape_tests.find(&pick); it != shape_tests.end()) f.free_shape = FreeShape{it->second, std::nullopt, it->second.passes};
+    if (pick.shape) f.free_shape = FreeShape{std::nullopt, *pick.shape, true};
+    if ((pick.e->name == "angle_offset" || pick.e->name == "holder_tilt") && offset_is_tilt(P.experiment()))
+        f.same_rotation_as = pick.e->name == "angle_offset" ? "holder_tilt" : "angle_offset";
+    return f;
 }
 
 // Geometry keeps the family it is found under, but that family was chosen under the
@@ -1086,15 +1040,22 @@ void Selection::refit_family_under_geometry(const Trial &pick, int n) {
         if (significant(z, gain, dbic, 1 - alt.score.rms() / now.in_sample.rms())) {
             const Stage before = now;
             out.stages.push_back(make_stage(kBaseRevision, alt, h, 0, tr));
-            nlohmann::json rev = revision_json(n, before.model, alt.model, before.heldout_rms, h.rms, gain, dbic,
-                                               "after the " + pick.e->name + " finding, the " + bsdf_family(alt.model.family).name +
-                                                   " base fits the data better than the one chosen under the nominal geometry");
-            rev["z"] = z;
-            rev["model"] = model_json(alt.model);
-            revisions.push_back(rev);
+            Revision rv;
+            rv.stage = n;
+            rv.from = before.model;
+            rv.to = alt.model;
+            rv.heldout_rmse_before = before.heldout_rms;
+            rv.heldout_rmse_after = h.rms;
+            rv.gain = gain;
+            rv.delta_bic = dbic;
+            rv.z = z;
+            rv.whole_model = true;
+            rv.why = "after the " + pick.e->name + " finding, the " + bsdf_family(alt.model.family).name +
+                     " base fits the data better than the one chosen under the nominal geometry";
+            out.revisions.push_back(std::move(rv));
         }
     }
-    timing.push_back({{"stage", "stage " + std::to_string(n) + " base family"}, {"seconds", since(tr)}});
+    out.timing.push_back({"stage " + std::to_string(n) + " base family", since(tr)});
 }
 
 // The candidates found in the returns (returns_effects), each against the final model.
@@ -1103,8 +1064,8 @@ void Selection::in_returns() {
         say(e->name, 0.98);
         const auto t = Clock::now();
         const Stage &last = out.stages.back();
-        if (nlohmann::json f = e->find(P, last.model, last.albedo, K); !f.is_null()) findings.push_back(std::move(f));
-        timing.push_back({{"stage", e->name}, {"seconds", since(t)}});
+        if (std::optional<Finding> f = e->find(P, last.model, last.albedo, K)) out.findings.push_back(std::move(*f));
+        out.timing.push_back({e->name, since(t)});
     }
 }
 
@@ -1112,71 +1073,24 @@ void Selection::in_returns() {
 void Selection::unexplained_structure() {
     say("unexplained structure", 0.99);
     const auto tu = Clock::now();
-    for (const auto &t : unexplained(P, out.stages.back().model, out.stages.back().albedo, o.unexplained)) {
-        covariate_tests.push_back(t.json());
-        if (t.unexplained) {
-            unexplained_found.push_back({{"covariate", t.covariate}, {"statistic", t.statistic}, {"p_value", t.p_adjusted},
-                                         {"p_value_unadjusted", t.p_value}, {"share", t.share}, {"moves_with", t.moves_with},
-                                         {"description", t.description}});
-            if (std::isfinite(t.p_conditional)) unexplained_found.back()["p_value_conditional"] = t.p_conditional;
-        }
-    }
-    timing.push_back({{"stage", "unexplained"}, {"seconds", since(tu)}});
+    out.covariate_tests = unexplained(P, out.stages.back().model, out.stages.back().albedo, o.unexplained);
+    out.timing.push_back({"unexplained", since(tu)});
 }
 
-nlohmann::json Selection::report() const {
-    const Stage &first = out.stages.front(), &last = out.stages.back();
-    nlohmann::json families_kept = nlohmann::json::array();
-    for (auto f : close) families_kept.push_back(bsdf_family(f->model.family).name);
-    return {{"schema", "fitmat-diagnosis/1"},
-            {"material", P.experiment().material},
-            {"grid", P.reference().spec.n},
-            {"baseline",
-             {{"family", bsdf_family(first.model.family).name},
-              {"roughness", first.model.roughness},
-              {"rmse", first.in_sample.rms()},
-              {"heldout_rmse", first.heldout_rms},
-              {"power_rmse_relative", first.in_sample.rel_rmse()},
-              {"heldout_power_rmse_relative", first.heldout_rel_rmse},
-              {"fold_rmse", first.fold_rms},
-              {"families_tried", tried},
-              {"families_kept", families_kept}}},
-            {"findings", findings},
-            {"base_revisions", revisions},
-            {"beam_width", want_beam ? edge.json() : nlohmann::json(nullptr)},
-            {"unexplained", unexplained_found},
-            {"covariate_tests",
-             {{"tests", covariate_tests},
-              {"alpha", o.unexplained.alpha},
-              {"min_share", o.unexplained.min_share},
-              {"permutations", o.unexplained.permutations},
-              {"rule", "binned means of the final model's noise-normalised power residuals in quantile bins of each covariate, "
-                       "over a design effect from neighbouring residuals' correlation; permutation p-value, Holm-adjusted "
-                       "over the covariates; flagged when the adjusted p < alpha and the bins explain at least min_share "
-                       "of the residual variance. Flagged covariates that move together (|rank correlation| > 0.9) are one "
-                       "group, reported once on the member with the largest share (moves_with); the groups are kept in "
-                       "order of share, each where its bins still pass on the residuals less the kept groups' bin means "
-                       "(p_conditional, Holm multipliers in that order)"}}},
-            {"model", model_json(last.model)},
-            {"final",
-             {{"rmse", last.in_sample.rms()},
-              {"heldout_rmse", last.heldout_rms},
-              {"power_rmse_relative", last.in_sample.rel_rmse()},
-              {"heldout_power_rmse_relative", last.heldout_rel_rmse}}},
-            {"candidates", considered},
-            {"noise", {{"return_spread", P.noise().return_spread}, {"step_scale", P.noise().step_scale},
-                       {"range_sigma_m", P.noise().range_sigma_median}}},
-            {"selection",
-             {{"folds", K},
-              {"min_gain", o.min_gain},
-              {"min_z", o.min_z},
-              {"min_bic_drop", o.min_bic_drop},
-              {"max_gain_ratio", o.max_gain_ratio},
-              {"rule", "kept when the paired test of held-out squared residuals against the model before it gives z > min_z, the "
-                       "held-out gain is at least min_gain, the quasi-BIC falls by more than min_bic_drop and the held-out gain "
-                       "is at most max_gain_ratio times the in-sample gain; the largest gain of those kept is selected"}}},
-            {"rmse_units", "noise-normalised RMS of the power, missing-fraction and range residuals (1 = at the data's noise)"},
-            {"timing", {{"stages", timing}, {"simulations", P.simulations()}, {"backend", P.engine().name()}, {"seconds", since(t_start)}}}};
+// What the records leave out: the scan, the options, the beam, the noise and the cost.
+void Selection::summary() {
+    out.material = P.experiment().material;
+    out.grid = P.reference().spec.n;
+    out.options = o;
+    out.options.folds = K;
+    for (auto f : close) out.families_kept.push_back(f->model.family);
+    if (want_beam) out.beam_width = edge;
+    out.return_spread = P.noise().return_spread;
+    out.step_scale = P.noise().step_scale;
+    out.range_sigma_m = P.noise().range_sigma_median;
+    out.simulations = P.simulations();
+    out.backend = P.engine().name();
+    out.seconds = since(t_start);
 }
 
 } // namespace
@@ -1191,7 +1105,7 @@ Diagnosis diagnose(const Dataset &d, const Options &o, Engine &engine, const Pro
     auto t0 = Clock::now();
     Problem P(d, o.grid, engine, o.simulation);
     Diagnosis r = diagnose(P, o, progress);
-    r.report["timing"]["seconds_with_grids"] = since(t0);
+    r.seconds_with_grids = since(t0);
     return r;
 }
 

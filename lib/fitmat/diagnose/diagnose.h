@@ -4,13 +4,13 @@
 // none is. Each finding carries its parameters, their uncertainty and the measured gain.
 #pragma once
 
+#include <fitmat/diagnose/findings.h>
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/diagnose/unexplained.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/model/corrections.h>
 #include <fitmat/scan/dataset.h>
 
-#include <nlohmann/json.hpp>
 
 #include <functional>
 #include <memory>
@@ -78,9 +78,56 @@ struct Stage {
     double seconds = 0;
 };
 
+// The records of a selection, beside its stages (report/diagnosis_json.h writes them as
+// diagnosis.json, docs/schemas/diagnosis.schema.json).
+struct FamilyTried {
+    std::uint32_t family = 0;
+    double roughness = 0, rms = 0;
+};
+// One candidate of one stage: its fit beside the model before it, and whether it was kept.
+struct CandidateRecord {
+    int stage = 0;
+    std::string effect;
+    NamedValues parameters;
+    double base_roughness = 0, gain = 0, delta_bic = 0, z = 0, seconds = 0, rmse = 0, rmse_before = 0, in_sample_gain = 0,
+           heldout_rmse_after = 0;
+    std::vector<double> fold_rmse;
+    bool kept = false;
+    std::optional<FreeShape> free_shape;
+    std::string why_not;   // what ruled it out for the rest of the selection
+};
+// A revised base (kBaseRevision): family and roughness before and after, and why.
+struct Revision {
+    int stage = 0;
+    Model from, to;
+    double heldout_rmse_before = 0, heldout_rmse_after = 0, gain = 0, delta_bic = 0;
+    std::optional<double> z;
+    bool whole_model = false;   // the revised model is reported whole (a family refitted under new geometry)
+    std::string why;
+};
+struct StageTime {
+    std::string stage;
+    double seconds = 0;
+};
+
 struct Diagnosis {
-    nlohmann::json report;
     std::vector<Stage> stages;                // baseline, then one per finding
+    std::string material;
+    int grid = 0;
+    Options options;
+    std::vector<FamilyTried> families_tried;
+    std::vector<std::uint32_t> families_kept; // those the baseline could not tell apart
+    std::vector<Finding> findings;
+    std::vector<Revision> revisions;
+    std::optional<KnifeEdge> beam_width;      // where beam_divergence was a candidate
+    std::vector<CovariateTest> covariate_tests;
+    std::vector<CandidateRecord> candidates;
+    double return_spread = 0, step_scale = 0, range_sigma_m = 0;   // the noise model (problem.h)
+    std::vector<StageTime> timing;
+    long simulations = 0;
+    std::string backend;
+    double seconds = 0;
+    std::optional<double> seconds_with_grids; // with the grids' computation, where diagnose() made them
 };
 
 using Progress = std::function<void(const std::string &stage, double share)>;

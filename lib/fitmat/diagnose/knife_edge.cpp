@@ -49,53 +49,6 @@ namespace fitmat::diagnose {
 
 bool KnifeEdge::wider() const { return measured && lo_mrad > kWiderThanDatasheet * datasheet_mrad && gain > 0; }
 
-nlohmann::json KnifeEdge::json() const {
-    nlohmann::json j = {{"method", "knife edge: the returns across the plate's edges (ISO 11146-3's moving knife edge)"},
-                        {"measured", measured},
-                        {"datasheet_mrad", datasheet_mrad}};
-    if (!measured) {
-        j["reason"] = reason;
-        return j;
-    }
-    nlohmann::json edges_j = nlohmann::json::array();
-    for (const auto &e : edges)
-        edges_j.push_back({{"axis", e.axis}, {"side", e.side}, {"position_m", e.position_m}, {"contrast", e.contrast}, {"steps", e.steps},
-                           {"returns", e.returns}, {"lost", e.lost}, {"clipped", e.clipped}, {"explained", e.explained}});
-    j.update({{"divergence_mrad", divergence_mrad},
-              {"interval_mrad", {lo_mrad, hi_mrad}},
-              {"interval", "95%, block bootstrap over steps"},
-              {"wider_than_datasheet", wider()},
-              {"rule", "wider when the interval's low end exceeds " + std::to_string(kWiderThanDatasheet).substr(0, 4) +
-                           " times the datasheet's divergence and the measured beam predicts held-out steps' edge returns better"},
-              {"heldout_rmse_datasheet", heldout_rmse_datasheet},
-              {"heldout_rmse_measured", heldout_rmse_measured},
-              {"gain", gain},
-              {"rmse_units", "RMS relative residual, (power - fit) / power, of the edge windows' returns in held-out steps (k-fold); a "
-                             "clipped reading counts -2 ln P sigma^2 in place of its squared residual (a Tobit likelihood)"},
-              {"offset_nuisance_deg", offset_deg},
-              {"tilt_nuisance_deg", tilt_deg},
-              {"returns", returns},
-              {"censored",
-               {{"ceiling_digits", std::isfinite(ceiling_digits) ? nlohmann::json(ceiling_digits) : nlohmann::json()},
-                {"about", "readings clipped at the ceiling enter as censored readings (a Tobit likelihood), not as values (null: "
-                          "none clipped); beams lost under the detection threshold enter as no value at all, but a side of a "
-                          "step's window whose beams were all lost is counted, and its level tied (tied_levels)"}}},
-              {"tied_levels",
-               {{"used", tie.used},
-                {"ratio_at_mean_angle", tie.ratio},
-                {"ln_ratio_per_45deg", tie.ln_slope},
-                {"about", "where one side of a step's window read nothing (all lost or clipped), its level was the other's times "
-                          "this ratio, exp(ln_ratio_per_45deg (angle - mean angle) / 45 deg), fitted with the divergence"}}},
-              {"edges", edges_j},
-              {"profile",
-               {{"offset_sigmas", profile_z},
-                {"plate_share", profile_share},
-                {"about", "mean share of the plate, (power - beyond) / (plate - beyond) at each step's fitted levels, of the "
-                          "returns across the kept edges, by their offset beyond the edge in sigmas of the datasheet's "
-                          "footprint there; a beam of divergence D crosses as Phi(-offset * datasheet / D)"}}}});
-    return j;
-}
-
 namespace {
 
 constexpr double kWindow_m = 0.015;

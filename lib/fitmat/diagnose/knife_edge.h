@@ -13,7 +13,6 @@
 #include <fitmat/scan/dataset.h>
 
 #include <glm/mat4x4.hpp>
-#include <nlohmann/json.hpp>
 
 #include <limits>
 #include <string>
@@ -57,8 +56,6 @@ struct KnifeEdge {
     // Wider than the datasheet: the interval's low end above kWiderThanDatasheet times it,
     // and the measured beam predicts held-out steps better.
     bool wider() const;
-    // For the diagnosis report ("beam_width").
-    nlohmann::json json() const;
 };
 
 struct KnifeEdgeOptions {

@@ -5,6 +5,7 @@
 // it changes the forward model.
 #pragma once
 
+#include <fitmat/diagnose/findings.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/model/corrections.h>
 
@@ -93,11 +94,11 @@ class Problem;
 
 // A candidate found in the returns, after the grid model's selection, where no expected grid
 // of a per-cell albedo can show it. `find` tests the final model's residuals and gives the
-// finding's entry of the report (null when there is none).
+// finding (none when there is none).
 struct ReturnsEffect {
     std::string name, meaning;
     std::vector<Parameter> parameters;
-    nlohmann::json (*find)(Problem &, const Model &, const std::vector<float> &albedo, int folds) = nullptr;
+    std::optional<Finding> (*find)(Problem &, const Model &, const std::vector<float> &albedo, int folds) = nullptr;
 };
 
 // The candidate extensions of the grid model, one file each in effects/, and the candidates

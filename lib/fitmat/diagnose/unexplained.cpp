@@ -149,21 +149,6 @@ std::string describe(const CovariateTest &t, const Covariate &c) {
 
 } // namespace
 
-nlohmann::json CovariateTest::json() const {
-    nlohmann::json b = nlohmann::json::array();
-    for (const auto &x : bins)
-        b.push_back({{"lo", x.lo}, {"hi", x.hi}, {"n", x.n}, {"mean_residual", x.mean_z}, {"mean_relative_residual", x.mean_relative}});
-    nlohmann::json j = {{"covariate", covariate},  {"unit", unit},       {"statistic", statistic},         {"p_value", p_value},
-                        {"p_adjusted", p_adjusted}, {"share", share},   {"design_effect", design_effect}, {"spearman", spearman},
-                        {"bins", b},               {"unexplained", unexplained}};
-    if (!moves_with.empty()) j["moves_with"] = moves_with;
-    if (!reported_with.empty()) j["reported_with"] = reported_with;
-    if (std::isfinite(p_conditional)) j["p_conditional"] = p_conditional;
-    if (!explained_by.empty()) j["explained_by"] = explained_by;
-    if (!description.empty()) j["description"] = description;
-    return j;
-}
-
 namespace {
 
 // The terms of the test and their covariates, then its stages in order: the marginal test of

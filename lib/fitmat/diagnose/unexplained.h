@@ -5,7 +5,6 @@
 
 #include <fitmat/diagnose/problem.h>
 
-#include <nlohmann/json.hpp>
 
 #include <cmath>
 #include <cstdint>
@@ -48,7 +47,6 @@ struct CovariateTest {
     double p_conditional = std::nan("");
     std::string explained_by;         // the kept groups that explain it, when they do
     std::string description;
-    nlohmann::json json() const;
 };
 
 // The final model's residuals (measured - simulated, over the noise) on every power term

@@ -3,19 +3,14 @@
 #include <fitmat/core/error.h>
 #include <fitmat/grid/intensity_grid.h>
 
+#include <nlohmann/json.hpp>
+
 #include <cmath>
 #include <fstream>
 #include <random>
 #include <sstream>
 
 namespace fitmat {
-
-nlohmann::json Calibration::json() const {
-    return {{"schema", "fitmat-calibration/1"}, {"radiometric_constant", radiometric_constant}, {"uncertainty", uncertainty}, {"units", "W m^2 sr"},
-            {"reference_reflectance", reference_reflectance}, {"steps_used", steps_used}, {"values_used", values_used},
-            {"method", "the panel simulated as a Lambertian of its reflectance with K = 1 under its own experiment (eqs. 2-3); K the "
-                       "least-squares scale onto the measured grids within the step limit; 1 sigma by a bootstrap over whole steps"}};
-}
 
 namespace {
 

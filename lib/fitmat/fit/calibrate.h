@@ -8,8 +8,6 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/scan/dataset.h>
 
-#include <nlohmann/json.hpp>
-
 #include <filesystem>
 
 namespace fitmat {
@@ -21,7 +19,6 @@ struct Calibration {
     double uncertainty = 0;
     int steps_used = 0, values_used = 0;
     double reference_reflectance = 0;
-    nlohmann::json json() const;
 };
 
 // Throws a bad-input Error naming the dataset when it is no panel scan (no

@@ -1,4 +1,5 @@
 #include <fitmat/report/diagnosis_report.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/core/atomic_output.h>
 #include <fitmat/core/error.h>
 #include <fitmat/report/html.h>
@@ -251,7 +252,7 @@ void write_diagnosis_report(const fs::path &folder, diagnose::Problem &P, const 
     const std::vector<Covariate> covs = covariates(P, sims);
     residual_figures(out.path(), P, sims, names, covs);
     range_figures(out.path(), P, d, names);
-    const auto &j = d.report;
+    const nlohmann::json j = diagnosis_json(d);
     const bool beam_plot = beam_figure(out.path(), j);
     std::ofstream h(out.path() / "report.html");
     h << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>fitmat diagnosis: " << html(j["material"].get<std::string>())

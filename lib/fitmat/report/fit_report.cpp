@@ -1,5 +1,6 @@
 #include <fitmat/report/fit_report.h>
 #include <fitmat/report/fit_json.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/report/diagnosis_report.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/report/html.h>
@@ -153,7 +154,7 @@ void write_fit_folder(const fs::path &dir, const FitResult &fit, const diagnose:
                       const std::function<void(const fs::path &)> &also) {
     const bool diagnosed = diagnosis && diagnosis->problem;
     std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit_json(fit).dump(1) + "\n"}};
-    if (diagnosed) files.emplace_back("diagnosis.json", diagnosis->diagnosis.report.dump(1) + "\n");
+    if (diagnosed) files.emplace_back("diagnosis.json", diagnosis_json(diagnosis->diagnosis).dump(1) + "\n");
     write_material(dir, fit.material, files, [&](const fs::path &d) {
         write_fit_report(d, fit);
         if (diagnosed) write_diagnosis_report(d / "diagnosis", *diagnosis->problem, diagnosis->diagnosis);

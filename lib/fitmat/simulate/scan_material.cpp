@@ -44,14 +44,12 @@ std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material
     return clouds;
 }
 
-nlohmann::json compare_scans(const Material &m, const Dataset &measured, const Dataset &simulated) {
+GridMetrics compare_scans(const Material &m, const Dataset &measured, const Dataset &simulated) {
     if (measured.steps.size() != simulated.steps.size())
         throw Error(ErrorKind::bad_input, "compare: the measured scan has " + std::to_string(measured.steps.size()) +
                                               " steps and the simulated one " + std::to_string(simulated.steps.size()));
     const GridSet ref = compute_grids(measured, m.grid), sim = compute_grids(simulated, m.grid);
-    const GridMetrics gm = compare_power(ref.power, std::span<const double>(sim.power), ref.cells(), ref.step_limit);
-    return {{"schema", "fitmat-comparison/1"}, {"grid", m.grid}, {"step_limit", gm.step_limit}, {"mre", gm.mean_mre},
-            {"rmse_w", gm.mean_rmse}, {"mae_w", gm.mean_mae}, {"corrections", m.metadata.value("corrections", nlohmann::json::object())}};
+    return compare_power(ref.power, std::span<const double>(sim.power), ref.cells(), ref.step_limit);
 }
 
 } // namespace fitmat

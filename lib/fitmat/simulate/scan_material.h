@@ -4,6 +4,7 @@
 #pragma once
 
 #include <fitmat/engine/engine.h>
+#include <fitmat/grid/metrics.h>
 #include <fitmat/model/material.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/scan/ply.h>
@@ -32,9 +33,9 @@ std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material
 
 // How well `simulated` (a scan of the material) predicts `measured` (a scan of the same
 // experiment): both gridded alike at the material's grid (eqs. 2-3), the paper's metrics
-// over the measured scan's step limit. JSON fitmat-comparison/1 (docs/capi.md): {"schema",
-// "grid", "step_limit", "mre", "rmse_w" (W), "mae_w" (W), "corrections" (the material's)}.
-// Throws a bad-input Error when the two have different numbers of steps.
-nlohmann::json compare_scans(const Material &material, const Dataset &measured, const Dataset &simulated);
+// over the measured scan's step limit (report/comparison_json.h writes it as JSON
+// fitmat-comparison/1, docs/capi.md). Throws a bad-input Error when the two have different
+// numbers of steps.
+GridMetrics compare_scans(const Material &material, const Dataset &measured, const Dataset &simulated);
 
 } // namespace fitmat

@@ -273,30 +273,25 @@ ReturnsEffect subcell_feature_effect() {
                     {"contrast", "1", -1, 10, "its reading over the rest of its cells', less 1"}};
     // Kept when the box test passes and the feature predicts held-out steps' returns near
     // it better than the cell model does.
-    e.find = [](Problem &P, const Model &model, const std::vector<float> &albedo, int folds) -> nlohmann::json {
+    e.find = [](Problem &P, const Model &model, const std::vector<float> &albedo, int folds) -> std::optional<Finding> {
         const Subcell f = find_subcell_feature(P, model, albedo, folds);
-        if (!(f.found && f.gain > 0)) return nullptr;
-        nlohmann::json fnd = {
-            {"effect", "subcell_feature"},
-            {"parameters", {{"u_m", f.u_m}, {"v_m", f.v_m}, {"width_m", f.width_m}, {"contrast", f.contrast}}},
-            {"uncertainty", {{"u_m", f.u_sigma}, {"v_m", f.v_sigma}, {"width_m", f.width_sigma}, {"contrast", f.contrast_sigma}}},
-            {"heldout_rmse_before", f.heldout_rmse_before},
-            {"heldout_rmse_after", f.heldout_rmse_after},
-            {"gain", f.gain},
-            {"resolving_grid", f.resolving_grid},
-            {"meaning", "structure smaller than a grid cell: the returns that land on it disagree with the rest of the cell beyond "
-                        "the noise"},
-            {"evidence",
-             {{"log10_p", f.log10_p}, {"steps_seen", f.steps_seen}, {"outlier_returns", f.outliers}, {"returns", f.returns},
-              {"return_sigma", f.sigma}, {"raster_spacing_m", f.raster_spacing_m},
-              {"rmse_units", "robust sigmas of ln(measured / expected) of the held-out returns near the feature"}}}};
+        if (!(f.found && f.gain > 0)) return std::nullopt;
+        Finding fnd;
+        fnd.effect = "subcell_feature";
+        fnd.parameters = {{"u_m", f.u_m}, {"v_m", f.v_m}, {"width_m", f.width_m}, {"contrast", f.contrast}};
+        fnd.uncertainty = {{"u_m", f.u_sigma}, {"v_m", f.v_sigma}, {"width_m", f.width_sigma}, {"contrast", f.contrast_sigma}};
+        fnd.heldout_rmse_before = f.heldout_rmse_before;
+        fnd.heldout_rmse_after = f.heldout_rmse_after;
+        fnd.gain = f.gain;
+        fnd.meaning = "structure smaller than a grid cell: the returns that land on it disagree with the rest of the cell beyond the noise";
+        fnd.subcell = f;
         const double spacing = std::max(P.reference().spec.roi.size.x, P.reference().spec.roi.size.y) / f.resolving_grid;
         char words[256];
         std::snprintf(words, sizeof words, "a %d x %d grid resolves it (cells of half its width)%s", f.resolving_grid, f.resolving_grid,
                       spacing < f.raster_spacing_m ? "; they are finer than the beams' spacing on the sample, so a closer scan or a "
                                                      "finer raster is needed as well"
                                                    : "");
-        fnd["resolution"] = words;
+        fnd.resolution = words;
         return fnd;
     };
     return e;

@@ -1,0 +1,19 @@
+// diagnosis.json (schema fitmat-diagnosis/1, docs/schemas/diagnosis.schema.json) of a
+// diagnosis's records, and its parts.
+#pragma once
+
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/knife_edge.h>
+#include <fitmat/diagnose/unexplained.h>
+
+#include <nlohmann/json.hpp>
+
+namespace fitmat::report {
+
+nlohmann::json diagnosis_json(const diagnose::Diagnosis &diagnosis);
+// "beam_width": the beam measured on the plate's edges, or why not.
+nlohmann::json knife_edge_json(const diagnose::KnifeEdge &edge);
+// One entry of "covariate_tests".
+nlohmann::json covariate_json(const diagnose::CovariateTest &test);
+
+} // namespace fitmat::report
