@@ -113,34 +113,119 @@ namespace {
 
 std::atomic<std::uint64_t> next_layout_id{1};
 
-} // namespace
-
-Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &o) {
-    if (o.subrays < 1 || o.subrays > 1024) throw Error(ErrorKind::bad_input, "sub-rays per beam must be 1..1024");
-    if (o.range_samples < 1 || o.range_samples > 16) throw Error(ErrorKind::bad_input, "range samples per beam must be 1..16");
-    Layout L;
-    L.id = next_layout_id++;
-    L.spec = spec;
-    L.steps = static_cast<int>(e.steps.size());
-    L.subrays = o.subrays;
-    L.range_samples = o.range_samples;
-    if (o.material_subdivision < 1 || o.material_subdivision > 16)
-        throw Error(ErrorKind::bad_input, "material cells per grid cell must be 1..16 along each axis");
-    L.material_n = spec.n * o.material_subdivision;
-    // Range offsets in units of sigma: the midpoint quantiles of K equal-probability bins
-    // of a standard normal (K = 1: none).
+// Range offsets in units of sigma: the midpoint quantiles of K equal-probability bins of a
+// standard normal (K = 1: none).
+std::vector<double> range_offsets(int K) {
     std::vector<double> offsets;
-    for (int k = 0; k < o.range_samples; ++k) {
-        double q = (k + 0.5) / o.range_samples;
+    for (int k = 0; k < K; ++k) {
+        double q = (k + 0.5) / K;
         // Acklam-free inverse via erf bisection: K is small, this runs once per layout.
         double lo = -8, hi = 8;
         for (int it = 0; it < 60; ++it) {
             double mid = 0.5 * (lo + hi);
             (0.5 * std::erfc(-mid / std::sqrt(2.0)) < q ? lo : hi) = mid;
         }
-        offsets.push_back(o.range_samples == 1 ? 0.0 : 0.5 * (lo + hi));
+        offsets.push_back(K == 1 ? 0.0 : 0.5 * (lo + hi));
     }
+    return offsets;
+}
+
+// Per grid cell, the beams of step k (and where each range sample lands) whose windows hold it.
+using CellRows = std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>>;
+
+// Step k's beams that meet the plate and reach the ROI (one of their range samples within it),
+// appended to the layout's beams, and each range sample into the rows of the cells whose
+// eq. 3 windows hold it.
+CellRows step_rows(Layout &L, const Experiment &e, const GridSpec &spec, const SimOptions &o, int k,
+                   const std::vector<double> &offsets) {
     const double sigma_r = e.sensor.range_noise_m;
+    const glm::dvec2 lo = spec.roi.lo(), t = spec.spacing();
+    glm::dmat4 pose = turned_pose(e, k, o.angle_offset_deg) * o.sample_correction;
+    glm::dmat4 to_sample = glm::affineInverse(pose);
+    L.sensor_to_sample.push_back(glm::mat4(to_sample));
+    glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
+    glm::dmat3 rot(to_sample);
+    CellRows rows(std::size_t(spec.cells()));
+    const std::vector<char> *left_out = std::size_t(k) < o.left_out_beams.size() ? &o.left_out_beams[std::size_t(k)] : nullptr;
+    for (size_t r = 0; r < L.raster.size(); ++r) {
+        if (left_out && r < left_out->size() && (*left_out)[r]) continue;
+        glm::dvec3 d = rot * glm::dvec3(L.raster[r]);
+        kernel::MeshHit h = kernel::no_hit();
+        for (const auto &tri : L.mesh.triangles) h = kernel::hit_triangle(tri, glm::vec3(origin), glm::vec3(d), h);
+        if (h.t < 0 || h.surface != 0) continue;
+        glm::dvec3 p = origin + double(h.t) * d;
+        glm::dvec2 uv(p.x, p.y);
+        bool reaches = false;
+        for (double z : offsets) {
+            glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+            reaches |= spec.roi.contains({q.x, q.y});
+        }
+        if (!reaches && !o.all_beams) continue;
+        auto beam = static_cast<std::uint32_t>(L.beam_raster.size());
+        L.beam_raster.push_back(static_cast<std::uint32_t>(r));
+        L.beam_hit_uv.push_back(glm::vec2(uv));
+        for (double z : offsets) {
+            glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+            glm::dvec2 at(q.x, q.y);
+            if (!spec.roi.contains(at)) continue;
+            int ju[2], iv[2];
+            int nu = GridSpec::window_indices(at.x, lo.x, t.x, spec.n, ju);
+            int nv = GridSpec::window_indices(at.y, lo.y, t.y, spec.n, iv);
+            for (int a = 0; a < nv; ++a)
+                for (int b = 0; b < nu; ++b) rows[std::size_t(iv[a] * spec.n + ju[b])].push_back({beam, at});
+        }
+    }
+    return rows;
+}
+
+// Each cell's row of (beam, eq. 3 weight) entries, a beam's range samples summed into one.
+void weigh_rows(Layout &L, const GridSpec &spec, const CellRows &rows) {
+    const glm::dvec2 t = spec.spacing();
+    for (int c = 0; c < spec.cells(); ++c) {
+        glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
+        const auto &row = rows[std::size_t(c)];
+        bool coincident = false;
+        for (auto &[b, uv] : row) coincident |= glm::length(uv - centre) < kCoincidentDistance;
+        double sum = 0;  // the last entry's weight, summed over its samples in double
+        float entries = 0;
+        for (auto &[b, uv] : row) {
+            double d2 = glm::dot(uv - centre, uv - centre);
+            bool here = d2 < kCoincidentDistance * kCoincidentDistance;
+            if (coincident && !here) continue;
+            // eq. 3, scaled by t^4 so that weights stay within float range.
+            double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
+            // A beam's range samples are adjacent in the row: one entry for all of them.
+            if (L.row_beam.size() > L.row_begin.back() && L.row_beam.back() == b) {
+                sum += w;
+                L.row_samples.back() += 1;
+            } else {
+                sum = w;
+                L.row_beam.push_back(b);
+                L.row_weight.push_back(0);
+                L.row_samples.push_back(1);
+            }
+            L.row_weight.back() = float(sum);
+            entries += 1;
+        }
+        L.row_entries.push_back(entries);
+        L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
+    }
+}
+
+} // namespace
+
+Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &o) {
+    if (o.subrays < 1 || o.subrays > 1024) throw Error(ErrorKind::bad_input, "sub-rays per beam must be 1..1024");
+    if (o.range_samples < 1 || o.range_samples > 16) throw Error(ErrorKind::bad_input, "range samples per beam must be 1..16");
+    if (o.material_subdivision < 1 || o.material_subdivision > 16)
+        throw Error(ErrorKind::bad_input, "material cells per grid cell must be 1..16 along each axis");
+    Layout L;
+    L.id = next_layout_id++;
+    L.spec = spec;
+    L.steps = static_cast<int>(e.steps.size());
+    L.subrays = o.subrays;
+    L.range_samples = o.range_samples;
+    L.material_n = spec.n * o.material_subdivision;
     // The receiver's digits are the engine's (Sensor::engine_log_scale): the readings
     // themselves for an exponential law.
     L.law = {float(e.sensor.engine_log_scale()), float(e.sensor.engine_log_base()), float(e.sensor.radiometric_constant), 0};
@@ -151,76 +236,13 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
     for (int ie = 0; ie < s.elevation.count(); ++ie)
         for (int ia = 0; ia < s.azimuth.count(); ++ia)
             L.raster.push_back(glm::vec4(glm::vec3(s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie))), 0));
-
-    const int C = spec.cells();
-    const glm::dvec2 lo = spec.roi.lo(), t = spec.spacing();
+    const std::vector<double> offsets = range_offsets(o.range_samples);
     L.row_begin.assign(1, 0);
     L.step_begin.assign(1, 0);
     for (int k = 0; k < L.steps; ++k) {
-        glm::dmat4 pose = turned_pose(e, k, o.angle_offset_deg) * o.sample_correction;
-        glm::dmat4 to_sample = glm::affineInverse(pose);
-        L.sensor_to_sample.push_back(glm::mat4(to_sample));
-        glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
-        glm::dmat3 rot(to_sample);
-        std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>> rows(C);
-        const std::vector<char> *left_out = std::size_t(k) < o.left_out_beams.size() ? &o.left_out_beams[std::size_t(k)] : nullptr;
-        for (size_t r = 0; r < L.raster.size(); ++r) {
-            if (left_out && r < left_out->size() && (*left_out)[r]) continue;
-            glm::dvec3 d = rot * glm::dvec3(L.raster[r]);
-            kernel::MeshHit h = kernel::no_hit();
-            for (const auto &tri : L.mesh.triangles) h = kernel::hit_triangle(tri, glm::vec3(origin), glm::vec3(d), h);
-            if (h.t < 0 || h.surface != 0) continue;
-            glm::dvec3 p = origin + double(h.t) * d;
-            glm::dvec2 uv(p.x, p.y);
-            bool reaches = false;
-            for (double z : offsets) {
-                glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
-                reaches |= spec.roi.contains({q.x, q.y});
-            }
-            if (!reaches && !o.all_beams) continue;
-            auto beam = static_cast<std::uint32_t>(L.beam_raster.size());
-            L.beam_raster.push_back(static_cast<std::uint32_t>(r));
-            L.beam_hit_uv.push_back(glm::vec2(uv));
-            for (double z : offsets) {
-                glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
-                glm::dvec2 at(q.x, q.y);
-                if (!spec.roi.contains(at)) continue;
-                int ju[2], iv[2];
-                int nu = GridSpec::window_indices(at.x, lo.x, t.x, spec.n, ju);
-                int nv = GridSpec::window_indices(at.y, lo.y, t.y, spec.n, iv);
-                for (int a = 0; a < nv; ++a)
-                    for (int b = 0; b < nu; ++b) rows[iv[a] * spec.n + ju[b]].push_back({beam, at});
-            }
-        }
+        const CellRows rows = step_rows(L, e, spec, o, k, offsets);
         L.step_begin.push_back(static_cast<std::uint32_t>(L.beam_raster.size()));
-        for (int c = 0; c < C; ++c) {
-            glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
-            bool coincident = false;
-            for (auto &[b, uv] : rows[c]) coincident |= glm::length(uv - centre) < kCoincidentDistance;
-            double sum = 0;  // the last entry's weight, summed over its samples in double
-            float entries = 0;
-            for (auto &[b, uv] : rows[c]) {
-                double d2 = glm::dot(uv - centre, uv - centre);
-                bool here = d2 < kCoincidentDistance * kCoincidentDistance;
-                if (coincident && !here) continue;
-                // eq. 3, scaled by t^4 so that weights stay within float range.
-                double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
-                // A beam's range samples are adjacent in the row: one entry for all of them.
-                if (L.row_beam.size() > L.row_begin.back() && L.row_beam.back() == b) {
-                    sum += w;
-                    L.row_samples.back() += 1;
-                } else {
-                    sum = w;
-                    L.row_beam.push_back(b);
-                    L.row_weight.push_back(0);
-                    L.row_samples.push_back(1);
-                }
-                L.row_weight.back() = float(sum);
-                entries += 1;
-            }
-            L.row_entries.push_back(entries);
-            L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
-        }
+        weigh_rows(L, spec, rows);
     }
     return L;
 }

@@ -31,6 +31,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <numbers>
 
 namespace fitmat::diagnose {
@@ -142,19 +143,16 @@ Feature find_feature(const std::vector<Return> &r, const std::vector<char> &use,
     return best;
 }
 
-} // namespace
-
-Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<float> &albedo, int folds) {
-    Subcell out;
+// The returns on the plate within kMaxIncidenceDeg, each with ln(P / S) against the expected
+// power S of the cell it lands in.
+std::vector<Return> plate_returns(Problem &P, const SimGrids &sim) {
     const GridSet &g = P.reference();
     const Experiment &e = P.experiment();
     const Sensor &s = e.sensor;
-    const SimGrids sim = P.simulate(model, albedo);
-    const int n = g.spec.n, L = g.step_limit;
+    const int n = g.spec.n, naz = s.azimuth.count();
     const glm::dvec2 lo = g.spec.roi.lo(), t = g.spec.spacing();
     std::vector<Return> r;
-    const int naz = s.azimuth.count();
-    for (int k = 0; k < L; ++k) {
+    for (int k = 0; k < g.step_limit; ++k) {
         const Step &step = e.steps[std::size_t(k)];
         const glm::dvec3 o = optical_centre_in_sample(step);
         const glm::dmat3 rot(glm::inverse(step.sample_to_sensor));
@@ -172,24 +170,88 @@ Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<f
             r.push_back({k, i * n + j, uv.x, uv.y, std::log(double(p.power) / S)});
         }
     }
-    out.returns = long(r.size());
-    if (r.size() < 100) return out;
-    // Each cell's returns against their own median: the cell's albedo, and so S, holds the
-    // feature's share of the cell, which would make the rest of the cell look dark beside a
-    // bright feature (bright beside a dark one). The median belongs to the rest.
-    {
-        std::vector<std::vector<double>> per_cell(std::size_t(g.cells()));
-        for (const auto &x : r) per_cell[std::size_t(x.cell)].push_back(x.rho);
-        std::vector<double> centre(per_cell.size(), 0);
-        for (std::size_t c = 0; c < per_cell.size(); ++c) centre[c] = median(per_cell[c], 0.0);
-        for (auto &x : r) x.rho -= centre[std::size_t(x.cell)];
-    }
+    return r;
+}
+
+// Each cell's returns against their own median: the cell's albedo, and so S, holds the
+// feature's share of the cell, which would make the rest of the cell look dark beside a
+// bright feature (bright beside a dark one). The median belongs to the rest. Then the
+// returns' robust spread (out.sigma) and each one's outlier sign; returns their median.
+double standardise(std::vector<Return> &r, int cells, Subcell &out) {
+    std::vector<std::vector<double>> per_cell(static_cast<std::size_t>(cells));
+    for (const auto &x : r) per_cell[std::size_t(x.cell)].push_back(x.rho);
+    std::vector<double> centre(per_cell.size(), 0);
+    for (std::size_t c = 0; c < per_cell.size(); ++c) centre[c] = median(per_cell[c], 0.0);
+    for (auto &x : r) x.rho -= centre[std::size_t(x.cell)];
     std::vector<double> rho;
     for (const auto &x : r) rho.push_back(x.rho);
     const double med = median(rho, 0.0);
     for (auto &x : rho) x = std::abs(x - med);
     out.sigma = std::max(1e-6, kMadToSigma * median(rho, 0.0));
     for (auto &x : r) x.sign = std::abs(x.rho - med) > kOutlierSigmas * out.sigma ? (x.rho > med ? 1 : -1) : 0;
+    return med;
+}
+
+// Jackknife standard error over the folds that found the feature, floored at what the
+// sampling allows.
+double jackknife_floored(const std::vector<double> &x, double floor) {
+    if (x.size() < 2) return floor;
+    double mean = 0, ss = 0;
+    for (double v : x) mean += v;
+    mean /= double(x.size());
+    for (double v : x) ss += (v - mean) * (v - mean);
+    return std::max(floor, std::sqrt((double(x.size()) - 1) / double(x.size()) * ss));
+}
+
+// Held-out, k-fold over steps: each fold's feature found on the other steps predicts its own
+// steps' returns near the feature f, against no feature; and the parameters' jackknife over
+// the folds (u is swept densely, a footprint; v only at the raster's rows).
+void held_out(const std::vector<Return> &r, const Feature &f, const std::function<Feature(const std::vector<char> &)> &either, int steps,
+              int folds, double med, glm::dvec2 t, double footprint, Subcell &out) {
+    double before = 0, after = 0;
+    long m = 0;
+    std::vector<double> fu, fv, fw, fc;
+    for (int q = 0; q < folds; ++q) {
+        std::vector<char> train(std::size_t(steps), 0);
+        for (int k = 0; k < steps; ++k) train[std::size_t(k)] = char(k % folds != q);
+        Feature h = either(train);
+        if (h.found) {
+            fu.push_back(h.u);
+            fv.push_back(h.v);
+            fw.push_back(h.width);
+            fc.push_back(h.contrast);
+        }
+        for (const auto &x : r) {
+            if (train[std::size_t(x.step)]) continue;
+            if (std::abs(x.u - f.u) > f.width + t.x || std::abs(x.v - f.v) > f.width + t.y) continue;
+            double z0 = (x.rho - med) / out.sigma, pred = 0;
+            if (h.found && std::abs(x.u - h.u) <= 0.5 * h.width && std::abs(x.v - h.v) <= 0.5 * h.width) pred = std::log1p(h.contrast);
+            double z1 = (x.rho - med - pred) / out.sigma;
+            before += z0 * z0;
+            after += z1 * z1;
+            ++m;
+        }
+    }
+    out.heldout_rmse_before = m ? std::sqrt(before / double(m)) : 0;
+    out.heldout_rmse_after = m ? std::sqrt(after / double(m)) : 0;
+    out.gain = out.heldout_rmse_before > 0 ? 1 - out.heldout_rmse_after / out.heldout_rmse_before : 0;
+    out.u_sigma = jackknife_floored(fu, footprint / 2);
+    out.v_sigma = jackknife_floored(fv, out.raster_spacing_m / std::sqrt(12.0));
+    out.width_sigma = jackknife_floored(fw, footprint / 2);
+    out.contrast_sigma = jackknife_floored(fc, out.sigma);
+}
+
+} // namespace
+
+Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<float> &albedo, int folds) {
+    Subcell out;
+    const GridSet &g = P.reference();
+    const Experiment &e = P.experiment();
+    const Sensor &s = e.sensor;
+    std::vector<Return> r = plate_returns(P, P.simulate(model, albedo));
+    out.returns = long(r.size());
+    if (r.size() < 100) return out;
+    const double med = standardise(r, g.cells(), out);
     // The footprint at normal incidence: the 1/e^2 diameter at the scan's range.
     const double range = glm::length(optical_centre_in_sample(e.steps.front()));
     const double footprint = s.beam_divergence_mrad * 1e-3 * range;
@@ -216,49 +278,7 @@ Subcell find_subcell_feature(Problem &P, const Model &model, const std::vector<f
     out.resolving_grid = int(std::ceil(2 * roi / f.width));
     // Beams are as far apart on the sample as the raster's step at the scan's range.
     out.raster_spacing_m = range * s.azimuth.step_deg * std::numbers::pi / 180;
-
-    // Held-out: k-fold over steps.
-    double before = 0, after = 0;
-    long m = 0;
-    std::vector<double> fu, fv, fw, fc;
-    for (int q = 0; q < folds; ++q) {
-        std::vector<char> train(std::size_t(g.steps()), 0);
-        for (int k = 0; k < g.steps(); ++k) train[std::size_t(k)] = char(k % folds != q);
-        Feature h = either(train);
-        if (h.found) {
-            fu.push_back(h.u);
-            fv.push_back(h.v);
-            fw.push_back(h.width);
-            fc.push_back(h.contrast);
-        }
-        for (const auto &x : r) {
-            if (train[std::size_t(x.step)]) continue;
-            if (std::abs(x.u - f.u) > f.width + t.x || std::abs(x.v - f.v) > f.width + t.y) continue;
-            double z0 = (x.rho - med) / out.sigma, pred = 0;
-            if (h.found && std::abs(x.u - h.u) <= 0.5 * h.width && std::abs(x.v - h.v) <= 0.5 * h.width) pred = std::log1p(h.contrast);
-            double z1 = (x.rho - med - pred) / out.sigma;
-            before += z0 * z0;
-            after += z1 * z1;
-            ++m;
-        }
-    }
-    out.heldout_rmse_before = m ? std::sqrt(before / double(m)) : 0;
-    out.heldout_rmse_after = m ? std::sqrt(after / double(m)) : 0;
-    out.gain = out.heldout_rmse_before > 0 ? 1 - out.heldout_rmse_after / out.heldout_rmse_before : 0;
-    // Jackknife over the folds that found it, floored at what the sampling allows: u is
-    // swept densely (a footprint), v only at the raster's rows.
-    auto jk = [&](const std::vector<double> &x, double floor) {
-        if (x.size() < 2) return floor;
-        double mean = 0, ss = 0;
-        for (double v : x) mean += v;
-        mean /= double(x.size());
-        for (double v : x) ss += (v - mean) * (v - mean);
-        return std::max(floor, std::sqrt((double(x.size()) - 1) / double(x.size()) * ss));
-    };
-    out.u_sigma = jk(fu, footprint / 2);
-    out.v_sigma = jk(fv, out.raster_spacing_m / std::sqrt(12.0));
-    out.width_sigma = jk(fw, footprint / 2);
-    out.contrast_sigma = jk(fc, out.sigma);
+    held_out(r, f, either, g.steps(), folds, med, g.spec.spacing(), footprint, out);
     return out;
 }
 
