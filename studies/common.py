@@ -32,7 +32,11 @@ def fitmat(path=None):
     shutil.copy2(os.path.join(ROOT, "build", "capi", "libfitmat.so.0"), os.path.join(copy, "libfitmat.so.0"))
     launcher = os.path.join(copy, "fitmat")
     with open(launcher, "w") as f:
-        f.write(f'#!/bin/sh\nLD_LIBRARY_PATH="{copy}${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}}" exec "{copy}/fitmat.bin" "$@"\n')
+        # The studies run two fitmat processes at a time on two cores: one OpenMP thread each
+        # unless told otherwise, as the test command's ctest -j2, or their threads spin-wait on
+        # each other (a diagnosis ran about three times slower).
+        f.write(f'#!/bin/sh\nOMP_NUM_THREADS="${{OMP_NUM_THREADS:-1}}" LD_LIBRARY_PATH="{copy}${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}}" '
+                f'exec "{copy}/fitmat.bin" "$@"\n')
     os.chmod(launcher, 0o755)
     return launcher
 
