@@ -612,12 +612,18 @@ private:
     }
     // An offset or a tilt searched under the free shape (its interval is checked after).
     // Its gain in the likelihood's weights must reach min_shape_gain (and --min-gain); and
-    // either its paired z exceeds min_z and it pays for itself in the base family's model at
-    // its value (the quasi-BIC falls by more than min_bic_drop, as for every candidate), or
-    // its free-shape gain alone reaches shape_gain_alone. `dbic`: the family's.
+    // either its paired z under the free shape exceeds min_z and it either pays for itself in
+    // the base family's model at its value (the quasi-BIC falls by more than min_bic_drop,
+    // as for every candidate) or gains shape_gain_without_family under the free shape, or
+    // its free-shape gain alone reaches shape_gain_alone. `dbic`: the family's. A real shape
+    // lies in no family, and where the family's misfit took up part of a true offset at 0,
+    // the family fits worse at the true value (a MERL green metallic paint: a hidden
+    // +0.69 deg found at 0.72 +- 0.12, z 10.5 and 1.7 % of the likelihood under the free
+    // shape, the family's held-out RMS 4 % worse there).
     bool shape_passes(const ShapeSearch &s, double dbic) const {
         return s.gain_likelihood >= std::max(o.min_shape_gain, o.min_gain) &&
-               ((s.z > o.min_z && dbic < -o.min_bic_drop) || s.gain >= o.shape_gain_alone);
+               ((s.z > o.min_z && (dbic < -o.min_bic_drop || s.gain_likelihood >= o.shape_gain_without_family)) ||
+                s.gain >= o.shape_gain_alone);
     }
 
     Problem &P;

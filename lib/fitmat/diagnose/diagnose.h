@@ -44,15 +44,18 @@ struct Options {
     // (z > min_z) and by at least this relative gain in held-out RMS.
     double min_shape_gain = 0;
     // An offset or a tilt searched under the free shape passes where its paired z > min_z
-    // and the base family's quasi-BIC at its value falls by more than min_bic_drop, or on
-    // its free-shape gain alone where that reaches this. A gain concentrated on the few
-    // steps near normal incidence (the fold of a negative offset) has heavy-tailed paired
-    // differences, and z stays below 3 at held-out gains of 50 %; a real shape's fold is
-    // one that no family at the true offset follows, whose quasi-BIC then rises
-    // (docs/method.md). This lies above the largest free-shape gain of any offset or tilt
-    // candidate whose interval left out 0 on the null scans of the 37 measured shapes
-    // (studies/results/diagnosis_nulls_grid8.json).
+    // and the base family's quasi-BIC at its value falls by more than min_bic_drop or its
+    // free-shape gain in the likelihood's weights reaches shape_gain_without_family; or on
+    // its free-shape gain alone where that reaches shape_gain_alone. A gain concentrated on
+    // the few steps near normal incidence (the fold of a negative offset) has heavy-tailed
+    // paired differences, and z stays below 3 at held-out gains of 50 %. shape_gain_alone
+    // lies above the largest free-shape gain of any offset or tilt candidate whose interval
+    // left out 0 on the null scans of the 37 measured shapes (seed 1). A null offset with
+    // z > 3 whose family's quasi-BIC did not fall gained 0.19 % of the likelihood (black
+    // paint, seed 32), a true one missed without this rule 1.7 % to 6 % (docs/method.md
+    // gives the false-alarm and detection rates at this value).
     double shape_gain_alone = 0.15;
+    double shape_gain_without_family = 0.01;
     double min_bic_drop = 10;
     double max_gain_ratio = 2;
     SimOptions simulation = default_simulation();
