@@ -180,10 +180,11 @@ TEST_CASE("every synth material fits below 2% in-sample, and Nelder-Mead matches
         fo.compare_encodings = false;  // change the material (the held-out folds and the
         fo.folds = 0;                  // other encodings' own fits), to keep the test short
         FitResult r = fit_dataset(d, fo, *engine);
+        const nlohmann::json j = report::fit_json(r);
         INFO(mat.name);
-        CHECK(double(report::fit_json(r)["metrics"]["in_sample"]["mre"]) < 0.02);
+        CHECK(double(j["metrics"]["in_sample"]["mre"]) < 0.02);
         double grid_best = 0, nm_best = 0;
-        for (const auto &run : report::fit_json(r)["optimizers"]) {
+        for (const auto &run : j["optimizers"]) {
             if (run["algorithm"] == "grid") grid_best = run["reward"];
             else nm_best = std::max(nm_best, double(run["reward"]));
         }
