@@ -15,7 +15,8 @@ add_executable(fitmat_tests
   unit/test_transfer.cpp
   unit/test_physical.cpp
   unit/test_minimize.cpp
-  unit/test_off_family.cpp)
+  unit/test_off_family.cpp
+  unit/test_faults.cpp)
 add_dependencies(fitmat_tests fitmat)
 target_link_libraries(fitmat_tests PRIVATE fitmat::core Catch2::Catch2 OpenImageIO::OpenImageIO OpenMP::OpenMP_CXX fitmat_warnings)
 target_compile_definitions(fitmat_tests PRIVATE

@@ -2,8 +2,10 @@
 #include <fitmat/core/error.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cstdlib>
 #include <cstring>
+#include <string>
 
 namespace fitmat::vk {
 
@@ -75,12 +77,35 @@ VkInstance create_instance(bool validation, bool debug_utils) {
 
 } // namespace
 
+namespace {
+
+// Fault injection for the tests (docs/capi.md, "Devices"): FITMAT_VULKAN_FAULT=NAME[@N]
+// makes the Nth call (1 when N is left out) whose description contains NAME ("allocating",
+// "dispatch") fail as out of device memory or as a lost device, the two failures a real GPU
+// gives that lavapipe never does, and every later one too.
+struct Fault {
+    std::string name;
+    long long at = 1;
+    std::atomic<long long> seen{0};
+    Fault() {
+        const char *env = std::getenv("FITMAT_VULKAN_FAULT");
+        if (!env || !*env) return;
+        name = env;
+        if (auto p = name.find('@'); p != std::string::npos) {
+            at = std::max(1LL, std::atoll(name.c_str() + p + 1));
+            name.resize(p);
+        }
+    }
+    bool fires(const char *what) {
+        return !name.empty() && std::strstr(what, name.c_str()) && ++seen >= at;
+    }
+};
+
+} // namespace
+
 void check(VkResult r, const char *what) {
-    // Fault injection for the tests (docs/capi.md, "Devices"): FITMAT_VULKAN_FAULT
-    // names a call ("allocating" or "dispatch") that then fails as out of device memory or as
-    // a lost device, the two failures a real GPU gives that lavapipe never does.
-    static const char *fault = std::getenv("FITMAT_VULKAN_FAULT");
-    if (fault && *fault && r == VK_SUCCESS && std::strstr(what, fault))
+    static Fault fault;
+    if (r == VK_SUCCESS && fault.fires(what))
         r = std::strstr(what, "alloc") ? VK_ERROR_OUT_OF_DEVICE_MEMORY : VK_ERROR_DEVICE_LOST;
     if (r != VK_SUCCESS)
         throw Error(ErrorKind::device, std::string("Vulkan: ") + what + " failed (" + result_name(r) + ", " + std::to_string(int(r)) + ")");
