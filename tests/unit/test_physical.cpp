@@ -5,6 +5,7 @@
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/calibrate.h>
+#include <fitmat/fit/fit.h>
 #include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/synth/materials.h>
 #include <fitmat/synth/measured.h>
@@ -188,6 +189,34 @@ TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts 
     }
 }
 
+TEST_CASE("the base whose material reproduces its scan is taken, then the one that clips less or misses less", "[physical]") {
+    const auto score = [](double mre, double clipped) {
+        BaseScore s;
+        s.in_sample.mean_mre = mre;
+        s.clipped_share = clipped;
+        return s;
+    };
+    std::string why;
+    // Both reproduce cleanly: the sample's physical model, even where the single base is closer.
+    CHECK(physical_preferred(score(0.010, 0), score(0.002, 0), why));
+    CHECK(why == "the sample's physical model");
+    // A clean material beats one that reproduces only with clipped texels, either way round.
+    CHECK_FALSE(physical_preferred(score(0.001, 0.01), score(0.015, 0), why));
+    CHECK_THAT(why, Catch::StartsWith("the single base's material reproduces its scan and"));
+    CHECK(physical_preferred(score(0.015, 0), score(0.001, 0.01), why));
+    // Within 2 % beats above it, clipped or not.
+    CHECK(physical_preferred(score(0.019, 0.2), score(0.021, 0), why));
+    // Both within 2 % with clipping: the smaller clipped share.
+    CHECK(physical_preferred(score(0.0024, 0.0008), score(0.0021, 0.11), why));
+    CHECK_THAT(why, Catch::EndsWith("the physical base clips fewer"));
+    // Both above 2 % and of one standing: the lower in-sample error.
+    CHECK_FALSE(physical_preferred(score(0.57, 0.12), score(0.043, 0.012), why));
+    CHECK_THAT(why, Catch::EndsWith("the single base's in-sample error is lower"));
+    CHECK(physical_preferred(score(0.03, 0), score(0.05, 0), why));
+    // A material with no cell inside the step limit (MRE not finite) ranks last.
+    CHECK_FALSE(physical_preferred(score(NAN, 0), score(0.5, 0.5), why));
+}
+
 TEST_CASE("a material that does not reproduce its scan says so and why", "[physical][measured][slow]") {
     // Chrome: a mirror whose spike falls 300-fold within the one-degree step spacing, seen
     // at six steps before its returns vanish. Neither base holds it; the fit must say so.
@@ -199,6 +228,11 @@ TEST_CASE("a material that does not reproduce its scan says so and why", "[physi
     const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
     CHECK(r["reproduction"]["reproduces"] == false);
     CHECK_FALSE(r["reproduction"]["why"].get<std::string>().empty());
+    // Neither base's material reproduces it: the one taken is the one that misses it least.
+    const double physical = r["bases"]["physical"]["in_sample"]["mre"], single = r["bases"]["single"]["in_sample"]["mre"];
+    CHECK(r["base"]["kind"] == (physical <= single ? "physical" : "single"));
+    CHECK(double(r["metrics"]["in_sample"]["mre"]) == Approx(std::min(physical, single)).epsilon(0.05));
+    CHECK_FALSE(r["bases"]["why"].get<std::string>().empty());
     CHECK_THAT(f.out, Catch::Contains("DOES NOT REPRODUCE ITS SCAN"));
     CHECK_THAT(f.err, Catch::Contains("above the paper's 2 %"));
 }

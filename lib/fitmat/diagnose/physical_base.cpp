@@ -134,7 +134,10 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     const double value = albedo_field(albedo, P.reference().spec.n, 1, unused);
 
     // Coarse candidates: each family alone over its roughness, and the diffuse body with a
-    // GGX lobe over the lobe's share and roughness.
+    // GGX lobe over the lobe's share and roughness; and a broad GGX sheen as the body with a
+    // sharper GGX spike as the lobe, the two glossy lobes of a metal or a clear coat whose
+    // spike at normal incidence falls faster than one lobe's tail (../shared/MDL.md, "A base
+    // of more than one lobe": a normalized_mix of two microfacet_ggx_smith_bsdf).
     std::vector<Shape> alone, lobed;
     for (int i = 0; i <= 10; ++i) alone.push_back({diffuse, 0.1 * i});
     const double glossy_r[] = {0.02, 0.03, 0.05, 0.08, 0.12, 0.18, 0.25, 0.35, 0.5, 0.7, 1.0};
@@ -145,6 +148,10 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
         // its tint stays within libbsdf's clamp at 1 (model_of).
         for (double ratio : {0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0})
             for (double lr : {0.01, 0.02, 0.04, 0.08, 0.15, 0.3, 0.5}) lobed.push_back({diffuse, r, ratio, lr});
+    for (double r : {0.08, 0.15, 0.3, 0.5})
+        for (double ratio : {0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0})
+            for (double lr : {0.01, 0.02, 0.04, 0.08, 0.15, 0.3})
+                if (lr < 0.75 * r) lobed.push_back({kernel::FM_GGX_SMITH, r, ratio, lr});
     std::vector<Shape> all = alone;
     all.insert(all.end(), lobed.begin(), lobed.end());
     std::vector<Scored> coarse = score(P, sensor, all, albedo, value);
@@ -152,7 +159,8 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     const Scored b0 = best_of(std::vector<Scored>(coarse.begin() + std::ptrdiff_t(alone.size()), coarse.end()));
     const bool glossy_alone = bsdf_family(a0.shape.family).glossy;
     const Scored a = refine(P, sensor, a0, albedo, value, glossy_alone ? 0.25 * a0.shape.roughness : 0.05, 0, 0);
-    const Scored b = refine(P, sensor, b0, albedo, value, 0.15, 0.5, 0.3);
+    const bool glossy_body = bsdf_family(b0.shape.family).glossy;
+    const Scored b = refine(P, sensor, b0, albedo, value, glossy_body ? 0.25 * b0.shape.roughness : 0.15, 0.5, 0.3);
 
     std::vector<double> h = held_out(P, sensor, {a.shape, b.shape}, albedo, value, o.folds);
     const double gain = h[0] > 0 ? 1.0 - h[1] / h[0] : 0.0;

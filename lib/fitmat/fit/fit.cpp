@@ -250,6 +250,37 @@ SimGrids simulate_material(Engine &engine, const Layout &layout, const Material 
     return engine.simulate(layout, {&p, 1}, &m.factors);
 }
 
+bool physical_preferred(const BaseScore &phys, const BaseScore &single, std::string &why) {
+    const auto standing = [](const BaseScore &s) {
+        const double mre = s.in_sample.mean_mre;
+        if (!std::isfinite(mre)) return 4;
+        return (mre <= kReproduceMre ? 0 : 2) + (s.clipped_share > 0 ? 1 : 0);
+    };
+    const int sp = standing(phys), ss = standing(single);
+    static const char *kStanding[] = {"reproduces its scan", "reproduces its scan with some factor texels clipped",
+                                      "misses its scan by more than 2 %", "misses its scan by more than 2 % with factor texels clipped",
+                                      "has no cell within the step limit"};
+    const double mp = phys.in_sample.mean_mre, ms = single.in_sample.mean_mre;
+    const double cp = phys.clipped_share, cs = single.clipped_share;
+    bool physical = true;
+    if (sp != ss) {
+        physical = sp < ss;
+        why = std::string("the ") + (physical ? "physical" : "single") + " base's material " + kStanding[std::min(sp, ss)] +
+           " and the " + (physical ? "single" : "physical") + " base's " + kStanding[std::max(sp, ss)];
+    } else if (sp == 0) {
+        why = "the sample's physical model";
+    } else if (sp == 1) {
+        physical = !(cs < cp);
+        why = std::string("both bases' materials reproduce their scan with some factor texels clipped; the ") +
+           (physical ? "physical" : "single") + " base clips fewer";
+    } else {
+        physical = !(ms < mp);
+        why = std::string("neither base's material reproduces its scan; the ") + (physical ? "physical" : "single") +
+           " base's in-sample error is lower";
+    }
+    return physical;
+}
+
 namespace {
 
 // One fit, stage by stage: the reference grids at the corrected angles, the paper's single
@@ -370,9 +401,7 @@ void FitRun::single_base_search() {
     }
 }
 
-// The physical base, where there is one, against the paper's single base: each one's
-// material in-sample (with its clipping) and held out, unsmoothed. The physical base is
-// taken unless its factors clip under the encoding and the single base's do not.
+// The physical base against the single one (physical_preferred).
 void FitRun::choose_base() {
     const Material single = single_base(e.material, o.grid, best_family, best_value, best_rough);
     Material chosen_base = single;
@@ -385,12 +414,7 @@ void FitRun::choose_base() {
         b.physical = summarize(engine, *L, r.reference, phys, o.encoding, o.folds, corr);
         b.single = summarize(engine, *L, r.reference, single, o.encoding, o.folds, corr);
         b.physical_fitted = o.physical_report;
-        if (b.physical->clipped_share > 0 && b.single->clipped_share == 0) {
-            b.why = "the physical base's factors clip under " + encoding_name(o.encoding) + " and the single base's do not";
-        } else {
-            chosen_base = phys;
-            b.why = "the sample's physical model";
-        }
+        if (physical_preferred(*b.physical, *b.single, b.why)) chosen_base = phys;
         if (b.physical->held_out && b.single->held_out && std::isfinite(b.physical->held_out->mre) && std::isfinite(b.single->held_out->mre))
             b.heldout_gain_of_physical = 1.0 - b.physical->held_out->mre / b.single->held_out->mre;
     }

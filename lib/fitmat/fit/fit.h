@@ -157,6 +157,14 @@ SimGrids simulate_material(Engine &engine, const Layout &layout, const Material 
 // its scan: the paper's 2 % (section 4.3).
 inline constexpr double kReproduceMre = 0.02;
 
+// The physical base against the paper's single one, each one's material scored in-sample
+// (with its clipping). The bases rank by their material's standing: within the paper's 2 %
+// in-sample MRE with no texel clipped, within 2 % with some clipped, above 2 % with none
+// clipped, above 2 % and clipped, no finite error at all. Between two of the same standing: the physical base where
+// both reproduce cleanly, the smaller clipped share where both reproduce with clipping,
+// otherwise the lower in-sample error. `why` gets the rule that decided, in words.
+bool physical_preferred(const BaseScore &physical, const BaseScore &single, std::string &why);
+
 // Smoothing widths (deg) the held-out search tries.
 inline const std::vector<double> kSmoothingCandidates = {0.0, 0.5, 1.0, 2.0, 4.0};
 
