@@ -163,11 +163,13 @@ TEST_CASE("per-hit evaluation of a mix is body plus lobe in libbsdf's retro form
 TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts held-out steps better than the single base",
           "[physical][measured][slow]") {
     // Fixed seed 1. Shapes with a diffuse body and a spike (alumina oxide, specular yellow
-    // phenolic), a metallic paint and a diffuse RGL paint; the paper's 2 % is the bound, and
-    // the physical base must beat the paper's single base on the 5-fold held-out MRE.
+    // phenolic), a metallic paint, a diffuse RGL paint, and a mirror (chrome, whose spike
+    // falls 300-fold from 0 to 1 deg and whose returns vanish after six steps); the paper's
+    // 2 % is the bound, and the physical base must beat the paper's single base on the
+    // 5-fold held-out MRE.
     TempDir t;
     for (const std::string name : {"measured:merl/alumina-oxide", "measured:merl/specular-yellow-phenolic", "measured:merl/gold-metallic-paint2",
-                                   "measured:rgl-isotropic/cm_white_rgb"}) {
+                                   "measured:rgl-isotropic/cm_white_rgb", "measured:merl/chrome"}) {
         INFO(name);
         const auto d = t / "scan", out = t / "mat";
         REQUIRE(run_cli("synth '" + d.string() + "' --material " + name + " --seed 1").code == 0);
@@ -218,11 +220,12 @@ TEST_CASE("the base whose material reproduces its scan is taken, then the one th
 }
 
 TEST_CASE("a material that does not reproduce its scan says so and why", "[physical][measured][slow]") {
-    // Chrome: a mirror whose spike falls 300-fold within the one-degree step spacing, seen
-    // at six steps before its returns vanish. Neither base holds it; the fit must say so.
+    // An RGL golden yellow paint: both bases' tints sit at their bound of 1 and the factors
+    // pass float's cap of 64 (about 8 % of the texels at grid 8, seed 1). Neither base holds
+    // it; the fit must say so.
     TempDir t;
     const auto d = t / "scan", out = t / "mat";
-    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:merl/chrome --seed 1").code == 0);
+    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1").code == 0);
     const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
     REQUIRE(f.code == 0);
     const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));

@@ -19,6 +19,10 @@ struct Shape {
 };
 
 constexpr std::uint32_t kLobeFamily = kernel::FM_GGX_SMITH;
+// The sharpest lobe tried: a mirror's spike falls some 300-fold from 0 to 1 deg (MERL
+// chrome, data/), which a GGX lobe follows at alpha ~ 0.004 (D(1 deg) / D(0) =
+// (1 + tan^2(1 deg) / alpha^2)^-2); the kernels hold alpha down to 0.001 (shaders/fm/bsdf).
+constexpr double kMinLobeRoughness = 0.003;
 // Models per engine batch.
 constexpr std::size_t kBatch = 32;
 
@@ -33,7 +37,7 @@ Model model_of(const Model &sensor, const Shape &s, double value) {
     m.roughness = clamp_rough(s.family, s.roughness);
     m.lobe_family = s.lobe_ratio > 0 ? kLobeFamily : kernel::FM_NO_LOBE;
     m.lobe_weight = std::min(1.0, s.lobe_ratio * value);
-    m.lobe_roughness = std::clamp(s.lobe_roughness, 0.01, 1.0);
+    m.lobe_roughness = std::clamp(s.lobe_roughness, kMinLobeRoughness, 1.0);
     return m;
 }
 
@@ -76,7 +80,7 @@ Scored refine(Problem &P, const Model &sensor, Scored best, const std::vector<fl
             }
             for (int j = -2; j <= 2; ++j)
                 for (int k = -2; k <= 2; ++k)
-                    shapes.push_back({c.family, r, c.lobe_ratio * std::exp(j * step_lr), std::clamp(c.lobe_roughness * std::exp(k * step_lobe_r), 0.01, 1.0)});
+                    shapes.push_back({c.family, r, c.lobe_ratio * std::exp(j * step_lr), std::clamp(c.lobe_roughness * std::exp(k * step_lobe_r), kMinLobeRoughness, 1.0)});
         }
         const Scored b = best_of(score(P, sensor, shapes, albedo, value));   // a copy: the batch is a temporary
         if (b.chi2 < best.chi2) best = b;
@@ -147,10 +151,10 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
         // The lobe's share reaches a mirror's (a metal's body is a thousandth of its spike);
         // its tint stays within libbsdf's clamp at 1 (model_of).
         for (double ratio : {0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0})
-            for (double lr : {0.01, 0.02, 0.04, 0.08, 0.15, 0.3, 0.5}) lobed.push_back({diffuse, r, ratio, lr});
+            for (double lr : {0.003, 0.006, 0.01, 0.02, 0.04, 0.08, 0.15, 0.3, 0.5}) lobed.push_back({diffuse, r, ratio, lr});
     for (double r : {0.08, 0.15, 0.3, 0.5})
         for (double ratio : {0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0})
-            for (double lr : {0.01, 0.02, 0.04, 0.08, 0.15, 0.3})
+            for (double lr : {0.003, 0.006, 0.01, 0.02, 0.04, 0.08, 0.15, 0.3})
                 if (lr < 0.75 * r) lobed.push_back({kernel::FM_GGX_SMITH, r, ratio, lr});
     std::vector<Shape> all = alone;
     all.insert(all.end(), lobed.begin(), lobed.end());

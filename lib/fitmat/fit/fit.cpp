@@ -43,8 +43,8 @@ ParamSet material_params(const Material &m, const Corrections &c) {
 // The factors `total` (the whole multiplier per cell) as material m stores them: for the
 // paper's single base, encoded as they are; for a mix base, each cell's mix scale chosen
 // first (Material::cell_scale) and the residual total / scale encoded. The scale is the
-// cell's median factor, so that the residual is close to 1, or for u8 and u16, which stop
-// at 1, its largest; either way at most 1 / (value + lobe weight), which keeps the cell's
+// cell's median factor, so that the residual is close to 1 (raised to the largest over
+// float's cap where that is more), or for u8 and u16, which stop at 1, its largest; either way at most 1 / (value + lobe weight), which keeps the cell's
 // mix weights at a sum of at most 1, where df::normalized_mix is the plain sum (MDL.md).
 void store_factors(Material &m, const FactorTable &total, Encoding enc, EncodingCost *cost = nullptr) {
     m.encoding = enc;
@@ -60,8 +60,12 @@ void store_factors(Material &m, const FactorTable &total, Encoding enc, Encoding
         std::vector<float> col(total.values.begin() + std::ptrdiff_t(c) * rows, total.values.begin() + std::ptrdiff_t(c + 1) * rows);
         double level;
         if (enc == Encoding::floating) {
+            // The median, raised where needed so that the residual stays under float's cap:
+            // on a mirror the rows past its few measured degrees hold extrapolated factors
+            // near 0, and a median of those would clip every measured row.
+            const float top = *std::max_element(col.begin(), col.end());
             std::nth_element(col.begin(), col.begin() + rows / 2, col.end());
-            level = col[std::size_t(rows / 2)];
+            level = std::max(double(col[std::size_t(rows / 2)]), double(top) / kMaxFloatFactor);
         } else {
             level = *std::max_element(col.begin(), col.end());
         }

@@ -36,7 +36,7 @@ json fitted_json(const diagnose::PhysicalFitReport &p) {
             {"min_lobe_gain", p.min_lobe_gain},
             {"lobe_kept", p.lobe_kept},
             {"folds", p.folds},
-            {"rule", "each family alone and a diffuse body with a GGX lobe, fitted by batched grids to the power residuals "
+            {"rule", "each family alone, a diffuse body with a GGX lobe, and a GGX sheen with a sharper GGX lobe, fitted by batched grids to the power residuals "
                      "with the per-cell albedo profiled; the lobe is kept when its k-fold held-out power chi^2 (albedo "
                      "profiled on the other steps) is at least min_lobe_gain below the best family alone"}};
 }
