@@ -18,7 +18,8 @@ to fitmat synth (a receiver or beam the model does not share: "--beam-profile to
 geometry finding is a false alarm, with one exception: synth's sensor has a detection
 threshold on every scan (its truth file says where), so a named threshold is a detection; how
 far it lies from synth's is recorded, and the summary counts those more than 50 digits off. A lobe or a sub-cell feature belongs to the sample and
-is not counted. Runs two scans at a time.
+is not counted. A hidden ceiling's record holds the share of the scan's returns (all points of all
+steps) that it clips, and the summary counts ceilings found by that share. Runs two scans at a time.
 """
 import argparse
 import concurrent.futures
@@ -43,6 +44,35 @@ def names(fitmat):
     return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
 
 
+def ply_intensities(path):
+    """The intensity column of a fitmat-scan/1 step (binary little-endian PLY, FORMAT.md)."""
+    import numpy as np
+    types = {"float": "<f4", "double": "<f8", "uchar": "u1", "ushort": "<u2", "uint": "<u4", "int": "<i4", "short": "<i2"}
+    with open(path, "rb") as f:
+        props, n = [], 0
+        while True:
+            line = f.readline().decode("ascii").strip()
+            if line.startswith("element vertex"):
+                n = int(line.split()[2])
+            elif line.startswith("property"):
+                _, t, pname = line.split()
+                props.append((pname, types[t]))
+            elif line == "end_header":
+                break
+        return np.frombuffer(f.read(), dtype=np.dtype(props), count=n)["intensity"]
+
+
+def clipped_share(dataset, ceiling):
+    """The share of all returns of all steps that read at or above `ceiling` digits."""
+    steps = os.path.join(dataset, "steps")
+    clipped = total = 0
+    for fn in sorted(os.listdir(steps)):
+        i = ply_intensities(os.path.join(steps, fn))
+        clipped += int((i >= ceiling - 0.5).sum())
+        total += i.size
+    return clipped / total if total else 0.0
+
+
 def one(fitmat, name, grid, seed, work, effects, synth_args):
     d = os.path.join(work, "%s_%d" % (name.replace("/", "_").replace(":", "_"), seed))
     extra, hidden = [], []
@@ -57,6 +87,8 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
         return {"material": name, "seed": seed, "error": p.stderr.strip().splitlines()[-1] if p.stderr.strip() else "exit %d" % p.returncode}
     r = json.load(open(d + ".json"))
     truth = json.load(open(d + ".truth.json"))
+    # How much a hidden ceiling clips: a ceiling above every reading hides nothing.
+    ceiling_clips = clipped_share(d, dict(hidden)["saturation"]) if "saturation" in dict(hidden) else None
     named = [f["effect"] for f in r.get("findings", [])]
     false, threshold_error = [], None
     found = {en: False for en, _ in hidden}
@@ -79,8 +111,18 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
               for c in r.get("candidates", []) if "free_shape" in c]
     return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "found": found,
             "detected": all(found.values()) if hidden else None, "named": named,
-            "false": false, "threshold_error_digits": threshold_error, "free_shape_tests": tested,
+            "false": false, "threshold_error_digits": threshold_error, "ceiling_clipped_share": ceiling_clips, "free_shape_tests": tested,
             "seconds": r["timing"]["seconds"]}
+
+
+def ceiling_bands(recs):
+    """Hidden ceilings found, by the share of the scan's returns they clip."""
+    bands = [("none", 0, 0), ("up to 0.1 %", 0, 1e-3), ("0.1-1 %", 1e-3, 1e-2), ("over 1 %", 1e-2, 2)]
+    out = {}
+    for label, lo, hi in bands:
+        inside = [r for r in recs if (r["ceiling_clipped_share"] == 0 if hi == 0 else lo < r["ceiling_clipped_share"] <= hi)]
+        out[label] = {"scans": len(inside), "detected": sum(r["found"]["saturation"] for r in inside)}
+    return out
 
 
 def main():
@@ -127,6 +169,7 @@ def main():
                "thresholds_named": sum(r["threshold_error_digits"] is not None for r in ok),
                "thresholds_misplaced": sum(r["threshold_error_digits"] is not None and
                                            abs(r["threshold_error_digits"]) > THRESHOLD_MATCH_DIGITS for r in ok),
+               "ceiling_by_clipped_share": ceiling_bands(ok) if any(e[0] == "saturation" for e in effects) else None,
                "rejected_by_free_shape": sum(not t["free_shape"]["passes"] for r in ok for t in r["free_shape_tests"])}
     common.write_json(a.out, {"summary": summary, "scans": recs})
     print(json.dumps(summary), file=sys.stderr)

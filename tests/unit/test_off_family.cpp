@@ -212,3 +212,28 @@ TEST_CASE("a turntable offset is named under a top-hat beam with strongest-retur
     others.erase("angle_offset");
     CHECK(others.empty());
 }
+
+TEST_CASE("a ceiling beside a turntable offset on real shapes is named from the readings' plateau", "[diagnose][offfamily][slow]") {
+    // Two of the pair study's scans (seed 1) whose ceiling the grids' candidate missed although
+    // it clipped over a tenth of the returns: a green and a silver metallic paint.
+    for (const auto &[material, offset, ceiling] : {std::tuple{"measured:merl/green-metallic-paint", 0.7, 2211.8},
+                                                    std::tuple{"measured:merl/silver-metallic-paint", -1.0, 2568.5}}) {
+        CAPTURE(material);
+        Run r = diagnose_measured(material, 1, {"angle_offset=" + std::to_string(offset), "saturation=" + std::to_string(ceiling)});
+        INFO(r.report["findings"].dump());
+        const auto *c = finding(r.report, "saturation");
+        REQUIRE(c);
+        // Synth's readings are whole digits: the plateau sits on the ceiling's reading.
+        CHECK(std::abs(double((*c)["parameters"]["ceiling_digits"]) - ceiling) <= 1.0);
+        // Named from the plateau alone: its held-out gain on the grids is reported, not
+        // required (on the silver paint the family's misfit leaves it at -0.2 %).
+        CHECK(int((*c)["evidence"]["returns_on_top_reading"]) >= 50);
+        const auto *o = finding(r.report, "angle_offset");
+        REQUIRE(o);
+        CHECK(std::abs(double((*o)["parameters"]["offset_deg"]) - offset) < std::max(0.2, 3 * double((*o)["uncertainty"]["offset_deg"])));
+        auto others = sensor_or_geometry(r);
+        others.erase("angle_offset");
+        others.erase("saturation");
+        CHECK(others.empty());
+    }
+}

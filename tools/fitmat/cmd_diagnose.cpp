@@ -62,6 +62,8 @@ Runner add_diagnose(CLI::App &app) {
                 "beam_divergence is measured on the plate's edges (knife edge: the returns across them, 'beam_width' in\n"
                 "the JSON, plotted in the report) wherever the scan reaches them, and is then not fitted to the grids;\n"
                 "it is named when its 95% interval lies above 1.5 times the datasheet's divergence.\n"
+                "saturation is read from the readings where they pile onto one reading below max_digits (50 returns or\n"
+                "more, 10 times each of the five readings below): the ceiling is that reading, named before the stages.\n"
                 "Then tests the final model's residuals against incidence angle, u, v, range, time_s, intensity level,\n"
                 "missing fraction and number of returns (binned means, permutation p-value, Holm over the eight);\n"
                 "each that still explains them is an 'unexplained' entry, in words.\n"

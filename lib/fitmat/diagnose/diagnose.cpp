@@ -103,8 +103,19 @@ std::vector<Knob> effect_knobs(const Effect &e, const Evidence &ev) {
     return k;
 }
 
-// The effect measured outside the grids where it can be (knife_edge.h), and then held.
+// The effects measured outside the grids where they can be, and then held: the beam on the
+// plate's edges (knife_edge.h), the ceiling on the readings' plateau.
 constexpr const char *kBeamDivergence = "beam_divergence";
+constexpr const char *kSaturation = "saturation";
+// A sensor that clips at C reads C for every return above it, so it piles returns onto one
+// reading below max_digits, which no shape, family, geometry or beam of the expected power
+// makes. The plateau is taken as measured where the top reading holds at least this many
+// returns and kPlateauRatio times the mean of each of the five readings below it. Unclipped
+// speckled readings put 5 or more returns on their top reading in 0.1 % of scans
+// (studies/plateau_chance.py, effects/saturation.cpp); a smooth distribution of readings
+// holds about as many on its top reading as on the next ones.
+constexpr int kDecisivePlateau = 50;
+constexpr double kPlateauRatio = 10;
 
 // The knobs of a stage: the candidate's parameters first, then those of the effects the
 // model already has, then the base roughness. `held`: effects measured outside the grids.
@@ -588,6 +599,8 @@ private:
     void measure_beam();
     void baseline();
     void beam_finding();
+    bool plateau_measured() const;
+    void ceiling_finding();
     bool stage(int n);   // false when no candidate passes
     Trial try_searched(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs);
     Trial try_fitted(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs, int n);
@@ -652,6 +665,7 @@ Diagnosis Selection::run() {
     measure_beam();
     baseline();
     if (edge.wider()) beam_finding();
+    if (plateau_measured()) ceiling_finding();
     for (int n = 1; n <= int(candidates.size()); ++n)
         if (!stage(n)) break;
     in_returns();
@@ -737,6 +751,55 @@ void Selection::beam_finding() {
     fnd.grid_heldout_rmse_after = h.rms;
     out.findings.push_back(std::move(fnd));
     out.timing.push_back({kBeamDivergence, out.stages.back().seconds});
+}
+
+// Whether the ceiling is a candidate and the readings' plateau measures it (kDecisivePlateau).
+bool Selection::plateau_measured() const {
+    const Evidence &ev = P.evidence();
+    const bool wanted = std::any_of(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kSaturation; });
+    return wanted && ev.max_return_digits < ev.datasheet_max_digits - ev.half_reading && ev.max_return_count >= kDecisivePlateau &&
+           double(ev.max_return_count) >= kPlateauRatio * std::max(ev.below_top_count, 1.0);
+}
+
+// The ceiling at the plateau's reading, named and held (its value is read, not fitted); the
+// grids' ceiling candidate is not tried. Its uncertainty is half a reading. The base is
+// chosen again under it, every family of the baseline from its own roughness and albedo: a
+// clipped scan can make a rough glossy base stand in for a diffuse body, as in a stage's
+// trial of a sensor effect (try_fitted).
+void Selection::ceiling_finding() {
+    const Evidence &ev = P.evidence();
+    say("ceiling at the readings' plateau", 0);
+    const auto tc = Clock::now();
+    const std::vector<Knob> rough = {roughness_knob()};
+    const Stage before = out.stages.back();
+    FitOut f;
+    bool fitted = false;
+    for (const FitOut &pf : per_family) {
+        Model m = before.model;
+        m.family = pf.model.family;
+        m.roughness = pf.model.roughness;
+        m.ceiling_digits = ev.max_return_digits;
+        FitOut g = fit(P, m, pf.albedo, rough, {{m.roughness}}, {}, 30, 2);
+        if (!fitted || g.score.chi2() < f.score.chi2()) f = std::move(g), fitted = true;
+    }
+    HeldOut h = held_out(P, f, rough, K, 16);
+    out.stages.push_back(make_stage(kSaturation, f, h, 1, tc));
+    held.push_back(kSaturation);
+    candidates.erase(std::find_if(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kSaturation; }));
+    const Effect &e = find_effect(kSaturation);
+    Finding fnd;
+    fnd.effect = e.name;
+    fnd.meaning = e.meaning;
+    fnd.parameters = {{"ceiling_digits", ev.max_return_digits}};
+    fnd.uncertainty = {{"ceiling_digits", ev.half_reading}};
+    fnd.heldout_rmse_before = before.heldout_rms;
+    fnd.heldout_rmse_after = h.rms;
+    fnd.gain = before.heldout_rms > 0 ? 1 - h.rms / before.heldout_rms : 0;
+    if (const Sensor &rs = P.reading_sensor(); rs.law != DigitsLaw::exponential)
+        fnd.readings = {{"ceiling_digits", rs.digits_from_engine(ev.max_return_digits)}};
+    fnd.plateau = std::make_pair(ev.max_return_count, ev.below_top_count);
+    out.findings.push_back(std::move(fnd));
+    out.timing.push_back({kSaturation, out.stages.back().seconds});
 }
 
 // Stage n: every candidate not yet in the model is tried beside it; the significant one

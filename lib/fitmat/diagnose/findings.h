@@ -74,6 +74,9 @@ struct Finding {
     // A beam measured on the plate's edges, with the grids' held-out RMS before and after.
     std::optional<KnifeEdge> edge;
     double grid_heldout_rmse_before = 0, grid_heldout_rmse_after = 0;
+    // A ceiling measured on the readings' plateau: the returns on the top reading and the
+    // mean per reading on the five readings below it.
+    std::optional<std::pair<int, double>> plateau;
     // A sub-cell feature, and the grid that resolves it, in words.
     std::optional<Subcell> subcell;
     std::string resolution;

@@ -56,6 +56,7 @@ struct Evidence {
     double min_digits = 0, max_digits = 0;   // of the cells' mean readings within the step limit
     double max_return_digits = 0;            // the highest single reading within the step limit
     int max_return_count = 0;                // the returns reading that digit (within half a digit)
+    double below_top_count = 0;              // mean returns per reading on the five readings below it
     double datasheet_max_digits = 4095;
     // The engine's digits per unit of ln P (Sensor::engine_log_base; ln 1.00422 for the
     // paper's law): ranges and starts that are relative in power are given in ln P and

@@ -216,6 +216,16 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         for (const SamplePoint &q : returns_[std::size_t(k)].points)
             evidence_.max_return_count +=
                 q.power > 0 && experiment_.sensor.digits(q.power) > evidence_.max_return_digits - evidence_.half_reading;
+    // The readings just below the top one, in the sensor's own digits: a clipping sensor's
+    // plateau stands out of them (effects/saturation.cpp).
+    long below = 0;
+    for (int k = 0; k < L; ++k)
+        for (const SamplePoint &q : returns_[std::size_t(k)].points)
+            if (q.power > 0) {
+                const double r = reading_sensor_.digits(q.power);
+                below += r > top - 5.5 && r <= top - 0.5;
+            }
+    evidence_.below_top_count = double(below) / 5.0;
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
     evidence_.ln_base = std::log(experiment_.sensor.power_base);
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;

@@ -73,6 +73,10 @@ json finding_json(const Finding &f) {
         ev["grid_heldout_rmse_after"] = f.grid_heldout_rmse_after;
         j["evidence"] = ev;
     }
+    if (f.plateau)
+        j["evidence"] = {{"method", "plateau: a clipping sensor reads its ceiling for every return above it, so returns pile onto "
+                                    "one reading below max_digits"},
+                         {"returns_on_top_reading", f.plateau->first}, {"mean_returns_per_reading_below", f.plateau->second}};
     if (f.subcell) {
         const Subcell &s = *f.subcell;
         j["resolving_grid"] = s.resolving_grid;
