@@ -10,6 +10,7 @@ import atexit
 import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 
@@ -21,6 +22,10 @@ def add_fitmat_option(parser):
 
 
 def fitmat(path=None):
+    # The studies run two fitmat processes at a time on two cores: one OpenMP thread each
+    # unless told otherwise, as the test command's ctest -j2, or their threads spin-wait on
+    # each other (a diagnosis ran about three times slower).
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
     if path:
         return path
     binary = os.path.join(ROOT, "build", "tools", "fitmat")
@@ -32,13 +37,16 @@ def fitmat(path=None):
     shutil.copy2(os.path.join(ROOT, "build", "capi", "libfitmat.so.0"), os.path.join(copy, "libfitmat.so.0"))
     launcher = os.path.join(copy, "fitmat")
     with open(launcher, "w") as f:
-        # The studies run two fitmat processes at a time on two cores: one OpenMP thread each
-        # unless told otherwise, as the test command's ctest -j2, or their threads spin-wait on
-        # each other (a diagnosis ran about three times slower).
         f.write(f'#!/bin/sh\nOMP_NUM_THREADS="${{OMP_NUM_THREADS:-1}}" LD_LIBRARY_PATH="{copy}${{LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}}" '
                 f'exec "{copy}/fitmat.bin" "$@"\n')
     os.chmod(launcher, 0o755)
     return launcher
+
+
+def measured_names(fitmat):
+    """The measured shapes fitmat synth knows (measured:NAME), from its --list."""
+    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
+    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
 
 
 def write_text(path, text):

@@ -39,11 +39,6 @@ SAMPLE_EFFECTS = {"specular_lobe", "subcell_feature"}
 THRESHOLD_MATCH_DIGITS = 50
 
 
-def names(fitmat):
-    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
-    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
-
-
 def ply_intensities(path):
     """The intensity column of a fitmat-scan/1 step (binary little-endian PLY, FORMAT.md)."""
     import numpy as np
@@ -138,7 +133,7 @@ def main():
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
-    todo = a.only.split(",") if a.only else names(a.fitmat)
+    todo = a.only.split(",") if a.only else common.measured_names(a.fitmat)
     seeds = [int(s) for s in a.seeds.split(",")]
     effects = []
     for spec in a.effect:

@@ -20,11 +20,6 @@ import common
 
 
 
-def names(fitmat):
-    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
-    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
-
-
 def one(fitmat, name, grid, correct, work, seed):
     d = os.path.join(work, name.replace("/", "_").replace(":", "_"))
     subprocess.run([fitmat, "synth", d, "--material", name, "--seed", str(seed)], capture_output=True, text=True, check=True)
@@ -57,7 +52,7 @@ def main():
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
-    todo = a.only.split(",") if a.only else names(a.fitmat)
+    todo = a.only.split(",") if a.only else common.measured_names(a.fitmat)
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         futs = [pool.submit(one, a.fitmat, n, a.grid, a.correct, work, a.seed) for n in todo]
         recs = []

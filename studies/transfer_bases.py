@@ -25,11 +25,6 @@ import tempfile
 import common
 
 
-def names(fitmat):
-    out = subprocess.run([fitmat, "synth", "--list"], capture_output=True, text=True, check=True).stdout
-    return [l.strip() for l in out.splitlines() if l.strip().startswith("measured:")]
-
-
 def run(cmd):
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
@@ -69,7 +64,7 @@ def main():
     common.add_fitmat_option(ap)
     a = ap.parse_args()
     a.fitmat = common.fitmat(a.fitmat)
-    todo = a.only.split(",") if a.only else names(a.fitmat)
+    todo = a.only.split(",") if a.only else common.measured_names(a.fitmat)
     with tempfile.TemporaryDirectory() as work, concurrent.futures.ThreadPoolExecutor(a.jobs) as pool:
         recs = []
         for r in pool.map(lambda n: one(a.fitmat, n, a.grid, a.seed, work), todo):
