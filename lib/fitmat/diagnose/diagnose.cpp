@@ -600,6 +600,10 @@ private:
     void baseline();
     void beam_finding();
     bool plateau_measured() const;
+    // The staged candidate of this name, or candidates.end().
+    std::vector<const Effect *>::const_iterator candidate(const char *name) const {
+        return std::find_if(candidates.begin(), candidates.end(), [name](const Effect *e) { return e->name == name; });
+    }
     void ceiling_finding();
     bool stage(int n);   // false when no candidate passes
     Trial try_searched(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs);
@@ -680,7 +684,7 @@ Diagnosis Selection::run() {
 // texture at the grid's spacing (docs/limits.md). Where no edge can be measured, the grids'
 // trial runs instead.
 void Selection::measure_beam() {
-    const auto beam = std::find_if(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kBeamDivergence; });
+    const auto beam = candidate(kBeamDivergence);
     want_beam = beam != candidates.end();
     if (!want_beam) return;
     say("beam width at the plate's edges", 0);
@@ -756,8 +760,7 @@ void Selection::beam_finding() {
 // Whether the ceiling is a candidate and the readings' plateau measures it (kDecisivePlateau).
 bool Selection::plateau_measured() const {
     const Evidence &ev = P.evidence();
-    const bool wanted = std::any_of(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kSaturation; });
-    return wanted && ev.max_return_digits < ev.datasheet_max_digits - ev.half_reading && ev.max_return_count >= kDecisivePlateau &&
+    return candidate(kSaturation) != candidates.end() && ev.max_return_digits < ev.datasheet_max_digits - ev.half_reading && ev.max_return_count >= kDecisivePlateau &&
            double(ev.max_return_count) >= kPlateauRatio * std::max(ev.below_top_count, 1.0);
 }
 
@@ -785,7 +788,7 @@ void Selection::ceiling_finding() {
     HeldOut h = held_out(P, f, rough, K, 16);
     out.stages.push_back(make_stage(kSaturation, f, h, 1, tc));
     held.push_back(kSaturation);
-    candidates.erase(std::find_if(candidates.begin(), candidates.end(), [](const Effect *e) { return e->name == kSaturation; }));
+    candidates.erase(candidate(kSaturation));
     const Effect &e = find_effect(kSaturation);
     Finding fnd;
     fnd.effect = e.name;

@@ -211,20 +211,17 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
     // The returns on the top reading (within half a reading, in the readings' own digits).
     const double top = reading_sensor_.digits(experiment_.sensor.power(evidence_.max_return_digits));
     evidence_.half_reading = evidence_.max_return_digits - reading_sensor_.engine_digits(top - 0.5);
+    // And those on the five readings just below it, in the sensor's own digits: a clipping
+    // sensor's plateau stands out of them (effects/saturation.cpp).
     evidence_.max_return_count = 0;
-    for (int k = 0; k < L; ++k)
-        for (const SamplePoint &q : returns_[std::size_t(k)].points)
-            evidence_.max_return_count +=
-                q.power > 0 && experiment_.sensor.digits(q.power) > evidence_.max_return_digits - evidence_.half_reading;
-    // The readings just below the top one, in the sensor's own digits: a clipping sensor's
-    // plateau stands out of them (effects/saturation.cpp).
     long below = 0;
     for (int k = 0; k < L; ++k)
-        for (const SamplePoint &q : returns_[std::size_t(k)].points)
-            if (q.power > 0) {
-                const double r = reading_sensor_.digits(q.power);
-                below += r > top - 5.5 && r <= top - 0.5;
-            }
+        for (const SamplePoint &q : returns_[std::size_t(k)].points) {
+            if (!(q.power > 0)) continue;
+            evidence_.max_return_count += experiment_.sensor.digits(q.power) > evidence_.max_return_digits - evidence_.half_reading;
+            const double r = reading_sensor_.digits(q.power);
+            below += r > top - 5.5 && r <= top - 0.5;
+        }
     evidence_.below_top_count = double(below) / 5.0;
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
     evidence_.ln_base = std::log(experiment_.sensor.power_base);

@@ -44,8 +44,9 @@ ParamSet material_params(const Material &m, const Corrections &c) {
 // paper's single base, encoded as they are; for a mix base, each cell's mix scale chosen
 // first (Material::cell_scale) and the residual total / scale encoded. The scale is the
 // cell's median factor, so that the residual is close to 1 (raised to the largest over
-// float's cap where that is more), or for u8 and u16, which stop at 1, its largest; either way at most 1 / (value + lobe weight), which keeps the cell's
-// mix weights at a sum of at most 1, where df::normalized_mix is the plain sum (MDL.md).
+// float's cap where that is more), or for u8 and u16, which stop at 1, its largest; either
+// way at most 1 / (value + lobe weight), which keeps the cell's mix weights at a sum of at
+// most 1, where df::normalized_mix is the plain sum (MDL.md).
 void store_factors(Material &m, const FactorTable &total, Encoding enc, EncodingCost *cost = nullptr) {
     m.encoding = enc;
     if (!m.is_mix()) {
