@@ -34,12 +34,12 @@
 
 #if defined(_OPENMP) && defined(FITMAT_KERNEL_THREADS)
 #define FM_PARALLEL_FOR _Pragma("omp parallel for schedule(dynamic)")
-#define FM_PARALLEL_FOR_STATIC _Pragma("omp parallel for schedule(static)")
+#define FM_PARALLEL_FOR_SIMD_STATIC _Pragma("omp parallel for simd schedule(static)")
 #define FM_SIMD _Pragma("omp simd")
 #define FM_SIMD_SUM_ACC _Pragma("omp simd reduction(+ : acc)")
 #else
 #define FM_PARALLEL_FOR
-#define FM_PARALLEL_FOR_STATIC
+#define FM_PARALLEL_FOR_SIMD_STATIC
 #define FM_SIMD
 #define FM_SIMD_SUM_ACC
 #endif
@@ -167,16 +167,19 @@ const float *subray_weights(const TracedLayout &T, const FactorTable *f, std::ve
     const std::int64_t n = static_cast<std::int64_t>(T.geometry.size());
     const uint rows = static_cast<uint>(f->rows);
     out.resize(T.geometry.size());
-    FM_PARALLEL_FOR_STATIC
+    // Restrict-qualified: with the vectors' members read through `out`'s stores, every
+    // iteration reloaded them and waited on its own lookup.
+    const float *__restrict geometry = T.geometry.data(), *__restrict theta = T.theta_deg.data(), *__restrict values = f->values.data();
+    const uint *__restrict cells = T.cell.data();
+    float *__restrict w = out.data();
+    FM_PARALLEL_FOR_SIMD_STATIC
     for (std::int64_t i = 0; i < n; ++i) {
-        float g = T.geometry[size_t(i)];
-        const uint cell = T.cell[size_t(i)];
-        if (cell != FM_NO_CELL) {
-            const TexelPair tp = texel_pair(T.theta_deg[size_t(i)], rows);
-            const float *col = &f->values[size_t(cell) * rows];
-            g *= col[tp.j0] * (1.0f - tp.t) + col[tp.j1] * tp.t;
-        }
-        out[size_t(i)] = g;
+        const uint cell = cells[i];
+        const bool hit = cell != FM_NO_CELL;
+        const TexelPair tp = texel_pair(theta[i], rows);
+        const size_t col = size_t(hit ? cell : 0u) * rows;
+        const float factor = values[col + tp.j0] * (1.0f - tp.t) + values[col + tp.j1] * tp.t;
+        w[i] = hit ? geometry[i] * factor : geometry[i];
     }
     return out.data();
 }
