@@ -56,6 +56,7 @@ constexpr double kMaxDivergence = 16;       // mrad, beam_divergence's range
 constexpr int kPerOctave = 8;
 constexpr double kBelowDatasheet = 4;        // the grid starts at the datasheet / 4
 constexpr double kCoarse_m = 5e-4, kFine_m = 1e-4, kFineHalf_m = 3e-3;
+constexpr int kRefineStride = 3;             // refine(): every third fine position first
 constexpr double kPoseHalfDeg = 3, kPoseStepDeg = 0.1;
 constexpr double kMinExplained = 0.8;
 constexpr int kMinSteps = 8;
@@ -332,6 +333,8 @@ private:
     }
 };
 
+// The share of a footprint of spread s (m/rad) on the plate at x beyond the edge, for a beam of
+// the divergence (its 1/e^2 full width, so sigma a quarter of it): Phi(-x / sigma).
 double plate_share(double x, double s, double divergence_mrad) {
     const double z = x / (s * divergence_mrad * 1e-3 / 4);
     if (std::abs(z) > 8) return z > 0 ? 0.0 : 1.0;   // erfc(8 / sqrt 2) / 2 = 6e-16
@@ -596,13 +599,27 @@ double EdgeFit::refine(const Geometry &geo, double div, std::vector<double> *whe
     for (std::size_t f = 0; f < found.size(); ++f) {
         Placed p = place(geo, sides[found[f].side]);
         if (tie) p.tie = tie;
-        double best = std::numeric_limits<double>::infinity(), at = found[f].edge;
-        for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) {
-            const double sse = score(p, x, div, found[f].use).sse;
-            if (sse < best) best = sse, at = x;
-        }
-        if (where) (*where)[f] = at;
-        total += best;
+        std::vector<double> xs;
+        for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) xs.push_back(x);
+        // Every kRefineStride-th position, then the finest steps beside the best of them: the
+        // sse is smooth over a footprint (a quarter of the datasheet's divergence or more).
+        std::vector<double> sse(xs.size(), std::numeric_limits<double>::quiet_NaN());
+        auto at = [&](int i) {
+            if (i >= 0 && i < int(xs.size()) && std::isnan(sse[std::size_t(i)])) sse[std::size_t(i)] = score(p, xs[std::size_t(i)], div, found[f].use).sse;
+        };
+        auto best = [&] {
+            int b = -1;
+            for (int i = 0; i < int(xs.size()); ++i)
+                if (!std::isnan(sse[std::size_t(i)]) && (b < 0 || sse[std::size_t(i)] < sse[std::size_t(b)])) b = i;
+            return b;
+        };
+        for (int i = 0; i < int(xs.size()); i += kRefineStride) at(i);
+        at(int(xs.size()) - 1);
+        const int c = best();
+        for (int d = 1; d < kRefineStride; ++d) at(c - d), at(c + d);
+        const int b = best();
+        if (where) (*where)[f] = b >= 0 && sse[std::size_t(b)] < std::numeric_limits<double>::infinity() ? xs[std::size_t(b)] : found[f].edge;
+        total += b >= 0 ? sse[std::size_t(b)] : std::numeric_limits<double>::infinity();
     }
     return total;
 }
