@@ -450,6 +450,7 @@ std::vector<double> Problem::profile(const SimGrids &g, int p, const Model &m, c
     // changes nothing could gain by refitting the threshold from another albedo.
     constexpr float kAllDetected = 0.02f, kMostDetected = 0.5f;
     std::vector<double> r(std::size_t(C), 1.0);
+    #pragma omp parallel for schedule(static)
     for (int c = 0; c < C; ++c)
         for (float missing : {kAllDetected, kMostDetected}) {
             double a = 0, b = 0;
@@ -497,44 +498,63 @@ double Problem::neighbour_power(const SimGrids &g, int p, int k, int c, const st
 void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::vector<double> &r, const std::vector<char> &use,
                     bool keep_terms, Score &out) const {
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
+    // First, in parallel over the steps, each window's model power and expected missing
+    // share, and each range term; then the sums, in the one order of the loops below, so
+    // that a score is the same whatever the threads.
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    std::vector<double> model(std::size_t(S) * std::size_t(C), nan), missing(model.size(), nan);
+    std::vector<float> range_z2(range_begin_[std::size_t(S)], 0.0f);
+    #pragma omp parallel for schedule(dynamic)
     for (int k = 0; k < S; ++k) {
         if (!used(use, k)) continue;
         for (int c = 0; c < C; ++c) {
-            std::size_t at = ref_.at(k, c), gi = g.at(p, k, c);
+            const std::size_t at = ref_.at(k, c), gi = g.at(p, k, c), kc = std::size_t(k) * std::size_t(C) + std::size_t(c);
             if (k < L && std::isfinite(noise_.sigma[at])) {
-                double s = g.power[gi];
-                s = std::isfinite(s) && s > 0 ? s * r[std::size_t(c)] : neighbour_power(g, p, k, c, r);
-                double m = ref_.power[at], z = (m - s) / noise_.sigma[at];
-                out.chi2_power += z * z;
-                if (keep_terms) out.terms.push_back(float(z * z));
-                out.rel_sq += (m - s) * (m - s) / (m * m);
-                ++out.n_power;
+                const double sv = g.power[gi];
+                model[kc] = std::isfinite(sv) && sv > 0 ? sv * r[std::size_t(c)] : neighbour_power(g, p, k, c, r);
             }
             // The missing fraction as the reader counts it: of the beams its nominal poses
             // put in this window, the share the model expects no return from (no hit near
             // the ROI under the model's geometry, or not detected where it lands). Every
             // window the data has beams for counts, so every model is scored on the same terms.
-            double mo = missing_[at];
-            const std::uint32_t e0 = nominal_begin_[std::size_t(k) * C + std::size_t(c)], e1 = nominal_begin_[std::size_t(k) * C + std::size_t(c) + 1];
-            int n = int(e1 - e0);
-            if (std::isfinite(mo) && n > 0) {
+            const std::uint32_t e0 = nominal_begin_[kc], e1 = nominal_begin_[kc + 1];
+            if (std::isfinite(missing_[at]) && e1 > e0) {
                 double lost = 0;
                 for (std::uint32_t e = e0; e < e1; ++e) {
-                    int hc = geo.hit_cell[e];
-                    double miss = hc < 0 ? 1.0 : double(g.missing[g.at(p, k, hc)]);
+                    const int hc = geo.hit_cell[e];
+                    const double miss = hc < 0 ? 1.0 : double(g.missing[g.at(p, k, hc)]);
                     lost += std::isfinite(miss) ? miss : 0.0;
                 }
-                double ms = lost / n;
-                double mbar = 0.5 * (mo + ms);
-                double v = std::max(mbar * (1 - mbar), 1.0 / n) / n;   // binomial, floored at one beam
+                missing[kc] = lost / double(e1 - e0);
+            }
+        }
+        const double rs = noise_.range_sigma[std::size_t(k)];
+        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i)
+            range_z2[i] = float(std::min(kRangeMaxZ2, std::pow(geo.range_residual[i] / rs, 2)));
+    }
+    for (int k = 0; k < S; ++k) {
+        if (!used(use, k)) continue;
+        for (int c = 0; c < C; ++c) {
+            const std::size_t at = ref_.at(k, c), kc = std::size_t(k) * std::size_t(C) + std::size_t(c);
+            if (k < L && std::isfinite(noise_.sigma[at])) {
+                const double sv = model[kc], m = ref_.power[at], z = (m - sv) / noise_.sigma[at];
+                out.chi2_power += z * z;
+                if (keep_terms) out.terms.push_back(float(z * z));
+                out.rel_sq += (m - sv) * (m - sv) / (m * m);
+                ++out.n_power;
+            }
+            if (!std::isnan(missing[kc])) {
+                const double mo = missing_[at], ms = missing[kc];
+                const int n = int(nominal_begin_[kc + 1] - nominal_begin_[kc]);
+                const double mbar = 0.5 * (mo + ms);
+                const double v = std::max(mbar * (1 - mbar), 1.0 / n) / n;   // binomial, floored at one beam
                 out.chi2_missing += (mo - ms) * (mo - ms) / v;
                 if (keep_terms) out.terms.push_back(float((mo - ms) * (mo - ms) / v));
                 ++out.n_missing;
             }
         }
-        const double rs = noise_.range_sigma[std::size_t(k)];
         for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
-            const float z2 = float(std::min(kRangeMaxZ2, std::pow(geo.range_residual[i] / rs, 2)));
+            const float z2 = range_z2[i];
             out.chi2_range += z2;
             ++out.n_range;
             if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), z2);
@@ -676,6 +696,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
         t.cells = field.cells;
         t.rows = kShapeRows;
         t.values.resize(std::size_t(t.cells) * kShapeRows);
+        #pragma omp parallel for schedule(static)
         for (int c = 0; c < t.cells; ++c)
             for (int j = 0; j < kShapeRows; ++j)
                 t.values[std::size_t(c) * kShapeRows + std::size_t(j)] = float(double(field.values[std::size_t(c)]) * value * s[std::size_t(j)]);

@@ -133,16 +133,26 @@ std::vector<double> range_offsets(int K) {
 // Per grid cell, the beams of step k (and where each range sample lands) whose windows hold it.
 using CellRows = std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>>;
 
+// One step's part of a layout, its beams numbered from 0 (make_layout appends the steps'
+// parts in order, numbering their beams on).
+struct StepPart {
+    glm::mat4 sensor_to_sample{1};
+    std::vector<std::uint32_t> beam_raster;
+    std::vector<glm::vec2> beam_hit_uv;
+    std::vector<std::uint32_t> row_size, row_beam;
+    std::vector<float> row_weight, row_samples, row_entries;
+};
+
 // Step k's beams that meet the plate and reach the ROI (one of their range samples within it),
-// appended to the layout's beams, and each range sample into the rows of the cells whose
-// eq. 3 windows hold it.
-CellRows step_rows(Layout &L, const Experiment &e, const GridSpec &spec, const SimOptions &o, int k,
+// into the step's beams, and each range sample into the rows of the cells whose eq. 3
+// windows hold it.
+CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const GridSpec &spec, const SimOptions &o, int k,
                    const std::vector<double> &offsets) {
     const double sigma_r = e.sensor.range_noise_m;
     const glm::dvec2 lo = spec.roi.lo(), t = spec.spacing();
     glm::dmat4 pose = turned_pose(e, k, o.angle_offset_deg) * o.sample_correction;
     glm::dmat4 to_sample = glm::affineInverse(pose);
-    L.sensor_to_sample.push_back(glm::mat4(to_sample));
+    part.sensor_to_sample = glm::mat4(to_sample);
     glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
     glm::dmat3 rot(to_sample);
     CellRows rows(std::size_t(spec.cells()));
@@ -161,9 +171,9 @@ CellRows step_rows(Layout &L, const Experiment &e, const GridSpec &spec, const S
             reaches |= spec.roi.contains({q.x, q.y});
         }
         if (!reaches && !o.all_beams) continue;
-        auto beam = static_cast<std::uint32_t>(L.beam_raster.size());
-        L.beam_raster.push_back(static_cast<std::uint32_t>(r));
-        L.beam_hit_uv.push_back(glm::vec2(uv));
+        auto beam = static_cast<std::uint32_t>(part.beam_raster.size());
+        part.beam_raster.push_back(static_cast<std::uint32_t>(r));
+        part.beam_hit_uv.push_back(glm::vec2(uv));
         for (double z : offsets) {
             glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
             glm::dvec2 at(q.x, q.y);
@@ -179,7 +189,7 @@ CellRows step_rows(Layout &L, const Experiment &e, const GridSpec &spec, const S
 }
 
 // Each cell's row of (beam, eq. 3 weight) entries, a beam's range samples summed into one.
-void weigh_rows(Layout &L, const GridSpec &spec, const CellRows &rows) {
+void weigh_rows(StepPart &part, const GridSpec &spec, const CellRows &rows) {
     const glm::dvec2 t = spec.spacing();
     for (int c = 0; c < spec.cells(); ++c) {
         glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
@@ -188,6 +198,7 @@ void weigh_rows(Layout &L, const GridSpec &spec, const CellRows &rows) {
         for (auto &[b, uv] : row) coincident |= glm::length(uv - centre) < kCoincidentDistance;
         double sum = 0;  // the last entry's weight, summed over its samples in double
         float entries = 0;
+        const std::size_t first = part.row_beam.size();
         for (auto &[b, uv] : row) {
             double d2 = glm::dot(uv - centre, uv - centre);
             bool here = d2 < kCoincidentDistance * kCoincidentDistance;
@@ -195,20 +206,20 @@ void weigh_rows(Layout &L, const GridSpec &spec, const CellRows &rows) {
             // eq. 3, scaled by t^4 so that weights stay within float range.
             double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
             // A beam's range samples are adjacent in the row: one entry for all of them.
-            if (L.row_beam.size() > L.row_begin.back() && L.row_beam.back() == b) {
+            if (part.row_beam.size() > first && part.row_beam.back() == b) {
                 sum += w;
-                L.row_samples.back() += 1;
+                part.row_samples.back() += 1;
             } else {
                 sum = w;
-                L.row_beam.push_back(b);
-                L.row_weight.push_back(0);
-                L.row_samples.push_back(1);
+                part.row_beam.push_back(b);
+                part.row_weight.push_back(0);
+                part.row_samples.push_back(1);
             }
-            L.row_weight.back() = float(sum);
+            part.row_weight.back() = float(sum);
             entries += 1;
         }
-        L.row_entries.push_back(entries);
-        L.row_begin.push_back(static_cast<std::uint32_t>(L.row_beam.size()));
+        part.row_entries.push_back(entries);
+        part.row_size.push_back(static_cast<std::uint32_t>(part.row_beam.size() - first));
     }
 }
 
@@ -237,12 +248,23 @@ Layout make_layout(const Experiment &e, const GridSpec &spec, const SimOptions &
         for (int ia = 0; ia < s.azimuth.count(); ++ia)
             L.raster.push_back(glm::vec4(glm::vec3(s.beam_direction(s.azimuth.value(ia), s.elevation.value(ie))), 0));
     const std::vector<double> offsets = range_offsets(o.range_samples);
+    // The steps in parallel, each into its own part; then the parts in order.
+    std::vector<StepPart> parts(static_cast<std::size_t>(L.steps));
+    #pragma omp parallel for schedule(dynamic)
+    for (int k = 0; k < L.steps; ++k) weigh_rows(parts[std::size_t(k)], spec, step_rows(L, parts[std::size_t(k)], e, spec, o, k, offsets));
     L.row_begin.assign(1, 0);
     L.step_begin.assign(1, 0);
-    for (int k = 0; k < L.steps; ++k) {
-        const CellRows rows = step_rows(L, e, spec, o, k, offsets);
+    for (const StepPart &part : parts) {
+        const auto base = static_cast<std::uint32_t>(L.beam_raster.size());
+        L.sensor_to_sample.push_back(part.sensor_to_sample);
+        L.beam_raster.insert(L.beam_raster.end(), part.beam_raster.begin(), part.beam_raster.end());
+        L.beam_hit_uv.insert(L.beam_hit_uv.end(), part.beam_hit_uv.begin(), part.beam_hit_uv.end());
         L.step_begin.push_back(static_cast<std::uint32_t>(L.beam_raster.size()));
-        weigh_rows(L, spec, rows);
+        for (std::uint32_t b : part.row_beam) L.row_beam.push_back(base + b);
+        L.row_weight.insert(L.row_weight.end(), part.row_weight.begin(), part.row_weight.end());
+        L.row_samples.insert(L.row_samples.end(), part.row_samples.begin(), part.row_samples.end());
+        L.row_entries.insert(L.row_entries.end(), part.row_entries.begin(), part.row_entries.end());
+        for (std::uint32_t n : part.row_size) L.row_begin.push_back(L.row_begin.back() + n);
     }
     return L;
 }
