@@ -87,6 +87,7 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
     named = [f["effect"] for f in r.get("findings", [])]
     false, threshold_error = [], None
     found = {en: False for en, _ in hidden}
+    named_as = {}   # per hidden effect named: its first parameter's value and uncertainty
     for f in r.get("findings", []):
         if f["effect"] in SAMPLE_EFFECTS:
             continue
@@ -94,6 +95,7 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
             truth_value = dict(hidden)[f["effect"]]
             (pn, v), = [(k, x) for k, x in f["parameters"].items()][:1]
             u = f["uncertainty"][pn]
+            named_as[f["effect"]] = {"value": v, "uncertainty": u, "error": v - truth_value}
             found[f["effect"]] = abs(v - truth_value) <= max(3 * u, 0.2)
             if not found[f["effect"]]:
                 false.append(f["effect"] + " (misplaced)")
@@ -104,7 +106,7 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
         false.append(f["effect"])
     tested = [{"stage": c["stage"], "effect": c["effect"], "gain": c["gain"], "z": c["z"], "free_shape": c["free_shape"]}
               for c in r.get("candidates", []) if "free_shape" in c]
-    return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "found": found,
+    return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "found": found, "named_as": named_as,
             "detected": all(found.values()) if hidden else None, "named": named,
             "false": false, "threshold_error_digits": threshold_error, "ceiling_clipped_share": ceiling_clips, "free_shape_tests": tested,
             "seconds": r["timing"]["seconds"]}

@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <array>
+#include <exception>
 #include <map>
 #include <numeric>
 #include <optional>
@@ -491,25 +492,47 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
         double train_chi2 = 0, train_n = 0;
     };
     std::vector<Point> pts;
-    auto at = [&](double v) {
-        v = std::clamp(v, par.lo, par.hi);
-        for (const auto &p : pts)
-            if (std::abs(p.v - v) < 1e-9) return;
-        Model m = cur;
-        e.set(m, std::vector<double>{v});
-        Point p{v, P.free_shape_folds(m, albedo, K)};
-        for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
-        pts.push_back(std::move(p));
+    // The values not yet searched, each searched on its own (in parallel where the engine
+    // allows it: every value is a geometry of its own, and its folds' free shapes a string of
+    // small simulations), kept in the order given.
+    auto at = [&](const std::vector<double> &values) {
+        std::vector<double> todo;
+        for (double v : values) {
+            v = std::clamp(v, par.lo, par.hi);
+            auto near = [v](double w) { return std::abs(w - v) < 1e-9; };
+            if (std::none_of(pts.begin(), pts.end(), [&](const Point &p) { return near(p.v); }) && std::none_of(todo.begin(), todo.end(), near))
+                todo.push_back(v);
+        }
+        std::vector<Point> got(todo.size());
+        std::vector<std::exception_ptr> failed(todo.size());
+        #pragma omp parallel for schedule(dynamic) if (P.concurrent())
+        for (int i = 0; i < int(todo.size()); ++i) {
+            try {
+                Model m = cur;
+                e.set(m, std::vector<double>{todo[std::size_t(i)]});
+                Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
+                for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
+                got[std::size_t(i)] = std::move(p);
+            } catch (...) {
+                failed[std::size_t(i)] = std::current_exception();
+            }
+        }
+        for (const auto &x : failed)
+            if (x) std::rethrow_exception(x);
+        for (auto &p : got) pts.push_back(std::move(p));
     };
     auto best_all = [&]() {
         return std::min_element(pts.begin(), pts.end(), [](const Point &a, const Point &b) { return a.train_chi2 < b.train_chi2; })->v;
     };
-    at(0.0);
-    for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) at(v);
+    std::vector<double> coarse = {0.0};
+    for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) coarse.push_back(v);
+    at(coarse);
     for (double step : {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16}) {
         const double b = best_all();
+        std::vector<double> around;
         for (int i = -3; i <= 3; ++i)
-            if (i != 0) at(b + i * step);
+            if (i != 0) around.push_back(b + i * step);
+        at(around);
     }
     ShapeSearch out;
     out.parameter = par.name;

@@ -337,14 +337,26 @@ void Problem::range_terms() {
     }
 }
 
-const Problem::Geometry &Problem::geometry(const Model &m) {
-    auto key = std::make_tuple(m.offset_deg, m.tilt_deg, m.divergence_mrad);
-    auto it = layouts_.find(key);
-    if (it != layouts_.end()) return it->second;
+std::shared_ptr<const Problem::Geometry> Problem::geometry(const Model &m) {
+    const auto key = std::make_tuple(m.offset_deg, m.tilt_deg, m.divergence_mrad);
+    {
+        std::lock_guard lock(layouts_mutex_);
+        if (auto it = layouts_.find(key); it != layouts_.end()) return it->second;
+    }
+    // Built outside the lock: two threads that need the same new geometry build it twice
+    // (the same), and the first one stored is kept.
+    auto built = std::make_shared<const Geometry>(build_geometry(m));
+    std::lock_guard lock(layouts_mutex_);
+    if (auto it = layouts_.find(key); it != layouts_.end()) return it->second;
     if (layouts_.size() >= kLayoutCache) {
         layouts_.erase(order_.front());
         order_.erase(order_.begin());
     }
+    order_.push_back(key);
+    return layouts_.emplace(key, std::move(built)).first->second;
+}
+
+Problem::Geometry Problem::build_geometry(const Model &m) const {
     Geometry g;
     g.layout = std::make_shared<Layout>(make_layout(experiment_, ref_.spec, m.simulation(simulation_)));
     const Layout &L = *g.layout;
@@ -385,8 +397,7 @@ const Problem::Geometry &Problem::geometry(const Model &m) {
         const double bias = median(e);
         for (std::uint32_t i = a; i < b; ++i) g.range_residual[i] = float(e[i - a] - bias);
     }
-    order_.push_back(key);
-    return layouts_.emplace(key, std::move(g)).first->second;
+    return g;
 }
 
 float albedo_field(const std::vector<float> &albedo, int n, int k, FactorTable &t) {
@@ -427,13 +438,13 @@ SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
     FactorTable t;
     ParamSet p = m.params(albedo_field(albedo, ref_.spec.n, kAlbedoSubdivision, t));
     ++simulations_;
-    return engine_.simulate(*geometry(m).layout, {&p, 1}, &t);
+    return engine_.simulate(*geometry(m)->layout, {&p, 1}, &t);
 }
 
 std::vector<Problem::RangeResidual> Problem::range_residuals(const Model &m) {
-    const Geometry &g = geometry(m);
+    const auto g = geometry(m);
     std::vector<RangeResidual> r(range_x_.size());
-    for (std::size_t i = 0; i < r.size(); ++i) r[i] = {range_uv_[i].x, range_uv_[i].y, g.range_residual[i]};
+    for (std::size_t i = 0; i < r.size(); ++i) r[i] = {range_uv_[i].x, range_uv_[i].y, g->range_residual[i]};
     return r;
 }
 
@@ -579,7 +590,8 @@ std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::v
                 params.push_back(models[j].params(value));
                 done[j] = 1;
             }
-        const Geometry &geo = geometry(models[i]);
+        const auto held = geometry(models[i]);
+        const Geometry &geo = *held;
         simulations_ += long(params.size());
         SimGrids g = engine_.simulate(*geo.layout, params, &t);
         std::vector<std::vector<double>> r(group.size());
@@ -664,7 +676,8 @@ std::vector<float> Problem::mean_incidence(const Model &m) {
     p.threshold_sigma_digits = 0;
     p.speckle_shift_digits = 0;
     p.ceiling_digits = 1e30f;
-    const Geometry &geo = geometry(m);
+    const auto held = geometry(m);
+    const Geometry &geo = *held;
     const int cells = geo.layout->material_cells();
     FactorTable ones, theta;
     ones.cells = theta.cells = cells;
@@ -684,7 +697,8 @@ std::vector<float> Problem::mean_incidence(const Model &m) {
 
 void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo,
                               const std::vector<char> &fit, const std::vector<char> &use, Score &out, Score *train) {
-    const Geometry &geo = geometry(m);
+    const auto held = geometry(m);
+    const Geometry &geo = *held;
     const int C = ref_.cells(), L = ref_.step_limit, n = ref_.spec.n;
     const ParamSet p = shape_params(m);
     const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));

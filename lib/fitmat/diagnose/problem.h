@@ -10,8 +10,10 @@
 #include <fitmat/scan/dataset.h>
 
 #include <cmath>
+#include <atomic>
 #include <map>
 #include <memory>
+#include <mutex>
 #include <tuple>
 #include <vector>
 
@@ -100,6 +102,9 @@ public:
     int cells() const { return ref_.cells(); }
     int steps() const { return ref_.steps(); }
     long simulations() const { return simulations_; }
+    // Whether independent evaluations may run on several threads at once (the engine's calls
+    // may overlap); the geometry cache and the count of simulations are shared safely.
+    bool concurrent() const { return engine_.concurrent(); }
 
     // Scores every model with `albedo` as its starting albedo: each is simulated (one
     // engine batch per geometry), then each cell's albedo is profiled on the steps where
@@ -155,7 +160,7 @@ private:
     std::vector<glm::vec3> range_x_;
     std::vector<glm::vec2> range_uv_;
     std::vector<std::uint32_t> range_begin_;
-    std::map<std::tuple<double, double, double>, Geometry> layouts_;
+    std::map<std::tuple<double, double, double>, std::shared_ptr<const Geometry>> layouts_;
     std::vector<std::uint32_t> nominal_begin_;   // CSR over (step, cell)
     std::vector<std::int32_t> nominal_beam_;     // raster index
     std::vector<double> missing_;                // measured missing fraction of those beams, NaN: none
@@ -177,9 +182,12 @@ private:
     // The plate's plane: the median of the range terms' steps' own planes (a pose error is
     // one rigid motion of the sample, the same plane at every step); sigma 0: none.
     RangePlane plate_plane_;
-    const Geometry &geometry(const Model &model);
+    // Held by its users while the cache may drop it for another thread's geometry.
+    std::shared_ptr<const Geometry> geometry(const Model &model);
+    Geometry build_geometry(const Model &model) const;
     std::vector<std::tuple<double, double, double>> order_;   // least recently built first
-    long simulations_ = 0;
+    std::mutex layouts_mutex_;
+    std::atomic<long> simulations_{0};
 
     // Each cell's least-squares albedo scale over the fitted steps where the receiver is
     // linear, from its own window: one step towards the field's joint least squares (a

@@ -54,6 +54,8 @@ public:
     // Expected power of every active beam before the receiver (no threshold, no
     // ceiling), W: [params][beams].
     virtual std::vector<float> beam_power(const Layout &layout, std::span<const ParamSet> params, const FactorTable *factors) = 0;
+    // Whether calls from several threads at once are safe (the cpu backends: yes).
+    virtual bool concurrent() const { return false; }
 };
 
 // Grids from beams' powers scaled by each of `scales`, through `sensor`'s receiver and

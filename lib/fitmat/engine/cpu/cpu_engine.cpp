@@ -68,10 +68,23 @@ namespace {
 // Traces a layout once and keeps the result for the batches that follow: the last
 // kKept layouts, since a diagnosis comes back to layouts it has used (with one kept, the
 // bench's diagnosis traced 450 times for 206 layouts; with 4, 360). The least recently
-// used is traced over, reusing its storage.
+// used is dropped. A caller holds what it got while it uses it, so that another thread's
+// layout may take its slot meanwhile; the trace runs outside the lock (two threads that
+// need one new layout trace it twice, alike).
 class TraceCache {
 public:
-    const cpu::TracedLayout &get(const Layout &L) {
+    std::shared_ptr<const cpu::TracedLayout> get(const Layout &L) {
+        {
+            std::lock_guard lock(mutex_);
+            ++clock_;
+            for (Slot &s : slots_)
+                if (s.id == L.id && s.id != 0) {
+                    s.used = clock_;
+                    return s.traced;
+                }
+        }
+        auto traced = std::make_shared<cpu::TracedLayout>();
+        cpu::trace(L, *traced);
         std::lock_guard lock(mutex_);
         ++clock_;
         Slot *oldest = &slots_[0];
@@ -82,10 +95,7 @@ public:
             }
             if (s.used < oldest->used) oldest = &s;
         }
-        oldest->id = 0;  // not valid until traced
-        cpu::trace(L, oldest->traced);
-        oldest->id = L.id;
-        oldest->used = clock_;
+        *oldest = {L.id, clock_, std::move(traced)};
         return oldest->traced;
     }
 
@@ -93,7 +103,7 @@ private:
     static constexpr int kKept = 4;
     struct Slot {
         std::uint64_t id = 0, used = 0;
-        cpu::TracedLayout traced;
+        std::shared_ptr<const cpu::TracedLayout> traced;
     };
     std::mutex mutex_;
     std::uint64_t clock_ = 0;
@@ -121,24 +131,28 @@ public:
     }
     void simulate_into(const Layout &L, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) override {
         check_batch(L, params, f);
-        if (scalar_) cpu::scalar::simulate(L, cache_.get(L), params, f, out);
-        else cpu::simd::simulate(L, cache_.get(L), params, f, out);
+        const auto traced = cache_.get(L);
+        if (scalar_) cpu::scalar::simulate(L, *traced, params, f, out);
+        else cpu::simd::simulate(L, *traced, params, f, out);
     }
     BeamReturns beams(const Layout &L, const ParamSet &p, const FactorTable *f) override {
         check_batch(L, {&p, 1}, f);
         BeamReturns out;
-        if (scalar_) cpu::scalar::beams(L, cache_.get(L), p, f, out);
-        else cpu::simd::beams(L, cache_.get(L), p, f, out);
+        const auto traced = cache_.get(L);
+        if (scalar_) cpu::scalar::beams(L, *traced, p, f, out);
+        else cpu::simd::beams(L, *traced, p, f, out);
         return out;
     }
 
     std::vector<float> beam_power(const Layout &L, std::span<const ParamSet> params, const FactorTable *f) override {
         check_batch(L, params, f);
         std::vector<float> out;
-        if (scalar_) cpu::scalar::raw_power(L, cache_.get(L), params, f, out);
-        else cpu::simd::raw_power(L, cache_.get(L), params, f, out);
+        const auto traced = cache_.get(L);
+        if (scalar_) cpu::scalar::raw_power(L, *traced, params, f, out);
+        else cpu::simd::raw_power(L, *traced, params, f, out);
         return out;
     }
+    bool concurrent() const override { return true; }
 
 private:
     bool scalar_;
