@@ -93,8 +93,10 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
             continue
         if f["effect"] in found:
             truth_value = dict(hidden)[f["effect"]]
-            (pn, v), = [(k, x) for k, x in f["parameters"].items()][:1]
-            u = f["uncertainty"][pn]
+            # The parameter synth's VALUE set (its truth file names it), not the finding's
+            # first key: the JSON orders keys by name (noise_digits before threshold_digits).
+            pn = next(iter(truth["effects"][f["effect"]]))
+            v, u = f["parameters"][pn], f["uncertainty"][pn]
             named_as[f["effect"]] = {"value": v, "uncertainty": u, "error": v - truth_value}
             found[f["effect"]] = abs(v - truth_value) <= max(3 * u, 0.2)
             if not found[f["effect"]]:

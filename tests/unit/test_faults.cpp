@@ -8,10 +8,13 @@
 #include <fitmat/core/parallel.h>
 #include <fitmat/diagnose/diagnose.h>
 #include <fitmat/fit/fit_scan.h>
+#include <fitmat/report/diagnosis_json.h>
 #include <fitmat/scan/dataset.h>
 #include <fitmat/synth/synth.h>
 
 #include <catch2/catch.hpp>
+#include <nlohmann/json.hpp>
+#include <omp.h>
 
 #include <atomic>
 #include <filesystem>
@@ -28,10 +31,12 @@ namespace {
 // The CPU engine, whose call number `fail_at` (counting every simulate, beams and
 // beam_power call from 1) throws a device error; fail_at 0 never fails and only counts.
 // Only that one call fails, so that a search which swallowed the error would go on and
-// return, and the test would see it.
+// return, and the test would see it. `concurrent`: whether it lets the diagnosis call it
+// from several threads at once, as the cpu engine does.
 class FaultyEngine : public Engine {
 public:
-    explicit FaultyEngine(long fail_at) : inner_(make_cpu_engine()), fail_at_(fail_at) {}
+    explicit FaultyEngine(long fail_at, bool concurrent = false) : inner_(make_cpu_engine()), fail_at_(fail_at), concurrent_(concurrent) {}
+    bool concurrent() const override { return concurrent_; }
     std::string name() const override { return inner_->name(); }
     std::string device() const override { return inner_->device(); }
     SimGrids simulate(const Layout &l, std::span<const ParamSet> p, const FactorTable *f) override {
@@ -60,6 +65,7 @@ private:
     }
     std::unique_ptr<Engine> inner_;
     long fail_at_;
+    bool concurrent_;
     std::atomic<long> calls_{0};
 };
 
@@ -128,6 +134,53 @@ TEST_CASE("a device error at any point of a diagnosis reaches the caller with it
             CHECK_THAT(std::string(e.what()), Catch::Contains("injected: device lost"));
         }
         CHECK(faulty.calls() >= at);
+    }
+}
+
+// The diagnosis as JSON without its timings.
+nlohmann::json without_seconds(nlohmann::json j) {
+    if (j.is_object()) {
+        j.erase("seconds");
+        j.erase("timing");
+        for (auto &[k, v] : j.items()) v = without_seconds(v);
+    } else if (j.is_array()) {
+        for (auto &v : j) v = without_seconds(v);
+    }
+    return j;
+}
+
+TEST_CASE("a diagnosis is the same whether its searches run on several threads or in turn", "[faults][slow]") {
+    // Two threads at least, where ctest sets OMP_NUM_THREADS=1 (each test is its own process):
+    // the free shape's values, the folds, the bases and the starts then run side by side.
+    omp_set_num_threads(std::max(2, omp_get_max_threads()));
+    const Dataset d = offset_scan();
+    FaultyEngine serial(0, false), parallel(0, true);
+    const diagnose::Diagnosis a = diagnose::diagnose(d, grid8(), serial);
+    const diagnose::Diagnosis b = diagnose::diagnose(d, grid8(), parallel);
+    REQUIRE(!a.findings.empty());
+    CHECK(a.findings.front().effect == "angle_offset");
+    // Every number bitwise: each job writes its own results, taken in order after.
+    CHECK(without_seconds(report::diagnosis_json(a)).dump() == without_seconds(report::diagnosis_json(b)).dump());
+    CHECK(serial.calls() == parallel.calls());
+}
+
+TEST_CASE("a device error inside the searches run on several threads reaches the caller with its kind", "[faults][slow]") {
+    omp_set_num_threads(std::max(2, omp_get_max_threads()));
+    const Dataset d = offset_scan();
+    FaultyEngine counting(0, true);
+    diagnose::diagnose(d, grid8(), counting);
+    const long total = counting.calls();
+    REQUIRE(total > 20);
+    for (long at : {total / 8, total / 2, 3 * total / 4}) {
+        CAPTURE(at, total);
+        FaultyEngine faulty(at, true);
+        try {
+            diagnose::diagnose(d, grid8(), faulty);
+            FAIL_CHECK("the diagnosis returned although engine call " << at << " failed");
+        } catch (const Error &e) {
+            CHECK(e.kind() == ErrorKind::device);
+            CHECK_THAT(std::string(e.what()), Catch::Contains("injected: device lost"));
+        }
     }
 }
 

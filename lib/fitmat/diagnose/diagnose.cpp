@@ -244,6 +244,25 @@ constexpr std::size_t kRefinedStarts = 3;
 // others refitted at each point on that one layout: a grid over the range, then finer
 // grids around the best point (geometry_search). `budget` bounds the evaluations of a
 // flat search.
+// job(i) for every i in [0, n): on several threads where the engine's calls may overlap
+// (Problem::concurrent), else in turn; each job writes only its own results, which the
+// caller then takes in order, so the outcome is the same either way. The first job's
+// exception (by i) is rethrown once all have ended.
+template <class F>
+void each(const Problem &P, int n, const F &job) {
+    std::vector<std::exception_ptr> failed(static_cast<std::size_t>(std::max(n, 0)));
+    #pragma omp parallel for schedule(dynamic) if (P.concurrent() && n > 1)
+    for (int i = 0; i < n; ++i) {
+        try {
+            job(i);
+        } catch (...) {
+            failed[std::size_t(i)] = std::current_exception();
+        }
+    }
+    for (const auto &x : failed)
+        if (x) std::rethrow_exception(x);
+}
+
 FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::vector<Knob> &knobs,
            const std::vector<std::vector<double>> &starts, const std::vector<char> &mask, int budget, int rounds,
            double initial_step = 0.03) {
@@ -297,13 +316,18 @@ FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::ve
             // (1293 digits with 25 digits of noise against 1301 and 15, in 4 of 18 null
             // scans), where a coarse grid step favours the wider noise.
             double best_f = 1e300;
-            std::vector<double> from = x;
-            for (std::size_t r = 0; r < std::min(kRefinedStarts, rank.size()); ++r) {
-                std::vector<double> y = rank[r] < starts.size() ? starts[rank[r]] : from;
+            const std::vector<double> from = x;
+            const std::size_t refined = std::min(kRefinedStarts, rank.size());
+            std::vector<std::vector<double>> ys(refined);
+            std::vector<double> fs(refined);
+            each(P, int(refined), [&](int r) {
+                std::vector<double> y = rank[std::size_t(r)] < starts.size() ? starts[rank[std::size_t(r)]] : from;
                 nelder_mead(chi2, y, knobs, all, initial_step, budget);
-                const double f = chi2(y);
-                if (f < best_f) best_f = f, x = y;
-            }
+                fs[std::size_t(r)] = chi2(y);
+                ys[std::size_t(r)] = std::move(y);
+            });
+            for (std::size_t r = 0; r < refined; ++r)
+                if (fs[r] < best_f) best_f = fs[r], x = ys[r];
             best = model_of(m0, knobs, x);
             albedo = P.evaluate({&best, 1}, albedo, mask, mask)[0].albedo;
             continue;
@@ -331,14 +355,20 @@ HeldOut held_out(Problem &P, const FitOut &full, const std::vector<Knob> &knobs,
     HeldOut h;
     double chi2 = 0, rel = 0;
     long n = 0, np = 0;
-    for (int f = 0; f < folds; ++f) {
+    std::vector<FitOut> fitted(static_cast<std::size_t>(folds));
+    std::vector<Score> scored(static_cast<std::size_t>(folds));
+    each(P, folds, [&](int f) {
         std::vector<char> train(std::size_t(P.steps())), test(std::size_t(P.steps()));
         for (int k = 0; k < P.steps(); ++k) {
             test[std::size_t(k)] = char(k % folds == f);
             train[std::size_t(k)] = char(!test[std::size_t(k)]);
         }
-        FitOut o = fit(P, full.model, full.albedo, knobs, {}, train, budget, 1, 0.01);
-        Score t = P.evaluate({&o.model, 1}, o.albedo, train, test, true)[0];
+        fitted[std::size_t(f)] = fit(P, full.model, full.albedo, knobs, {}, train, budget, 1, 0.01);
+        scored[std::size_t(f)] = P.evaluate({&fitted[std::size_t(f)].model, 1}, fitted[std::size_t(f)].albedo, train, test, true)[0];
+    });
+    for (int f = 0; f < folds; ++f) {
+        const FitOut &o = fitted[std::size_t(f)];
+        const Score &t = scored[std::size_t(f)];
         h.terms.insert(h.terms.end(), t.terms.begin(), t.terms.end());
         chi2 += t.chi2_terms();
         n += t.n_terms();
@@ -504,21 +534,13 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
                 todo.push_back(v);
         }
         std::vector<Point> got(todo.size());
-        std::vector<std::exception_ptr> failed(todo.size());
-        #pragma omp parallel for schedule(dynamic) if (P.concurrent())
-        for (int i = 0; i < int(todo.size()); ++i) {
-            try {
-                Model m = cur;
-                e.set(m, std::vector<double>{todo[std::size_t(i)]});
-                Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
-                for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
-                got[std::size_t(i)] = std::move(p);
-            } catch (...) {
-                failed[std::size_t(i)] = std::current_exception();
-            }
-        }
-        for (const auto &x : failed)
-            if (x) std::rethrow_exception(x);
+        each(P, int(todo.size()), [&](int i) {
+            Model m = cur;
+            e.set(m, std::vector<double>{todo[std::size_t(i)]});
+            Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
+            for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
+            got[std::size_t(i)] = std::move(p);
+        });
         for (auto &p : got) pts.push_back(std::move(p));
     };
     auto best_all = [&]() {
@@ -726,13 +748,17 @@ void Selection::baseline() {
     const std::vector<Knob> rough = {roughness_knob()};
     std::vector<std::vector<double>> rough_starts;
     for (int i = 0; i <= 10; ++i) rough_starts.push_back({0.1 * i});
+    std::vector<FitOut> fitted(families.size());
+    each(P, int(families.size()), [&](int i) {
+        Model m = base;
+        m.family = families[std::size_t(i)];
+        fitted[std::size_t(i)] = fit(P, m, std::vector<float>(std::size_t(P.cells()), 0.5f), rough, rough_starts, {}, 30, 2);
+    });
     per_family.reserve(families.size());
     std::size_t best = 0;
-    for (std::uint32_t fam : families) {
-        Model m = base;
-        m.family = fam;
-        FitOut f = fit(P, m, std::vector<float>(std::size_t(P.cells()), 0.5f), rough, rough_starts, {}, 30, 2);
-        out.families_tried.push_back({fam, f.model.roughness, f.score.rms()});
+    for (std::size_t i = 0; i < families.size(); ++i) {
+        FitOut &f = fitted[i];
+        out.families_tried.push_back({families[i], f.model.roughness, f.score.rms()});
         if (per_family.empty() || f.score.chi2() < per_family[best].score.chi2()) best = per_family.size();
         per_family.push_back(std::move(f));
     }
@@ -914,17 +940,19 @@ Trial Selection::try_fitted(const Effect &e, const Stage &cur, const std::vector
         if (pf.model.family != cur.model.family && (std::count(close.begin(), close.end(), &pf) || (!e.geometric && diffuse)))
             bases.push_back(&pf);
     }
-    for (const FitOut *alt : bases) {
+    std::vector<FitOut> per_base(bases.size());
+    each(P, int(bases.size()), [&](int b) {
         // The current model, and each other family from its own baseline roughness and albedo.
         Model start = cur.model;
-        const FitOut &from = *alt;
+        const FitOut &from = *bases[std::size_t(b)];
         start.family = from.model.family;
         start.roughness = from.model.roughness;
         std::vector<std::vector<double>> st = starts;
         for (auto &x : st) x.back() = start.roughness;
-        FitOut g = fit(P, start, from.albedo, knobs, st, {}, 30 + 15 * dim, n == 1 ? 2 : 1);
+        per_base[std::size_t(b)] = fit(P, start, from.albedo, knobs, st, {}, 30 + 15 * dim, n == 1 ? 2 : 1);
+    });
+    for (FitOut &g : per_base)
         if (!fitted || g.score.chi2() < f.score.chi2()) f = std::move(g), fitted = true;
-    }
     HeldOut h = held_out(P, f, knobs, K, 6 + 4 * dim);
     const double gain = 1 - h.rms / cur.heldout_rms;
     const double z = paired_z(cur.heldout_terms, h.terms);

@@ -58,6 +58,7 @@ constexpr double kBelowDatasheet = 4;        // the grid starts at the datasheet
 constexpr double kCoarse_m = 5e-4, kFine_m = 1e-4, kFineHalf_m = 3e-3;
 constexpr int kRefineStride = 3;             // refine(): every third fine position first
 constexpr double kPoseHalfDeg = 3, kPoseStepDeg = 0.1;
+constexpr int kPoseStride = 3;               // the pose searched every 0.3 deg first
 constexpr double kMinExplained = 0.8;
 constexpr int kMinSteps = 8;
 // A step's side is clipped when this share of its returns (and 3 at least) read its one
@@ -401,6 +402,35 @@ double argmin(const std::vector<double> &values, const F &sse) {
     return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
 }
 
+// The same over every stride-th value first (and the last), then the values beside the
+// best of them: for an sse smooth on the scale of the stride. Ties go to the first value.
+template <class F>
+double argmin_coarse_fine(const std::vector<double> &values, int stride, const F &sse) {
+    const int n = int(values.size());
+    std::vector<double> r(values.size(), std::numeric_limits<double>::quiet_NaN());
+    auto run = [&](const std::vector<int> &at) {
+        #pragma omp parallel for schedule(dynamic)
+        for (int i = 0; i < int(at.size()); ++i) r[std::size_t(at[std::size_t(i)])] = sse(values[std::size_t(at[std::size_t(i)])]);
+    };
+    auto best = [&] {
+        int b = -1;
+        for (int i = 0; i < n; ++i)
+            if (!std::isnan(r[std::size_t(i)]) && (b < 0 || r[std::size_t(i)] < r[std::size_t(b)])) b = i;
+        return b;
+    };
+    std::vector<int> coarse;
+    for (int i = 0; i < n; i += stride) coarse.push_back(i);
+    if (n > 0 && coarse.back() != n - 1) coarse.push_back(n - 1);
+    run(coarse);
+    const int c = best();
+    std::vector<int> fine;
+    for (int d = 1; d < stride; ++d)
+        for (int i : {c - d, c + d})
+            if (i >= 0 && i < n && std::isnan(r[std::size_t(i)])) fine.push_back(i);
+    run(fine);
+    return values[std::size_t(best())];
+}
+
 // One measurement, stage by stage: the readings' levels, the returns beside each side of
 // the ROI, the edges, the pose and the tied levels, the table of every step's sse over the
 // divergences and positions, and from it the fit, the interval and the held-out gain.
@@ -661,12 +691,12 @@ void EdgeFit::fit_pose_and_divergence() {
     for (double v = -kSlopeReach; v <= kSlopeReach + 1e-9; v += kSlopeStep) r1s.push_back(v);
     for (int round = 0; round < (o.fit_pose || any_tied ? 2 : 0); ++round) {
         if (o.fit_pose) {
-            out.offset_deg = argmin(offsets, [&](double d) {
+            out.offset_deg = argmin_coarse_fine(offsets, kPoseStride, [&](double d) {
                 Geometry geo(e);
                 geo.set_pose(d, out.tilt_deg);
                 return refine(geo, divergence, nullptr);
             });
-            out.tilt_deg = argmin(tilts, [&](double t) {
+            out.tilt_deg = argmin_coarse_fine(tilts, kPoseStride, [&](double t) {
                 Geometry geo(e);
                 geo.set_pose(out.offset_deg, t);
                 return refine(geo, divergence, nullptr);
