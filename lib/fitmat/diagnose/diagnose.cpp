@@ -981,9 +981,25 @@ std::vector<double> Selection::uncertainty(const Trial &t, const Stage &cur) {
     const double phi = std::max(1.0, t.fit.score.chi2() / double(t.fit.score.n()));
     const std::vector<Knob> kn = stage_knobs(t.e, cur.model, P.evidence(), held);
     const auto se = curvature_se(P, t.fit, kn, phi);
+    // A sensor effect fitted under the base family: also the jackknife over contiguous runs
+    // of steps. The interleaved folds each span every angle and agree however the family
+    // misfits the shape along the angle; leaving out one run of angles moves the fit as
+    // that misfit does (a residual correlated along the steps).
+    std::vector<std::vector<double>> runs;
+    if (sensor_effect(*t.e)) {
+        const int L = P.step_limit();
+        runs.resize(std::size_t(K));
+        each(P, K, [&](int b) {
+            std::vector<char> train(std::size_t(P.steps()), 1);
+            for (int k = b * L / K; k < (b + 1) * L / K; ++k) train[std::size_t(k)] = 0;
+            const FitOut refit = fit(P, t.fit.model, t.fit.albedo, kn, {}, train, 6 + 4 * int(kn.size()), 1, 0.01);
+            for (const auto &k : kn) runs[std::size_t(b)].push_back(k.get(refit.model));
+        });
+    }
     std::vector<double> u(t.e->parameters.size());
     for (std::size_t i = 0; i < u.size(); ++i) {
-        const double jk = jackknife(t.held.fold_x, i);
+        double jk = jackknife(t.held.fold_x, i);
+        if (!runs.empty()) jk = std::max(jk, jackknife(runs, i));
         const Parameter &pp = t.e->parameters[i];
         double x = std::isfinite(se[i]) ? std::max(se[i], jk) : jk;
         if (t.e->geometric) x = std::max(x, profile_halfwidth(t.fit.profile, i, phi, (pp.hi - pp.lo) / kGeometryFinest));

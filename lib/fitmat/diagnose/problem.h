@@ -101,6 +101,7 @@ public:
     Engine &engine() { return engine_; }
     int cells() const { return ref_.cells(); }
     int steps() const { return ref_.steps(); }
+    int step_limit() const { return ref_.step_limit; }
     long simulations() const { return simulations_; }
     // Whether independent evaluations may run on several threads at once (the engine's calls
     // may overlap); the geometry cache and the count of simulations are shared safely.
