@@ -77,18 +77,21 @@ def main():
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args()
     command = f"fitmat bench --rounds {a.rounds} --json {os.path.relpath(a.json, ROOT)}"
+    ran = None
     if a.source:
         a.json = a.source
     else:
+        # The code the bench runs, taken before it writes its JSON (a tracked file), and kept
+        # in that JSON so that a later --from names it.
+        ran = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+        if subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                          text=True).stdout.strip():
+            ran += " with uncommitted changes"
         subprocess.run([common.fitmat(a.fitmat), "bench", "--rounds", str(a.rounds), "--json", a.json], check=True)
     with open(a.json, encoding="utf-8") as f:
         j = json.load(f)
-    if not a.source:
-        # The code the bench ran, kept in its JSON so that a later --from names it.
-        j["commit"] = subprocess.run(["git", "-C", ROOT, "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-        if subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                          text=True).stdout.strip():
-            j["commit"] += " with uncommitted changes"
+    if ran is not None:
+        j["commit"] = ran
         common.write_json(a.json, j)
     commit = j.get("commit", "unknown")
     with open(DOC, encoding="utf-8") as f:
