@@ -91,6 +91,20 @@ diagnose::Options grid8() {
     return o;
 }
 
+// Diagnoses d on an engine whose call `at` fails, and checks that the device error ends it
+// with its kind; the engine's calls made.
+long diagnosis_fails_at(const Dataset &d, long at, bool concurrent) {
+    FaultyEngine faulty(at, concurrent);
+    try {
+        diagnose::diagnose(d, grid8(), faulty);
+        FAIL_CHECK("the diagnosis returned although engine call " << at << " failed");
+    } catch (const Error &e) {
+        CHECK(e.kind() == ErrorKind::device);
+        CHECK_THAT(std::string(e.what()), Catch::Contains("injected: device lost"));
+    }
+    return faulty.calls();
+}
+
 } // namespace
 
 TEST_CASE("run_jobs rethrows a job's exception on the caller's thread once its helpers stop", "[faults]") {
@@ -125,15 +139,7 @@ TEST_CASE("a device error at any point of a diagnosis reaches the caller with it
     REQUIRE(!clean.findings.empty());
     for (long at : {1L, total / 8, total / 2, 3 * total / 4, total}) {
         CAPTURE(at, total);
-        FaultyEngine faulty(at);
-        try {
-            diagnose::diagnose(d, grid8(), faulty);
-            FAIL_CHECK("the diagnosis returned although engine call " << at << " failed");
-        } catch (const Error &e) {
-            CHECK(e.kind() == ErrorKind::device);
-            CHECK_THAT(std::string(e.what()), Catch::Contains("injected: device lost"));
-        }
-        CHECK(faulty.calls() >= at);
+        CHECK(diagnosis_fails_at(d, at, false) >= at);
     }
 }
 
@@ -173,14 +179,7 @@ TEST_CASE("a device error inside the searches run on several threads reaches the
     REQUIRE(total > 20);
     for (long at : {total / 8, total / 2, 3 * total / 4}) {
         CAPTURE(at, total);
-        FaultyEngine faulty(at, true);
-        try {
-            diagnose::diagnose(d, grid8(), faulty);
-            FAIL_CHECK("the diagnosis returned although engine call " << at << " failed");
-        } catch (const Error &e) {
-            CHECK(e.kind() == ErrorKind::device);
-            CHECK_THAT(std::string(e.what()), Catch::Contains("injected: device lost"));
-        }
+        diagnosis_fails_at(d, at, true);
     }
 }
 
