@@ -237,13 +237,6 @@ bool offset_is_tilt(const Experiment &e) {
 // Coarse starts refined by Nelder-Mead (fit, below).
 constexpr std::size_t kRefinedStarts = 3;
 
-// Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
-// Nelder-Mead from the best kRefinedStarts of them, for `rounds` rounds (later rounds from
-// the best so far), the albedo profiled after each.
-// Knobs that change the rays (a layout per value) are searched by their profile, the
-// others refitted at each point on that one layout: a grid over the range, then finer
-// grids around the best point (geometry_search). `budget` bounds the evaluations of a
-// flat search.
 // job(i) for every i in [0, n): on several threads where the engine's calls may overlap
 // (Problem::concurrent), else in turn; each job writes only its own results, which the
 // caller then takes in order, so the outcome is the same either way. The first job's
@@ -263,6 +256,13 @@ void each(const Problem &P, int n, const F &job) {
         if (x) std::rethrow_exception(x);
 }
 
+// Fits the knobs of m0 on the steps of `mask`: the coarse starts as one batch, then NLopt
+// Nelder-Mead from the best kRefinedStarts of them, for `rounds` rounds (later rounds from
+// the best so far), the albedo profiled after each.
+// Knobs that change the rays (a layout per value) are searched by their profile, the
+// others refitted at each point on that one layout: a grid over the range, then finer
+// grids around the best point (geometry_search). `budget` bounds the evaluations of a
+// flat search.
 FitOut fit(Problem &P, const Model &m0, std::vector<float> albedo, const std::vector<Knob> &knobs,
            const std::vector<std::vector<double>> &starts, const std::vector<char> &mask, int budget, int rounds,
            double initial_step = 0.03) {
