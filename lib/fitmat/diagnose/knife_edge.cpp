@@ -402,25 +402,22 @@ double argmin(const std::vector<double> &values, const F &sse) {
     return values[std::size_t(std::min_element(r.begin(), r.end()) - r.begin())];
 }
 
-// The same over every stride-th value first (and the last), then the values beside the
-// best of them: for an sse smooth on the scale of the stride. Ties go to the first value.
-template <class F>
-double argmin_coarse_fine(const std::vector<double> &values, int stride, const F &sse) {
-    const int n = int(values.size());
-    std::vector<double> r(values.size(), std::numeric_limits<double>::quiet_NaN());
-    auto run = [&](const std::vector<int> &at) {
-        #pragma omp parallel for schedule(dynamic)
-        for (int i = 0; i < int(at.size()); ++i) r[std::size_t(at[std::size_t(i)])] = sse(values[std::size_t(at[std::size_t(i)])]);
-    };
+// The index of the least of n values, r[i] (ties to the first), computed by run(indices)
+// for every stride-th index first (and the last), then for those beside the best of them:
+// for a function smooth on the scale of the stride. -1 where n is 0.
+template <class Run>
+int coarse_fine_best(int n, int stride, std::vector<double> &r, const Run &run) {
+    r.assign(std::size_t(std::max(n, 0)), std::numeric_limits<double>::quiet_NaN());
     auto best = [&] {
         int b = -1;
         for (int i = 0; i < n; ++i)
             if (!std::isnan(r[std::size_t(i)]) && (b < 0 || r[std::size_t(i)] < r[std::size_t(b)])) b = i;
         return b;
     };
+    if (n == 0) return -1;
     std::vector<int> coarse;
     for (int i = 0; i < n; i += stride) coarse.push_back(i);
-    if (n > 0 && coarse.back() != n - 1) coarse.push_back(n - 1);
+    if (coarse.back() != n - 1) coarse.push_back(n - 1);
     run(coarse);
     const int c = best();
     std::vector<int> fine;
@@ -428,7 +425,18 @@ double argmin_coarse_fine(const std::vector<double> &values, int stride, const F
         for (int i : {c - d, c + d})
             if (i >= 0 && i < n && std::isnan(r[std::size_t(i)])) fine.push_back(i);
     run(fine);
-    return values[std::size_t(best())];
+    return best();
+}
+
+// argmin over every stride-th value first, then beside the best (coarse_fine_best), in parallel.
+template <class F>
+double argmin_coarse_fine(const std::vector<double> &values, int stride, const F &sse) {
+    std::vector<double> r;
+    const int b = coarse_fine_best(int(values.size()), stride, r, [&](const std::vector<int> &at) {
+        #pragma omp parallel for schedule(dynamic)
+        for (int i = 0; i < int(at.size()); ++i) r[std::size_t(at[std::size_t(i)])] = sse(values[std::size_t(at[std::size_t(i)])]);
+    });
+    return values[std::size_t(b)];
 }
 
 // One measurement, stage by stage: the readings' levels, the returns beside each side of
@@ -633,21 +641,10 @@ double EdgeFit::refine(const Geometry &geo, double div, std::vector<double> *whe
         for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) xs.push_back(x);
         // Every kRefineStride-th position, then the finest steps beside the best of them: the
         // sse is smooth over a footprint (a quarter of the datasheet's divergence or more).
-        std::vector<double> sse(xs.size(), std::numeric_limits<double>::quiet_NaN());
-        auto at = [&](int i) {
-            if (i >= 0 && i < int(xs.size()) && std::isnan(sse[std::size_t(i)])) sse[std::size_t(i)] = score(p, xs[std::size_t(i)], div, found[f].use).sse;
-        };
-        auto best = [&] {
-            int b = -1;
-            for (int i = 0; i < int(xs.size()); ++i)
-                if (!std::isnan(sse[std::size_t(i)]) && (b < 0 || sse[std::size_t(i)] < sse[std::size_t(b)])) b = i;
-            return b;
-        };
-        for (int i = 0; i < int(xs.size()); i += kRefineStride) at(i);
-        at(int(xs.size()) - 1);
-        const int c = best();
-        for (int d = 1; d < kRefineStride; ++d) at(c - d), at(c + d);
-        const int b = best();
+        std::vector<double> sse;
+        const int b = coarse_fine_best(int(xs.size()), kRefineStride, sse, [&](const std::vector<int> &at) {
+            for (int i : at) sse[std::size_t(i)] = score(p, xs[std::size_t(i)], div, found[f].use).sse;
+        });
         if (where) (*where)[f] = b >= 0 && sse[std::size_t(b)] < std::numeric_limits<double>::infinity() ? xs[std::size_t(b)] : found[f].edge;
         total += b >= 0 ? sse[std::size_t(b)] : std::numeric_limits<double>::infinity();
     }
