@@ -64,6 +64,7 @@ add_library(fitmat_core
   fitmat/diagnose/problem.cpp
   fitmat/diagnose/diagnose.cpp
   fitmat/diagnose/physical_base.cpp
+  fitmat/diagnose/relative_scale.cpp
   fitmat/diagnose/unexplained.cpp
   fitmat/diagnose/knife_edge.cpp
   fitmat/diagnose/effects/detection_threshold.cpp

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Fits every measured retro-reflection shape of data/ (fitmat synth --material measured:NAME)
 and writes one JSON record per shape: the chosen base, in-sample and held-out error of the
-physical and the single base, clipping, and whether the material reproduces its scan.
+physical and the single base, clipping, whether the material reproduces its scan, and the scale
+of the relative K it was fitted at (1: synth's default).
 
     studies/measured_shapes.py OUT.json [--grid 8] [--correct] [--only NAME,...] [--fitmat PATH]
 
@@ -33,7 +34,7 @@ def one(fitmat, name, grid, correct, work, seed):
            "base": r["base"], "in_sample_mre": r["metrics"]["in_sample"]["mre"],
            "in_sample_uncorrected_mre": r["metrics"]["in_sample_uncorrected"]["mre"],
            "clipped_share": r["reproduction"]["clipped_share"], "reproduces": r["reproduction"]["reproduces"],
-           "step_limit": r["step_limit"]}
+           "step_limit": r["step_limit"], "relative_scale": r["radiometric_constant"]["relative_scale"]}
     for k in ("physical", "single"):
         if k in b:
             rec[k] = {"in_sample_mre": b[k]["in_sample"]["mre"], "clipped_share": b[k]["clipped_share"],
@@ -67,6 +68,7 @@ def main():
     summary = {"generator": "fitmat synth --material measured:NAME (seed %d)" % a.seed, "grid": a.grid, "correct": a.correct,
                "shapes": len(recs), "errors": len(recs) - len(ok), "reproduced": sum(r["reproduces"] for r in ok),
                "no_clipped_texel": sum(r["clipped_share"] == 0 for r in ok),
+               "relative_k_raised": sum(r["relative_scale"] > 1 for r in ok),
                "physical_beats_single_held_out": sum(r["physical"]["held_out_mre"] < r["single"]["held_out_mre"] for r in both),
                "compared": len(both)}
     common.write_json(a.out, {"summary": summary, "shapes": recs})

@@ -448,7 +448,7 @@ TEST_CASE("C API: the progress callback sees the stages and stops a fit that the
     CHECK(fs::exists(whole / "fit.json"));
     CHECK(fs::exists(whole / "report.html"));
     CHECK(go.calls > 3);
-    CHECK(go.stages.front() == "physical base");
+    CHECK(go.stages.front() == "radiometric scale");
 
     // Stopped halfway: FM_ERR_CANCELLED, no folder, no temporary beside it.
     Stopper halfway;
@@ -700,7 +700,7 @@ TEST_CASE("C++ wrapper: progress stops a fit, and an exception thrown in a callb
     }
     CHECK(calls == 3);
     fm::Context thrower(FM_BACKEND_CPU, -1, {}, [](const std::string &stage, double) -> bool { throw std::runtime_error("host: " + stage); });
-    CHECK_THROWS_WITH(fm::fit(thrower, scan, fo), "host: physical base");
+    CHECK_THROWS_WITH(fm::fit(thrower, scan, fo), "host: radiometric scale");
     // Afterwards the context works as before.
     std::string report;
     fm::Context plain(FM_BACKEND_CPU);

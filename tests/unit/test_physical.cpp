@@ -15,6 +15,7 @@
 #include <nlohmann/json.hpp>
 
 #include <cmath>
+#include <fstream>
 #include <numbers>
 #include <regex>
 
@@ -219,16 +220,30 @@ TEST_CASE("the base whose material reproduces its scan is taken, then the one th
     CHECK_FALSE(physical_preferred(score(NAN, 0), score(0.5, 0.5), why));
 }
 
+namespace {
+// Sets sensor.radiometric_constant in a dataset's experiment.json: its K is then calibrated.
+void calibrate_to(const std::filesystem::path &dataset, double k) {
+    nlohmann::json e = nlohmann::json::parse(slurp(dataset / "experiment.json"));
+    e["sensor"]["radiometric_constant"] = k;
+    std::ofstream(dataset / "experiment.json") << e.dump(1);
+}
+} // namespace
+
 TEST_CASE("a material that does not reproduce its scan says so and why", "[physical][measured][slow]") {
-    // An RGL golden yellow paint: both bases' tints sit at their bound of 1 and the factors
-    // pass float's cap of 64 (about 8 % of the texels at grid 8, seed 1). Neither base holds
-    // it; the fit must say so.
+    // An RGL golden yellow paint (seed 1) under a calibrated K at synth's own: its spike
+    // needs a GGX lobe's weight past libbsdf's bound of 1, both bases' weights sit at 1 and
+    // the factors pass float's cap of 64 (about 8 % of the texels at grid 8). A calibrated K
+    // is never changed, so neither base holds it; the fit must say so.
     TempDir t;
     const auto d = t / "scan", out = t / "mat";
     REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1").code == 0);
+    calibrate_to(d, kDefaultRadiometricConstant);
     const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
     REQUIRE(f.code == 0);
     const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+    CHECK(r["radiometric_constant"]["calibrated"] == true);
+    CHECK(double(r["radiometric_constant"]["relative_scale"]) == 1.0);
+    CHECK(double(r["radiometric_constant"]["value"]) == Approx(kDefaultRadiometricConstant));
     CHECK(r["reproduction"]["reproduces"] == false);
     CHECK_FALSE(r["reproduction"]["why"].get<std::string>().empty());
     // Neither base's material reproduces it: the one taken is the one that misses it least.
@@ -238,6 +253,41 @@ TEST_CASE("a material that does not reproduce its scan says so and why", "[physi
     CHECK_FALSE(r["bases"]["why"].get<std::string>().empty());
     CHECK_THAT(f.out, Catch::Contains("DOES NOT REPRODUCE ITS SCAN"));
     CHECK_THAT(f.err, Catch::Contains("above the paper's 2 %"));
+}
+
+TEST_CASE("an uncalibrated scan brighter than libbsdf's bound is fitted at a raised relative K, which simulate uses",
+          "[physical][measured][slow]") {
+    // The same golden yellow without a K: its reflectances are relative, and at the default
+    // K its base sits at the bound. At a K raised fourfold at a time the physical base holds
+    // the spike (a diffuse body and a GGX lobe) and the material reproduces its scan within
+    // the paper's 2 % with no texel clipped; `fitmat simulate` under the scan's own,
+    // uncalibrated experiment scans at that K and predicts the scan within 2 % too.
+    TempDir t;
+    const auto d = t / "scan", out = t / "mat", sim = t / "sim";
+    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1").code == 0);
+    const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
+    REQUIRE(f.code == 0);
+    const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+    const nlohmann::json &k = r["radiometric_constant"];
+    CHECK(k["calibrated"] == false);
+    const double scale = k["relative_scale"];
+    CHECK(scale > 1);
+    CHECK(double(k["value"]) == Approx(scale * kDefaultRadiometricConstant));
+    CHECK(k["tried"].size() >= 2);
+    CHECK(k["tried"][0]["at_bound"] == true);
+    CHECK(r["base"].contains("lobe"));
+    CHECK(r["reproduction"]["reproduces"] == true);
+    CHECK(double(r["reproduction"]["clipped_share"]) == 0.0);
+    CHECK_THAT(f.err, Catch::Contains("times the default"));
+    const nlohmann::json md = nlohmann::json::parse(slurp(out / "material.json"));
+    CHECK(double(md["metadata"]["sensor"]["radiometric_constant"]) == Approx(double(k["value"])));
+    const CliResult s = run_cli("simulate --material '" + out.string() + "' --experiment '" + (d / "experiment.json").string() + "' --out '" +
+                                sim.string() + "' --compare '" + d.string() + "' --json '" + (t / "cmp.json").string() + "' --backend cpu");
+    INFO(s.err);
+    REQUIRE(s.code == 0);
+    const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
+    INFO(c.dump());
+    CHECK(double(c["mre"]) < 0.02);
 }
 
 TEST_CASE("fit refuses a grid whose cells are finer than the beams, naming the largest that works", "[physical][cli]") {

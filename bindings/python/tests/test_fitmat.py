@@ -153,12 +153,12 @@ def test_progress_stops_a_fit(scan, tmp_path):
     with pytest.raises(fitmat.Cancelled) as e:
         fitmat.fit(fitmat.Dataset(scan, ctx), grid=2, folds=0)
     assert e.value.status is fitmat.Status.CANCELLED and e.value.status == -8
-    assert len(seen) == 2 and seen[0] == "physical base"
+    assert len(seen) == 2 and seen[0] == "radiometric scale"
 
     def raises(stage, fraction):
         raise KeyError(stage)
 
-    with pytest.raises(KeyError, match="physical base"):
+    with pytest.raises(KeyError, match="radiometric scale"):
         fitmat.fit(fitmat.Dataset(scan, fitmat.Context("cpu", progress=raises)), grid=2, folds=0)
 
 

@@ -63,10 +63,11 @@ bool sensor_effect(const Effect &e) { return e.name == "saturation" || e.name ==
 // white paint: 3.8 % held-out gain against the family, 0.3 % under the free shape).
 bool shape_tested(const Effect &e) { return e.name == "saturation" || (e.geometric && e.name != "specular_lobe"); }
 
-// The value at which a sensor or geometric effect is absent (none for the threshold, whose
-// absence is no one value, and for what belongs to the sample).
+// The value at which a sensor or geometric effect is absent (none for what belongs to the
+// sample). A detection threshold at the receiver's lowest reading loses no return.
 std::optional<double> null_value(const Effect &e, std::size_t i, const Evidence &ev) {
     if (e.name == "angle_offset" || e.name == "holder_tilt") return 0.0;
+    if (e.name == "detection_threshold" && e.parameters[i].name == "threshold_digits") return ev.lowest_reading_digits;
     if (e.name == "saturation") return ev.datasheet_max_digits;
     if (e.name == "beam_divergence" && i == 0) return ev.datasheet_divergence_mrad;
     return std::nullopt;
@@ -1013,7 +1014,8 @@ std::vector<double> Selection::uncertainty(const Trial &t, const Stage &cur) {
 // explains what no curve along the angle can. A real surface never lies in one of the
 // model's families, and an offset or a ceiling soaks up the difference between its shape and
 // the family's; under a free shape there is no difference left to soak up. One the free
-// shape explains is not tried again; nor is one whose 95 % interval holds its null.
+// shape explains is not tried again; nor is one, shape-tested or not, whose 95 % interval
+// holds its null.
 const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Stage &cur, int n, std::vector<double> &pick_uncertainty,
                              std::map<const Trial *, FreeShapeTest> &shape_tests) {
     std::optional<Score> shape_before;
@@ -1028,7 +1030,12 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
             return t;
         }
         if (!shape_tested(*t->e)) {
-            pick_uncertainty = uncertainty(*t, cur);
+            std::vector<double> u = uncertainty(*t, cur);
+            if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
+                excluded[t->e->name] = *bad;
+                continue;
+            }
+            pick_uncertainty = std::move(u);
             return t;
         }
         say("stage " + std::to_string(n) + ": " + t->e->name + " against a free angular shape", 1.0);
@@ -1242,8 +1249,9 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
 
 Diagnosis diagnose(const Dataset &d, const Options &o, Engine &engine, const Progress &progress) {
     auto t0 = Clock::now();
-    Problem P(d, o.grid, engine, o.simulation);
-    Diagnosis r = diagnose(P, o, progress);
+    ScaledScan s = scale_scan(d, o.grid, engine, o.simulation, progress);
+    Diagnosis r = diagnose(*s.problem, o, progress);
+    r.radiometric = s.scale;
     r.seconds_with_grids = since(t0);
     return r;
 }
@@ -1252,8 +1260,11 @@ ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progre
     Options o;
     o.grid = grid;
     ForFit r;
-    r.problem = std::make_unique<Problem>(d, grid, engine, o.simulation);
+    ScaledScan s = scale_scan(d, grid, engine, o.simulation, progress);
+    r.scaled = std::move(s.dataset);
+    r.problem = std::move(s.problem);
     r.diagnosis = diagnose(*r.problem, o, progress);
+    r.diagnosis.radiometric = s.scale;
     return r;
 }
 

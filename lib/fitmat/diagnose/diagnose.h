@@ -6,6 +6,7 @@
 
 #include <fitmat/diagnose/findings.h>
 #include <fitmat/diagnose/problem.h>
+#include <fitmat/diagnose/relative_scale.h>
 #include <fitmat/diagnose/unexplained.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/model/corrections.h>
@@ -131,14 +132,17 @@ struct Diagnosis {
     std::string backend;
     double seconds = 0;
     std::optional<double> seconds_with_grids; // with the grids' computation, where diagnose() made them
+    RelativeScale radiometric;                // the K the model's reflectances are relative to
 };
 
 using Progress = std::function<void(const std::string &stage, double share)>;
 
 Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
 // The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
-// with the problem it was made on (for its report), which reads `dataset`: keep it alive.
+// with the problem it was made on (for its report), which reads `dataset` (or `scaled`, its
+// copy at the K of relative_scale.h): keep it alive.
 struct ForFit {
+    std::unique_ptr<Dataset> scaled;
     std::unique_ptr<Problem> problem;
     Diagnosis diagnosis;
 };

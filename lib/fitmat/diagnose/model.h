@@ -58,6 +58,9 @@ struct Evidence {
     int max_return_count = 0;                // the returns reading that digit (within half a digit)
     double below_top_count = 0;              // mean returns per reading on the five readings below it
     double datasheet_max_digits = 4095;
+    // The receiver's lowest reading (0, or half a reading where 0 is no power, as under the
+    // linear law), in engine digits: a threshold there loses no return.
+    double lowest_reading_digits = 0;
     // The engine's digits per unit of ln P (Sensor::engine_log_base; ln 1.00422 for the
     // paper's law): ranges and starts that are relative in power are given in ln P and
     // divided by it, so that they hold for any law and bit depth.

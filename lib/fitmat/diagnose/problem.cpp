@@ -224,6 +224,8 @@ Problem::Problem(const Dataset &d, int grid, Engine &engine, SimOptions simulati
         }
     evidence_.below_top_count = double(below) / 5.0;
     evidence_.datasheet_max_digits = experiment_.sensor.max_digits;
+    evidence_.lowest_reading_digits = reading_sensor_.engine_digits(0.0);
+    if (!std::isfinite(evidence_.lowest_reading_digits)) evidence_.lowest_reading_digits = reading_sensor_.engine_digits(0.5);
     evidence_.ln_base = std::log(experiment_.sensor.power_base);
     evidence_.datasheet_divergence_mrad = experiment_.sensor.beam_divergence_mrad;
     evidence_.cell_m = ref_.spec.spacing().x;

@@ -519,6 +519,8 @@ void FitRun::report() {
     Material &m = r.material;
     sum.corrections = corr;
     sum.reflectance_absolute = e.sensor.radiometric_calibrated;
+    sum.radiometric.constant = e.sensor.radiometric_constant;
+    sum.radiometric.calibrated = e.sensor.radiometric_calibrated;
     // The material under the experiment as recorded, none of the corrections applied: what
     // a simulator that knows only the recorded poses and the datasheet would see.
     sum.in_sample_uncorrected = sum.in_sample;
@@ -549,8 +551,9 @@ void FitRun::report() {
     m.metadata = {{"corrections", corr.json()},
                   {"metrics", {{"in_sample_mre", sum.in_sample.mean_mre}, {"in_sample_rmse_w", sum.in_sample.mean_rmse}}},
                   {"fitted_by", "fitmat"}, {"diffuse_model", o.classic_diffuse ? "classic" : "fujii"},
-                  {"reflectance", e.sensor.radiometric_calibrated ? "absolute (calibrated radiometric constant)"
-                                                                 : "relative (no calibrated radiometric constant)"},
+                  {"reflectance", e.sensor.radiometric_calibrated
+                                      ? "absolute (calibrated radiometric constant)"
+                                      : "relative to K = " + fixed(e.sensor.radiometric_constant, 4) + " W m^2 sr (no calibrated radiometric constant)"},
                   {"sensor", {{"radiometric_constant", e.sensor.radiometric_constant}, {"power_scale", e.sensor.power_scale},
                               {"power_base", e.sensor.power_base}, {"max_digits", e.sensor.max_digits},
                               {"radiometric_calibrated", e.sensor.radiometric_calibrated}}}};

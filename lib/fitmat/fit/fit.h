@@ -4,6 +4,7 @@
 #pragma once
 
 #include <fitmat/diagnose/physical_base.h>
+#include <fitmat/diagnose/relative_scale.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/grid/metrics.h>
 #include <fitmat/model/material.h>
@@ -128,6 +129,7 @@ struct FitSummary {
     double measured_texels = 0;                // share of texels measured rather than extended
     double smoothing_deg = 0;
     bool reflectance_absolute = false;         // the scan's radiometric constant was calibrated
+    diagnose::RelativeScale radiometric;         // the K the reflectances are relative to (fit_scan.h)
     Corrections corrections;
     std::optional<HeldOutBySmoothing> held_out;
 };

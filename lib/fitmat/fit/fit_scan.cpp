@@ -2,9 +2,18 @@
 #include <fitmat/diagnose/physical_base.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <memory>
 
 namespace fitmat {
+
+namespace {
+std::string g4(double x) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.4g", x);
+    return b;
+}
+} // namespace
 
 FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool correct, Engine &engine,
                     const std::function<void(const std::string &, double)> &progress) {
@@ -17,11 +26,17 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
         r.diagnosis = diagnose::diagnose_for_fit(d, f.grid, engine, say("diagnose: "));
         if (correct) f.corrections = diagnose::corrections(r.diagnosis.diagnosis);
     }
-    if (f.base == BaseMode::physical) {
+    // The physical base fits the scan at the K its reflectances are relative to
+    // (diagnose/relative_scale.h): the diagnosis's, or chosen here without one. The paper's
+    // single base keeps the recorded K.
+    const bool physical = f.base == BaseMode::physical;
+    diagnose::ScaledScan own;
+    if (physical && !r.diagnosis.problem) own = diagnose::scale_scan(d, f.grid, engine, diagnose::Options::default_simulation(), progress);
+    const diagnose::RelativeScale scale = r.diagnosis.problem ? r.diagnosis.diagnosis.radiometric : own.scale;
+    const Dataset &scan = !physical ? d : r.diagnosis.problem ? (r.diagnosis.scaled ? *r.diagnosis.scaled : d) : diagnose::scan_of(own, d);
+    if (physical) {
         using diagnose::Problem;
-        std::unique_ptr<Problem> own;
-        if (!r.diagnosis.problem) own = std::make_unique<Problem>(d, f.grid, engine, diagnose::Options::default_simulation());
-        Problem &P = r.diagnosis.problem ? *r.diagnosis.problem : *own;
+        Problem &P = r.diagnosis.problem ? *r.diagnosis.problem : *own.problem;
         // The sensor and geometry the physical model is fitted under: the diagnosis
         // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
         // corrections the fit applies.
@@ -35,7 +50,16 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
         f.physical = diagnose::fit_physical_base(P, sensor, po, &how);
         f.physical_report = how;
     }
-    r.fit = fit_dataset(d, f, engine, say(""));
+    r.fit = fit_dataset(scan, f, engine, say(""));
+    if (physical) {
+        r.fit.summary.radiometric.scale = scale.scale;
+        r.fit.summary.radiometric.tried = scale.tried;
+        r.fit.summary.radiometric.why = scale.why;
+    }
+    if (physical && scale.scale > 1)
+        r.fit.summary.warnings.push_back("no material reaches the scan's brightness within libbsdf's bound of 1 at the default "
+                                         "radiometric constant: its reflectances are relative to K = " + g4(scale.constant) + " W m^2 sr, " +
+                                         g4(scale.scale) + " times the default (fitmat calibrate measures the true K)");
     return r;
 }
 

@@ -185,6 +185,16 @@ json covariate_json(const diagnose::CovariateTest &t) {
     return j;
 }
 
+json radiometric_json(const diagnose::RelativeScale &c) {
+    json tried = json::array();
+    for (const diagnose::RelativeScale::Try &t : c.tried)
+        tried.push_back({{"scale", t.scale}, {"heldout_chi2_power", t.heldout_chi2}, {"at_bound", t.at_bound}});
+    json j = {{"value", c.constant}, {"units", "W m^2 sr"}, {"calibrated", c.calibrated}, {"relative_scale", c.scale}, {"tried", tried},
+              {"min_gain", diagnose::kMinScaleGain}, {"seconds", c.seconds}};
+    if (!c.why.empty()) j["why"] = c.why;
+    return j;
+}
+
 json diagnosis_json(const Diagnosis &d) {
     const Stage &first = d.stages.front(), &last = d.stages.back();
     const Options &o = d.options;
@@ -233,6 +243,7 @@ json diagnosis_json(const Diagnosis &d) {
                        "group, reported once on the member with the largest share (moves_with); the groups are kept in "
                        "order of share, each where its bins still pass on the residuals less the kept groups' bin means "
                        "(p_conditional, Holm multipliers in that order)"}}},
+            {"radiometric_constant", radiometric_json(d.radiometric)},
             {"model", model_json(last.model)},
             {"final", stage_scores(last)},
             {"candidates", candidates},

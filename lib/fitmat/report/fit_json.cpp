@@ -1,5 +1,6 @@
 #include <fitmat/report/fit_json.h>
 #include <fitmat/model/bsdf.h>
+#include <fitmat/report/diagnosis_json.h>
 
 namespace fitmat::report {
 
@@ -122,6 +123,7 @@ json fit_json(const FitResult &r) {
               {"clipped_share", s.reproduction.clipped_share}}},
             {"warnings", s.warnings},
             {"reflectance", s.reflectance_absolute ? "absolute" : "relative"},
+            {"radiometric_constant", radiometric_json(s.radiometric)},
             {"encodings", encodings_json(s.encodings)},
             {"measured_texels", s.measured_texels},
             {"smoothing_deg", s.smoothing_deg},

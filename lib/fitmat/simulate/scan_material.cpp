@@ -2,6 +2,7 @@
 #include <fitmat/core/error.h>
 #include <fitmat/grid/intensity_grid.h>
 #include <fitmat/grid/metrics.h>
+#include <fitmat/simulate/evaluate_hits.h>
 
 #include <glm/gtc/matrix_inverse.hpp>
 
@@ -10,7 +11,11 @@
 
 namespace fitmat {
 
-std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material &m, const Experiment &e, const ScanOptions &o) {
+std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material &m, const Experiment &experiment, const ScanOptions &o) {
+    // An experiment without a calibrated K scans at the K the material's reflectances are
+    // relative to (its metadata.sensor, as fm_material_evaluate).
+    Experiment e = experiment;
+    if (!e.sensor.radiometric_calibrated) e.sensor.radiometric_constant = hit_sensor(m).radiometric_constant;
     SimOptions so;
     so.all_beams = true;
     so.subrays = o.subrays;

@@ -27,7 +27,8 @@ struct ScanOptions {
 
 // Per step, the returns of the material's sample in the sensor frame: one per beam that
 // hits the sample and is detected, at the beam's range (plus range noise when asked),
-// with its reading in digits (eq. 1 inverted, rounded, within 0..max_digits).
+// with its reading in digits (eq. 1 inverted, rounded, within 0..max_digits). Under an
+// experiment without a calibrated K, at the K the material's reflectances are relative to.
 std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material &material, const Experiment &experiment,
                                                   const ScanOptions &options);
 

@@ -1,0 +1,55 @@
+// The radiometric constant an uncalibrated scan's reflectances are relative to. Without a
+// calibrated K (P = K f cos(theta) / R^2, W m^2 sr), a scan's powers fix only K f; fitmat
+// assumes the default K. A scan brighter than any material reaches at that K within
+// libbsdf's bound of 1 on tints and mix weights (../shared/MDL.md) would have its shape
+// clamped: the physical base (physical_base.h) is then fitted at K raised fourfold at a
+// time while a weight stays at the bound, and the K whose base predicts held-out steps best
+// is kept where it gains kMinScaleGain over the default's.
+#pragma once
+
+#include <fitmat/diagnose/problem.h>
+#include <fitmat/scan/dataset.h>
+
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace fitmat::diagnose {
+
+struct RelativeScale {
+    double constant = 0;        // the K used, W m^2 sr
+    bool calibrated = false;    // the scan's own: never changed
+    double scale = 1;           // over the scan's recorded (default) K
+    struct Try {
+        double scale = 1;
+        double heldout_chi2 = 0;   // the physical base's k-fold held-out power chi^2
+        bool at_bound = false;     // some weight of the base or of its lobed rival at 1
+    };
+    std::vector<Try> tried;     // empty for a calibrated scan
+    std::string why;
+    double seconds = 0;         // the fits it took
+};
+
+// A scan ready to diagnose and fit: the Problem on it at the K its reflectances are relative
+// to. `dataset` is the recorded scan's copy with that K where it differs (null: the recorded
+// one), which `problem` reads: keep both alive together.
+struct ScaledScan {
+    std::unique_ptr<Dataset> dataset;
+    std::unique_ptr<Problem> problem;
+    RelativeScale scale;
+};
+
+// Held-out power chi^2 share a larger K must gain to be kept: the physical base's lobe rule
+// (PhysicalOptions::min_lobe_gain).
+inline constexpr double kMinScaleGain = 0.02;
+// The largest K tried, over the default.
+inline constexpr double kMaxRelativeScale = 256;
+
+ScaledScan scale_scan(const Dataset &dataset, int grid, Engine &engine, const SimOptions &simulation,
+                      const std::function<void(const std::string &, double)> &progress = {});
+
+// The scan the Problem of `s` reads.
+inline const Dataset &scan_of(const ScaledScan &s, const Dataset &recorded) { return s.dataset ? *s.dataset : recorded; }
+
+} // namespace fitmat::diagnose
