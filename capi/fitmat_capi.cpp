@@ -681,8 +681,7 @@ fm_status fm_diagnose(char **findings_json, fm_context *ctx, const fm_scan *scan
         for (const auto &name : split_names(o.families)) d.families.push_back(fitmat::bsdf_family(name).id);
         // At the K the scan's reflectances are relative to (diagnose/relative_scale.h).
         fitmat::diagnose::ScaledScan scaled = fitmat::diagnose::scale_scan(scan->dataset, d.grid, *ctx->engine, d.simulation, progress_of(ctx, ""));
-        auto r = fitmat::diagnose::diagnose(*scaled.problem, d, progress_of(ctx, ""));
-        r.radiometric = scaled.scale;
+        const auto r = fitmat::diagnose::diagnose(scaled, d, progress_of(ctx, ""));
         std::string text = fitmat::report::diagnosis_json(r).dump(1);
         if (o.report_folder) fitmat::report::write_diagnosis_report(o.report_folder, *scaled.problem, r);
         *findings_json = copy_string(text);

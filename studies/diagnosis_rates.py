@@ -111,7 +111,7 @@ def one(fitmat, name, grid, seed, work, effects, synth_args):
     return {"material": name, "seed": seed, "grid": grid, "hidden": hidden, "found": found, "named_as": named_as,
             "detected": all(found.values()) if hidden else None, "named": named,
             "false": false, "threshold_error_digits": threshold_error, "ceiling_clipped_share": ceiling_clips, "free_shape_tests": tested,
-            "seconds": r["timing"]["seconds"]}
+            "seconds": r["timing"]["seconds"] + r["radiometric_constant"]["seconds"]}
 
 
 def ceiling_bands(recs):

@@ -1247,11 +1247,17 @@ Diagnosis diagnose(Problem &P, const Options &o, const Progress &progress) {
     return Selection(P, o, progress).run();
 }
 
+Diagnosis diagnose(ScaledScan &s, const Options &o, const Progress &progress) {
+    Diagnosis r = diagnose(*s.problem, o, progress);
+    r.radiometric = s.scale;
+    r.timing.insert(r.timing.begin(), StageTime{"radiometric scale", s.scale.seconds});
+    return r;
+}
+
 Diagnosis diagnose(const Dataset &d, const Options &o, Engine &engine, const Progress &progress) {
     auto t0 = Clock::now();
     ScaledScan s = scale_scan(d, o.grid, engine, o.simulation, progress);
-    Diagnosis r = diagnose(*s.problem, o, progress);
-    r.radiometric = s.scale;
+    Diagnosis r = diagnose(s, o, progress);
     r.seconds_with_grids = since(t0);
     return r;
 }
@@ -1261,10 +1267,9 @@ ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progre
     o.grid = grid;
     ForFit r;
     ScaledScan s = scale_scan(d, grid, engine, o.simulation, progress);
+    r.diagnosis = diagnose(s, o, progress);
     r.scaled = std::move(s.dataset);
     r.problem = std::move(s.problem);
-    r.diagnosis = diagnose(*r.problem, o, progress);
-    r.diagnosis.radiometric = s.scale;
     return r;
 }
 

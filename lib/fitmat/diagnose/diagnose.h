@@ -138,6 +138,9 @@ struct Diagnosis {
 using Progress = std::function<void(const std::string &stage, double share)>;
 
 Diagnosis diagnose(Problem &problem, const Options &options, const Progress &progress = {});
+// A diagnosis of a scan made by scale_scan (relative_scale.h): `scale` into its record, and
+// the fits it took as its first timing stage, "radiometric scale".
+Diagnosis diagnose(ScaledScan &scan, const Options &options, const Progress &progress = {});
 // The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
 // with the problem it was made on (for its report), which reads `dataset` (or `scaled`, its
 // copy at the K of relative_scale.h): keep it alive.

@@ -10,11 +10,12 @@ namespace fitmat::diagnose {
 
 namespace {
 
-// libbsdf clamps a tint, and a normalized_mix its weights' sum, at 1 (../shared/MDL.md).
+// libbsdf clamps each tint at 1 (../shared/MDL.md): a body or lobe held there cannot take
+// the share of the shape it needs. Weights that sum past 1 are not: the export scales a
+// cell's mix down as a whole (normalized_mix) and its factors take the scale, the shape kept.
 bool at_bound(const PhysicalBase &b) {
     constexpr double kBound = 0.999;
-    const double lobe = b.lobe_family == kernel::FM_NO_LOBE ? 0.0 : b.lobe_weight;
-    return b.value >= kBound || lobe >= kBound || b.value + lobe >= kBound;
+    return b.value >= kBound || (b.lobe_family != kernel::FM_NO_LOBE && b.lobe_weight >= kBound);
 }
 
 RelativeScale::Try fit_at(Problem &P, double scale) {

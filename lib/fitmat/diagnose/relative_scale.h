@@ -1,8 +1,7 @@
 // The radiometric constant an uncalibrated scan's reflectances are relative to. Without a
 // calibrated K (P = K f cos(theta) / R^2, W m^2 sr), a scan's powers fix only K f; fitmat
 // assumes the default K. A scan brighter than any material reaches at that K within
-// libbsdf's bound of 1 on tints and mix weights (../shared/MDL.md) would have its shape
-// clamped: the physical base (physical_base.h) is then fitted at K raised fourfold at a
+// libbsdf's bound of 1 on each tint (../shared/MDL.md) would have its shape clamped: the physical base (physical_base.h) is then fitted at K raised fourfold at a
 // time while a weight stays at the bound, and the K whose base predicts held-out steps best
 // is kept where it gains kMinScaleGain over the default's.
 #pragma once
@@ -24,7 +23,7 @@ struct RelativeScale {
     struct Try {
         double scale = 1;
         double heldout_chi2 = 0;   // the physical base's k-fold held-out power chi^2
-        bool at_bound = false;     // some weight of the base or of its lobed rival at 1
+        bool at_bound = false;     // a tint of the base or of its rival with or without the lobe at 1
     };
     std::vector<Try> tried;     // empty for a calibrated scan
     std::string why;

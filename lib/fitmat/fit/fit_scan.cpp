@@ -55,6 +55,7 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
         r.fit.summary.radiometric.scale = scale.scale;
         r.fit.summary.radiometric.tried = scale.tried;
         r.fit.summary.radiometric.why = scale.why;
+        r.fit.summary.radiometric.seconds = scale.seconds;
     }
     if (physical && scale.scale > 1)
         r.fit.summary.warnings.push_back("no material reaches the scan's brightness within libbsdf's bound of 1 at the default "
