@@ -63,6 +63,17 @@ bool sensor_effect(const Effect &e) { return e.name == "saturation" || e.name ==
 // white paint: 3.8 % held-out gain against the family, 0.3 % under the free shape).
 bool shape_tested(const Effect &e) { return e.name == "saturation" || (e.geometric && e.name != "specular_lobe"); }
 
+// A sensor effect's values in the receiver's own readings, where its law is not the
+// engine's exponential one (empty otherwise, and for every other effect).
+NamedValues readings_of(const Sensor &rs, const Effect &e, const Model &m) {
+    if (rs.law == DigitsLaw::exponential || !sensor_effect(e)) return {};
+    if (e.name == "detection_threshold") {
+        const double thr = rs.digits_from_engine(m.threshold_digits);
+        return {{"threshold_digits", thr}, {"noise_digits", rs.digits_noise_from_engine(m.noise_digits, thr)}};
+    }
+    return {{"ceiling_digits", rs.digits_from_engine(m.ceiling_digits)}};
+}
+
 // The value at which a sensor or geometric effect is absent (none for what belongs to the
 // sample). A detection threshold at the receiver's lowest reading loses no return.
 std::optional<double> null_value(const Effect &e, std::size_t i, const Evidence &ev) {
@@ -848,8 +859,7 @@ void Selection::ceiling_finding() {
     fnd.heldout_rmse_before = before.heldout_rms;
     fnd.heldout_rmse_after = h.rms;
     fnd.gain = before.heldout_rms > 0 ? 1 - h.rms / before.heldout_rms : 0;
-    if (const Sensor &rs = P.reading_sensor(); rs.law != DigitsLaw::exponential)
-        fnd.readings = {{"ceiling_digits", rs.digits_from_engine(ev.max_return_digits)}};
+    fnd.readings = readings_of(P.reading_sensor(), e, out.stages.back().model);
     fnd.plateau = std::make_pair(ev.max_return_count, ev.below_top_count);
     out.findings.push_back(std::move(fnd));
     out.timing.push_back({kSaturation, out.stages.back().seconds});
@@ -1139,14 +1149,7 @@ Finding Selection::finding(const Trial &pick, const Stage &cur, const std::vecto
     f.gain = pick.gain;
     f.delta_bic = pick.dbic;
     if (pick.e->name == "specular_lobe") f.bsdf = bsdf_family(now.model.lobe_family).name;
-    if (const Sensor &rs = P.reading_sensor(); rs.law != DigitsLaw::exponential && sensor_effect(*pick.e)) {
-        if (pick.e->name == "detection_threshold") {
-            const double thr = rs.digits_from_engine(now.model.threshold_digits);
-            f.readings = {{"threshold_digits", thr}, {"noise_digits", rs.digits_noise_from_engine(now.model.noise_digits, thr)}};
-        } else {
-            f.readings = {{"ceiling_digits", rs.digits_from_engine(now.model.ceiling_digits)}};
-        }
-    }
+    f.readings = readings_of(P.reading_sensor(), *pick.e, now.model);
     if (auto it = shape_tests.find(&pick); it != shape_tests.end()) f.free_shape = FreeShape{it->second, std::nullopt, it->second.passes};
     if (pick.shape) f.free_shape = FreeShape{std::nullopt, *pick.shape, true};
     if ((pick.e->name == "angle_offset" || pick.e->name == "holder_tilt") && offset_is_tilt(P.experiment()))
