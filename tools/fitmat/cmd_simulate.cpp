@@ -27,7 +27,9 @@ Runner add_simulate(CLI::App &app) {
     cmd->footer("The material's N x N cells are laid over the experiment's ROI. Only the sample is simulated: no holder,\n"
                 "clamps or background. --compare grids the simulated and the measured scan alike (eqs. 2-3, the\n"
                 "material's grid) and reports the paper's metrics over the measured scan's step limit: the prediction\n"
-                "error of a material on a scan it was not fitted on (a second scan of the same sample).");
+                "error of a material on a scan it was not fitted on (a second scan of the same sample). An experiment\n"
+                "without sensor.radiometric_constant is scanned at the K the material's reflectances are relative to\n"
+                "(material.json's metadata.sensor).");
     return [a]() {
         if (a->noise != "on" && a->noise != "off") throw CLI::ValidationError("--noise", "on or off");
         if (!std::isnan(a->threshold) && !(a->threshold >= 0 && std::isfinite(a->threshold)))

@@ -254,7 +254,8 @@ typedef struct fm_simulate_options {
 #define FM_SIMULATE_OPTIONS_INIT {sizeof(fm_simulate_options), 0, 1, -1.0, NULL}
 
 /* Scans the material under `experiment_json`'s poses, raster and sensor and writes a
- * fitmat-scan/1 dataset to `out_folder` (atomically). `returns` (may be NULL) receives the
+ * fitmat-scan/1 dataset to `out_folder` (atomically). An experiment without a calibrated
+ * sensor.radiometric_constant is scanned at the K the material's reflectances are relative to. `returns` (may be NULL) receives the
  * number of returns written over all steps. `options` may be NULL (FM_SIMULATE_OPTIONS_INIT). */
 FM_API fm_status fm_simulate(size_t *returns, fm_context *ctx, const fm_material *material, const char *experiment_json,
                              const char *out_folder, const fm_simulate_options *options);
