@@ -549,7 +549,7 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
         if (!used(use, k)) continue;
         for (int c = 0; c < C; ++c) {
             const std::size_t at = ref_.at(k, c), kc = std::size_t(k) * std::size_t(C) + std::size_t(c);
-            if (!std::isnan(model[kc])) {   // set by the first pass where the window has a power term
+            if (k < L && std::isfinite(noise_.sigma[at])) {   // the first pass's power-term windows
                 const double sv = model[kc], m = ref_.power[at], z = (m - sv) / noise_.sigma[at];
                 out.chi2_power += z * z;
                 if (keep_terms) out.terms.push_back(float(z * z));
