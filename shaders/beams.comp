@@ -38,14 +38,16 @@ layout(constant_id = 7) const bool SINGLE = false;
 // asks for 1 where a set's code is long (a lobe, a noisy threshold): it is written out once
 // per beam, and compiling it took lavapipe seconds.
 layout(constant_id = 8) const uint BEAMS = 1u;
+// A second lobe of LOBE_FAMILY beside the first (its constants lobe2_k*).
+layout(constant_id = 10) const bool TWO_LOBES = false;
 
 // A run of parameter sets of one variant, prepared on the host (their BSDF constants and
 // receiver limits), in a uniform buffer. A set's index is the same in every lane, but a CPU
 // driver (lavapipe, Mesa 22.3) reads a field once for all lanes only where its offset is
 // built from constants and push constants alone and the read lies outside every loop and
 // branch (emit_load_ubo in gallivm's lp_bld_nir_soa.c); here it gathers each field lane by
-// lane, once a set for all of an invocation's BEAMS beams. 1024 x 48 B, as the host packs it.
-layout(std140, binding = 0) uniform Params { PreparedParams params[1024]; };
+// lane, once a set for all of an invocation's BEAMS beams. 768 x 64 B, as the host packs it.
+layout(std140, binding = 0) uniform Params { PreparedParams params[768]; };
 layout(binding = 1) uniform usamplerBuffer hits;    // SubrayHit as RGBA32UI texels (a texel buffer: see grid.comp)
 layout(binding = 2) uniform samplerBuffer factors;  // [cell * rows + row], R32F (a texel buffer: see grid.comp)
 // [param / 8][beam][param % 8]: (power x prob, prob), or with SINGLE only power x prob. Two
@@ -74,11 +76,12 @@ SubrayTerms terms[BEAMS][SUBRAYS];
 
 // A parameter set's return from beam k's sub-rays: (power x prob, prob), or with RAW the
 // expected power and 1, or with SINGLE the power x prob alone in x.
-vec2 beam_return(uint k, BsdfConsts base, BsdfConsts lobe, ParamSet sp, Limits lim) {
+vec2 beam_return(uint k, BsdfConsts base, BsdfConsts lobe, BsdfConsts lobe2, ParamSet sp, Limits lim) {
     float sum = 0.0f;
     for (uint s = 0u; s < SUBRAYS; ++s) {
         float f = bsdf_eval(FAMILY, base, terms[k][s]);
         if (LOBE_FAMILY != FM_NO_LOBE) f += bsdf_eval(LOBE_FAMILY, lobe, terms[k][s]);
+        if (LOBE_FAMILY != FM_NO_LOBE && TWO_LOBES) f += bsdf_eval(LOBE_FAMILY, lobe2, terms[k][s]);
         sum += f * geom[k][s];
     }
     if (RAW) return vec2(sum * sp.albedo_scale, 1.0f);
@@ -92,13 +95,16 @@ vec2 beam_return(uint k, BsdfConsts base, BsdfConsts lobe, ParamSet sp, Limits l
 // Parameter set q's returns for each of the invocation's beams, its fields read once.
 void set_returns(uint q, out vec2 r[BEAMS]) {
     PreparedParams pp = params[q];  // the same set in every lane
-    BsdfConsts base, lobe;
+    BsdfConsts base, lobe, lobe2;
     base.k0 = pp.base_k0;
     base.k1 = pp.base_k1;
     base.k2 = pp.base_k2;
     lobe.k0 = pp.lobe_k0;
     lobe.k1 = pp.lobe_k1;
     lobe.k2 = pp.lobe_k2;
+    lobe2.k0 = pp.lobe2_k0;
+    lobe2.k1 = pp.lobe2_k1;
+    lobe2.k2 = pp.lobe2_k2;
     Limits lim;
     lim.threshold_power = pp.threshold_power;
     lim.ceiling_power = pp.ceiling_power;
@@ -107,7 +113,7 @@ void set_returns(uint q, out vec2 r[BEAMS]) {
     sp.threshold_sigma_digits = pp.threshold_sigma_digits;
     sp.speckle_shift_digits = SPECKLE ? pp.speckle_shift_digits : 0.0f;
     sp.albedo_scale = pp.albedo_scale;
-    for (uint k = 0u; k < BEAMS; ++k) r[k] = beam_return(k, base, lobe, sp, lim);
+    for (uint k = 0u; k < BEAMS; ++k) r[k] = beam_return(k, base, lobe, lobe2, sp, lim);
 }
 
 // Where set q's return for beam b goes, in returns (SINGLE) or pairs: blocks of 8 sets.

@@ -37,6 +37,8 @@ layout(push_constant) uniform Push {
     float max_digits;
     float lobe_weight;  // the lobe's tint (MDL.md "A base of more than one lobe": the mix is the plain sum)
     float lobe_roughness;
+    float lobe2_weight;     // a second lobe of LOBE_FAMILY beside the first (0: none)
+    float lobe2_roughness;
 } pc;
 
 bool finite(float x) { return !isnan(x) && !isinf(x); }
@@ -49,7 +51,10 @@ void main() {
     if (h.z >= 0.0f && h.z < 90.0f && h.w > 0.0f && finite(h.x) && finite(h.y)) {
         float c = fm_cos_deg(h.z), s = fm_sin_deg(h.z);
         float f = retro_bsdf(FAMILY, pc.value, pc.roughness, c, s * s);
-        if (LOBE_FAMILY != FM_NO_LOBE) f += retro_bsdf(LOBE_FAMILY, pc.lobe_weight, pc.lobe_roughness, c, s * s);
+        if (LOBE_FAMILY != FM_NO_LOBE) {
+            f += retro_bsdf(LOBE_FAMILY, pc.lobe_weight, pc.lobe_roughness, c, s * s);
+            if (pc.lobe2_weight > 0.0f) f += retro_bsdf(LOBE_FAMILY, pc.lobe2_weight, pc.lobe2_roughness, c, s * s);
+        }
         if (FACTORS) {
             int n = int(pc.grid);
             int ju = clamp(int(floor(h.x * float(n))), 0, n - 1), iv = clamp(int(floor(h.y * float(n))), 0, n - 1);

@@ -24,12 +24,18 @@ struct ParamSet {
     float ceiling_digits;         // readings clip here
     float speckle_shift_digits;   // lambda * sigma_speckle^2 in digits: tilts survivors near the threshold
     float albedo_scale;           // overall factor on K (1 for a calibrated sensor)
-    float pad;
+    // A second lobe of lobe_family beside the first (a sharp spike beside a broad sheen);
+    // weight 0: none. Counts only beside a first lobe.
+    float lobe2_weight;
+    float lobe2_roughness;
+    float pad0;
+    float pad1;
+    float pad2;
 };
 
 // A parameter set as beams.comp reads it: its BSDF constants (fm/bsdf/terms.h) and its
 // receiver's limits, computed once per set on the host rather than in every invocation.
-// Flat floats, so that std140 and std430 lay it out alike (48 B).
+// Flat floats, so that std140 and std430 lay it out alike (64 B).
 struct PreparedParams {
     float base_k0;
     float base_k1;
@@ -43,6 +49,10 @@ struct PreparedParams {
     float threshold_sigma_digits;
     float speckle_shift_digits;
     float albedo_scale;
+    float lobe2_k0;               // the second lobe's constants (0 without one)
+    float lobe2_k1;
+    float lobe2_k2;
+    float pad;
 };
 
 // Per-experiment constants of the sensor law and batch shape.

@@ -46,7 +46,7 @@ SimOptions single_ray() {
 
 bool vulkan_available() { return !vk::list_devices().empty(); }
 
-// Every family, with and without a lobe, under a hard and a noisy threshold: 20 variants
+// Every family, with no lobe, one or two, under a hard and a noisy threshold: 30 variants
 // of 1 to 19 sets each, shuffled. A backend that groups sets by variant then meets runs of
 // every length at every offset: full, padded and single blocks of 8 (the cpu backend),
 // runs that begin and end off its groups of 4 (beams.comp).
@@ -64,6 +64,10 @@ std::vector<ParamSet> variant_runs(const Experiment &e, std::mt19937 &rng) {
                     p.lobe_family = lobes[fam % 3];
                     p.lobe_weight = 0.3f * U(rng) + 0.01f;
                     p.lobe_roughness = 0.05f + 0.3f * U(rng);
+                    if (i % 2 == 1) {  // a second lobe of the same family: a variant of its own
+                        p.lobe2_weight = 0.3f * U(rng) + 0.01f;
+                        p.lobe2_roughness = 0.01f + 0.1f * U(rng);
+                    }
                 }
                 if (variant & 2) {
                     p.threshold_sigma_digits = 15;
@@ -153,6 +157,41 @@ TEST_CASE("GGX at its peak is tint / (4 pi alpha^2)") {
     CHECK(retro_beckmann_smith(0.9f, 0.2f, 1.0f, 0.0f) == Approx(0.9 / (4 * M_PI * 0.04)).epsilon(1e-5));
     // Simple glossy at normal incidence: (n + 1)/(8 pi), n = 2/r^2.
     CHECK(retro_simple_glossy(1.0f, 0.5f, 1.0f, 0.0f) == Approx(9.0 / (8 * M_PI)).epsilon(1e-5));
+}
+
+TEST_CASE("a second lobe adds its own term to the beams' power, as a first lobe of its weight and roughness would") {
+    // The mix is the plain sum (../shared/MDL.md): with no threshold and no clip, the
+    // power is linear in the BSDF, so body + lobe + lobe2 = (body + lobe) + (body + lobe2) - body.
+    Experiment e = turntable_experiment(10);
+    Layout L = make_layout(e, make_grid_spec(e.roi, 4));
+    auto engine = make_cpu_engine();
+    ParamSet body = base_params(FM_DIFFUSE_FUJII, 0.3f, 0.4f, e);
+    body.ceiling_digits = 1e30f;
+    ParamSet one = body, other = body, two = body;
+    one.lobe_family = other.lobe_family = two.lobe_family = FM_GGX_SMITH;
+    one.lobe_weight = two.lobe_weight = 0.2f;
+    one.lobe_roughness = two.lobe_roughness = 0.15f;
+    other.lobe_weight = two.lobe2_weight = 0.1f;
+    other.lobe_roughness = two.lobe2_roughness = 0.03f;
+    const ParamSet batch[] = {body, one, other, two};
+    const BeamReturns b = engine->beams(L, body, nullptr), b1 = engine->beams(L, one, nullptr), b2 = engine->beams(L, other, nullptr),
+                      b12 = engine->beams(L, two, nullptr);
+    REQUIRE(b12.power.size() == b.power.size());
+    int compared = 0;
+    for (std::size_t i = 0; i < b.power.size(); ++i) {
+        if (!(b.prob[i] > 0.5f)) continue;
+        ++compared;
+        // float sums of four terms: 1e-5 relative
+        CHECK(b12.power[i] == Approx(double(b1.power[i]) + b2.power[i] - b.power[i]).epsilon(1e-5));
+    }
+    CHECK(compared > 100);
+    // In one batch, beside sets of other variants, the same grids as alone.
+    SimGrids together = engine->simulate(L, batch, nullptr), alone = engine->simulate(L, {&two, 1}, nullptr);
+    const std::size_t per = alone.power.size();
+    for (std::size_t i = 0; i < per; ++i) {
+        if (std::isnan(alone.power[i])) CHECK(std::isnan(together.power[3 * per + i]));
+        else CHECK(together.power[3 * per + i] == Approx(alone.power[i]).epsilon(1e-6));
+    }
 }
 
 TEST_CASE("a beam's footprint has the Gaussian's moments exactly, and one ray is the central ray") {
@@ -365,6 +404,10 @@ TEST_CASE("vulkan grids match the cpu reference for every family and encoding, i
             p.lobe_family = FM_GGX_SMITH;
             p.lobe_weight = 0.3f * U(rng);
             p.lobe_roughness = 0.05f + 0.3f * U(rng);
+            if (k % 2 == 0) {
+                p.lobe2_weight = 0.3f * U(rng);
+                p.lobe2_roughness = 0.01f + 0.1f * U(rng);
+            }
         }
         if (k % 4 == 1) {
             p.threshold_sigma_digits = 15;
@@ -722,12 +765,22 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
     r[2] = 0;
     u[3] = std::numeric_limits<float>::quiet_NaN();
     for (uint family = 0; family < 5; ++family)
-        for (bool factors : {false, true}) {
+        for (bool factors : {false, true})
+            for (int lobes = 0; lobes <= 2; ++lobes) {
             Material m;
             m.grid = 8;
             m.family = family;
-            m.value = 0.7f;
+            m.value = 0.5f;
             m.roughness = family >= FM_SIMPLE_GLOSSY ? 0.3f : 0.5f;
+            if (lobes > 0) {
+                m.lobe_family = FM_GGX_SMITH;
+                m.lobe_weight = 0.2f;
+                m.lobe_roughness = 0.15f;
+            }
+            if (lobes > 1) {
+                m.lobe2_weight = 0.1f;
+                m.lobe2_roughness = 0.03f;
+            }
             if (factors) {
                 m.factors = FactorTable{64, 360, std::vector<float>(64 * 360)};
                 for (float &x : m.factors.values) x = 0.5f + U(rng);
@@ -736,7 +789,7 @@ TEST_CASE("the per-hit evaluation on vulkan matches the cpu path for every famil
             evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, pc.data(), dc.data());
             evaluate_hits(*gpu, m, u.data(), v.data(), th.data(), r.data(), n, pg.data(), dg.data());
             for (std::size_t i = 0; i < n; ++i) {
-                INFO("family " << family << (factors ? " with" : " without") << " factors, hit " << i << " at " << th[i] << " deg");
+                INFO("family " << family << (factors ? " with" : " without") << " factors, " << lobes << " lobes, hit " << i << " at " << th[i] << " deg");
                 // Both work in float with fm/common.h's cos, sin and log, in the same order
                 // (the CPU path without FMA contraction), but a driver may contract or
                 // reorder: 1e-5 relative in power, and in digits

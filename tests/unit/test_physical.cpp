@@ -161,6 +161,66 @@ TEST_CASE("per-hit evaluation of a mix is body plus lobe in libbsdf's retro form
     }
 }
 
+TEST_CASE("a mix with two lobes writes both beside the body, round-trips, and evaluates as the sum of libbsdf's retro forms",
+          "[physical][mdl][evaluate]") {
+    Material m = mix_material();
+    m.value = 0.3f;
+    m.lobe2_weight = 0.1f;
+    m.lobe2_roughness = 0.02f;
+    const std::string mdl = mdl_module(m);
+    CHECK(mdl.find("bsdf lobe2 = df::microfacet_ggx_smith_bsdf(roughness_u: 0.0199999996, roughness_v: 0.0199999996, tint: color(1.0), mode: "
+                   "df::scatter_reflect)") != std::string::npos);
+    const std::regex cell(R"(values: cell_(\d)_(\d), base: df::normalized_mix\(components: df::bsdf_component\[\]\(df::bsdf_component\(weight: ([0-9.e-]+), component: body\), df::bsdf_component\(weight: ([0-9.e-]+), component: lobe\), df::bsdf_component\(weight: ([0-9.e-]+), component: lobe2\)\)\)\))");
+    int found = 0;
+    for (auto it = std::sregex_iterator(mdl.begin(), mdl.end(), cell); it != std::sregex_iterator(); ++it, ++found) {
+        const double s_c = m.cell_scale[std::size_t(std::stoi((*it)[1]) * 2 + std::stoi((*it)[2]))];
+        CHECK(std::stod((*it)[3]) == Approx(s_c * 0.3).epsilon(1e-6));
+        CHECK(std::stod((*it)[4]) == Approx(s_c * 0.2).epsilon(1e-6));
+        CHECK(std::stod((*it)[5]) == Approx(s_c * 0.1).epsilon(1e-6));
+        CHECK(std::stod((*it)[3]) + std::stod((*it)[4]) + std::stod((*it)[5]) <= 1.0);
+    }
+    CHECK(found == 4);
+
+    TempDir t;
+    write_material(t / "mat", m);
+    const Material r = read_material(t / "mat");
+    CHECK(r.has_second_lobe());
+    CHECK(r.lobe2_weight == Approx(0.1));
+    CHECK(r.lobe2_roughness == Approx(0.02));
+
+    // Per hit: body + lobe + second lobe, each its retro form, times the factor.
+    m.metadata = {{"sensor", {{"radiometric_constant", 0.0129}, {"power_scale", 1.0042e-6}, {"power_base", 1.00422}, {"max_digits", 4095}}}};
+    std::vector<float> u, v, th, rr;
+    for (double deg : {0.0, 0.5, 2.0, 5.0, 20.0, 60.0}) {
+        u.push_back(0.75f);   // cell (0, 1): scale 1.2
+        v.push_back(0.25f);
+        th.push_back(float(deg));
+        rr.push_back(1.5f);
+    }
+    std::vector<float> power(u.size());
+    evaluate_hits(m, u.data(), v.data(), th.data(), rr.data(), u.size(), power.data(), nullptr);
+    for (std::size_t i = 0; i < u.size(); ++i) {
+        INFO(th[i]);
+        const double a = th[i] * pi / 180;
+        const double factor = 1.2 * (1 + 0.001 * std::clamp(double(th[i]) - 0.5, 0.0, 89.0));
+        const double f = (fujii(0.3, 0.3, a) + ggx(0.2, 0.1, a) + ggx(0.1, 0.02, a)) * factor;
+        CHECK(power[i] == Approx(0.0129 * f * std::cos(a) / (1.5 * 1.5)).epsilon(1e-4));
+    }
+}
+
+TEST_CASE("a material's second lobe without a first is refused with the file named", "[physical][mdl]") {
+    TempDir t;
+    Material m = mix_material();
+    m.lobe2_weight = 0.1f;
+    m.lobe2_roughness = 0.02f;
+    write_material(t / "mat", m);
+    nlohmann::json j = nlohmann::json::parse(slurp(t / "mat" / "material.json"));
+    REQUIRE(j.contains("lobe2"));
+    j.erase("lobe");
+    std::ofstream(t / "mat" / "material.json") << j.dump();
+    CHECK_THROWS_WITH(read_material(t / "mat"), Catch::Contains("material.json") && Catch::Contains("lobe2"));
+}
+
 TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts held-out steps better than the single base",
           "[physical][measured][slow]") {
     // Fixed seed 1. Shapes with a diffuse body and a spike (alumina oxide, specular yellow

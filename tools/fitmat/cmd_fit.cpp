@@ -95,6 +95,8 @@ Runner add_fit(CLI::App &app) {
         if (b.contains("lobe"))
             std::printf(", %s lobe %.4f at roughness %.4f", b["lobe"]["family"].get<std::string>().c_str(), double(b["lobe"]["weight"]),
                         double(b["lobe"]["roughness"]));
+        if (b.contains("lobe2"))
+            std::printf(" and %.4f at roughness %.4f", double(b["lobe2"]["weight"]), double(b["lobe2"]["roughness"]));
         std::printf(" (by %s); in-sample MRE %.2f%%, RMSE %.3g W", b["chosen_by"].get<std::string>().c_str(), 100 * double(m["mre"]),
                     double(m["rmse_w"]));
         if (!r["held_out"].is_null())

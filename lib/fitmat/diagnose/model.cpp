@@ -36,6 +36,8 @@ ParamSet Model::params(float value) const {
     p.lobe_family = lobe_family;
     p.lobe_weight = float(lobe_weight);
     p.lobe_roughness = float(lobe_roughness);
+    p.lobe2_weight = float(lobe2_weight);
+    p.lobe2_roughness = float(lobe2_roughness);
     p.albedo_scale = 1;
     p.threshold_digits = -1e30f;
     p.threshold_sigma_digits = 0;

@@ -35,6 +35,8 @@ struct Model {
     // An added microfacet lobe.
     std::uint32_t lobe_family = kernel::FM_NO_LOBE;
     double lobe_weight = 0, lobe_roughness = 0.2;
+    // A second lobe of lobe_family beside the first (weight 0: none).
+    double lobe2_weight = 0, lobe2_roughness = 0.02;
 
     // The engine's parameter set with base value `value` (per-cell albedo / value goes into
     // the factor table).

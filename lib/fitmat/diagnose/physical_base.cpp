@@ -16,6 +16,7 @@ struct Shape {
     std::uint32_t family;
     double roughness;
     double lobe_ratio = 0, lobe_roughness = 0;   // ratio 0: no lobe
+    double lobe2_ratio = 0, lobe2_roughness = 0; // a second GGX lobe beside the first; ratio 0: none
 };
 
 constexpr std::uint32_t kLobeFamily = kernel::FM_GGX_SMITH;
@@ -38,6 +39,8 @@ Model model_of(const Model &sensor, const Shape &s, double value) {
     m.lobe_family = s.lobe_ratio > 0 ? kLobeFamily : kernel::FM_NO_LOBE;
     m.lobe_weight = std::min(1.0, s.lobe_ratio * value);
     m.lobe_roughness = std::clamp(s.lobe_roughness, kMinLobeRoughness, 1.0);
+    m.lobe2_weight = s.lobe_ratio > 0 && s.lobe2_ratio > 0 ? std::min(1.0, s.lobe2_ratio * value) : 0.0;
+    m.lobe2_roughness = std::clamp(s.lobe2_roughness, kMinLobeRoughness, 1.0);
     return m;
 }
 
@@ -91,6 +94,38 @@ Scored refine(Problem &P, const Model &sensor, Scored best, const std::vector<fl
     return best;
 }
 
+// Two rounds of finer grids around a three-component shape, each one batch: the two lobes'
+// ratios (in log) and roughnesses at -1, 0, +1 of a spacing that halves each round, then
+// the body's roughness.
+Scored refine_two_lobes(Problem &P, const Model &sensor, Scored best, const std::vector<float> &albedo, double value) {
+    double step_lr = 0.5, step_r = 0.3;
+    for (int round = 0; round < 2; ++round) {
+        std::vector<Shape> shapes;
+        const Shape c = best.shape;
+        for (int i = -1; i <= 1; ++i)
+            for (int j = -1; j <= 1; ++j)
+                for (int k = -1; k <= 1; ++k)
+                    for (int l = -1; l <= 1; ++l) {
+                        Shape s = c;
+                        s.lobe_ratio = c.lobe_ratio * std::exp(i * step_lr);
+                        s.lobe_roughness = std::clamp(c.lobe_roughness * std::exp(j * step_r), kMinLobeRoughness, 1.0);
+                        s.lobe2_ratio = c.lobe2_ratio * std::exp(k * step_lr);
+                        s.lobe2_roughness = std::clamp(c.lobe2_roughness * std::exp(l * step_r), kMinLobeRoughness, 1.0);
+                        shapes.push_back(s);
+                    }
+        for (int i = -2; i <= 2; ++i) {
+            Shape s = c;
+            s.roughness = clamp_rough(c.family, c.roughness + i * 0.15 * std::pow(0.5, round));
+            shapes.push_back(s);
+        }
+        const Scored b = best_of(score(P, sensor, shapes, albedo, value));
+        if (b.chi2 < best.chi2) best = b;
+        step_lr *= 0.5;
+        step_r *= 0.5;
+    }
+    return best;
+}
+
 // Held-out power chi^2 of each shape, k-fold over steps (step k in fold k mod K): the
 // albedo profiled on the other steps, the shape's parameters as fitted on all.
 std::vector<double> held_out(Problem &P, const Model &sensor, const std::vector<Shape> &shapes, const std::vector<float> &albedo, double value,
@@ -120,6 +155,10 @@ PhysicalBase as_base(const Shape &s, double value) {
         b.lobe_family = kLobeFamily;
         b.lobe_weight = std::min(1.0, s.lobe_ratio * value);
         b.lobe_roughness = s.lobe_roughness;
+        if (s.lobe2_ratio > 0) {
+            b.lobe2_weight = std::min(1.0, s.lobe2_ratio * value);
+            b.lobe2_roughness = s.lobe2_roughness;
+        }
     }
     return b;
 }
@@ -166,10 +205,43 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     const bool glossy_body = bsdf_family(b0.shape.family).glossy;
     const Scored b = refine(P, sensor, b0, albedo, value, glossy_body ? 0.25 * b0.shape.roughness : 0.15, 0.5, 0.3);
 
-    std::vector<double> h = held_out(P, sensor, {a.shape, b.shape}, albedo, value, o.folds);
+    // Three components: a diffuse body under a broad sheen and a sharp spike, both GGX (a
+    // paint or a plastic whose gloss has a specular peak at normal incidence beside a wider
+    // sheen: ../shared/MDL.md, "A base of more than one lobe"). The best diffuse body with one
+    // lobe gets a second lobe, at least twice as sharp or twice as broad as the first.
+    Scored seed = b;
+    if (bsdf_family(b.shape.family).glossy) {
+        seed = Scored{};
+        for (std::size_t i = alone.size(); i < coarse.size(); ++i)
+            if (!bsdf_family(coarse[i].shape.family).glossy && coarse[i].chi2 < seed.chi2) seed = coarse[i];
+    }
+    std::vector<Shape> two;
+    if (std::isfinite(seed.chi2))
+        for (double ratio : {0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0})
+            for (double lr : {0.003, 0.006, 0.01, 0.02, 0.04, 0.08, 0.15, 0.3, 0.5, 0.8}) {
+                const double q = lr / seed.shape.lobe_roughness;
+                if (q > 0.5 && q < 2) continue;
+                Shape s = seed.shape;
+                s.lobe2_ratio = ratio;
+                s.lobe2_roughness = lr;
+                two.push_back(s);
+            }
+    Scored c;
+    if (!two.empty()) {
+        const Scored c0 = best_of(score(P, sensor, two, albedo, value));
+        c = refine_two_lobes(P, sensor, c0, albedo, value);
+    }
+
+    std::vector<Shape> tried = {a.shape, b.shape};
+    if (std::isfinite(c.chi2)) tried.push_back(c.shape);
+    std::vector<double> h = held_out(P, sensor, tried, albedo, value, o.folds);
     const double gain = h[0] > 0 ? 1.0 - h[1] / h[0] : 0.0;
     const bool keep_lobe = std::isfinite(gain) && gain >= o.min_lobe_gain;
-    const Scored &chosen = keep_lobe ? b : a;
+    // The second lobe is kept where it gains as much again over the better of the others.
+    const double h_before = keep_lobe ? h[1] : h[0];
+    const double gain2 = tried.size() > 2 && h_before > 0 ? 1.0 - h[2] / h_before : 0.0;
+    const bool keep_two = tried.size() > 2 && std::isfinite(gain2) && gain2 >= o.min_lobe_gain;
+    const Scored &chosen = keep_two ? c : keep_lobe ? b : a;
 
     // The material's tint: the chosen shape's profiled albedo, as the diagnosis's value.
     FactorTable t;
@@ -178,18 +250,31 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     out.family = chosen.shape.family;
     out.roughness = clamp_rough(chosen.shape.family, chosen.shape.roughness);
     out.value = v;
-    if (keep_lobe) {
-        // The lobe keeps its share of the body; a share above 1 lowers the body's tint so
-        // that the lobe's stays within libbsdf's clamp at 1.
-        double ratio = chosen.shape.lobe_ratio;
-        if (ratio * v > 1) v = out.value = 1 / ratio;
+    if (keep_lobe || keep_two) {
+        // The lobes keep their shares of the body; a share above 1 lowers the body's tint so
+        // that each lobe's stays within libbsdf's clamp at 1.
+        const double ratio = chosen.shape.lobe_ratio, ratio2 = keep_two ? chosen.shape.lobe2_ratio : 0.0;
+        if (std::max(ratio, ratio2) * v > 1) v = out.value = 1 / std::max(ratio, ratio2);
         out.lobe_family = kLobeFamily;
         out.lobe_weight = ratio * v;
         out.lobe_roughness = chosen.shape.lobe_roughness;
+        if (keep_two) {
+            out.lobe2_weight = ratio2 * v;
+            out.lobe2_roughness = chosen.shape.lobe2_roughness;
+        }
     }
     out.from = "physical fit";
-    if (report)
+    if (report) {
         *report = {as_base(a.shape, value), as_base(b.shape, value), a.chi2, b.chi2, h[0], h[1], gain, o.min_lobe_gain, keep_lobe, o.folds};
+        if (tried.size() > 2) {
+            report->two_lobes_tried = true;
+            report->with_two_lobes = as_base(c.shape, value);
+            report->chi2_with_two_lobes = c.chi2;
+            report->heldout_chi2_with_two_lobes = h[2];
+            report->two_lobes_heldout_gain = gain2;
+            report->two_lobes_kept = keep_two;
+        }
+    }
     return out;
 }
 

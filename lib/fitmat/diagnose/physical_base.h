@@ -1,7 +1,8 @@
 // The sample's physical model as a material's base (../shared/MDL.md, "A base of more than
 // one lobe"): a body of one family with its roughness, optionally a GGX lobe beside it,
-// fitted to the scan's grids with the per-cell albedo profiled out (Problem), the lobe kept
-// only where it predicts held-out steps better. The measured factors then hold only the
+// or a diffuse body with two GGX lobes (a broad sheen and a sharp spike), fitted to the scan's
+// grids with the per-cell albedo profiled out (Problem), each lobe kept only where it
+// predicts held-out steps better. The measured factors then hold only the
 // residual of this model, close to 1.
 #pragma once
 
@@ -28,6 +29,12 @@ struct PhysicalFitReport {
     double lobe_heldout_gain = 0, min_lobe_gain = 0;
     bool lobe_kept = false;
     int folds = 0;
+    // A diffuse body with two GGX lobes (a sheen and a spike), kept where its held-out chi^2
+    // is min_lobe_gain below the better of the two above.
+    bool two_lobes_tried = false;
+    PhysicalBase with_two_lobes;
+    double chi2_with_two_lobes = 0, heldout_chi2_with_two_lobes = 0, two_lobes_heldout_gain = 0;
+    bool two_lobes_kept = false;
 };
 
 // `sensor` carries the sensor and geometry the fit simulates under (its corrections);

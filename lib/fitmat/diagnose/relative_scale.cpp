@@ -15,7 +15,7 @@ namespace {
 // cell's mix down as a whole (normalized_mix) and its factors take the scale, the shape kept.
 bool at_bound(const PhysicalBase &b) {
     constexpr double kBound = 0.999;
-    return b.value >= kBound || (b.lobe_family != kernel::FM_NO_LOBE && b.lobe_weight >= kBound);
+    return b.value >= kBound || (b.lobe_family != kernel::FM_NO_LOBE && (b.lobe_weight >= kBound || b.lobe2_weight >= kBound));
 }
 
 RelativeScale::Try fit_at(Problem &P, double scale) {
@@ -23,8 +23,10 @@ RelativeScale::Try fit_at(Problem &P, double scale) {
     const PhysicalBase b = fit_physical_base(P, datasheet_model(P), PhysicalOptions{}, &how);
     RelativeScale::Try t;
     t.scale = scale;
-    t.heldout_chi2 = how.lobe_kept ? how.heldout_chi2_with_lobe : how.heldout_chi2_without_lobe;
-    t.at_bound = at_bound(b) || at_bound(how.with_lobe) || at_bound(how.without_lobe);
+    t.heldout_chi2 = how.two_lobes_kept ? how.heldout_chi2_with_two_lobes
+                     : how.lobe_kept    ? how.heldout_chi2_with_lobe
+                                        : how.heldout_chi2_without_lobe;
+    t.at_bound = at_bound(b) || at_bound(how.with_lobe) || at_bound(how.without_lobe) || (how.two_lobes_tried && at_bound(how.with_two_lobes));
     return t;
 }
 

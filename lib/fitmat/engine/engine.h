@@ -112,6 +112,7 @@ struct HitMaterial {
     float value = 0, roughness = 0;
     std::uint32_t lobe_family = 0xffffffffu;   // kernel::FM_NO_LOBE: none
     float lobe_weight = 0, lobe_roughness = 0;
+    float lobe2_weight = 0, lobe2_roughness = 0;   // a second lobe of lobe_family (0: none)
     int grid = 1, rows = 90;
     std::span<const float> factors;
     // Names the factor table's content: the engine keeps its device copy while calls pass

@@ -36,19 +36,15 @@ std::string bsdf_call(std::uint32_t family, double tint_value, double roughness)
 }
 std::string base_bsdf(const Material &m) { return bsdf_call(m.family, m.value, m.roughness); }
 
-// Cell c's mix weights: cell_scale x (value, lobe_weight) on tint-1 components. Their sum
-// stays at most 1 (the fit chooses the scales so), where df::normalized_mix is the plain sum.
-std::pair<double, double> mix_weights(const Material &m, int cell) {
-    const double s = m.scale_of(cell);
-    return {s * m.value, m.has_lobe() ? s * m.lobe_weight : 0.0};
-}
-
-// Cell c's base: the mix of body and lobe with its weights.
+// Cell c's base: the mix of body and lobes on tint-1 components, weighted cell_scale x
+// (value, lobe_weight, lobe2_weight). Their sum stays at most 1 (the fit chooses the scales
+// so), where df::normalized_mix is the plain sum (../shared/MDL.md).
 std::string cell_base(const Material &m, int cell) {
-    const auto [wb, wl] = mix_weights(m, cell);
-    std::string s = "df::normalized_mix(components: df::bsdf_component[](df::bsdf_component(weight: " + num(wb) + ", component: body)";
-    if (m.has_lobe()) s += ", df::bsdf_component(weight: " + num(wl) + ", component: lobe)";
-    return s + "))";
+    const double s = m.scale_of(cell);
+    std::string out = "df::normalized_mix(components: df::bsdf_component[](df::bsdf_component(weight: " + num(s * m.value) + ", component: body)";
+    if (m.has_lobe()) out += ", df::bsdf_component(weight: " + num(s * m.lobe_weight) + ", component: lobe)";
+    if (m.has_second_lobe()) out += ", df::bsdf_component(weight: " + num(s * m.lobe2_weight) + ", component: lobe2)";
+    return out + "))";
 }
 
 std::string generation(const Material &m) {
@@ -123,6 +119,7 @@ std::string mdl_module(const Material &m) {
     std::string about = "fitmat " + bsdf_family(m.family).name + " base, value " + num(m.value) + ", roughness " + num(m.roughness);
     if (m.has_lobe())
         about += ", with a " + bsdf_family(m.lobe_family).name + " lobe of weight " + num(m.lobe_weight) + " and roughness " + num(m.lobe_roughness);
+    if (m.has_second_lobe()) about += " and a second of weight " + num(m.lobe2_weight) + " and roughness " + num(m.lobe2_roughness);
     if (!m.cell_scale.empty()) about += ", per-cell albedo in the mix weights";
     about += ", " + encoding_name(m.encoding) + " factors, " + std::to_string(n) + "x" + std::to_string(n) + " cells, diffuse model: " + generation(m);
     if (m.metadata.contains("reflectance")) about += ", reflectance: " + m.metadata["reflectance"].get<std::string>();
@@ -138,6 +135,7 @@ std::string mdl_module(const Material &m) {
     if (m.is_mix()) {
         s << "    bsdf body = " << bsdf_call(m.family, 1.0, m.roughness) << ";\n";
         if (m.has_lobe()) s << "    bsdf lobe = " << bsdf_call(m.lobe_family, 1.0, m.lobe_roughness) << ";\n";
+        if (m.has_second_lobe()) s << "    bsdf lobe2 = " << bsdf_call(m.lobe_family, 1.0, m.lobe2_roughness) << ";\n";
     } else {
         s << "    bsdf base = " << base_bsdf(m) << ";\n";
     }
@@ -172,6 +170,7 @@ void write_material(const fs::path &dir, const Material &m, const std::vector<st
                         {"encoding", encoding_name(m.encoding)}, {"texture_rows", m.factors.rows}, {"metadata", m.metadata}};
     if (m.has_lobe())
         j["lobe"] = {{"family", bsdf_family(m.lobe_family).name}, {"weight", m.lobe_weight}, {"roughness", m.lobe_roughness}};
+    if (m.has_second_lobe()) j["lobe2"] = {{"weight", m.lobe2_weight}, {"roughness", m.lobe2_roughness}};
     if (!m.cell_scale.empty()) j["cell_scale"] = m.cell_scale;
     {
         std::ofstream f(out.path() / "material.json");
@@ -215,6 +214,14 @@ Material read_material(const fs::path &dir) {
             m.lobe_roughness = l.at("roughness").get<float>();
             if (!(m.lobe_weight >= 0 && m.lobe_weight <= 1) || !(m.lobe_roughness > 0 && m.lobe_roughness <= 1))
                 fail_input(file, "lobe.weight must be 0..1 and lobe.roughness in (0, 1]");
+        }
+        if (j.contains("lobe2")) {
+            if (!j.contains("lobe")) fail_input(file, "lobe2 (a second lobe of lobe's family) needs a lobe");
+            const auto &l = j.at("lobe2");
+            m.lobe2_weight = l.at("weight").get<float>();
+            m.lobe2_roughness = l.at("roughness").get<float>();
+            if (!(m.lobe2_weight >= 0 && m.lobe2_weight <= 1) || !(m.lobe2_roughness > 0 && m.lobe2_roughness <= 1))
+                fail_input(file, "lobe2.weight must be 0..1 and lobe2.roughness in (0, 1]");
         }
         if (j.contains("cell_scale")) m.cell_scale = j.at("cell_scale").get<std::vector<float>>();
     } catch (const nlohmann::json::exception &e) {

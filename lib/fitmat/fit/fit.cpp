@@ -45,7 +45,7 @@ ParamSet material_params(const Material &m, const Corrections &c) {
 // first (Material::cell_scale) and the residual total / scale encoded. The scale is the
 // cell's median factor, so that the residual is close to 1 (raised to the largest over
 // float's cap where that is more), or for u8 and u16, which stop at 1, its largest; either
-// way at most 1 / (value + lobe weight), which keeps the cell's mix weights at a sum of at
+// way at most 1 / (value + the lobes' weights), which keeps the cell's mix weights at a sum of at
 // most 1, where df::normalized_mix is the plain sum (MDL.md).
 void store_factors(Material &m, const FactorTable &total, Encoding enc, EncodingCost *cost = nullptr) {
     m.encoding = enc;
@@ -54,7 +54,7 @@ void store_factors(Material &m, const FactorTable &total, Encoding enc, Encoding
         return;
     }
     const int rows = total.rows;
-    const double cap = 1.0 / (double(m.value) + (m.has_lobe() ? double(m.lobe_weight) : 0.0));
+    const double cap = 1.0 / (double(m.value) + (m.has_lobe() ? double(m.lobe_weight) : 0.0) + (m.has_second_lobe() ? double(m.lobe2_weight) : 0.0));
     m.cell_scale.assign(std::size_t(total.cells), 1.0f);
     FactorTable residual = total;
     for (int c = 0; c < total.cells; ++c) {
@@ -96,6 +96,8 @@ Material physical_material(const std::string &name, int grid, const PhysicalBase
     m.lobe_family = b.lobe_family;
     m.lobe_weight = float(b.lobe_weight);
     m.lobe_roughness = float(b.lobe_roughness);
+    m.lobe2_weight = float(b.lobe2_weight);
+    m.lobe2_roughness = float(b.lobe2_roughness);
     m.cell_scale.assign(std::size_t(grid) * std::size_t(grid), 1.0f);
     return m;
 }

@@ -18,6 +18,10 @@ ParamSet material_base(const Material &m) {
         p.lobe_family = m.lobe_family;
         p.lobe_weight = m.lobe_weight;
         p.lobe_roughness = m.lobe_roughness;
+        if (m.has_second_lobe()) {
+            p.lobe2_weight = m.lobe2_weight;
+            p.lobe2_roughness = m.lobe2_roughness;
+        }
     }
     return p;
 }

@@ -17,6 +17,7 @@ json base_json(const Material &m) {
     if (m.has_lobe())
         j["lobe"] = {{"family", bsdf_family(m.lobe_family).name}, {"mdl", bsdf_family(m.lobe_family).mdl}, {"weight", m.lobe_weight},
                      {"roughness", m.lobe_roughness}};
+    if (m.has_second_lobe()) j["lobe2"] = {{"weight", m.lobe2_weight}, {"roughness", m.lobe2_roughness}};
     j["kind"] = m.cell_scale.empty() ? "single" : "physical";
     return j;
 }
@@ -25,11 +26,12 @@ json shape_json(const PhysicalBase &b) {
     json j = {{"family", bsdf_family(b.family).name}, {"roughness", b.roughness}};
     if (b.lobe_family != kernel::FM_NO_LOBE)
         j["lobe"] = {{"family", bsdf_family(b.lobe_family).name}, {"weight", b.lobe_weight}, {"roughness", b.lobe_roughness}};
+    if (b.lobe_family != kernel::FM_NO_LOBE && b.lobe2_weight > 0) j["lobe2"] = {{"weight", b.lobe2_weight}, {"roughness", b.lobe2_roughness}};
     return j;
 }
 
 json fitted_json(const diagnose::PhysicalFitReport &p) {
-    return {{"without_lobe", shape_json(p.without_lobe)},
+    json j = {{"without_lobe", shape_json(p.without_lobe)},
             {"with_lobe", shape_json(p.with_lobe)},
             {"chi2_power", {{"without_lobe", p.chi2_without_lobe}, {"with_lobe", p.chi2_with_lobe}}},
             {"heldout_chi2_power", {{"without_lobe", p.heldout_chi2_without_lobe}, {"with_lobe", p.heldout_chi2_with_lobe}}},
@@ -37,9 +39,19 @@ json fitted_json(const diagnose::PhysicalFitReport &p) {
             {"min_lobe_gain", p.min_lobe_gain},
             {"lobe_kept", p.lobe_kept},
             {"folds", p.folds},
-            {"rule", "each family alone, a diffuse body with a GGX lobe, and a GGX sheen with a sharper GGX lobe, fitted by batched grids to the power residuals "
+            {"rule", "each family alone, a diffuse body with a GGX lobe, a GGX sheen with a sharper GGX lobe, and a diffuse body with two GGX "
+                     "lobes (one at least twice as sharp as the other), fitted by batched grids to the power residuals "
                      "with the per-cell albedo profiled; the lobe is kept when its k-fold held-out power chi^2 (albedo "
-                     "profiled on the other steps) is at least min_lobe_gain below the best family alone"}};
+                     "profiled on the other steps) is at least min_lobe_gain below the best family alone, the second lobe when "
+                     "it is min_lobe_gain below the better of those two"}};
+    if (p.two_lobes_tried) {
+        j["with_two_lobes"] = shape_json(p.with_two_lobes);
+        j["chi2_power"]["with_two_lobes"] = p.chi2_with_two_lobes;
+        j["heldout_chi2_power"]["with_two_lobes"] = p.heldout_chi2_with_two_lobes;
+        j["two_lobes_heldout_gain"] = p.two_lobes_heldout_gain;
+        j["two_lobes_kept"] = p.two_lobes_kept;
+    }
+    return j;
 }
 
 json score_json(const BaseScore &s) {

@@ -49,6 +49,7 @@ namespace {
 struct HitConstants {
     kernel::BsdfConsts k;      // the BSDF's per-material constants (fm/bsdf/terms.h)
     kernel::BsdfConsts lobe;   // the lobe's, beside the body (zero without)
+    kernel::BsdfConsts lobe2;  // the second lobe's, of the same family (zero without)
     float K, ln_scale, ln_base, max_digits;
     int grid, rows;
     const float *table;        // the factors, [cell * rows + row]; null without
@@ -61,10 +62,10 @@ constexpr int kBlock = 256;  // hits per vector loop
 // (SIMD lanes over hits, no branch). The inputs come sanitised: an invalid hit (ok 0) is
 // evaluated at 0 deg, 1 m and the cell (0, 0), and dropped.
 // Not inlined: inside the OpenMP region GCC 12 leaves some families' loops scalar.
-template <kernel::uint Family, kernel::uint Lobe, bool Factors>
+template <kernel::uint Family, kernel::uint Lobe, bool Two, bool Factors>
 [[gnu::noinline]] void evaluate_block(const HitConstants &hc, const float *tb, const float *rb, const float *ub, const float *vb, const float *ok,
                     float *pw, float *dg) {
-    const kernel::BsdfConsts k = hc.k, kl = hc.lobe;
+    const kernel::BsdfConsts k = hc.k, kl = hc.lobe, kl2 = hc.lobe2;
     const float K = hc.K, ln_scale = hc.ln_scale, ln_base = hc.ln_base, max_digits = hc.max_digits;
     const int N = hc.grid, rows = hc.rows;
     const float *table = hc.table;
@@ -75,6 +76,7 @@ template <kernel::uint Family, kernel::uint Lobe, bool Factors>
         const kernel::SubrayTerms st = kernel::subray_terms(c, s * s);
         float f = kernel::bsdf_eval(Family, k, st);
         if constexpr (Lobe != kernel::FM_NO_LOBE) f += kernel::bsdf_eval(Lobe, kl, st);
+        if constexpr (Lobe != kernel::FM_NO_LOBE && Two) f += kernel::bsdf_eval(Lobe, kl2, st);
         if constexpr (Factors) {
             const int ju = std::clamp(int(std::floor(ub[j] * float(N))), 0, N - 1);
             const int iv = std::clamp(int(std::floor(vb[j] * float(N))), 0, N - 1);
@@ -98,11 +100,12 @@ template <kernel::uint Family, kernel::uint Lobe, bool Factors>
 // One family's call: blocks of hits across the OpenMP threads, each copied into local
 // arrays (a short tail padded with invalid hits), evaluated, then copied to the outputs
 // asked for.
-template <kernel::uint Family, kernel::uint Lobe, bool Factors>
+template <kernel::uint Family, kernel::uint Lobe, bool Two, bool Factors>
 void evaluate_family(const Material &m, const HitSensor &hs, const float *u, const float *v, const float *theta_deg,
                      const float *range_m, std::size_t count, float *power, float *digits) {
     const kernel::BsdfConsts lobe = Lobe != kernel::FM_NO_LOBE ? kernel::bsdf_consts(Lobe, m.lobe_weight, m.lobe_roughness) : kernel::BsdfConsts{0, 0, 0};
-    const HitConstants hc{kernel::bsdf_consts(Family, m.value, m.roughness), lobe, float(hs.radiometric_constant),
+    const kernel::BsdfConsts lobe2 = Lobe != kernel::FM_NO_LOBE && Two ? kernel::bsdf_consts(Lobe, m.lobe2_weight, m.lobe2_roughness) : kernel::BsdfConsts{0, 0, 0};
+    const HitConstants hc{kernel::bsdf_consts(Family, m.value, m.roughness), lobe, lobe2, float(hs.radiometric_constant),
                           float(std::log(hs.power_scale)), float(std::log(hs.power_base)), float(hs.max_digits), m.grid,
                           m.factors.rows, Factors ? m.factors.values.data() : nullptr};
     const long long blocks = (static_cast<long long>(count) + kBlock - 1) / kBlock;
@@ -121,7 +124,7 @@ void evaluate_family(const Material &m, const HitSensor &hs, const float *u, con
             vb[j] = valid ? vv : 0.0f;
             ok[j] = valid ? 1.0f : 0.0f;
         }
-        evaluate_block<Family, Lobe, Factors>(hc, tb, rb, ub, vb, ok, pw, dg);
+        evaluate_block<Family, Lobe, Two, Factors>(hc, tb, rb, ub, vb, ok, pw, dg);
         if (power) std::copy_n(pw, n, power + h0);
         if (digits) std::copy_n(dg, n, digits + h0);
     }
@@ -145,8 +148,14 @@ void evaluate_hits(const Material &m, const float *u, const float *v, const floa
         constexpr kernel::uint F = decltype(family)::value;
         auto with_lobe = [&](auto lobe) {
             constexpr kernel::uint Lb = decltype(lobe)::value;
-            if (m.factors.values.empty()) evaluate_family<F, Lb, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
-            else evaluate_family<F, Lb, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+            const bool two = Lb != kernel::FM_NO_LOBE && m.has_second_lobe();
+            if (m.factors.values.empty()) {
+                if (two) evaluate_family<F, Lb, true, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+                else evaluate_family<F, Lb, false, false>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+            } else {
+                if (two) evaluate_family<F, Lb, true, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+                else evaluate_family<F, Lb, false, true>(m, hs, u, v, theta_deg, range_m, count, power, digits);
+            }
         };
         // Only the glossy families are lobes (read_material checks it).
         if (!m.has_lobe()) with_lobe(std::integral_constant<kernel::uint, kernel::FM_NO_LOBE>{});
@@ -178,6 +187,10 @@ void evaluate_hits(Engine &engine, const Material &m, const float *u, const floa
         hm.lobe_family = m.lobe_family;
         hm.lobe_weight = m.lobe_weight;
         hm.lobe_roughness = m.lobe_roughness;
+        if (m.has_second_lobe()) {
+            hm.lobe2_weight = m.lobe2_weight;
+            hm.lobe2_roughness = m.lobe2_roughness;
+        }
     }
     hm.grid = m.grid;
     hm.rows = m.factors.rows;

@@ -21,10 +21,12 @@ std::vector<std::vector<PlyVertex>> scan_material(Engine &engine, const Material
     so.subrays = o.subrays;
     Layout L = make_layout(e, make_grid_spec(e.roi, m.grid), so);
     ParamSet p = base_params(m.family, m.value, m.roughness, e, o.threshold_digits ? float(e.sensor.engine_digits(*o.threshold_digits)) : -1e30f);
-    const ParamSet mix = material_base(m);   // the material's lobe beside its body
+    const ParamSet mix = material_base(m);   // the material's lobes beside its body
     p.lobe_family = mix.lobe_family;
     p.lobe_weight = mix.lobe_weight;
     p.lobe_roughness = mix.lobe_roughness;
+    p.lobe2_weight = mix.lobe2_weight;
+    p.lobe2_roughness = mix.lobe2_roughness;
     BeamReturns r = engine.beams(L, p, &m.factors);
     std::vector<std::vector<PlyVertex>> clouds(e.steps.size());
     std::mt19937_64 rng(o.seed);

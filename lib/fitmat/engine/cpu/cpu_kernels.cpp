@@ -64,10 +64,11 @@ constexpr int kStepRun = 8;
 template <int W>
 struct Lanes {
     uint family = 0, lobe = FM_NO_LOBE;
+    bool two = false;                      // a second lobe of the lobe's family (every lane)
     bool noisy = false, speckled = false;  // receiver: threshold noise; speckle's tilt (any lane)
     int count = 0;
     int index[W]{};  // position of each lane's set in the batch
-    float base[3][W]{}, extra[3][W]{};
+    float base[3][W]{}, extra[3][W]{}, extra2[3][W]{};
     float albedo[W]{}, threshold[W]{}, sigma[W]{}, speckle[W]{}, threshold_power[W]{}, ceiling_power[W]{};
     float clip_floor[W]{};  // below it speckle's clipped mean is min(P, C) (fm/sensor.h)
 
@@ -80,6 +81,9 @@ struct Lanes {
         extra[0][l] = q.lobe_k0;
         extra[1][l] = q.lobe_k1;
         extra[2][l] = q.lobe_k2;
+        extra2[0][l] = q.lobe2_k0;
+        extra2[1][l] = q.lobe2_k1;
+        extra2[2][l] = q.lobe2_k2;
         albedo[l] = q.albedo_scale;
         threshold[l] = q.threshold_digits;
         sigma[l] = q.threshold_sigma_digits;
@@ -116,6 +120,7 @@ Lanes<W> lanes_of(std::span<const ParamSet> params, const std::vector<int> &at, 
     const ParamSet &p0 = params[at[first]];
     k.family = p0.family;
     k.lobe = lobe_of(p0);
+    k.two = has_second_lobe(p0);
     k.noisy = p0.threshold_sigma_digits > 0;
     k.speckled = p0.speckle_shift_digits > 0;
     k.count = count;
@@ -127,10 +132,10 @@ Lanes<W> lanes_of(std::span<const ParamSet> params, const std::vector<int> &at, 
 }
 
 Blocks make_blocks(std::span<const ParamSet> params, SensorLaw law) {
-    std::map<std::tuple<uint, uint, bool, bool>, std::vector<int>> groups;
+    std::map<std::tuple<uint, uint, bool, bool, bool>, std::vector<int>> groups;
     for (int i = 0; i < static_cast<int>(params.size()); ++i) {
         const ParamSet &p = params[i];
-        groups[{p.family, lobe_of(p), p.threshold_sigma_digits > 0, p.speckle_shift_digits > 0}].push_back(i);
+        groups[{p.family, lobe_of(p), has_second_lobe(p), p.threshold_sigma_digits > 0, p.speckle_shift_digits > 0}].push_back(i);
     }
     Blocks b;
     for (const auto &[variant, at] : groups)
@@ -193,21 +198,23 @@ float eval(BsdfConsts k, SubrayTerms t) {
     else return beckmann_smith_eval(k, t);
 }
 
-// A set's BSDF at a sub-ray: its base plus its lobe, from their constants.
-template <uint F, uint Lobe>
-float bsdf_of(BsdfConsts base, BsdfConsts lobe, SubrayTerms t) {
+// A set's BSDF at a sub-ray: its base plus its lobe (and with Two its second lobe, of the
+// same family), from their constants.
+template <uint F, uint Lobe, bool Two>
+float bsdf_of(BsdfConsts base, BsdfConsts lobe, BsdfConsts lobe2, SubrayTerms t) {
     float v = eval<F>(base, t);
     if constexpr (Lobe != FM_NO_LOBE) v += eval<Lobe>(lobe, t);
+    if constexpr (Lobe != FM_NO_LOBE && Two) v += eval<Lobe>(lobe2, t);
     return v;
 }
 
 // Expected power of beam b before the receiver, W, for every lane: the sum over its
 // sub-rays of BSDF x weight, times the albedo scale.
-template <uint F, uint Lobe, int W>
+template <uint F, uint Lobe, bool Two, int W>
 void shade_beam(const TracedLayout &T, const float *weight, int S, int b, const Lanes<W> &k, float *raw) {
     // The lanes' constants in local arrays: the vectoriser then sees plain unit-stride
     // accesses it can keep in registers across the sub-rays.
-    float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W];
+    float acc[W] = {}, b0[W], b1[W], b2[W], e0[W], e1[W], e2[W], f0[W], f1[W], f2[W];
     for (int l = 0; l < W; ++l) {
         b0[l] = k.base[0][l];
         b1[l] = k.base[1][l];
@@ -215,13 +222,16 @@ void shade_beam(const TracedLayout &T, const float *weight, int S, int b, const 
         e0[l] = k.extra[0][l];
         e1[l] = k.extra[1][l];
         e2[l] = k.extra[2][l];
+        f0[l] = k.extra2[0][l];
+        f1[l] = k.extra2[1][l];
+        f2[l] = k.extra2[2][l];
     }
     for (int s = 0; s < S; ++s) {
         const size_t i = T.at(s, b);
         const SubrayTerms t = terms_at(T, i);
         const float g = weight[i];
         FM_SIMD
-        for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, t) * g;
+        for (int l = 0; l < W; ++l) acc[l] += bsdf_of<F, Lobe, Two>(BsdfConsts{b0[l], b1[l], b2[l]}, BsdfConsts{e0[l], e1[l], e2[l]}, BsdfConsts{f0[l], f1[l], f2[l]}, t) * g;
     }
     FM_SIMD
     for (int l = 0; l < W; ++l) raw[l] = acc[l] * k.albedo[l];
@@ -230,15 +240,16 @@ void shade_beam(const TracedLayout &T, const float *weight, int S, int b, const 
 // The same for one set on beams [b0, b1) into raw[b - b0], vectorised across the beams:
 // the traced layout is sub-ray-major, so each sub-ray's terms of consecutive beams are
 // consecutive.
-template <uint F, uint Lobe>
+template <uint F, uint Lobe, bool Two>
 void shade_beams(const TracedLayout &T, const float *weight, int S, int b0, int b1, const Lanes<1> &k, float *raw) {
-    const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]};
+    const BsdfConsts base{k.base[0][0], k.base[1][0], k.base[2][0]}, lobe{k.extra[0][0], k.extra[1][0], k.extra[2][0]},
+        lobe2{k.extra2[0][0], k.extra2[1][0], k.extra2[2][0]};
     const int n = b1 - b0;
     for (int j = 0; j < n; ++j) raw[j] = 0.0f;
     for (int s = 0; s < S; ++s) {
         const size_t i0 = T.at(s, b0);
         FM_SIMD
-        for (int j = 0; j < n; ++j) raw[j] += bsdf_of<F, Lobe>(base, lobe, terms_at(T, i0 + j)) * weight[i0 + j];
+        for (int j = 0; j < n; ++j) raw[j] += bsdf_of<F, Lobe, Two>(base, lobe, lobe2, terms_at(T, i0 + j)) * weight[i0 + j];
     }
     const float a = k.albedo[0];
     FM_SIMD
@@ -246,18 +257,30 @@ void shade_beams(const TracedLayout &T, const float *weight, int S, int b0, int 
 }
 
 // Beams [b0, b1) before the receiver into raw[(b - b0) * W + lane].
-template <uint F, uint Lobe, int W>
+template <uint F, uint Lobe, bool Two, int W>
 void shade(const TracedLayout &T, const float *weight, int S, int b0, int b1, const Lanes<W> &k, float *raw) {
-    if constexpr (W == 1) shade_beams<F, Lobe>(T, weight, S, b0, b1, k, raw);
+    if constexpr (W == 1) shade_beams<F, Lobe, Two>(T, weight, S, b0, b1, k, raw);
     else
-        for (int b = b0; b < b1; ++b) shade_beam<F, Lobe>(T, weight, S, b, k, raw + size_t(b - b0) * W);
+        for (int b = b0; b < b1; ++b) shade_beam<F, Lobe, Two>(T, weight, S, b, k, raw + size_t(b - b0) * W);
 }
 
-// Shades beams [b0, b1) with the block's variant (family, lobe) as compile-time constants.
+// Shades beams [b0, b1) with the block's variant (family, lobe, second lobe) as
+// compile-time constants. A second lobe is compiled for the glossy lobes only (the
+// families a lobe may be, lib/fitmat/model/bsdf.h).
 template <int W>
 void shade_variant(const Layout &L, const TracedLayout &T, const float *weight, const Lanes<W> &k, int b0, int b1, float *raw) {
     with_family(k.family, [&](auto family) {
-        auto with_lobe = [&](auto lobe) { shade<decltype(family)::value, decltype(lobe)::value>(T, weight, L.subrays, b0, b1, k, raw); };
+        constexpr uint F = decltype(family)::value;
+        auto with_lobe = [&](auto lobe) {
+            constexpr uint Lb = decltype(lobe)::value;
+            if constexpr (Lb == FM_SIMPLE_GLOSSY || Lb == FM_GGX_SMITH || Lb == FM_BECKMANN_SMITH) {
+                if (k.two) {
+                    shade<F, Lb, true>(T, weight, L.subrays, b0, b1, k, raw);
+                    return;
+                }
+            }
+            shade<F, Lb, false>(T, weight, L.subrays, b0, b1, k, raw);
+        };
         if (k.lobe == FM_NO_LOBE) with_lobe(std::integral_constant<uint, FM_NO_LOBE>{});
         else with_family(k.lobe, with_lobe);
     });

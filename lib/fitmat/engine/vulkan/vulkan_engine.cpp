@@ -28,10 +28,10 @@ using vk::Buffer;
 struct TracePush { std::uint32_t total, subrays, triangles, material_n; float k; };
 struct BeamsPush { std::uint32_t beams, subrays, param_offset, rows; kernel::SensorLaw law; std::uint32_t param_count, per_invocation; };
 
-// The specialisation of beams.comp a parameter set needs (constant_id 0..8; the sub-ray
+// The specialisation of beams.comp a parameter set needs (constant_id 0..8 and 10; the sub-ray
 // count, raw and single are the call's, the beams per invocation the engine's).
 struct Variant {
-    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0, speckle = 0, single = 0, beams = 1;
+    std::uint32_t family, lobe, noisy, factors, subrays = 0, raw = 0, speckle = 0, single = 0, beams = 1, two = 0;
     auto operator<=>(const Variant &) const = default;
 };
 
@@ -39,14 +39,15 @@ Variant variant_of(const ParamSet &p, bool factors) {
     bool lobe = p.lobe_family != kernel::FM_NO_LOBE && p.lobe_weight > 0;
     Variant v{p.family, lobe ? p.lobe_family : kernel::FM_NO_LOBE, p.threshold_sigma_digits > 0 ? 1u : 0u, factors ? 1u : 0u};
     v.speckle = p.speckle_shift_digits > 0 ? 1u : 0u;
+    v.two = kernel::has_second_lobe(p) ? 1u : 0u;
     return v;
 }
 struct GridPush { std::uint32_t rows, beams, param_count, rows_per_invocation, row_stride; };
-struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits, lobe_weight, lobe_roughness; };
+struct EvaluatePush { std::uint32_t count, grid, rows; float value, roughness, k, log_scale, log_base, max_digits, lobe_weight, lobe_roughness, lobe2_weight, lobe2_roughness; };
 
-// Parameter sets per uniform-buffer binding (48 B each: 48 KiB, within every device's
-// 64 KiB uniform range; beams.comp declares the same size).
-constexpr std::size_t kUniformParams = 1024;
+// Parameter sets per uniform-buffer binding (64 B each: 48 KiB, within the uniform range of
+// every desktop device, 64 KiB; beams.comp declares the same size).
+constexpr std::size_t kUniformParams = 768;
 
 // Device memory a batch chunk may take for its per-beam and per-cell outputs.
 constexpr std::size_t kChunkBytes = std::size_t(256) << 20;
@@ -254,7 +255,7 @@ public:
             EvaluatePush push{static_cast<std::uint32_t>(n), static_cast<std::uint32_t>(m.grid),
                               factors ? static_cast<std::uint32_t>(m.rows) : 0u, m.value, m.roughness, float(m.radiometric_constant),
                               float(std::log(m.power_scale)), float(std::log(m.power_base)), float(m.max_digits), m.lobe_weight,
-                              m.lobe_roughness};
+                              m.lobe_roughness, lobe != kernel::FM_NO_LOBE ? m.lobe2_weight : 0.0f, m.lobe2_roughness};
             vk::BufferView b[] = {{hit_in_.get(), VK_FORMAT_R32G32B32A32_SFLOAT, n * 16},
                                   {hit_factors_.get(), VK_FORMAT_R32_SFLOAT, factors ? m.factors.size_bytes() : 16},
                                   hit_out_.get()};
@@ -362,7 +363,7 @@ private:
     vk::Pipeline &beams_pipeline(const Variant &v) {
         auto &p = beams_[v];
         if (!p) {
-            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single, v.beams, group_width_};
+            std::uint32_t spec[] = {v.family, v.lobe, v.noisy, v.factors, v.subrays, v.raw, v.speckle, v.single, v.beams, group_width_, v.two};
             p = std::make_unique<vk::Pipeline>(ctx_, vk::shader("beams"), 4, sizeof(BeamsPush), spec, 1u /* params: uniform */,
                                                0b0110u /* hits, factors: texel buffers */);
         }
