@@ -20,7 +20,7 @@ void add_fit_options(CLI::App *cmd, FitArgs &a) {
     cmd->add_option("--diffuse-model", a.diffuse, "fujii (MDL SDK 2024.1+) or classic (up to 2024.0)")->capture_default_str();
     cmd->add_option("--folds", a.folds, "k-fold over steps for the held-out error (0: skip)")->capture_default_str();
     cmd->add_option("--base", a.base,
-                    "physical: the sample's physical model (a body of one family, a GGX lobe where held-out steps need it, the per-cell "
+                    "physical: the sample's physical model (a body of one family, GGX lobes where held-out steps need them, the per-cell "
                     "albedo), the factors its residual; single: the paper's one-family base by grid search and NLopt")
         ->capture_default_str();
     cmd->add_option("--smoothing", a.smoothing, "Gaussian smoothing of the factor curves: off, auto (the held-out best), or degrees")

@@ -170,7 +170,7 @@ typedef struct fm_fit_options {
     const char *glossy;      /* the glossy base family: "simple_glossy", "ggx", "beckmann"; NULL: simple_glossy */
     int classic_diffuse;     /* 1: fit for MDL SDKs up to 2024.0 (classic Oren-Nayar); 0: fujii (2024.1+) */
     int single_base;         /* 1: the paper's base, one family's (value, roughness); 0 (the default): the
-                                sample's physical model (a body, a GGX lobe where the data needs it, the
+                                sample's physical model (a body, GGX lobes where the data needs them, the
                                 per-cell albedo in the mix weights), the factors its residual */
 } fm_fit_options;
 #define FM_FIT_OPTIONS_INIT {sizeof(fm_fit_options), 16, FM_ENCODING_FLOAT, NULL, 5, 0.0, 0, NULL, 0, 0}
