@@ -252,6 +252,43 @@ TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts 
     }
 }
 
+TEST_CASE("a spike beside a sheen is fitted as a diffuse body with two GGX lobes, which simulate reads", "[physical][measured][slow]") {
+    // An RGL mint paint (seed 1): a spike at normal incidence that one GGX lobe beside the
+    // body follows only with the factors passing float's cap on a few texels. The second lobe
+    // must gain the lobe's 2 % on held-out steps, and the material, written as a three-
+    // component mix, reproduce its scan within the paper's 2 % with no texel clipped, under
+    // the fit and under `fitmat simulate --compare`.
+    TempDir t;
+    const auto d = t / "scan", out = t / "mat", sim = t / "sim";
+    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/chm_mint_rgb --seed 1").code == 0);
+    const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
+    INFO(f.err);
+    REQUIRE(f.code == 0);
+    const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+    const nlohmann::json &how = r["bases"]["physical"]["fitted"];
+    INFO(how.dump());
+    CHECK(how["two_lobes_kept"] == true);
+    CHECK(double(how["two_lobes_heldout_gain"]) >= double(how["min_lobe_gain"]));
+    REQUIRE(r["base"].contains("lobe2"));
+    const double r1 = r["base"]["lobe"]["roughness"], r2 = r["base"]["lobe2"]["roughness"];
+    CHECK(std::max(r1, r2) >= 2 * std::min(r1, r2));   // a sheen and a spike, not one lobe split in two
+    CHECK(r["reproduction"]["reproduces"] == true);
+    CHECK(double(r["reproduction"]["clipped_share"]) == 0.0);
+    CHECK_THAT(f.out, Catch::Contains(" and ") && Catch::Contains("lobe"));
+    std::string mdl;
+    for (const auto &e : std::filesystem::directory_iterator(out))
+        if (e.path().extension() == ".mdl") mdl = slurp(e.path());
+    CHECK(mdl.find("bsdf lobe2 = df::microfacet_ggx_smith_bsdf(") != std::string::npos);
+    CHECK(mdl.find("component: lobe2)") != std::string::npos);
+    const CliResult s = run_cli("simulate --material '" + out.string() + "' --experiment '" + (d / "experiment.json").string() + "' --out '" +
+                                sim.string() + "' --compare '" + d.string() + "' --json '" + (t / "cmp.json").string() + "' --backend cpu");
+    INFO(s.err);
+    REQUIRE(s.code == 0);
+    const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
+    INFO(c.dump());
+    CHECK(double(c["mre"]) < 0.02);
+}
+
 TEST_CASE("the base whose material reproduces its scan is taken, then the one that clips less or misses less", "[physical]") {
     const auto score = [](double mre, double clipped) {
         BaseScore s;
