@@ -1269,10 +1269,8 @@ ForFit diagnose_for_fit(const Dataset &d, int grid, Engine &engine, const Progre
     Options o;
     o.grid = grid;
     ForFit r;
-    ScaledScan s = scale_scan(d, grid, engine, o.simulation, progress);
-    r.diagnosis = diagnose(s, o, progress);
-    r.scaled = std::move(s.dataset);
-    r.problem = std::move(s.problem);
+    r.scaled = scale_scan(d, grid, engine, o.simulation, progress);
+    r.diagnosis = diagnose(r.scaled, o, progress);
     return r;
 }
 

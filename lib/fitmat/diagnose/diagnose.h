@@ -142,12 +142,12 @@ Diagnosis diagnose(Problem &problem, const Options &options, const Progress &pro
 // the fits it took as its first timing stage, "radiometric scale".
 Diagnosis diagnose(ScaledScan &scan, const Options &options, const Progress &progress = {});
 // The diagnosis `fitmat fit` runs before it fits (unless --no-correct), at the fit's grid,
-// with the problem it was made on (for its report), which reads `dataset` (or `scaled`, its
-// copy at the K of relative_scale.h): keep it alive.
+// with the scan at the K it ran at and the problem it was made on (for its report), which
+// reads the recorded dataset or `scaled.dataset`: keep the dataset alive.
 struct ForFit {
-    std::unique_ptr<Dataset> scaled;
-    std::unique_ptr<Problem> problem;
+    ScaledScan scaled;
     Diagnosis diagnosis;
+    bool diagnosed() const { return scaled.problem != nullptr; }
 };
 ForFit diagnose_for_fit(const Dataset &dataset, int grid, Engine &engine, const Progress &progress = {});
 

@@ -27,36 +27,35 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
         if (correct) f.corrections = diagnose::corrections(r.diagnosis.diagnosis);
     }
     // The physical base fits the scan at the K its reflectances are relative to
-    // (diagnose/relative_scale.h): the diagnosis's, or chosen here without one. The paper's
-    // single base keeps the recorded K.
+    // (diagnose/relative_scale.h): the diagnosis's, chosen again under its corrections, or
+    // chosen here without one. The paper's single base keeps the recorded K.
     const bool physical = f.base == BaseMode::physical;
+    const SimOptions simulation = diagnose::Options::default_simulation();
     diagnose::ScaledScan own;
-    if (physical && !r.diagnosis.problem) own = diagnose::scale_scan(d, f.grid, engine, diagnose::Options::default_simulation(), progress);
-    const diagnose::RelativeScale scale = r.diagnosis.problem ? r.diagnosis.diagnosis.radiometric : own.scale;
-    const Dataset &scan = !physical ? d : r.diagnosis.problem ? (r.diagnosis.scaled ? *r.diagnosis.scaled : d) : diagnose::scan_of(own, d);
+    if (physical && !r.diagnosis.diagnosed()) own = diagnose::scale_scan(d, f.grid, engine, simulation, progress);
+    const bool again = physical && r.diagnosis.diagnosed() && !f.corrections.effects.empty();
+    if (again) own = diagnose::rescale_corrected(d, f.grid, engine, simulation, f.corrections, r.diagnosis.scaled, progress);
+    // The scan and problem the fit reads: its own where it chose a K, else the diagnosis's;
+    // the K's record, the diagnosis's tries and those under its corrections.
+    const diagnose::ScaledScan &at = own.problem || !r.diagnosis.diagnosed() ? own : r.diagnosis.scaled;
+    const diagnose::RelativeScale &scale = r.diagnosis.diagnosed() && !again ? r.diagnosis.diagnosis.radiometric : own.scale;
+    const Dataset &scan = physical ? diagnose::scan_of(at, d) : d;
     if (physical) {
-        using diagnose::Problem;
-        Problem &P = r.diagnosis.problem ? *r.diagnosis.problem : *own.problem;
         // The sensor and geometry the physical model is fitted under: the diagnosis
         // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
         // corrections the fit applies.
-        diagnose::Model sensor = diagnose::datasheet_model(P);
+        diagnose::Model sensor = diagnose::datasheet_model(*at.problem);
         sensor.apply(f.corrections);
         if (progress) progress("physical base", 0);
         diagnose::PhysicalOptions po;
         po.classic_diffuse = f.classic_diffuse;
         po.folds = std::max(2, f.folds);
         diagnose::PhysicalFitReport how;
-        f.physical = diagnose::fit_physical_base(P, sensor, po, &how);
+        f.physical = diagnose::fit_physical_base(*at.problem, sensor, po, &how);
         f.physical_report = how;
     }
     r.fit = fit_dataset(scan, f, engine, say(""));
-    if (physical) {
-        r.fit.summary.radiometric.scale = scale.scale;
-        r.fit.summary.radiometric.tried = scale.tried;
-        r.fit.summary.radiometric.why = scale.why;
-        r.fit.summary.radiometric.seconds = scale.seconds;
-    }
+    if (physical) r.fit.summary.radiometric = scale;
     if (physical && scale.scale > 1)
         r.fit.summary.warnings.push_back("no material reaches the scan's brightness within libbsdf's bound of 1 at the default "
                                          "radiometric constant: its reflectances are relative to K = " + g4(scale.constant) + " W m^2 sr, " +

@@ -188,7 +188,7 @@ json covariate_json(const diagnose::CovariateTest &t) {
 json radiometric_json(const diagnose::RelativeScale &c) {
     json tried = json::array();
     for (const diagnose::RelativeScale::Try &t : c.tried)
-        tried.push_back({{"scale", t.scale}, {"heldout_chi2_power", t.heldout_chi2}, {"at_bound", t.at_bound}});
+        tried.push_back({{"scale", t.scale}, {"heldout_chi2_power", t.heldout_chi2}, {"at_bound", t.at_bound}, {"corrected", t.corrected}});
     json j = {{"value", c.constant}, {"units", "W m^2 sr"}, {"calibrated", c.calibrated}, {"relative_scale", c.scale}, {"tried", tried},
               {"min_gain", diagnose::kMinScaleGain}, {"seconds", c.seconds}};
     if (!c.why.empty()) j["why"] = c.why;

@@ -152,12 +152,12 @@ void write_fit_thumbnail(const fs::path &file, const FitResult &r) { curves(file
 
 void write_fit_folder(const fs::path &dir, const FitResult &fit, const diagnose::ForFit *diagnosis,
                       const std::function<void(const fs::path &)> &also) {
-    const bool diagnosed = diagnosis && diagnosis->problem;
+    const bool diagnosed = diagnosis && diagnosis->diagnosed();
     std::vector<std::pair<std::string, std::string>> files = {{"fit.json", fit_json(fit).dump(1) + "\n"}};
     if (diagnosed) files.emplace_back("diagnosis.json", diagnosis_json(diagnosis->diagnosis).dump(1) + "\n");
     write_material(dir, fit.material, files, [&](const fs::path &d) {
         write_fit_report(d, fit);
-        if (diagnosed) write_diagnosis_report(d / "diagnosis", *diagnosis->problem, diagnosis->diagnosis);
+        if (diagnosed) write_diagnosis_report(d / "diagnosis", *diagnosis->scaled.problem, diagnosis->diagnosis);
         if (also) also(d);
     });
 }
