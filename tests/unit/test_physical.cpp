@@ -2,6 +2,8 @@
 // shapes of data/, the calibration of K, and the fit's honesty checks.
 #include "cli.h"
 
+#include <fitmat/diagnose/diagnose.h>
+#include <fitmat/diagnose/relative_scale.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/export/mdl_writer.h>
 #include <fitmat/fit/calibrate.h>
@@ -385,6 +387,75 @@ TEST_CASE("an uncalibrated scan brighter than libbsdf's bound is fitted at a rai
     const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
     INFO(c.dump());
     CHECK(double(c["mre"]) < 0.02);
+}
+
+TEST_CASE("a scan with a hidden offset whose base sits at the bound is fitted at the first K that frees it", "[physical][measured][slow]") {
+    // The RGL golden yellow (seed 1) with a turntable offset of -1.04 deg, uncorrected before
+    // the diagnosis: no lobe fits the shifted spike, so the base is one broad family whose
+    // held-out score is the same at every K (the per-cell albedo takes the scale), and at the
+    // default K its tint sits at 1 and 8 % of its factors pass float's cap. The first K at which
+    // no tint sits at the bound predicts as well and is kept; with the diagnosis's offset
+    // corrected, the material reproduces its scan within the paper's 2 % with no clipped texel.
+    TempDir t;
+    const auto d = t / "scan", out = t / "mat";
+    REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1 --effect angle_offset=-1.0428")
+                .code == 0);
+    const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --folds 0 --backend cpu");
+    INFO(f.err);
+    REQUIRE(f.code == 0);
+    const nlohmann::json r = nlohmann::json::parse(slurp(out / "fit.json"));
+    const nlohmann::json &k = r["radiometric_constant"];
+    INFO(k.dump());
+    CHECK(double(k["relative_scale"]) > 1);
+    CHECK(k["tried"][0]["at_bound"] == true);
+    CHECK_THAT(k["why"].get<std::string>(), Catch::Contains("no tint sits at the bound"));
+    // The choice is made again under the corrections, and recorded as such.
+    bool corrected = false;
+    for (const auto &tr : k["tried"]) corrected = corrected || tr["corrected"] == true;
+    CHECK(corrected);
+    CHECK(r["corrections"]["effects"].size() >= 1);
+    CHECK(r["reproduction"]["reproduces"] == true);
+    CHECK(double(r["reproduction"]["clipped_share"]) == 0.0);
+}
+
+TEST_CASE("the relative K is chosen again under corrections only for an uncalibrated scan, from the K it had", "[physical][measured][slow]") {
+    // The same scan, handed to rescale_corrected at the default K with its offset as the
+    // correction: the base fitted under it sits at the bound at the default K and 4-fold, and
+    // the K raised until no tint does is kept, the tries marked corrected. Without
+    // corrections, or for a calibrated scan, nothing is tried and K stays.
+    TempDir t;
+    const auto dir = t / "scan";
+    REQUIRE(run_cli("synth '" + dir.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1 --effect angle_offset=-1.0428")
+                .code == 0);
+    const Dataset d = read_dataset(dir);
+    auto engine = make_cpu_engine();
+    const SimOptions sim = diagnose::Options::default_simulation();
+    diagnose::ScaledScan from;
+    from.problem = std::make_unique<diagnose::Problem>(d, 8, *engine, sim);
+    from.scale.constant = d.experiment.sensor.radiometric_constant;
+    Corrections c;
+    c.offset_deg = -1.04;
+    c.effects = {"angle_offset"};
+    const diagnose::ScaledScan again = diagnose::rescale_corrected(d, 8, *engine, sim, c, from);
+    REQUIRE(again.scale.tried.size() >= 2);
+    for (const auto &tr : again.scale.tried) CHECK(tr.corrected);
+    CHECK(again.scale.tried.front().scale == 1.0);
+    CHECK(again.scale.tried.front().at_bound);
+    CHECK(again.scale.scale > 1);
+    CHECK(again.scale.constant == Approx(again.scale.scale * d.experiment.sensor.radiometric_constant));
+    REQUIRE(again.problem);
+    REQUIRE(again.dataset);
+    CHECK(again.dataset->experiment.sensor.radiometric_constant == Approx(again.scale.constant));
+
+    CHECK(diagnose::rescale_corrected(d, 8, *engine, sim, Corrections{}, from).scale.tried.empty());
+    diagnose::ScaledScan calibrated;
+    calibrated.problem = std::make_unique<diagnose::Problem>(d, 8, *engine, sim);
+    calibrated.scale.calibrated = true;
+    calibrated.scale.constant = d.experiment.sensor.radiometric_constant;
+    const diagnose::ScaledScan kept = diagnose::rescale_corrected(d, 8, *engine, sim, c, calibrated);
+    CHECK(kept.scale.tried.empty());
+    CHECK(kept.scale.scale == 1.0);
+    CHECK_FALSE(kept.problem);
 }
 
 TEST_CASE("fit refuses a grid whose cells are finer than the beams, naming the largest that works", "[physical][cli]") {
