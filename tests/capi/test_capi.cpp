@@ -277,6 +277,35 @@ TEST_CASE("C API: fit, save, load, export and evaluate a material") {
     fm_material_destroy(back);
     fm_material_destroy(m);
     fm_scan_destroy(scan);
+
+    // A folder whose base has a second lobe: its term adds to the power as the same lobe
+    // alone would, (B + L1 + L2) F - (B + L1) F = (B + L2) F - B F, on the same factors.
+    const nlohmann::json saved = nlohmann::json::parse(std::ifstream(out / "material.json"));
+    auto with = [&](const char *name, const nlohmann::json &lobe, const nlohmann::json &lobe2) {
+        const fs::path dir = scan_dir() / name;
+        fs::remove_all(dir);
+        fs::copy(out, dir, fs::copy_options::recursive);
+        nlohmann::json j = saved;
+        j.erase("lobe");
+        j.erase("lobe2");
+        if (!lobe.is_null()) j["lobe"] = lobe;
+        if (!lobe2.is_null()) j["lobe2"] = lobe2;
+        std::ofstream(dir / "material.json") << j.dump();
+        fm_material *mm = nullptr;
+        REQUIRE(fm_material_load(&mm, dir.string().c_str()) == FM_OK);
+        std::vector<float> pw(3);
+        REQUIRE(fm_material_evaluate(pw.data(), nullptr, c.ctx, mm, u.data(), v.data(), th.data(), r.data(), 3) == FM_OK);
+        fm_material_destroy(mm);
+        return pw;
+    };
+    const nlohmann::json l1 = {{"family", "ggx"}, {"weight", 0.2}, {"roughness", 0.15}}, l2 = {{"weight", 0.1}, {"roughness", 0.03}};
+    const nlohmann::json l2_alone = {{"family", "ggx"}, {"weight", 0.1}, {"roughness", 0.03}};
+    const auto none = with("m0", nullptr, nullptr), one = with("m1", l1, nullptr), two = with("m2", l1, l2), other = with("m3", l2_alone, nullptr);
+    for (int i = 0; i < 3; ++i) {
+        CHECK(two[size_t(i)] > one[size_t(i)]);
+        // float sums of three terms: 1e-5 relative of the largest
+        CHECK(two[size_t(i)] - one[size_t(i)] == Approx(other[size_t(i)] - none[size_t(i)]).margin(1e-5 * two[size_t(i)]));
+    }
 }
 
 TEST_CASE("C API: diagnosis returns the findings as JSON") {
