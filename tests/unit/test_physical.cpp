@@ -141,25 +141,31 @@ TEST_CASE("a material's lobe with a non-glossy family is refused with the file n
     CHECK_THROWS_WITH(read_material(t / "mat"), Catch::Contains("material.json") && Catch::Contains("glossy"));
 }
 
-TEST_CASE("per-hit evaluation of a mix is body plus lobe in libbsdf's retro forms, times the factor", "[physical][evaluate]") {
-    Material m = mix_material();
+namespace {
+// The per-hit power of material m at cell (0, 1), 1.5 m, at each angle (deg), under a sensor of
+// K = 0.0129 W m^2 sr and the paper's eq. 1.
+std::vector<float> cell01_power(Material m, const std::vector<double> &degrees) {
     m.metadata = {{"sensor", {{"radiometric_constant", 0.0129}, {"power_scale", 1.0042e-6}, {"power_base", 1.00422}, {"max_digits", 4095}}}};
-    std::vector<float> u, v, th, r;
-    for (double t : {0.5, 5.0, 20.0, 45.0, 70.0}) {
-        u.push_back(0.75f);   // cell (0, 1)
-        v.push_back(0.25f);
-        th.push_back(float(t));
-        r.push_back(1.5f);
-    }
-    std::vector<float> power(u.size());
-    evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), u.size(), power.data(), nullptr);
-    for (std::size_t i = 0; i < u.size(); ++i) {
-        const double t = th[i] * pi / 180;
-        // The factor: bilinear between texel centres (j + 0.5) deg of cell 1's curve 1.2 (1 + 0.001 j).
-        const double j = std::clamp(double(th[i]) - 0.5, 0.0, 89.0);
-        const double factor = 1.2 * (1 + 0.001 * j);
-        const double f = (fujii(0.4, 0.3, t) + ggx(0.2, 0.1, t)) * factor;
-        CHECK(power[i] == Approx(0.0129 * f * std::cos(t) / (1.5 * 1.5)).epsilon(1e-4));
+    const std::size_t n = degrees.size();
+    std::vector<float> u(n, 0.75f), v(n, 0.25f), th(n), r(n, 1.5f), power(n);
+    for (std::size_t i = 0; i < n; ++i) th[i] = float(degrees[i]);
+    evaluate_hits(m, u.data(), v.data(), th.data(), r.data(), n, power.data(), nullptr);
+    return power;
+}
+// What it must be for a base of retro BSDF f (1/sr): K f factor cos(theta) / R^2, the factor
+// bilinear between texel centres (j + 0.5) deg of cell 1's curve 1.2 (1 + 0.001 j).
+double cell01_expected(double deg, double f) {
+    const double factor = 1.2 * (1 + 0.001 * std::clamp(deg - 0.5, 0.0, 89.0));
+    return 0.0129 * f * factor * std::cos(deg * pi / 180) / (1.5 * 1.5);
+}
+} // namespace
+
+TEST_CASE("per-hit evaluation of a mix is body plus lobe in libbsdf's retro forms, times the factor", "[physical][evaluate]") {
+    const std::vector<double> degrees = {0.5, 5.0, 20.0, 45.0, 70.0};
+    const std::vector<float> power = cell01_power(mix_material(), degrees);
+    for (std::size_t i = 0; i < degrees.size(); ++i) {
+        const double t = float(degrees[i]) * pi / 180;
+        CHECK(power[i] == Approx(cell01_expected(float(degrees[i]), fujii(0.4, 0.3, t) + ggx(0.2, 0.1, t))).epsilon(1e-4));
     }
 }
 
@@ -191,22 +197,12 @@ TEST_CASE("a mix with two lobes writes both beside the body, round-trips, and ev
     CHECK(r.lobe2_roughness == Approx(0.02));
 
     // Per hit: body + lobe + second lobe, each its retro form, times the factor.
-    m.metadata = {{"sensor", {{"radiometric_constant", 0.0129}, {"power_scale", 1.0042e-6}, {"power_base", 1.00422}, {"max_digits", 4095}}}};
-    std::vector<float> u, v, th, rr;
-    for (double deg : {0.0, 0.5, 2.0, 5.0, 20.0, 60.0}) {
-        u.push_back(0.75f);   // cell (0, 1): scale 1.2
-        v.push_back(0.25f);
-        th.push_back(float(deg));
-        rr.push_back(1.5f);
-    }
-    std::vector<float> power(u.size());
-    evaluate_hits(m, u.data(), v.data(), th.data(), rr.data(), u.size(), power.data(), nullptr);
-    for (std::size_t i = 0; i < u.size(); ++i) {
-        INFO(th[i]);
-        const double a = th[i] * pi / 180;
-        const double factor = 1.2 * (1 + 0.001 * std::clamp(double(th[i]) - 0.5, 0.0, 89.0));
-        const double f = (fujii(0.3, 0.3, a) + ggx(0.2, 0.1, a) + ggx(0.1, 0.02, a)) * factor;
-        CHECK(power[i] == Approx(0.0129 * f * std::cos(a) / (1.5 * 1.5)).epsilon(1e-4));
+    const std::vector<double> degrees = {0.0, 0.5, 2.0, 5.0, 20.0, 60.0};
+    const std::vector<float> power = cell01_power(m, degrees);
+    for (std::size_t i = 0; i < degrees.size(); ++i) {
+        INFO(degrees[i]);
+        const double a = degrees[i] * pi / 180;
+        CHECK(power[i] == Approx(cell01_expected(degrees[i], fujii(0.3, 0.3, a) + ggx(0.2, 0.1, a) + ggx(0.1, 0.02, a))).epsilon(1e-4));
     }
 }
 
@@ -254,6 +250,20 @@ TEST_CASE("the physical base reproduces measured shapes within 2 % and predicts 
     }
 }
 
+namespace {
+// `fitmat simulate --compare` of material folder `material` under scan `scan`'s own experiment
+// (work files in t): within the paper's 2 %.
+void check_simulate_reproduces(const TempDir &t, const std::filesystem::path &material, const std::filesystem::path &scan) {
+    const CliResult s = run_cli("simulate --material '" + material.string() + "' --experiment '" + (scan / "experiment.json").string() + "' --out '" +
+                                (t / "sim").string() + "' --compare '" + scan.string() + "' --json '" + (t / "cmp.json").string() + "' --backend cpu");
+    INFO(s.err);
+    REQUIRE(s.code == 0);
+    const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
+    INFO(c.dump());
+    CHECK(double(c["mre"]) < 0.02);
+}
+} // namespace
+
 TEST_CASE("a spike beside a sheen is fitted as a diffuse body with two GGX lobes, which simulate reads", "[physical][measured][slow]") {
     // An RGL mint paint (seed 1): a spike at normal incidence that one GGX lobe beside the
     // body follows only with the factors passing float's cap on a few texels. The second lobe
@@ -261,7 +271,7 @@ TEST_CASE("a spike beside a sheen is fitted as a diffuse body with two GGX lobes
     // component mix, reproduce its scan within the paper's 2 % with no texel clipped, under
     // the fit and under `fitmat simulate --compare`.
     TempDir t;
-    const auto d = t / "scan", out = t / "mat", sim = t / "sim";
+    const auto d = t / "scan", out = t / "mat";
     REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/chm_mint_rgb --seed 1").code == 0);
     const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
     INFO(f.err);
@@ -282,13 +292,7 @@ TEST_CASE("a spike beside a sheen is fitted as a diffuse body with two GGX lobes
         if (e.path().extension() == ".mdl") mdl = slurp(e.path());
     CHECK(mdl.find("bsdf lobe2 = df::microfacet_ggx_smith_bsdf(") != std::string::npos);
     CHECK(mdl.find("component: lobe2)") != std::string::npos);
-    const CliResult s = run_cli("simulate --material '" + out.string() + "' --experiment '" + (d / "experiment.json").string() + "' --out '" +
-                                sim.string() + "' --compare '" + d.string() + "' --json '" + (t / "cmp.json").string() + "' --backend cpu");
-    INFO(s.err);
-    REQUIRE(s.code == 0);
-    const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
-    INFO(c.dump());
-    CHECK(double(c["mre"]) < 0.02);
+    check_simulate_reproduces(t, out, d);
 }
 
 TEST_CASE("the base whose material reproduces its scan is taken, then the one that clips less or misses less", "[physical]") {
@@ -362,7 +366,7 @@ TEST_CASE("an uncalibrated scan brighter than libbsdf's bound is fitted at a rai
     // the paper's 2 % with no texel clipped; `fitmat simulate` under the scan's own,
     // uncalibrated experiment scans at that K and predicts the scan within 2 % too.
     TempDir t;
-    const auto d = t / "scan", out = t / "mat", sim = t / "sim";
+    const auto d = t / "scan", out = t / "mat";
     REQUIRE(run_cli("synth '" + d.string() + "' --material measured:rgl-isotropic/vch_golden_yellow_rgb --seed 1").code == 0);
     const CliResult f = run_cli("fit '" + d.string() + "' --out '" + out.string() + "' --grid 8 --no-correct --folds 0 --backend cpu");
     REQUIRE(f.code == 0);
@@ -380,13 +384,7 @@ TEST_CASE("an uncalibrated scan brighter than libbsdf's bound is fitted at a rai
     CHECK_THAT(f.err, Catch::Contains("times the default"));
     const nlohmann::json md = nlohmann::json::parse(slurp(out / "material.json"));
     CHECK(double(md["metadata"]["sensor"]["radiometric_constant"]) == Approx(double(k["value"])));
-    const CliResult s = run_cli("simulate --material '" + out.string() + "' --experiment '" + (d / "experiment.json").string() + "' --out '" +
-                                sim.string() + "' --compare '" + d.string() + "' --json '" + (t / "cmp.json").string() + "' --backend cpu");
-    INFO(s.err);
-    REQUIRE(s.code == 0);
-    const nlohmann::json c = nlohmann::json::parse(slurp(t / "cmp.json"));
-    INFO(c.dump());
-    CHECK(double(c["mre"]) < 0.02);
+    check_simulate_reproduces(t, out, d);
 }
 
 TEST_CASE("a scan with a hidden offset whose base sits at the bound is fitted at the first K that frees it", "[physical][measured][slow]") {
