@@ -208,7 +208,8 @@ PhysicalBase fit_physical_base(Problem &P, const Model &sensor, const PhysicalOp
     // Three components: a diffuse body under a broad sheen and a sharp spike, both GGX (a
     // paint or a plastic whose gloss has a specular peak at normal incidence beside a wider
     // sheen: ../shared/MDL.md, "A base of more than one lobe"). The best diffuse body with one
-    // lobe gets a second lobe, at least twice as sharp or twice as broad as the first.
+    // lobe gets a second lobe, at least twice as sharp or twice as broad as the first; the
+    // refinement then moves both, and they may end alike where one lobe's tint would pass 1.
     Scored seed = b;
     if (bsdf_family(b.shape.family).glossy) {
         seed = Scored{};

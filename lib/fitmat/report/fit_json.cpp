@@ -40,7 +40,7 @@ json fitted_json(const diagnose::PhysicalFitReport &p) {
             {"lobe_kept", p.lobe_kept},
             {"folds", p.folds},
             {"rule", "each family alone, a diffuse body with a GGX lobe, a GGX sheen with a sharper GGX lobe, and a diffuse body with two GGX "
-                     "lobes (one at least twice as sharp as the other), fitted by batched grids to the power residuals "
+                     "lobes (the second seeded at least twice as sharp or as broad as the first), fitted by batched grids to the power residuals "
                      "with the per-cell albedo profiled; the lobe is kept when its k-fold held-out power chi^2 (albedo "
                      "profiled on the other steps) is at least min_lobe_gain below the best family alone, the second lobe when "
                      "it is min_lobe_gain below the better of those two"}};
