@@ -944,3 +944,52 @@ TEST_CASE("a factor table on material cells finer than the grid is looked up per
         CHECK(vulkan_validation_messages(*gpu).empty());
     }
 }
+
+TEST_CASE("a separable factor table gives the grids of its expanded values on every backend, and wrong sizes are refused") {
+    Experiment e = turntable_experiment(90);
+    const int n = 8, k = 4, m = n * k, rows = 360;
+    SimOptions o;
+    o.material_subdivision = k;
+    Layout L = make_layout(e, make_grid_spec(e.roi, n), o);
+    std::mt19937 rng(23);
+    std::uniform_real_distribution<double> u(0.5, 1.5);
+    FactorTable sep;
+    sep.cells = m * m;
+    sep.rows = rows;
+    for (int c = 0; c < sep.cells; ++c) sep.cell_scale.push_back(u(rng));
+    // A curve along the angle that varies from texel to texel, as a free shape's does.
+    for (int j = 0; j < rows; ++j) sep.row_scale.push_back(1.0 + 0.5 * std::sin(j * 0.1) * u(rng));
+    REQUIRE(sep.separable());
+    FactorTable full{sep.cells, rows, expanded_values(sep)};
+    REQUIRE_FALSE(full.separable());
+    CHECK(full.values[std::size_t(5 * rows + 7)] == float(sep.cell_scale[5] * sep.row_scale[7]));
+    ParamSet p = base_params(FM_DIFFUSE_FUJII, 0.5f, 0.3f, e);
+    std::vector<std::unique_ptr<Engine>> engines;
+    engines.push_back(make_cpu_engine());
+    engines.push_back(make_scalar_engine());
+    if (auto gpu = validated_vulkan()) engines.push_back(std::move(gpu));
+    for (auto &engine : engines) {
+        INFO(engine->name());
+        const SimGrids a = engine->simulate(L, {&p, 1}, &sep), b = engine->simulate(L, {&p, 1}, &full);
+        REQUIRE(a.power.size() == b.power.size());
+        int compared = 0, equal = 0;
+        for (std::size_t i = 0; i < a.power.size(); ++i) {
+            if (std::isnan(a.power[i]) && std::isnan(b.power[i])) continue;
+            ++compared;
+            // The same float at every texel, looked up alike: the same sums.
+            equal += a.power[i] == b.power[i] && a.missing[i] == b.missing[i];
+        }
+        CHECK(compared > 1000);
+        CHECK(equal == compared);
+        FactorTable short_rows = sep;
+        short_rows.row_scale.pop_back();
+        CHECK_THROWS_WITH(engine->simulate(L, {&p, 1}, &short_rows), Catch::Contains("359 row scales for 1024 cells by 360 rows"));
+    }
+    // The free shape's factors differ from a uniform table's: the curve reaches the grids.
+    FactorTable flat = sep;
+    std::fill(flat.row_scale.begin(), flat.row_scale.end(), 1.0);
+    const SimGrids a = engines[0]->simulate(L, {&p, 1}, &sep), f = engines[0]->simulate(L, {&p, 1}, &flat);
+    int changed = 0;
+    for (std::size_t i = 0; i < a.power.size(); ++i) changed += std::isfinite(a.power[i]) && std::abs(a.power[i] - f.power[i]) > 1e-3f * f.power[i];
+    CHECK(changed > 1000);
+}

@@ -684,10 +684,10 @@ std::vector<float> Problem::mean_incidence(const Model &m) {
     FactorTable ones, theta;
     ones.cells = theta.cells = cells;
     ones.rows = theta.rows = kShapeRows;
-    ones.values.assign(std::size_t(cells) * kShapeRows, 1.0f);
-    theta.values.resize(ones.values.size());
-    for (int c = 0; c < cells; ++c)
-        for (int j = 0; j < kShapeRows; ++j) theta.values[std::size_t(c) * kShapeRows + std::size_t(j)] = float((j + 0.5) * 90.0 / kShapeRows);
+    ones.cell_scale.assign(std::size_t(cells), 1.0);
+    theta.cell_scale = ones.cell_scale;
+    ones.row_scale.assign(kShapeRows, 1.0);
+    for (int j = 0; j < kShapeRows; ++j) theta.row_scale.push_back((j + 0.5) * 90.0 / kShapeRows);
     simulations_ += 2;
     const SimGrids a = engine_.simulate(*geo.layout, {&p, 1}, &ones);
     const SimGrids b = engine_.simulate(*geo.layout, {&p, 1}, &theta);
@@ -697,7 +697,29 @@ std::vector<float> Problem::mean_incidence(const Model &m) {
     return out;
 }
 
-void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo,
+namespace {
+// The free shape's factor table: the albedo field times s, separable (each texel
+// float(field x value x s_j)).
+FactorTable shape_table(const std::vector<float> &albedo, int n, const std::vector<double> &s) {
+    FactorTable field, t;
+    const float value = albedo_field(albedo, n, kAlbedoSubdivision, field);
+    t.cells = field.cells;
+    t.rows = kShapeRows;
+    t.cell_scale.resize(std::size_t(t.cells));
+    for (int c = 0; c < t.cells; ++c) t.cell_scale[std::size_t(c)] = double(field.values[std::size_t(c)]) * value;
+    t.row_scale = s;
+    return t;
+}
+} // namespace
+
+SimGrids Problem::free_shape_start(const Model &m, const std::vector<float> &albedo) {
+    const ParamSet p = shape_params(m);
+    const FactorTable t = shape_table(albedo, ref_.spec.n, std::vector<double>(kShapeRows, 1.0));
+    ++simulations_;
+    return engine_.simulate(*geometry(m)->layout, {&p, 1}, &t);
+}
+
+void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo, const SimGrids &first,
                               const std::vector<char> &fit, const std::vector<char> &use, Score &out, Score *train) {
     const auto held = geometry(m);
     const Geometry &geo = *held;
@@ -706,22 +728,14 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
     const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));
     std::vector<double> s(kShapeRows, 1.0);
     std::vector<float> a = albedo;
-    auto table = [&](FactorTable &t) {
-        FactorTable field;
-        const float value = albedo_field(a, n, kAlbedoSubdivision, field);
-        t.cells = field.cells;
-        t.rows = kShapeRows;
-        t.values.resize(std::size_t(t.cells) * kShapeRows);
-        #pragma omp parallel for schedule(static)
-        for (int c = 0; c < t.cells; ++c)
-            for (int j = 0; j < kShapeRows; ++j)
-                t.values[std::size_t(c) * kShapeRows + std::size_t(j)] = float(double(field.values[std::size_t(c)]) * value * s[std::size_t(j)]);
-    };
     for (int round = 0; round <= kShapeRounds; ++round) {
-        FactorTable t;
-        table(t);
-        ++simulations_;
-        const SimGrids g = engine_.simulate(*geo.layout, {&p, 1}, &t);
+        SimGrids later;
+        if (round > 0) {
+            const FactorTable t = shape_table(a, n, s);
+            ++simulations_;
+            later = engine_.simulate(*geo.layout, {&p, 1}, &t);
+        }
+        const SimGrids &g = round > 0 ? later : first;
         const std::vector<double> r = profile(g, 0, m, fit);
         if (round == kShapeRounds) {
             if (!nonlinear(m)) {
@@ -730,8 +744,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
                 return;
             }
             for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
-            FactorTable t2;
-            table(t2);
+            const FactorTable t2 = shape_table(a, n, s);
             ++simulations_;
             const SimGrids g2 = engine_.simulate(*geo.layout, {&p, 1}, &t2);
             const std::vector<double> ones(std::size_t(C), 1.0);
@@ -802,10 +815,12 @@ Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std:
             if (fold_models[j].same_geometry(fold_models[i])) same = j;
         theta[i] = same == i ? mean_incidence(fold_models[i]) : theta[same];
     }
+    std::vector<SimGrids> first(fold_models.size());
     for (int f = 0; f < folds; ++f) {
         const auto [train, test] = fold_masks(steps(), folds, f);
         const std::size_t i = fold_models.size() == 1 ? 0 : std::size_t(f);
-        free_shape_fold(fold_models[i], theta[i], albedo, train, test, out);
+        if (first[i].power.empty()) first[i] = free_shape_start(fold_models[i], albedo);
+        free_shape_fold(fold_models[i], theta[i], albedo, first[i], train, test, out);
     }
     return out;
 }
@@ -813,10 +828,11 @@ Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std:
 std::vector<Problem::ShapeFold> Problem::free_shape_folds(const Model &m, const std::vector<float> &albedo, int folds) {
     if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
     const std::vector<float> theta = mean_incidence(m);
+    const SimGrids first = free_shape_start(m, albedo);
     std::vector<ShapeFold> out(static_cast<std::size_t>(folds));
     for (int f = 0; f < folds; ++f) {
         const auto [train, test] = fold_masks(steps(), folds, f);
-        free_shape_fold(m, theta, albedo, train, test, out[std::size_t(f)].test, &out[std::size_t(f)].train);
+        free_shape_fold(m, theta, albedo, first, train, test, out[std::size_t(f)].test, &out[std::size_t(f)].train);
     }
     return out;
 }

@@ -202,8 +202,11 @@ private:
     // Per (step, cell), the power-weighted mean incidence angle of the window's rays under
     // the model's geometry, deg (NaN where it expects no return).
     std::vector<float> mean_incidence(const Model &m);
-    // The free shape's fit on the steps `fit` and its score on `use` (free_shape_heldout).
-    void free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo,
+    // The free shape's first simulation (a flat s, the albedo as given), the same for every fold.
+    SimGrids free_shape_start(const Model &m, const std::vector<float> &albedo);
+    // The free shape's fit on the steps `fit` and its score on `use` (free_shape_heldout),
+    // from its first simulation.
+    void free_shape_fold(const Model &m, const std::vector<float> &theta, const std::vector<float> &albedo, const SimGrids &first,
                          const std::vector<char> &fit, const std::vector<char> &use, Score &out, Score *train = nullptr);
     // The range terms' returns (range_x_, range_uv_) and noise (NoiseModel::range_sigma).
     void range_terms();

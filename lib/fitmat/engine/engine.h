@@ -16,10 +16,21 @@ using kernel::ParamSet;
 
 // Measured factors, already encoded (u8/u16/float) and decoded back to float:
 // values[cell * rows + row], row j standing for theta = (j + 0.5) * 90 / rows degrees.
+// Or separable (values empty, cell_scale of `cells` and row_scale of `rows` entries): the
+// factor at (cell, row) is float(cell_scale[cell] * row_scale[row]), the product in double,
+// which is what a per-cell albedo times one curve along the angle needs without storing
+// cells x rows values. Both forms are read alike, bilinear between texel centres.
 struct FactorTable {
     int cells = 0, rows = 90;
     std::vector<float> values;
+    std::vector<double> cell_scale, row_scale;
+    bool separable() const { return values.empty() && !cell_scale.empty(); }
+    float at(int cell, int row) const {
+        return separable() ? float(cell_scale[std::size_t(cell)] * row_scale[std::size_t(row)]) : values[std::size_t(cell) * std::size_t(rows) + std::size_t(row)];
+    }
 };
+// The table's cells x rows values, whichever form it has.
+std::vector<float> expanded_values(const FactorTable &table);
 
 // Simulated grids of a batch: [params][steps][cells]. Power in W, NaN where no return
 // is expected within reach; hits = expected returns in the window; missing = expected
@@ -90,7 +101,8 @@ Backend parse_backend(const std::string &name);
 void check_batch_size(const Layout &layout, std::size_t params);
 
 // Throws fitmat::Error (bad_input), naming both sizes, when a measured-factor table is not
-// one of layout.material_cells() cells by at least one row; null passes.
+// one of layout.material_cells() cells by at least one row, or holds the wrong number of
+// values (or scales, separable); null passes.
 void check_factor_table(const Layout &layout, const FactorTable *table);
 
 // A parameter set with the datasheet sensor and no extra lobe.

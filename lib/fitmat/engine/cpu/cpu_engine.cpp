@@ -186,9 +186,24 @@ void check_factor_table(const Layout &L, const FactorTable *f) {
     if (f->cells != L.material_cells() || f->rows < 1)
         throw Error(ErrorKind::bad_input, "measured-factor table does not match the grid (" + std::to_string(f->cells) + " cells for " +
                                           std::to_string(L.material_cells()) + ", " + std::to_string(f->rows) + " rows)");
+    if (f->separable()) {
+        if (f->cell_scale.size() != std::size_t(f->cells) || f->row_scale.size() != std::size_t(f->rows))
+            throw Error(ErrorKind::bad_input, "separable measured-factor table holds " + std::to_string(f->cell_scale.size()) + " cell and " +
+                                              std::to_string(f->row_scale.size()) + " row scales for " + std::to_string(f->cells) +
+                                              " cells by " + std::to_string(f->rows) + " rows");
+        return;
+    }
     if (f->values.size() != std::size_t(f->cells) * std::size_t(f->rows))
         throw Error(ErrorKind::bad_input, "measured-factor table holds " + std::to_string(f->values.size()) + " values for " +
                                           std::to_string(f->cells) + " cells by " + std::to_string(f->rows) + " rows");
+}
+
+std::vector<float> expanded_values(const FactorTable &f) {
+    if (!f.separable()) return f.values;
+    std::vector<float> v(std::size_t(f.cells) * std::size_t(f.rows));
+    for (int c = 0; c < f.cells; ++c)
+        for (int j = 0; j < f.rows; ++j) v[std::size_t(c) * std::size_t(f.rows) + std::size_t(j)] = f.at(c, j);
+    return v;
 }
 
 std::unique_ptr<Engine> make_cpu_engine() { return std::make_unique<CpuEngine>(false); }

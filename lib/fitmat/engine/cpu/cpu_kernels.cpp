@@ -177,6 +177,19 @@ const float *subray_weights(const TracedLayout &T, const FactorTable *f, std::ve
     const float *__restrict geometry = T.geometry.data(), *__restrict theta = T.theta_deg.data(), *__restrict values = f->values.data();
     const uint *__restrict cells = T.cell.data();
     float *__restrict w = out.data();
+    if (f->separable()) {   // float(cell_scale x row_scale) at each texel, as FactorTable::at
+        const double *__restrict cs = f->cell_scale.data(), *__restrict rs = f->row_scale.data();
+        FM_PARALLEL_FOR_SIMD_STATIC
+        for (std::int64_t i = 0; i < n; ++i) {
+            const uint cell = cells[i];
+            const bool hit = cell != FM_NO_CELL;
+            const TexelPair tp = texel_pair(theta[i], rows);
+            const double c = cs[hit ? cell : 0u];
+            const float factor = float(c * rs[tp.j0]) * (1.0f - tp.t) + float(c * rs[tp.j1]) * tp.t;
+            w[i] = hit ? geometry[i] * factor : geometry[i];
+        }
+        return out.data();
+    }
     FM_PARALLEL_FOR_SIMD_STATIC
     for (std::int64_t i = 0; i < n; ++i) {
         const uint cell = cells[i];

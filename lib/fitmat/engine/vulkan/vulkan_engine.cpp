@@ -274,12 +274,13 @@ public:
 private:
     void prepare(const Layout &L, const FactorTable *f) {
         check_factor_table(L, f);
-        if (f && f->values.size() > ctx_.max_texel_elements())
-            throw Error(ErrorKind::device, "Vulkan: the factor table's " + std::to_string(f->values.size()) +
+        const std::size_t values = f ? std::size_t(f->cells) * std::size_t(f->rows) : 0;
+        if (values > ctx_.max_texel_elements())
+            throw Error(ErrorKind::device, "Vulkan: the factor table's " + std::to_string(values) +
                                            " values exceed the device's texel-buffer size (" +
                                            std::to_string(ctx_.max_texel_elements()) + "); use the cpu backend");
         if (f) {
-            factors_ = upload(ctx_, f->values);
+            factors_ = f->separable() ? upload(ctx_, expanded_values(*f)) : upload(ctx_, f->values);
             factor_rows_ = static_cast<std::uint32_t>(f->rows);
         } else if (!factors_) {
             factors_ = std::make_unique<Buffer>(ctx_, 16);
