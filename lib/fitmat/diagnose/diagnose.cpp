@@ -745,7 +745,9 @@ void Selection::measure_beam() {
     want_beam = beam != candidates.end();
     if (!want_beam) return;
     say("beam width at the plate's edges", 0);
+    const auto t0 = Clock::now();
     edge = measure_knife_edge(P.experiment(), P.returns(), {});
+    out.timing.push_back({"beam width at the edges", since(t0)});
     if (edge.measured) candidates.erase(beam);
 }
 

@@ -282,16 +282,29 @@ private:
         q = yy - 2 * (A * yf + B * yg) + A * A * ff + 2 * A * B * fg + B * B * gg;
         g[0] = 2 * (A * ff + B * fg - yf), g[1] = 2 * (A * fg + B * gg - yg);
         h[0] = 2 * ff, h[1] = 2 * fg, h[2] = 2 * gg;
+        // A term depends on its (F, c) alone, and the clipped returns deep on the plate
+        // (F = 1) of one step's side, all at its ceiling, come in runs: a run's later terms
+        // reuse the first's values, added in the same order.
+        float last_F = std::numeric_limits<float>::quiet_NaN(), last_c = last_F;
+        bool last_counts = false;
+        double log_term = 0, d1 = 0, d2 = 0;
         for (const Cens &c : cens) {
             if (c.how == kLost) continue;   // no term (Sums, above)
-            const double F = double(c.F), G = 1 - F, mu = A * F + B * G;
-            const double sc = sigma_rel * double(c.c) + 1e-12, z = (mu - double(c.c)) / sc;   // at or above c
-            if (z > 8) continue;   // P = 1 - 6e-16: no term
-            const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
-            const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
-            q += -2 * s2 * std::log(P);
-            const double d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
-            const double d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
+            const double F = double(c.F), G = 1 - F;
+            if (!(c.F == last_F && c.c == last_c)) {
+                last_F = c.F, last_c = c.c;
+                const double mu = A * F + B * G;
+                const double sc = sigma_rel * double(c.c) + 1e-12, z = (mu - double(c.c)) / sc;   // at or above c
+                last_counts = !(z > 8);   // else P = 1 - 6e-16: no term
+                if (!last_counts) continue;
+                const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
+                const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
+                log_term = -2 * s2 * std::log(P);
+                d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
+                d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
+            }
+            if (!last_counts) continue;
+            q += log_term;
             g[0] += d1 * F, g[1] += d1 * G;
             h[0] += d2 * F * F, h[1] += d2 * F * G, h[2] += d2 * G * G;
         }
@@ -342,15 +355,16 @@ double plate_share(double x, double s, double divergence_mrad) {
     return 0.5 * std::erfc(z / std::sqrt(2.0));
 }
 
-// Each step's sums for an edge at `edge` (beyond the ROI's end) and one divergence.
-std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int steps) {
+// Each step's sums for an edge at `edge` (beyond the ROI's end) and one divergence; with
+// `only`, those of its steps alone (the others stay empty).
+std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int steps, const std::vector<char> *only = nullptr) {
     std::vector<Sums> s(static_cast<std::size_t>(steps));
     for (int k = 0; k < steps; ++k) {
         s[std::size_t(k)].sigma_rel = p.sigma_rel;
     }
     for (std::size_t i = 0; i < p.x.size(); ++i) {
         const double x = p.x[i] - edge;
-        if (std::abs(x) > kWindow_m) continue;
+        if (std::abs(x) > kWindow_m || (only && !(*only)[std::size_t(p.k[i])])) continue;
         s[std::size_t(p.k[i])].add(plate_share(x, p.s[i], divergence), p.y[i], x, p.cens[i]);
     }
     if (p.tie && !p.tie->empty())
@@ -377,7 +391,7 @@ struct EdgeScore { double sse = 0, const_sse = 0; int steps = 0; };
 
 EdgeScore score(const Placed &p, double edge, double divergence, const std::vector<char> &use, bool with_const = false) {
     EdgeScore e;
-    std::vector<Sums> s = step_sums(p, edge, divergence, int(use.size()));
+    std::vector<Sums> s = step_sums(p, edge, divergence, int(use.size()), &use);
     for (std::size_t k = 0; k < use.size(); ++k)
         if (use[k]) e.sse += s[k].sse(), e.const_sse += with_const ? s[k].const_sse() : 0.0, ++e.steps;
     return e;
@@ -752,7 +766,7 @@ EdgeFit::Table EdgeFit::make_table(const std::vector<double> *tie) {
         #pragma omp parallel for schedule(dynamic)
         for (int j = 0; j < J; ++j)
             for (int i = 0; i < I; ++i) {
-                std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S);
+                std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S, &found[f].use);
                 for (int k = 0; k < S; ++k)
                     if (found[f].use[std::size_t(k)]) tb[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
             }
@@ -769,15 +783,26 @@ EdgeFit::Table EdgeFit::make_table(const std::vector<double> *tie) {
 int EdgeFit::solve(const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) const {
     double best = std::numeric_limits<double>::infinity();
     int at = only_j;
-    for (int j = (only_j >= 0 ? only_j : 0); j < (only_j >= 0 ? only_j + 1 : J); ++j) {
+    const int j_lo = only_j >= 0 ? only_j : 0, j_hi = only_j >= 0 ? only_j + 1 : J;
+    // Per edge, every (divergence, position)'s weighted sum over the steps, step by step in
+    // order: a table's rows are contiguous per step.
+    const std::size_t JI = std::size_t(J) * std::size_t(I);
+    std::vector<std::vector<double>> sums(found.size(), std::vector<double>(JI, 0.0));
+    for (std::size_t f = 0; f < found.size(); ++f)
+        for (int k = 0; k < S; ++k) {
+            const double wk = w[std::size_t(k)];
+            if (wk == 0) continue;
+            const double *row = tb[f].data() + std::size_t(k) * JI;
+            double *acc = sums[f].data();
+            for (std::size_t q = std::size_t(j_lo) * I; q < std::size_t(j_hi) * I; ++q) acc[q] += wk * row[q];
+        }
+    for (int j = j_lo; j < j_hi; ++j) {
         double total = 0;
         std::vector<int> where(found.size());
         for (std::size_t f = 0; f < found.size(); ++f) {
             double b = std::numeric_limits<double>::infinity();
             for (int i = 0; i < I; ++i) {
-                double t = 0;
-                for (int k = 0; k < S; ++k)
-                    if (w[std::size_t(k)] != 0) t += w[std::size_t(k)] * tb[f][(std::size_t(k) * J + j) * I + i];
+                const double t = sums[f][std::size_t(j) * I + std::size_t(i)];
                 if (t < b) b = t, where[f] = i;
             }
             total += b;
