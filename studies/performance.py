@@ -61,11 +61,12 @@ def block(j, commit, command):
     for where, ev in j.get("evaluate", {}).items():
         rates = ", ".join(f"{ev[k]['hits_per_s'] / 1e6:.0f}" for k in ("1000", "10000", "100000", "1000000") if k in ev)
         lines.append(f"- Per-hit evaluation (`fm_material_evaluate`) on {where}: {rates} M hits/s for 10³, 10⁴, 10⁵, 10⁶ hits.")
-    if "diagnose" in j:
-        d = j["diagnose"]
-        stages = ", ".join(f"{s['stage']} {s['seconds']:.1f} s" for s in d.get("stages", []))
-        lines.append(f"- A diagnosis (synth white paint, 2° offset, 90 steps, 16 x 16, cpu backend): "
-                     f"{d['seconds_with_grids']:.1f} s ({stages}; {d['simulations']} simulations).")
+    diagnoses = j.get("diagnoses", [dict(j["diagnose"], scan="white paint, 2 deg offset")] if "diagnose" in j else [])
+    if diagnoses:
+        lines += ["", "Diagnoses of synth scans (90 steps, 16 x 16, cpu backend, seed 1), seconds per stage:", ""]
+        for d in diagnoses:
+            stages = ", ".join(f"{s['stage']} {s['seconds']:.1f}" for s in d.get("stages", []))
+            lines.append(f"- {d['scan']}: **{d.get('seconds_with_grids', d['seconds']):.1f} s** ({stages}; {d['simulations']} simulations).")
     return "\n".join(lines)
 
 

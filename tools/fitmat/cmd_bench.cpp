@@ -67,7 +67,8 @@ Runner add_bench(CLI::App &app) {
     cmd->add_flag("--no-grid-search", [o](std::int64_t) { o->grid_search = false; }, "skip timing the 2 x 64 x 64 grid search");
     auto diag = std::make_shared<bool>(true);
     cmd->add_flag("--no-diagnose", [diag](std::int64_t) { *diag = false; },
-                  "skip timing a diagnosis (synth white paint with a 2 deg offset, 90 steps, 16 x 16, cpu backend)");
+                  "skip timing the diagnoses (four synth scans, 90 steps, 16 x 16, cpu backend: white paint with a 2 deg offset;\n"
+                  "real measured shapes: a null scan, a raised threshold, an offset beside a clipping ceiling)");
     cmd->footer("Batches P = 1, 64, 1024, 8192 on each backend; the scalar baseline is a single-thread, unvectorised build\n"
                 "of the same kernels, measured in the same run: each batch size is timed on the backends in turn, --rounds\n"
                 "times, and each backend's fastest round counts, so that a ratio compares rates taken seconds apart on a\n"
@@ -121,17 +122,37 @@ Runner add_bench(CLI::App &app) {
             j["evaluate"] = evaluate;
         }
         if (*diag) {
-            std::cerr << "diagnosis of a synth scan (white paint, angle_offset=2, seed 1) on cpu\n";
-            synth::Options so;
-            synth::add_effect(so, "angle_offset=2");
-            synth::Scan scan = synth::synthesize(so);
-            Dataset d = make_dataset(scan.experiment, scan.clouds, "synth white_paint");
+            // The first is fitmat's own forms; the others real measured shapes (synth's
+            // measured:NAME), whose misfit of every family makes each stage work harder, and
+            // a ceiling whose clipped readings the beam's measurement treats as censored.
+            struct Case { const char *name, *material; std::vector<std::string> effects; };
+            const Case cases[] = {
+                {"white paint, 2 deg offset", "white_paint", {"angle_offset=2"}},
+                {"MERL white fabric, null", "measured:merl/white-fabric2", {}},
+                {"MERL white fabric, 1700-digit threshold", "measured:merl/white-fabric2", {"detection_threshold=1700"}},
+                {"MERL green metallic paint, 0.7 deg offset, 2212-digit ceiling", "measured:merl/green-metallic-paint",
+                 {"angle_offset=0.7", "saturation=2211.8"}},
+            };
             auto engine = make_cpu_engine();
-            diagnose::Options dopt;
-            auto r = diagnose::diagnose(d, dopt, *engine);
-            j["diagnose"] = report::diagnosis_json(r)["timing"];
-            for (const auto &st : r.timing) std::printf("diagnose %-10s %6.1f s\n", st.stage.c_str(), st.seconds);
-            std::printf("diagnose total      %6.1f s (%ld simulations)\n", r.seconds_with_grids.value_or(r.seconds), r.simulations);
+            nlohmann::json all = nlohmann::json::array();
+            for (const Case &c : cases) {
+                std::cerr << "diagnosis of a synth scan (" << c.name << ", seed 1) on cpu\n";
+                synth::Options so;
+                so.material = c.material;
+                for (const auto &e : c.effects) synth::add_effect(so, e);
+                synth::Scan scan = synth::synthesize(so);
+                Dataset d = make_dataset(scan.experiment, scan.clouds, std::string("synth ") + c.material);
+                diagnose::Options dopt;
+                auto r = diagnose::diagnose(d, dopt, *engine);
+                nlohmann::json t = report::diagnosis_json(r)["timing"];
+                t["scan"] = c.name;
+                if (all.empty()) j["diagnose"] = t;
+                all.push_back(t);
+                std::printf("diagnose %s\n", c.name);
+                for (const auto &st : r.timing) std::printf("  %-26s %6.1f s\n", st.stage.c_str(), st.seconds);
+                std::printf("  total %26.1f s (%ld simulations)\n", r.seconds_with_grids.value_or(r.seconds), r.simulations);
+            }
+            j["diagnoses"] = all;
         }
         print_table(j);
         if (!json->empty()) {

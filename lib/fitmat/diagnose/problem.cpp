@@ -399,6 +399,12 @@ Problem::Geometry Problem::build_geometry(const Model &m) const {
         const double bias = median(e);
         for (std::uint32_t i = a; i < b; ++i) g.range_residual[i] = float(e[i - a] - bias);
     }
+    g.range_z2.assign(range_x_.size(), 0.0f);
+    for (int k = 0; k < steps(); ++k) {
+        const double rs = noise_.range_sigma[std::size_t(k)];
+        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i)
+            g.range_z2[i] = float(std::min(kRangeMaxZ2, std::pow(g.range_residual[i] / rs, 2)));
+    }
     return g;
 }
 
@@ -512,11 +518,10 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
                     bool keep_terms, Score &out) const {
     const int S = ref_.steps(), C = ref_.cells(), L = ref_.step_limit;
     // First, in parallel over the steps, each window's model power and expected missing
-    // share, and each range term; then the sums, in the one order of the loops below, so
-    // that a score is the same whatever the threads.
+    // share (the range terms are the geometry's); then the sums, in the one order of the
+    // loops below, so that a score is the same whatever the threads.
     const double nan = std::numeric_limits<double>::quiet_NaN();
     std::vector<double> model(std::size_t(S) * std::size_t(C), nan), missing(model.size(), nan);
-    std::vector<float> range_z2(range_begin_[std::size_t(S)], 0.0f);
     #pragma omp parallel for schedule(dynamic)
     for (int k = 0; k < S; ++k) {
         if (!used(use, k)) continue;
@@ -541,9 +546,6 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
                 missing[kc] = lost / double(e1 - e0);
             }
         }
-        const double rs = noise_.range_sigma[std::size_t(k)];
-        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i)
-            range_z2[i] = float(std::min(kRangeMaxZ2, std::pow(geo.range_residual[i] / rs, 2)));
     }
     for (int k = 0; k < S; ++k) {
         if (!used(use, k)) continue;
@@ -567,7 +569,7 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             }
         }
         for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
-            const float z2 = range_z2[i];
+            const float z2 = geo.range_z2[i];
             out.chi2_range += z2;
             ++out.n_range;
             if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), z2);

@@ -155,6 +155,8 @@ private:
         // Per return of range_x_, its range residual under this geometry, m, the step's
         // median residual taken off (a range bias per step).
         std::vector<float> range_residual;
+        // Each one's range term, (residual / its step's range noise)^2 capped (score()).
+        std::vector<float> range_z2;
     };
     // The returns that carry a range term, in S (from the nominal pose), by step (CSR),
     // and where their rays meet the nominal plane.

@@ -191,6 +191,7 @@ CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const G
 // Each cell's row of (beam, eq. 3 weight) entries, a beam's range samples summed into one.
 void weigh_rows(StepPart &part, const GridSpec &spec, const CellRows &rows) {
     const glm::dvec2 t = spec.spacing();
+    const double t4 = std::pow(t.x * t.y, 2);
     for (int c = 0; c < spec.cells(); ++c) {
         glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
         const auto &row = rows[std::size_t(c)];
@@ -204,7 +205,7 @@ void weigh_rows(StepPart &part, const GridSpec &spec, const CellRows &rows) {
             bool here = d2 < kCoincidentDistance * kCoincidentDistance;
             if (coincident && !here) continue;
             // eq. 3, scaled by t^4 so that weights stay within float range.
-            double w = coincident ? 1.0 : std::pow(t.x * t.y, 2) / (d2 * d2);
+            double w = coincident ? 1.0 : t4 / (d2 * d2);
             // A beam's range samples are adjacent in the row: one entry for all of them.
             if (part.row_beam.size() > first && part.row_beam.back() == b) {
                 sum += w;

@@ -8,6 +8,8 @@
 
 #include <glm/vec2.hpp>
 
+#include <cmath>
+
 namespace fitmat {
 
 struct GridSpec {
@@ -23,8 +25,20 @@ struct GridSpec {
         return roi.lo() + glm::dvec2((j + 0.5) * s.x, (i + 0.5) * s.y);
     }
     // The (at most two) indices along one axis whose window |x - c| < t holds x.
-    // Returns how many were written to out[].
-    static int window_indices(double x, double lo, double spacing, int n, int out[2]);
+    // Returns how many were written to out[]. Inline: a layout calls it for every range
+    // sample of every beam.
+    static int window_indices(double x, double lo, double spacing, int n, int out[2]) {
+        // Centres c_j = lo + (j + 0.5) s; |x - c_j| < s holds for j = floor(f - 0.5) and the
+        // next one, where f = (x - lo) / s, minus those outside 0..n-1 or exactly at distance s.
+        const double f = (x - lo) / spacing;
+        const int j0 = static_cast<int>(std::floor(f - 0.5));
+        int k = 0;
+        for (int j = j0; j <= j0 + 1; ++j) {
+            if (j < 0 || j >= n) continue;
+            if (std::abs(x - (lo + (j + 0.5) * spacing)) < spacing) out[k++] = j;
+        }
+        return k;
+    }
 };
 
 // The grid sizes every front end accepts, 1 <= n <= limits::max_grid, and that range in
