@@ -10,6 +10,7 @@
 #include <cmath>
 #include <numbers>
 #include <random>
+#include <span>
 
 namespace fitmat {
 
@@ -130,8 +131,18 @@ std::vector<double> range_offsets(int K) {
     return offsets;
 }
 
-// Per grid cell, the beams of step k (and where each range sample lands) whose windows hold it.
-using CellRows = std::vector<std::vector<std::pair<std::uint32_t, glm::dvec2>>>;
+// Per grid cell, the beams of step k (and where each range sample lands) whose windows hold
+// it, in the order they were found: CSR over the cells (entries of cell c in
+// [begin[c], begin[c + 1])).
+struct CellRows {
+    struct Entry {
+        std::uint32_t beam;
+        glm::dvec2 at;
+    };
+    std::vector<std::uint32_t> begin;
+    std::vector<Entry> entries;
+    std::span<const Entry> row(int c) const { return {entries.data() + begin[std::size_t(c)], entries.data() + begin[std::size_t(c) + 1]}; }
+};
 
 // One step's part of a layout, its beams numbered from 0 (make_layout appends the steps'
 // parts in order, numbering their beams on).
@@ -155,7 +166,8 @@ CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const G
     part.sensor_to_sample = glm::mat4(to_sample);
     glm::dvec3 origin(to_sample * glm::dvec4(0, 0, 0, 1));
     glm::dmat3 rot(to_sample);
-    CellRows rows(std::size_t(spec.cells()));
+    // Found as (cell, entry) pairs, then laid out by cell, each cell's in the order found.
+    std::vector<std::pair<int, CellRows::Entry>> found;
     const std::vector<char> *left_out = std::size_t(k) < o.left_out_beams.size() ? &o.left_out_beams[std::size_t(k)] : nullptr;
     for (size_t r = 0; r < L.raster.size(); ++r) {
         if (left_out && r < left_out->size() && (*left_out)[r]) continue;
@@ -182,9 +194,16 @@ CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const G
             int nu = GridSpec::window_indices(at.x, lo.x, t.x, spec.n, ju);
             int nv = GridSpec::window_indices(at.y, lo.y, t.y, spec.n, iv);
             for (int a = 0; a < nv; ++a)
-                for (int b = 0; b < nu; ++b) rows[std::size_t(iv[a] * spec.n + ju[b])].push_back({beam, at});
+                for (int b = 0; b < nu; ++b) found.push_back({iv[a] * spec.n + ju[b], {beam, at}});
         }
     }
+    CellRows rows;
+    rows.begin.assign(std::size_t(spec.cells()) + 1, 0);
+    for (const auto &f : found) ++rows.begin[std::size_t(f.first) + 1];
+    for (std::size_t c = 0; c < std::size_t(spec.cells()); ++c) rows.begin[c + 1] += rows.begin[c];
+    rows.entries.resize(found.size());
+    std::vector<std::uint32_t> next(rows.begin.begin(), rows.begin.end() - 1);
+    for (const auto &f : found) rows.entries[next[std::size_t(f.first)]++] = f.second;
     return rows;
 }
 
@@ -194,7 +213,7 @@ void weigh_rows(StepPart &part, const GridSpec &spec, const CellRows &rows) {
     const double t4 = std::pow(t.x * t.y, 2);
     for (int c = 0; c < spec.cells(); ++c) {
         glm::dvec2 centre = spec.position(c / spec.n, c % spec.n);
-        const auto &row = rows[std::size_t(c)];
+        const auto row = rows.row(c);
         bool coincident = false;
         for (auto &[b, uv] : row) coincident |= glm::length(uv - centre) < kCoincidentDistance;
         double sum = 0;  // the last entry's weight, summed over its samples in double

@@ -48,7 +48,8 @@ void trace(const Layout &L, TracedLayout &T) {
             T.cell[i] = cell_of(h.u, h.v, static_cast<uint>(L.material_n));
         }
     }
-    #pragma omp parallel for schedule(static)
+    // Vectorised: each lane computes the same IEEE operations as one scalar iteration.
+    #pragma omp parallel for simd schedule(static)
     for (size_t i = 0; i < n; ++i) {
         const SubrayTerms t = subray_terms(T.cos_theta[i], T.sin2_theta[i]);
         T.theta_deg[i] = incidence_deg(T.cos_theta[i], T.sin2_theta[i]);
@@ -70,10 +71,13 @@ namespace {
 // bench's diagnosis traced 450 times for 206 layouts; with 4, 360). The least recently
 // used is dropped. A caller holds what it got while it uses it, so that another thread's
 // layout may take its slot meanwhile; the trace runs outside the lock (two threads that
-// need one new layout trace it twice, alike).
+// need one new layout trace it twice, alike). A new trace is written into the storage of
+// the least recently used one where no caller holds that (a layout's terms are 7 MB on the
+// standard experiment, whose first touch cost as much as half the trace).
 class TraceCache {
 public:
     std::shared_ptr<const cpu::TracedLayout> get(const Layout &L) {
+        std::shared_ptr<cpu::TracedLayout> traced;
         {
             std::lock_guard lock(mutex_);
             ++clock_;
@@ -82,8 +86,15 @@ public:
                     s.used = clock_;
                     return s.traced;
                 }
+            Slot *oldest = &slots_[0];
+            for (Slot &s : slots_)
+                if (s.used < oldest->used) oldest = &s;
+            if (oldest->traced && oldest->traced.use_count() == 1) {
+                traced = std::const_pointer_cast<cpu::TracedLayout>(std::move(oldest->traced));
+                *oldest = Slot{};
+            }
         }
-        auto traced = std::make_shared<cpu::TracedLayout>();
+        if (!traced) traced = std::make_shared<cpu::TracedLayout>();
         cpu::trace(L, *traced);
         std::lock_guard lock(mutex_);
         ++clock_;

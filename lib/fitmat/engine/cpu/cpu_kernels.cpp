@@ -12,7 +12,9 @@
 #include <fitmat/engine/lanes.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <map>
 #include <tuple>
@@ -167,7 +169,7 @@ SubrayTerms terms_at(const TracedLayout &T, size_t i) {
 // its angle (bilinear at texel centres, ../shared/MDL.md): neither depends on the
 // parameter sets, so a call computes them once, into `out`, and every block's sets reuse
 // them. Without factors they are the traced geometry terms themselves.
-const float *subray_weights(const TracedLayout &T, const FactorTable *f, std::vector<float> &out) {
+const float *compute_subray_weights(const TracedLayout &T, const FactorTable *f, std::vector<float> &out) {
     if (!f) return T.geometry.data();
     const std::int64_t n = static_cast<std::int64_t>(T.geometry.size());
     const uint rows = static_cast<uint>(f->rows);
@@ -200,6 +202,41 @@ const float *subray_weights(const TracedLayout &T, const FactorTable *f, std::ve
         w[i] = hit ? geometry[i] * factor : geometry[i];
     }
     return out.data();
+}
+
+bool same_table(const FactorTable &a, const FactorTable &b) {
+    return a.cells == b.cells && a.rows == b.rows && a.values == b.values && a.cell_scale == b.cell_scale && a.row_scale == b.row_scale;
+}
+
+// The same, kept for the last kKeptWeights (layout, table) pairs each calling thread used: a
+// fit's Nelder-Mead calls the engine again and again with one layout and one albedo's table.
+// A layout's id names its rays for good (make_layout), and the table is compared whole,
+// which costs a fraction of its lookups.
+const float *subray_weights(const Layout &L, const TracedLayout &T, const FactorTable *f) {
+    if (!f) return T.geometry.data();
+    constexpr int kKeptWeights = 2;
+    struct Kept {
+        std::uint64_t layout = 0, used = 0;
+        FactorTable table;
+        std::vector<float> weights;
+    };
+    thread_local std::array<Kept, kKeptWeights> kept;
+    thread_local std::uint64_t clock = 0;
+    ++clock;
+    Kept *slot = &kept[0];
+    for (Kept &k : kept) {
+        if (k.layout == L.id && L.id != 0 && k.weights.size() == T.geometry.size() && same_table(k.table, *f)) {
+            k.used = clock;
+            return k.weights.data();
+        }
+        if (k.used < slot->used) slot = &k;
+    }
+    slot->layout = 0;   // until its weights are whole
+    compute_subray_weights(T, f, slot->weights);
+    slot->table = *f;
+    slot->layout = L.id;
+    slot->used = clock;
+    return slot->weights.data();
 }
 
 template <uint F>
@@ -448,8 +485,7 @@ void beams(const Layout &L, const TracedLayout &T, const ParamSet &p, const Fact
     out.prob.resize(L.beams());
     const std::vector<int> at{0};
     const Lanes<1> k = lanes_of<1>({&p, 1}, at, 0, 1, L.law);
-    thread_local std::vector<float> weights;
-    if (L.beams() > 0) returns_of(L, T, subray_weights(T, f, weights), k, 0, L.beams(), out.power.data(), out.prob.data());
+    if (L.beams() > 0) returns_of(L, T, subray_weights(L, T, f), k, 0, L.beams(), out.power.data(), out.prob.data());
 }
 
 void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> params, const FactorTable *f, SimGrids &out) {
@@ -469,8 +505,7 @@ void simulate(const Layout &L, const TracedLayout &T, std::span<const ParamSet> 
     // With fewer blocks than that (a fit's or a diagnosis's single set), a job is one step,
     // so that the threads share steps of unequal cost evenly.
     const int len = nb >= kStepRun ? kStepRun : 1, runs = (St + len - 1) / len, jobs = nb * runs;
-    thread_local std::vector<float> weights;
-    const float *weight = subray_weights(T, f, weights);
+    const float *weight = subray_weights(L, T, f);
     const bool stream = lanes::stream_output(3 * out.power.size() * sizeof(float));
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
@@ -488,8 +523,7 @@ void raw_power(const Layout &L, const TracedLayout &T, std::span<const ParamSet>
     out.assign(size_t(P) * B, 0.0f);
     const Blocks blocks = make_blocks(params, L.law);
     const int wide = static_cast<int>(blocks.wide.size()), chunks = (B + kBeamChunk - 1) / kBeamChunk, jobs = blocks.size() * chunks;
-    thread_local std::vector<float> weights;
-    const float *weight = subray_weights(T, f, weights);
+    const float *weight = subray_weights(L, T, f);
     FM_PARALLEL_FOR
     for (int job = 0; job < jobs; ++job) {
         const int blk = job / chunks, b0 = (job % chunks) * kBeamChunk, b1 = std::min(B, b0 + kBeamChunk);
