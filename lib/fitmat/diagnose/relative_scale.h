@@ -8,11 +8,13 @@
 // it predicts held-out steps as well (within kMinScaleGain).
 #pragma once
 
+#include <fitmat/diagnose/physical_base.h>
 #include <fitmat/diagnose/problem.h>
 #include <fitmat/scan/dataset.h>
 
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -40,6 +42,14 @@ struct ScaledScan {
     std::unique_ptr<Dataset> dataset;
     std::unique_ptr<Problem> problem;
     RelativeScale scale;
+    // The physical base fitted at the chosen K while choosing it, with the options and the
+    // corrections the choice was made under (scale_scan: none; rescale_corrected: its own),
+    // where that fit is what a fit would make at that K; empty for a calibrated scan.
+    struct Fitted {
+        PhysicalBase base;
+        PhysicalFitReport report;
+    };
+    std::optional<Fitted> fitted;
 };
 
 // Held-out power chi^2 share a larger K must gain to be kept: the physical base's lobe rule
@@ -48,8 +58,10 @@ inline constexpr double kMinScaleGain = 0.02;
 // The largest K tried, over the default.
 inline constexpr double kMaxRelativeScale = 256;
 
+// The physical base's fits use `physical`: a fit's own options, so that the base fitted at the
+// chosen K (ScaledScan::fitted) is the fit's.
 ScaledScan scale_scan(const Dataset &dataset, int grid, Engine &engine, const SimOptions &simulation,
-                      const std::function<void(const std::string &, double)> &progress = {});
+                      const std::function<void(const std::string &, double)> &progress = {}, const PhysicalOptions &physical = {});
 
 // The choice again after a diagnosis, under its sensor and geometry corrections: an
 // uncorrected offset or tilt can dominate the misfit at the nominal geometry, so that a larger
@@ -59,7 +71,8 @@ ScaledScan scale_scan(const Dataset &dataset, int grid, Engine &engine, const Si
 // these (corrected); its dataset and problem are null where K stays as it was. Nothing is tried
 // for a calibrated scan or without corrections.
 ScaledScan rescale_corrected(const Dataset &dataset, int grid, Engine &engine, const SimOptions &simulation, const Corrections &corrections,
-                             const ScaledScan &from, const std::function<void(const std::string &, double)> &progress = {});
+                             const ScaledScan &from, const std::function<void(const std::string &, double)> &progress = {},
+                             const PhysicalOptions &physical = {});
 
 // The scan the Problem of `s` reads.
 inline const Dataset &scan_of(const ScaledScan &s, const Dataset &recorded) { return s.dataset ? *s.dataset : recorded; }

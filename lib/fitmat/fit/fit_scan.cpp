@@ -31,10 +31,13 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
     // chosen here without one. The paper's single base keeps the recorded K.
     const bool physical = f.base == BaseMode::physical;
     const SimOptions simulation = diagnose::Options::default_simulation();
+    diagnose::PhysicalOptions po;
+    po.classic_diffuse = f.classic_diffuse;
+    po.folds = std::max(2, f.folds);
     diagnose::ScaledScan own;
-    if (physical && !r.diagnosis.diagnosed()) own = diagnose::scale_scan(d, f.grid, engine, simulation, progress);
+    if (physical && !r.diagnosis.diagnosed()) own = diagnose::scale_scan(d, f.grid, engine, simulation, progress, po);
     const bool again = physical && r.diagnosis.diagnosed() && !f.corrections.effects.empty();
-    if (again) own = diagnose::rescale_corrected(d, f.grid, engine, simulation, f.corrections, r.diagnosis.scaled, progress);
+    if (again) own = diagnose::rescale_corrected(d, f.grid, engine, simulation, f.corrections, r.diagnosis.scaled, progress, po);
     // The scan and problem the fit reads: its own where it chose a K, else the diagnosis's;
     // the K's record, the diagnosis's tries and those under its corrections.
     const diagnose::ScaledScan &at = own.problem || !r.diagnosis.diagnosed() ? own : r.diagnosis.scaled;
@@ -43,16 +46,25 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
     if (physical) {
         // The sensor and geometry the physical model is fitted under: the diagnosis
         // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
-        // corrections the fit applies.
-        diagnose::Model sensor = diagnose::datasheet_model(*at.problem);
-        sensor.apply(f.corrections);
-        if (progress) progress("physical base", 0);
-        diagnose::PhysicalOptions po;
-        po.classic_diffuse = f.classic_diffuse;
-        po.folds = std::max(2, f.folds);
-        diagnose::PhysicalFitReport how;
-        f.physical = diagnose::fit_physical_base(*at.problem, sensor, po, &how);
-        f.physical_report = how;
+        // corrections the fit applies. The K's choice fitted it so already where it ran
+        // under those corrections and these options (the diagnosis's own: none, and the
+        // defaults).
+        const diagnose::PhysicalOptions defaults;
+        const bool diagnosed = r.diagnosis.diagnosed();
+        const auto &chosen = again || !diagnosed ? own.fitted : r.diagnosis.scaled.fitted;
+        const bool as_chosen = again || (f.corrections.effects.empty() &&
+                                         (!diagnosed || (po.classic_diffuse == defaults.classic_diffuse && po.folds == defaults.folds)));
+        if (as_chosen && chosen) {
+            f.physical = chosen->base;
+            f.physical_report = chosen->report;
+        } else {
+            diagnose::Model sensor = diagnose::datasheet_model(*at.problem);
+            sensor.apply(f.corrections);
+            if (progress) progress("physical base", 0);
+            diagnose::PhysicalFitReport how;
+            f.physical = diagnose::fit_physical_base(*at.problem, sensor, po, &how);
+            f.physical_report = how;
+        }
     }
     r.fit = fit_dataset(scan, f, engine, say(""));
     if (physical) r.fit.summary.radiometric = scale;
