@@ -547,34 +547,40 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             }
         }
     }
+    // The sums carried on from the Score's own in locals, in the same order: as its members,
+    // each was reloaded after every store to its terms.
+    double chi2_power = out.chi2_power, chi2_missing = out.chi2_missing, chi2_range = out.chi2_range, rel_sq = out.rel_sq;
+    long n_power = out.n_power, n_missing = out.n_missing, n_range = out.n_range;
+    std::vector<float> &terms = out.terms;
     for (int k = 0; k < S; ++k) {
         if (!used(use, k)) continue;
         for (int c = 0; c < C; ++c) {
             const std::size_t at = ref_.at(k, c), kc = std::size_t(k) * std::size_t(C) + std::size_t(c);
             if (k < L && std::isfinite(noise_.sigma[at])) {   // the first pass's power-term windows
                 const double sv = model[kc], m = ref_.power[at], z = (m - sv) / noise_.sigma[at];
-                out.chi2_power += z * z;
-                if (keep_terms) out.terms.push_back(float(z * z));
-                out.rel_sq += (m - sv) * (m - sv) / (m * m);
-                ++out.n_power;
+                chi2_power += z * z;
+                if (keep_terms) terms.push_back(float(z * z));
+                rel_sq += (m - sv) * (m - sv) / (m * m);
+                ++n_power;
             }
             if (!std::isnan(missing[kc])) {
                 const double mo = missing_[at], ms = missing[kc];
                 const int n = int(nominal_begin_[kc + 1] - nominal_begin_[kc]);
                 const double mbar = 0.5 * (mo + ms);
                 const double v = std::max(mbar * (1 - mbar), 1.0 / n) / n;   // binomial, floored at one beam
-                out.chi2_missing += (mo - ms) * (mo - ms) / v;
-                if (keep_terms) out.terms.push_back(float((mo - ms) * (mo - ms) / v));
-                ++out.n_missing;
+                chi2_missing += (mo - ms) * (mo - ms) / v;
+                if (keep_terms) terms.push_back(float((mo - ms) * (mo - ms) / v));
+                ++n_missing;
             }
         }
-        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
-            const float z2 = geo.range_z2[i];
-            out.chi2_range += z2;
-            ++out.n_range;
-            if (keep_terms) out.terms.insert(out.terms.end(), std::size_t(kTermsPerIndependentValue), z2);
-        }
+        const std::uint32_t r0 = range_begin_[std::size_t(k)], r1 = range_begin_[std::size_t(k) + 1];
+        for (std::uint32_t i = r0; i < r1; ++i) chi2_range += geo.range_z2[i];
+        n_range += long(r1 - r0);
+        if (keep_terms)
+            for (std::uint32_t i = r0; i < r1; ++i) terms.insert(terms.end(), std::size_t(kTermsPerIndependentValue), geo.range_z2[i]);
     }
+    out.chi2_power = chi2_power, out.chi2_missing = chi2_missing, out.chi2_range = chi2_range, out.rel_sq = rel_sq;
+    out.n_power = n_power, out.n_missing = n_missing, out.n_range = n_range;
 }
 
 std::vector<Score> Problem::evaluate(std::span<const Model> models, const std::vector<float> &albedo, const std::vector<char> &fit,
