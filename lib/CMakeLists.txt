@@ -46,6 +46,7 @@ add_library(fitmat_core
   fitmat/model/bsdf.cpp
   fitmat/model/material.cpp
   fitmat/engine/layout.cpp
+  fitmat/engine/ray_hits.cpp
   fitmat/engine/engine.cpp
   fitmat/bench/bench.cpp
   fitmat/fit/grid_search.cpp
@@ -107,10 +108,10 @@ target_sources(fitmat_core PRIVATE $<TARGET_OBJECTS:fitmat_kernel_simd> $<TARGET
 # -ffast-math: it tests its inputs for NaN and infinity).
 set_source_files_properties(fitmat/simulate/evaluate_hits.cpp PROPERTIES COMPILE_OPTIONS
   "-fno-trapping-math;-fno-math-errno;-ffp-contract=off;$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
-# The cpu engine's trace computes each sub-ray's terms vectorised over sub-rays, with the
-# scalar code's IEEE operations (no contraction, no fast-math): a layout's trace is a
-# diagnosis's largest cost per geometry.
-set_source_files_properties(fitmat/engine/cpu/cpu_engine.cpp PROPERTIES COMPILE_OPTIONS
+# The rays' hits (ray_hits.cpp) and the cpu engine's per-sub-ray terms are vectorised over
+# the rays, with the scalar code's IEEE operations (no contraction, no fast-math): a new
+# geometry's layout and trace are a diagnosis's largest costs.
+set_source_files_properties(fitmat/engine/ray_hits.cpp fitmat/engine/cpu/cpu_engine.cpp PROPERTIES COMPILE_OPTIONS
   "-fno-trapping-math;-fno-math-errno;-ffp-contract=off;$<$<BOOL:${FITMAT_NATIVE}>:-march=native;-mprefer-vector-width=256>")
 # The Vulkan engine's copy of the grids out of the device's layout transposes them in AVX
 # registers where the machine has them (fitmat/engine/lanes.h).

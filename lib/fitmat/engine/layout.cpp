@@ -1,4 +1,5 @@
 #include <fitmat/engine/layout.h>
+#include <fitmat/engine/ray_hits.h>
 #include <fitmat/core/error.h>
 #include <fitmat/grid/intensity_grid.h>
 
@@ -169,17 +170,31 @@ CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const G
     // Found as (cell, entry) pairs, then laid out by cell, each cell's in the order found.
     std::vector<std::pair<int, CellRows::Entry>> found;
     const std::vector<char> *left_out = std::size_t(k) < o.left_out_beams.size() ? &o.left_out_beams[std::size_t(k)] : nullptr;
+    // The raster's beams against the mesh, all at once (ray_hits.h).
+    std::vector<std::uint32_t> tested;
+    std::vector<glm::dvec3> dirs;
     for (size_t r = 0; r < L.raster.size(); ++r) {
         if (left_out && r < left_out->size() && (*left_out)[r]) continue;
-        glm::dvec3 d = rot * glm::dvec3(L.raster[r]);
-        kernel::MeshHit h = kernel::no_hit();
-        for (const auto &tri : L.mesh.triangles) h = kernel::hit_triangle(tri, glm::vec3(origin), glm::vec3(d), h);
-        if (h.t < 0 || h.surface != 0) continue;
-        glm::dvec3 p = origin + double(h.t) * d;
+        tested.push_back(static_cast<std::uint32_t>(r));
+        dirs.push_back(rot * glm::dvec3(L.raster[r]));
+    }
+    RayHits hits;
+    hits.resize(int(tested.size()));
+    for (std::size_t q = 0; q < tested.size(); ++q) {
+        const glm::vec3 d(dirs[q]);
+        hits.dx[q] = d.x, hits.dy[q] = d.y, hits.dz[q] = d.z;
+    }
+    hit_mesh(L.mesh.triangles, glm::vec3(origin), int(tested.size()), hits);
+    for (std::size_t i = 0; i < tested.size(); ++i) {
+        const std::size_t r = tested[i];
+        const glm::dvec3 &d = dirs[i];
+        const float ht = hits.t[i];
+        if (ht < 0 || hits.surface[i] != 0) continue;
+        glm::dvec3 p = origin + double(ht) * d;
         glm::dvec2 uv(p.x, p.y);
         bool reaches = false;
         for (double z : offsets) {
-            glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+            glm::dvec3 q = origin + (double(ht) + z * sigma_r) * d;
             reaches |= spec.roi.contains({q.x, q.y});
         }
         if (!reaches && !o.all_beams) continue;
@@ -187,7 +202,7 @@ CellRows step_rows(const Layout &L, StepPart &part, const Experiment &e, const G
         part.beam_raster.push_back(static_cast<std::uint32_t>(r));
         part.beam_hit_uv.push_back(glm::vec2(uv));
         for (double z : offsets) {
-            glm::dvec3 q = origin + (double(h.t) + z * sigma_r) * d;
+            glm::dvec3 q = origin + (double(ht) + z * sigma_r) * d;
             glm::dvec2 at(q.x, q.y);
             if (!spec.roi.contains(at)) continue;
             int ju[2], iv[2];
