@@ -3,6 +3,7 @@
 #include <fitmat/bench/bench.h>
 #include <fitmat/engine/engine.h>
 #include <fitmat/engine/lanes.h>
+#include <fitmat/engine/ray_hits.h>
 #include <fitmat/engine/vulkan/context.h>
 #include <fitmat/simulate/evaluate_hits.h>
 #include <fitmat/fit/grid_search.h>
@@ -20,6 +21,7 @@
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <random>
 
@@ -992,4 +994,45 @@ TEST_CASE("a separable factor table gives the grids of its expanded values on ev
     int changed = 0;
     for (std::size_t i = 0; i < a.power.size(); ++i) changed += std::isfinite(a.power[i]) && std::abs(a.power[i] - f.power[i]) > 1e-3f * f.power[i];
     CHECK(changed > 1000);
+}
+
+TEST_CASE("batched ray tests give the scalar hit_triangle's hits bit for bit, misses and grazing rays included") {
+    // A plate and a second, tilted quad in front of part of it, so that nearer hits replace
+    // farther ones; rays from one origin towards every side, through the shared diagonal,
+    // parallel to the plate and away from it.
+    Mesh mesh = Mesh::plate(Roi{{0, 0}, {0.08, 0.08}}, 0.01);
+    mesh.add_quad({-0.02, -0.02, 0.01}, {0.03, 0, 0.005}, {0, 0.03, 0}, {0, 0}, {1, 0}, {0, 1}, 1);
+    const glm::vec3 o(0.01f, -0.005f, 0.8f);
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<float> u(-0.07f, 0.07f);
+    std::vector<glm::vec3> dirs;
+    for (int i = 0; i < 4000; ++i) dirs.push_back(glm::normalize(glm::vec3(u(rng), u(rng), 0) - o));
+    for (int i = 0; i < 200; ++i) {
+        const float t = float(i) / 199;   // along the plate's diagonal, where its two triangles meet
+        dirs.push_back(glm::normalize(glm::vec3(-0.05f + 0.1f * t, -0.05f + 0.1f * t, 0) - o));
+    }
+    dirs.push_back({1, 0, 0});   // parallel to the plate
+    dirs.push_back({0, 0, 1});   // away from it
+    RayHits h;
+    h.resize(int(dirs.size()));
+    for (std::size_t i = 0; i < dirs.size(); ++i) h.dx[i] = dirs[i].x, h.dy[i] = dirs[i].y, h.dz[i] = dirs[i].z;
+    hit_mesh(mesh.triangles, o, int(dirs.size()), h);
+    int hits = 0, second = 0;
+    for (std::size_t i = 0; i < dirs.size(); ++i) {
+        MeshHit ref = no_hit();
+        for (const auto &tri : mesh.triangles) ref = hit_triangle(tri, o, dirs[i], ref);
+        INFO("ray " << i);
+        REQUIRE(std::memcmp(&ref.t, &h.t[i], sizeof(float)) == 0);
+        CHECK(std::memcmp(&ref.u, &h.u[i], sizeof(float)) == 0);
+        CHECK(std::memcmp(&ref.v, &h.v[i], sizeof(float)) == 0);
+        CHECK(std::memcmp(&ref.cos_theta, &h.cos_theta[i], sizeof(float)) == 0);
+        CHECK(std::memcmp(&ref.sin2_theta, &h.sin2_theta[i], sizeof(float)) == 0);
+        CHECK(ref.surface == h.surface[i]);
+        hits += ref.t >= 0;
+        second += ref.t >= 0 && ref.surface == 1;
+    }
+    // The case covers hits on both surfaces and misses.
+    CHECK(hits > 2000);
+    CHECK(second > 100);
+    CHECK(hits < int(dirs.size()));
 }
