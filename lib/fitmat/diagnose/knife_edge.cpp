@@ -282,31 +282,46 @@ private:
         q = yy - 2 * (A * yf + B * yg) + A * A * ff + 2 * A * B * fg + B * B * gg;
         g[0] = 2 * (A * ff + B * fg - yf), g[1] = 2 * (A * fg + B * gg - yg);
         h[0] = 2 * ff, h[1] = 2 * fg, h[2] = 2 * gg;
-        // A term depends on its (F, c) alone, and the clipped returns deep on the plate
-        // (F = 1) of one step's side, all at its ceiling, come in runs: a run's later terms
-        // reuse the first's values, added in the same order.
-        float last_F = std::numeric_limits<float>::quiet_NaN(), last_c = last_F;
-        bool last_counts = false;
-        double log_term = 0, d1 = 0, d2 = 0;
+        // A term depends on its (F, c) alone: a step side's clipped returns all read its
+        // ceiling, and those further than 8 footprint sigmas from the edge have F exactly 1
+        // or 0. The last few (F, c) seen keep their values, reused for the terms that repeat
+        // them, each added in its place.
+        struct Term {
+            float F, c;
+            bool counts;
+            double log_term, d1, d2;
+        };
+        constexpr int kKept = 4;
+        Term kept[kKept];
+        int n_kept = 0, next = 0;
         for (const Cens &c : cens) {
             if (c.how == kLost) continue;   // no term (Sums, above)
             const double F = double(c.F), G = 1 - F;
-            if (!(c.F == last_F && c.c == last_c)) {
-                last_F = c.F, last_c = c.c;
+            const Term *t = nullptr;
+            for (int i = 0; i < n_kept; ++i)
+                if (kept[i].F == c.F && kept[i].c == c.c) t = &kept[i];
+            if (!t) {
+                Term fresh{c.F, c.c, false, 0, 0, 0};
                 const double mu = A * F + B * G;
                 const double sc = sigma_rel * double(c.c) + 1e-12, z = (mu - double(c.c)) / sc;   // at or above c
-                last_counts = !(z > 8);   // else P = 1 - 6e-16: no term
-                if (!last_counts) continue;
-                const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
-                const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
-                log_term = -2 * s2 * std::log(P);
-                d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
-                d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
+                fresh.counts = !(z > 8);   // else P = 1 - 6e-16: no term
+                if (fresh.counts) {
+                    const double P = kStray + (1 - kStray) * 0.5 * std::erfc(-z / std::sqrt(2.0));
+                    const double lambda = (1 - kStray) * std::exp(-0.5 * z * z) / std::sqrt(2 * M_PI) / P;
+                    fresh.log_term = -2 * s2 * std::log(P);
+                    fresh.d1 = -2 * s2 * lambda / sc;                                        // dQ / dmu
+                    fresh.d2 = 2 * s2 * std::max(0.0, lambda * (lambda + z)) / (sc * sc);   // its curvature, kept >= 0
+                }
+                Term *slot = &kept[next];   // the oldest once all are in use
+                if (n_kept < kKept) slot = &kept[n_kept++];
+                else next = (next + 1) % kKept;
+                *slot = fresh;
+                t = slot;
             }
-            if (!last_counts) continue;
-            q += log_term;
-            g[0] += d1 * F, g[1] += d1 * G;
-            h[0] += d2 * F * F, h[1] += d2 * F * G, h[2] += d2 * G * G;
+            if (!t->counts) continue;
+            q += t->log_term;
+            g[0] += t->d1 * F, g[1] += t->d1 * G;
+            h[0] += t->d2 * F * F, h[1] += t->d2 * F * G, h[2] += t->d2 * G * G;
         }
     }
     // Projected Newton with backtracking, the levels >= 0 (powers): in (A, B), or where `dir`
