@@ -4,7 +4,7 @@
     studies/performance.py [--fitmat PATH] [--json studies/results/bench.json] [--from JSON] [--rounds N]
 
 Runs `FITMAT bench --json JSON` (every backend, the grid search, the per-hit evaluation and the
-diagnosis), then replaces the block between `<!-- bench -->` and `<!-- end bench -->` in
+diagnoses) on every core (OMP_NUM_THREADS, if set, says how many), then replaces the block between `<!-- bench -->` and `<!-- end bench -->` in
 docs/performance.md by tables made from that JSON, naming the machine, the commit and the command.
 With --from, no bench runs: the block is made from an existing JSON. Needs the machine to itself:
 the scalar baseline runs on one thread, and load beside it moves every ratio.
@@ -88,13 +88,21 @@ def main():
         if subprocess.run(["git", "-C", ROOT, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
                           text=True).stdout.strip():
             ran += " with uncommitted changes"
-        subprocess.run([common.fitmat(a.fitmat), "bench", "--rounds", str(a.rounds), "--json", a.json], check=True)
+        # Every core, unless OMP_NUM_THREADS says otherwise: common.fitmat() runs a study's
+        # fitmat on one thread, for studies that run two at a time.
+        threads = os.environ.get("OMP_NUM_THREADS", str(os.cpu_count() or 1))
+        fitmat = common.fitmat(a.fitmat)
+        subprocess.run([fitmat, "bench", "--rounds", str(a.rounds), "--json", a.json], check=True,
+                       env=dict(os.environ, OMP_NUM_THREADS=threads))
     with open(a.json, encoding="utf-8") as f:
         j = json.load(f)
     if ran is not None:
         j["commit"] = ran
+        j["omp_threads"] = int(threads)
         common.write_json(a.json, j)
     commit = j.get("commit", "unknown")
+    if "omp_threads" in j:
+        command = f"OMP_NUM_THREADS={j['omp_threads']} {command}"
     with open(DOC, encoding="utf-8") as f:
         doc = f.read()
     if BEGIN not in doc or END not in doc:
