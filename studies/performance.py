@@ -4,8 +4,9 @@
     studies/performance.py [--fitmat PATH] [--json studies/results/bench.json] [--from JSON] [--rounds N]
 
 Runs `FITMAT bench --json JSON` (every backend, the grid search, the per-hit evaluation and the
-diagnoses) on every core (OMP_NUM_THREADS, if set, says how many), then replaces the block between `<!-- bench -->` and `<!-- end bench -->` in
-docs/performance.md by tables made from that JSON, naming the machine, the commit and the command.
+diagnoses) on every core (OMP_NUM_THREADS, if set, says how many), then replaces the block between
+`<!-- bench -->` and `<!-- end bench -->` in docs/performance.md by tables made from that JSON,
+naming the machine, the commit and the command.
 With --from, no bench runs: the block is made from an existing JSON. Needs the machine to itself:
 the scalar baseline runs on one thread, and load beside it moves every ratio.
 """
