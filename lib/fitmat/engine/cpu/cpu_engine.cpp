@@ -1,9 +1,8 @@
 #include "cpu_kernels.h"
 
-#include <fitmat/engine/ray_hits.h>
-
 #include <fitmat/core/error.h>
 #include <fitmat/core/limits.h>
+#include <fitmat/engine/ray_hits.h>
 
 #include <omp.h>
 
