@@ -19,6 +19,7 @@ struct PhysicalOptions {
     // gain is the noise it fits, well under 1 % on the synth library (docs/method.md).
     double min_lobe_gain = 0.02;
     int budget = 60;                // Nelder-Mead evaluations per refinement
+    bool operator==(const PhysicalOptions &) const = default;
 };
 
 // How fit_physical_base chose (fit.json's bases.physical.fitted).

@@ -22,6 +22,7 @@ RelativeScale::Try fit_at(Problem &P, double scale, const Corrections *correctio
     Model sensor = datasheet_model(P);
     if (corrections) sensor.apply(*corrections);
     PhysicalFitReport &how = fitted.report;
+    fitted.options = options;
     const PhysicalBase b = fitted.base = fit_physical_base(P, sensor, options, &how);
     RelativeScale::Try t;
     t.scale = scale;

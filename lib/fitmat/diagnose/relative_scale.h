@@ -42,12 +42,13 @@ struct ScaledScan {
     std::unique_ptr<Dataset> dataset;
     std::unique_ptr<Problem> problem;
     RelativeScale scale;
-    // The physical base fitted at the chosen K while choosing it, with the options and the
-    // corrections the choice was made under (scale_scan: none; rescale_corrected: its own),
-    // where that fit is what a fit would make at that K; empty for a calibrated scan.
+    // The physical base fitted at the chosen K while choosing it, under the corrections the
+    // choice was made under (scale_scan: none; rescale_corrected: its own) and `options`;
+    // empty for a calibrated scan.
     struct Fitted {
         PhysicalBase base;
         PhysicalFitReport report;
+        PhysicalOptions options;
     };
     std::optional<Fitted> fitted;
 };

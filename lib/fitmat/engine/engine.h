@@ -28,6 +28,7 @@ struct FactorTable {
     float at(int cell, int row) const {
         return separable() ? float(cell_scale[std::size_t(cell)] * row_scale[std::size_t(row)]) : values[std::size_t(cell) * std::size_t(rows) + std::size_t(row)];
     }
+    bool operator==(const FactorTable &) const = default;
 };
 // The table's cells x rows values, whichever form it has.
 std::vector<float> expanded_values(const FactorTable &table);

@@ -47,14 +47,10 @@ FittedScan fit_scan(const Dataset &d, FitOptions f, bool run_diagnosis, bool cor
         // The sensor and geometry the physical model is fitted under: the diagnosis
         // baseline's (the datasheet's ceiling, the survivors' speckle bias), and the
         // corrections the fit applies. The K's choice fitted it so already where it ran
-        // under those corrections and these options (the diagnosis's own: none, and the
-        // defaults).
-        const diagnose::PhysicalOptions defaults;
-        const bool diagnosed = r.diagnosis.diagnosed();
-        const auto &chosen = again || !diagnosed ? own.fitted : r.diagnosis.scaled.fitted;
-        const bool as_chosen = again || (f.corrections.effects.empty() &&
-                                         (!diagnosed || (po.classic_diffuse == defaults.classic_diffuse && po.folds == defaults.folds)));
-        if (as_chosen && chosen) {
+        // under those corrections (rescale_corrected's: the fit's; scale_scan's: none) and
+        // these options.
+        const auto &chosen = again || !r.diagnosis.diagnosed() ? own.fitted : r.diagnosis.scaled.fitted;
+        if (chosen && chosen->options == po && (again || f.corrections.effects.empty())) {
             f.physical = chosen->base;
             f.physical_report = chosen->report;
         } else {

@@ -204,10 +204,6 @@ const float *compute_subray_weights(const TracedLayout &T, const FactorTable *f,
     return out.data();
 }
 
-bool same_table(const FactorTable &a, const FactorTable &b) {
-    return a.cells == b.cells && a.rows == b.rows && a.values == b.values && a.cell_scale == b.cell_scale && a.row_scale == b.row_scale;
-}
-
 // The same, kept for the last kKeptWeights (layout, table) pairs each calling thread used: a
 // fit's Nelder-Mead calls the engine again and again with one layout and one albedo's table.
 // A layout's id names its rays for good (make_layout), and the table is compared whole,
@@ -225,7 +221,7 @@ const float *subray_weights(const Layout &L, const TracedLayout &T, const Factor
     ++clock;
     Kept *slot = &kept[0];
     for (Kept &k : kept) {
-        if (k.layout == L.id && L.id != 0 && k.weights.size() == T.geometry.size() && same_table(k.table, *f)) {
+        if (k.layout == L.id && L.id != 0 && k.weights.size() == T.geometry.size() && k.table == *f) {
             k.used = clock;
             return k.weights.data();
         }
