@@ -12,6 +12,7 @@
 #include <algorithm>
 #include <array>
 #include <exception>
+#include <functional>
 #include <map>
 #include <numeric>
 #include <optional>
@@ -514,20 +515,45 @@ double jackknife(const std::vector<std::vector<double>> &fx, std::size_t i) {
 // (a MERL alumina oxide with a hidden -1.5 deg offset: +0.45 deg).
 bool shape_searched(const Effect &e) { return e.name == "angle_offset" || e.name == "holder_tilt"; }
 
-// The free shape's search: a grid of this spacing over the parameter's range, then two
-// finer grids of a quarter of the spacing each, +-3 points around the best.
+// The free shape's search for an offset or a tilt: a grid of this spacing over the
+// parameter's range, then two finer grids of a quarter of the spacing each, +-3 points
+// around the best.
 constexpr double kShapeCoarseDeg = 0.5;
+
+// A threshold's search under the free shape: about the base family's value, every 30 digits
+// of the paper's law (eq. 1: 13 % in power) out to 240, then two finer grids of a quarter of
+// the spacing each, +-3 points around the best.
+constexpr double kThresholdStepDigits = 30, kThresholdReachDigits = 240;
+
+// One parameter searched under the free shape (shape_search): how a value enters the model,
+// the value at which the effect is absent (the held-out gain's reference), the first grid,
+// the finer grids' spacings, the parameter's range and the uncertainty's floor.
+struct ShapeGrid {
+    std::string parameter;
+    std::function<void(Model &, double)> set;
+    double null_value = 0;
+    std::vector<double> coarse;
+    std::vector<double> finer;
+    double lo = 0, hi = 0, floor = 0;
+};
+
+ShapeGrid geometry_grid(const Effect &e) {
+    const Parameter &par = e.parameters[0];
+    ShapeGrid g{par.name, [&e](Model &m, double v) { e.set(m, std::vector<double>{v}); }, 0.0, {}, {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16},
+                par.lo, par.hi, kShapeCoarseDeg / 32};
+    for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) g.coarse.push_back(v);
+    return g;
+}
 
 // Nested k-fold: per value, the free shape and the albedo are fitted on each fold's training
 // steps (free_shape_folds); each fold then takes the value its training steps score best and
-// is scored on its own steps at that value, against the same at the null value (0). So the
+// is scored on its own steps at that value, against the same at the null value. So the
 // held-out gain includes the choice of the value, as a fold's refit includes its knobs.
 // The uncertainty is the larger of the folds' jackknife and the profile's: half the span of
 // the values whose chi^2 over all steps lies within 4 phi of the best (one unit of -2 ln L,
 // Score::chi2), the training sums standing for it (each step counted K - 1 times).
-ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const std::vector<float> &albedo, int K) {
+ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, const std::vector<float> &albedo, int K) {
     const auto t0 = Clock::now();
-    const Parameter &par = e.parameters[0];
     struct Point {
         double v;
         std::vector<Problem::ShapeFold> folds;
@@ -535,12 +561,12 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
     };
     std::vector<Point> pts;
     // The values not yet searched, each searched on its own (in parallel where the engine
-    // allows it: every value is a geometry of its own, and its folds' free shapes a string of
-    // small simulations), kept in the order given.
-    auto at = [&](const std::vector<double> &values) {
+    // allows it: every value of a geometry is a geometry of its own, and its folds' free
+    // shapes a string of small simulations), kept in the order given.
+    auto at = [&](const std::vector<double> &values, bool clamp) {
         std::vector<double> todo;
         for (double v : values) {
-            v = std::clamp(v, par.lo, par.hi);
+            if (clamp) v = std::clamp(v, grid.lo, grid.hi);
             auto near = [v](double w) { return std::abs(w - v) < 1e-9; };
             if (std::none_of(pts.begin(), pts.end(), [&](const Point &p) { return near(p.v); }) && std::none_of(todo.begin(), todo.end(), near))
                 todo.push_back(v);
@@ -548,28 +574,28 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
         std::vector<Point> got(todo.size());
         each(P, int(todo.size()), [&](int i) {
             Model m = cur;
-            e.set(m, std::vector<double>{todo[std::size_t(i)]});
+            grid.set(m, todo[std::size_t(i)]);
             Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
             for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
             got[std::size_t(i)] = std::move(p);
         });
         for (auto &p : got) pts.push_back(std::move(p));
     };
+    // The null value first (it may lie outside the range: no threshold at all).
     auto best_all = [&]() {
         return std::min_element(pts.begin(), pts.end(), [](const Point &a, const Point &b) { return a.train_chi2 < b.train_chi2; })->v;
     };
-    std::vector<double> coarse = {0.0};
-    for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) coarse.push_back(v);
-    at(coarse);
-    for (double step : {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16}) {
+    at({grid.null_value}, false);
+    at(grid.coarse, true);
+    for (double step : grid.finer) {
         const double b = best_all();
         std::vector<double> around;
         for (int i = -3; i <= 3; ++i)
             if (i != 0) around.push_back(b + i * step);
-        at(around);
+        at(around, true);
     }
     ShapeSearch out;
-    out.parameter = par.name;
+    out.parameter = grid.parameter;
     out.points = int(pts.size());
     out.value = best_all();
     std::vector<float> before, after;
@@ -599,7 +625,7 @@ ShapeSearch shape_search(Problem &P, const Effect &e, const Model &cur, const st
         if ((p.train_chi2 - b.train_chi2) / double(K - 1) <= 4 * phi) lo = std::min(lo, p.v), hi = std::max(hi, p.v);
     std::vector<std::vector<double>> fx;
     for (double v : out.fold_values) fx.push_back({v});
-    out.uncertainty = std::max({(hi - lo) / 2, kShapeCoarseDeg / 32, jackknife(fx, 0)});
+    out.uncertainty = std::max({(hi - lo) / 2, grid.floor, jackknife(fx, 0)});
     out.seconds = since(t0);
     return out;
 }
@@ -665,6 +691,7 @@ private:
     bool stage(int n);   // false when no candidate passes
     Trial try_searched(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs);
     Trial try_fitted(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs, int n);
+    ShapeSearch threshold_under_shape(const Trial &family);
     std::vector<const Trial *> ranked(const std::vector<Trial> &trials) const;
     std::vector<double> uncertainty(const Trial &t, const Stage &cur);
     const Trial *pick(const std::vector<const Trial *> &ranked, const Stage &cur, int n, std::vector<double> &pick_uncertainty,
@@ -892,11 +919,21 @@ bool Selection::stage(int n) {
     std::map<const Trial *, FreeShapeTest> shape_tests;
     const Trial *p = pick(ranked(trials), cur, n, u, shape_tests);
     record(trials, p, cur, n, shape_tests);
+    std::optional<ShapeSearch> threshold_search;
+    if (p && p->e->name == "detection_threshold") {
+        say("stage " + std::to_string(n) + ": detection_threshold under a free angular shape", 1.0);
+        threshold_search = threshold_under_shape(*p);
+        const double dt = p->fit.model.threshold_digits - threshold_search->value;
+        u[0] = std::sqrt(u[0] * u[0] + dt * dt / 2);
+        for (auto &c : out.candidates)
+            if (c.stage == n && c.kept) c.free_shape = FreeShape{std::nullopt, *threshold_search, true};
+    }
     out.timing.push_back({"stage " + std::to_string(n), since(ts)});
     if (!p) return false;
     if (revises_instead(*p, cur, n, ts)) return true;
     out.stages.push_back(make_stage(p->e->name, p->fit, p->held, 0, ts));
     out.findings.push_back(finding(*p, cur, u, shape_tests));
+    if (threshold_search) out.findings.back().free_shape = FreeShape{std::nullopt, *threshold_search, true};
     if (p->e->geometric) refit_family_under_geometry(*p, n);
     return true;
 }
@@ -909,7 +946,7 @@ Trial Selection::try_searched(const Effect &e, const Stage &cur, const std::vect
     const auto key = std::make_tuple(e.name, cur.model.threshold_digits, cur.model.noise_digits, cur.model.ceiling_digits,
                                      cur.model.offset_deg, cur.model.tilt_deg, cur.model.divergence_mrad);
     auto seen = searched.find(key);
-    if (seen == searched.end()) seen = searched.emplace(key, shape_search(P, e, cur.model, cur.albedo, K)).first;
+    if (seen == searched.end()) seen = searched.emplace(key, shape_search(P, geometry_grid(e), cur.model, cur.albedo, K)).first;
     ShapeSearch ss = seen->second;
     Model start = cur.model;
     e.set(start, std::vector<double>{ss.value});
@@ -926,6 +963,26 @@ Trial Selection::try_searched(const Effect &e, const Stage &cur, const std::vect
     // shape's.
     const double gain = 1 - h.rms / cur.heldout_rms, z = ss.z, in_gain = 1 - g.score.rms() / cur.in_sample.rms();
     return {&e, std::move(g), std::move(h), gain, in_gain, dbic, z, since(tc), std::move(ss)};
+}
+
+// A threshold, once picked, searched again under the free shape (shape_search, the noise
+// held at the family's). The family's threshold is where the family's predicted power near it
+// meets the data, and a real shape in no family puts that power off, and the threshold with
+// it (a MERL black phenolic with a hidden 1940-digit threshold: 1764 +- 40 under the family,
+// 1931 under the free shape). The free shape's own fit near the vanishing angle is no better
+// in general (a MERL specular yellow phenolic, 1960 hidden: 1897 under the family, 1865
+// under the free shape), so neither value is preferred: the finding keeps the family's, in
+// whose model its gain was measured, and the two models' difference dT enters its
+// uncertainty as a model-form error of dT / sqrt 2 in each.
+ShapeSearch Selection::threshold_under_shape(const Trial &family) {
+    const Effect &e = *family.e;
+    const double unit = std::log(1.00422) / P.evidence().ln_base;   // a digit of the paper's law, in this law's
+    const auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
+    const double t = family.fit.model.threshold_digits;
+    ShapeGrid grid{e.parameters[0].name, [](Model &m, double v) { m.threshold_digits = v; }, -1e30, {},
+                   {kThresholdStepDigits * unit / 4, kThresholdStepDigits * unit / 16}, lo, hi, kThresholdStepDigits * unit / 32};
+    for (double d = -kThresholdReachDigits; d <= kThresholdReachDigits + 1e-9; d += kThresholdStepDigits) grid.coarse.push_back(t + d * unit);
+    return shape_search(P, grid, family.fit.model, family.fit.albedo, K);
 }
 
 // Every other candidate: fitted under the base family, from its own starts.
