@@ -220,11 +220,13 @@ struct Sums {
     // (every return on one side).
     bool levels(double &A, double &B) const {
         double q = 0;
-        return solve(A, B, q);
+        return solve(A, B, q, tie);
     }
-    double sse() const {
+    double sse() const { return sse_tied(tie); }
+    // The sse with the levels tied by `t` instead (-1: both free).
+    double sse_tied(double t) const {
         double A = 0, B = 0, q = 0;
-        return solve(A, B, q) ? q : const_sse();
+        return solve(A, B, q, t) ? q : const_sse();
     }
     double const_sse() const {
         if (cens.empty()) return n ? std::max(0.0, yy - y * y / wsum) : 0.0;
@@ -235,19 +237,19 @@ struct Sums {
     }
 
 private:
-    bool solve(double &A, double &B, double &q) const {
+    bool solve(double &A, double &B, double &q, double t) const {
         A = B = 0;
-        if (tie >= 0) {
-            // The levels tied, B = tie A: one level, the plate's.
-            const double dir[2] = {1, tie}, hh = ff + 2 * tie * fg + tie * tie * gg;
-            double a = hh > 0 ? std::max(0.0, (yf + tie * yg) / hh) : (cens.empty() ? 0.0 : double(cens.front().c));
+        if (t >= 0) {
+            // The levels tied, B = t A: one level, the plate's.
+            const double dir[2] = {1, t}, hh = ff + 2 * t * fg + t * t * gg;
+            double a = hh > 0 ? std::max(0.0, (yf + t * yg) / hh) : (cens.empty() ? 0.0 : double(cens.front().c));
             if (cens.empty()) {
                 if (!(hh > 0)) return false;
-                q = std::max(0.0, yy - a * (yf + tie * yg));
+                q = std::max(0.0, yy - a * (yf + t * yg));
             } else {
                 newton(&a, nullptr, dir, q);
             }
-            A = a, B = tie * a;
+            A = a, B = t * a;
             return true;
         }
         const double det = ff * gg - fg * fg;
@@ -370,6 +372,10 @@ double plate_share(double x, double s, double divergence_mrad) {
     return 0.5 * std::erfc(z / std::sqrt(2.0));
 }
 
+// Whether a step's levels take the tied ratio: a side of its window with fewer than two read
+// returns.
+bool takes_tie(const Sums &s) { return s.plate_read < 2 || s.beyond_read < 2; }
+
 // Each step's sums for an edge at `edge` (beyond the ROI's end) and one divergence; with
 // `only`, those of its steps alone (the others stay empty).
 std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int steps, const std::vector<char> *only = nullptr) {
@@ -384,8 +390,13 @@ std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int
     }
     if (p.tie && !p.tie->empty())
         for (int k = 0; k < steps; ++k)
-            if (s[std::size_t(k)].plate_read < 2 || s[std::size_t(k)].beyond_read < 2) s[std::size_t(k)].tie = (*p.tie)[std::size_t(k)];
+            if (takes_tie(s[std::size_t(k)])) s[std::size_t(k)].tie = (*p.tie)[std::size_t(k)];
     return s;
+}
+
+// A step's sse under `tie` (step_sums' rule), given its sums without one and their sse.
+double sse_under(const Sums &s, double untied_sse, const std::vector<double> *tie, int k) {
+    return tie && !tie->empty() && takes_tie(s) ? s.sse_tied((*tie)[std::size_t(k)]) : untied_sse;
 }
 
 // The steps a side can use: both sides of its window populated, and the widest candidate
@@ -410,6 +421,13 @@ EdgeScore score(const Placed &p, double edge, double divergence, const std::vect
     for (std::size_t k = 0; k < use.size(); ++k)
         if (use[k]) e.sse += s[k].sse(), e.const_sse += with_const ? s[k].const_sse() : 0.0, ++e.steps;
     return e;
+}
+
+// refine()'s positions about an edge: kFine_m apart, kFineHalf_m either side.
+std::vector<double> fine_positions(double edge) {
+    std::vector<double> xs;
+    for (double x = edge - kFineHalf_m; x <= edge + kFineHalf_m + 1e-12; x += kFine_m) xs.push_back(x);
+    return xs;
 }
 
 std::vector<double> divergence_grid(double datasheet) {
@@ -485,7 +503,17 @@ private:
     void collect();
     bool find_edges();
     void fit_pose_and_divergence();
-    Table make_table(const std::vector<double> *tie);
+    // One geometry and divergence: each found edge's sums at refine()'s positions about it,
+    // every used step's, and their sse without a tie. A tie changes only the solve of the
+    // steps it applies to, so refine_at() under many ties accumulates the sums once.
+    struct FineSums {
+        std::vector<std::vector<double>> xs;                    // [edge] positions
+        std::vector<std::vector<std::vector<Sums>>> sums;       // [edge][position] per step
+        std::vector<std::vector<std::vector<double>>> untied;   // [edge][position] per step
+    };
+    FineSums fine_sums(const Geometry &geo, double divergence) const;
+    double refine_at(const FineSums &fs, const std::vector<double> *tie) const;
+    std::vector<Table> make_tables(const std::vector<const std::vector<double> *> &ties_list);
     int solve(const Table &tb, const std::vector<double> &w, int only_j, std::vector<int> *pos, double *sse) const;
     void describe_edges(const std::vector<int> &pos);
     void interval();
@@ -511,6 +539,7 @@ private:
     std::vector<double> centre;
     std::vector<long> n_step;
     Table table;
+    std::vector<Table> tables;   // table, then one per kTieShifts where levels are tied
 };
 
 KnifeEdge EdgeFit::run() {
@@ -532,7 +561,14 @@ KnifeEdge EdgeFit::run() {
     centre.assign(found.size(), 0.0);
     refine(g, divergence, &centre);
     n_step.assign(std::size_t(S), 0);
-    table = make_table(nullptr);
+    // The tied ratio's alternatives for the interval share the table's sums.
+    std::vector<std::vector<double>> shifted;
+    if (any_tied)
+        for (double shift : kTieShifts) shifted.push_back(ties(r0 + shift, r1));
+    std::vector<const std::vector<double> *> ties_list = {nullptr};
+    for (const auto &t : shifted) ties_list.push_back(&t);
+    tables = make_tables(ties_list);
+    table = tables.front();
     std::vector<int> pos;
     const std::vector<double> all(std::size_t(S), 1.0);
     out.divergence_mrad = grid[std::size_t(solve(table, all, -1, &pos, nullptr))];
@@ -666,8 +702,7 @@ double EdgeFit::refine(const Geometry &geo, double div, std::vector<double> *whe
     for (std::size_t f = 0; f < found.size(); ++f) {
         Placed p = place(geo, sides[found[f].side]);
         if (tie) p.tie = tie;
-        std::vector<double> xs;
-        for (double x = found[f].edge - kFineHalf_m; x <= found[f].edge + kFineHalf_m + 1e-12; x += kFine_m) xs.push_back(x);
+        const std::vector<double> xs = fine_positions(found[f].edge);
         // Every kRefineStride-th position, then the finest steps beside the best of them: the
         // sse is smooth over a footprint (a quarter of the datasheet's divergence or more).
         std::vector<double> sse;
@@ -675,6 +710,44 @@ double EdgeFit::refine(const Geometry &geo, double div, std::vector<double> *whe
             for (int i : at) sse[std::size_t(i)] = score(p, xs[std::size_t(i)], div, found[f].use).sse;
         });
         if (where) (*where)[f] = b >= 0 && sse[std::size_t(b)] < std::numeric_limits<double>::infinity() ? xs[std::size_t(b)] : found[f].edge;
+        total += b >= 0 ? sse[std::size_t(b)] : std::numeric_limits<double>::infinity();
+    }
+    return total;
+}
+
+EdgeFit::FineSums EdgeFit::fine_sums(const Geometry &geo, double div) const {
+    FineSums fs;
+    for (std::size_t f = 0; f < found.size(); ++f) {
+        Placed p = place(geo, sides[found[f].side]);
+        p.tie = nullptr;
+        fs.xs.push_back(fine_positions(found[f].edge));
+        auto &sums = fs.sums.emplace_back();
+        auto &untied = fs.untied.emplace_back();
+        for (double x : fs.xs.back()) {
+            sums.push_back(step_sums(p, x, div, S, &found[f].use));
+            std::vector<double> u(std::size_t(S), 0.0);
+            for (int k = 0; k < S; ++k)
+                if (found[f].use[std::size_t(k)]) u[std::size_t(k)] = sums.back()[std::size_t(k)].sse();
+            untied.push_back(std::move(u));
+        }
+    }
+    return fs;
+}
+
+// refine()'s total sse (its `where` not kept) from the sums, under `tie`.
+double EdgeFit::refine_at(const FineSums &fs, const std::vector<double> *tie) const {
+    double total = 0;
+    for (std::size_t f = 0; f < found.size(); ++f) {
+        std::vector<double> sse;
+        const int b = coarse_fine_best(int(fs.xs[f].size()), kRefineStride, sse, [&](const std::vector<int> &at) {
+            for (int i : at) {
+                double acc = 0;   // score()'s sum, step by step in order
+                for (int k = 0; k < S; ++k)
+                    if (found[f].use[std::size_t(k)])
+                        acc += sse_under(fs.sums[f][std::size_t(i)][std::size_t(k)], fs.untied[f][std::size_t(i)][std::size_t(k)], tie, k);
+                sse[std::size_t(i)] = acc;
+            }
+        });
         total += b >= 0 ? sse[std::size_t(b)] : std::numeric_limits<double>::infinity();
     }
     return total;
@@ -745,9 +818,10 @@ void EdgeFit::fit_pose_and_divergence() {
         #pragma omp parallel for schedule(dynamic)
         for (int m = 0; m < int(js.size()); ++m) {
             const double d = grid[std::size_t(js[std::size_t(m)])];
+            const FineSums fs = fine_sums(g, d);
             auto q_at = [&](double v) {
                 const std::vector<double> t = ties(v, r1);
-                return refine(g, d, nullptr, &t);
+                return refine_at(fs, &t);
             };
             double at = r0, qa = std::numeric_limits<double>::infinity(), half = 0.5 * std::log(2.0);
             if (round == 0) {
@@ -762,9 +836,10 @@ void EdgeFit::fit_pose_and_divergence() {
         }
         const std::size_t jb = std::size_t(std::min_element(best_q.begin(), best_q.end()) - best_q.begin());
         divergence = grid[std::size_t(js[jb])], r0 = best_r0[jb];
+        const FineSums fs = fine_sums(g, divergence);
         r1 = argmin(r1s, [&](double v) {
             const std::vector<double> t = ties(r0, v);
-            return refine(g, divergence, nullptr, &t);
+            return refine_at(fs, &t);
         });
         for (Side &sd : sides) sd.tie = ties(r0, r1);
     }
@@ -772,20 +847,26 @@ void EdgeFit::fit_pose_and_divergence() {
 }
 
 // Per used edge, step, divergence and fine position about the edge's refined centre, the
-// step's sse; without a tie, also each step's count of terms (n_step).
-EdgeFit::Table EdgeFit::make_table(const std::vector<double> *tie) {
-    Table tb(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0));
+// step's sse: one table per entry of ties_list (nullptr: the sides' own tie), from the same
+// sums; also each step's count of terms (n_step).
+std::vector<EdgeFit::Table> EdgeFit::make_tables(const std::vector<const std::vector<double> *> &ties_list) {
+    std::vector<Table> tb(ties_list.size(), Table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0)));
     for (std::size_t f = 0; f < found.size(); ++f) {
-        Placed p = place(g, sides[found[f].side]);
-        if (tie) p.tie = tie;
+        const Placed p = place(g, sides[found[f].side]);
+        Placed raw = p;
+        raw.tie = nullptr;
         #pragma omp parallel for schedule(dynamic)
         for (int j = 0; j < J; ++j)
             for (int i = 0; i < I; ++i) {
-                std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S, &found[f].use);
-                for (int k = 0; k < S; ++k)
-                    if (found[f].use[std::size_t(k)]) tb[f][(std::size_t(k) * J + j) * I + i] = s[std::size_t(k)].sse();
+                const std::vector<Sums> s = step_sums(raw, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S, &found[f].use);
+                for (int k = 0; k < S; ++k) {
+                    if (!found[f].use[std::size_t(k)]) continue;
+                    const Sums &q = s[std::size_t(k)];
+                    const double untied = q.sse();
+                    for (std::size_t t = 0; t < ties_list.size(); ++t)
+                        tb[t][f][(std::size_t(k) * J + j) * I + i] = sse_under(q, untied, ties_list[t] ? ties_list[t] : p.tie, k);
+                }
             }
-        if (tie) continue;
         std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
         for (int k = 0; k < S; ++k)
             if (found[f].use[std::size_t(k)]) n_step[std::size_t(k)] += s[std::size_t(k)].count();
@@ -884,13 +965,6 @@ void EdgeFit::describe_edges(const std::vector<int> &pos) {
 // trade along a valley, and a ratio held at the full data's fit narrows the interval to the
 // grid's one point (test_knife_edge.cpp checks an interval with width).
 void EdgeFit::interval() {
-    std::vector<Table> tables;
-    tables.push_back(table);
-    if (any_tied)
-        for (double shift : kTieShifts) {
-            const std::vector<double> t = ties(r0 + shift, r1);
-            tables.push_back(make_table(&t));
-        }
     std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
     const int blocks = (S + kBlock - 1) / kBlock;
     std::uniform_int_distribution<int> pick(0, blocks - 1);
