@@ -57,6 +57,8 @@ Runner add_diagnose(CLI::App &app) {
                 "must leave out the value without it (offset and tilt 0, the datasheet's beam and max_digits).\n"
                 "angle_offset and holder_tilt are searched under that shape itself ('free_shape' in the JSON), and may\n"
                 "pass where the base family's quasi-BIC at their value also falls by 10, or on a free-shape gain of 15% alone.\n"
+                "A detection_threshold, once named, is searched again under that shape; the finding keeps the family's\n"
+                "value and counts the two models' difference into its uncertainty.\n"
                 "The residuals are every window's power and missing fraction, and every return's range against the\n"
                 "range at which its ray meets the model's plane (up to 70 deg), so a wrong pose shows where the plate is.\n"
                 "beam_divergence is measured on the plate's edges (knife edge: the returns across them, 'beam_width' in\n"

@@ -830,8 +830,11 @@ void Selection::beam_finding() {
     out.stages.push_back(make_stage(kBeamDivergence, f, h, 1, tb));
     held.push_back(kBeamDivergence);
     const Effect &e = find_effect(kBeamDivergence);
-    // The interval on the fit's grid (an eighth of an octave), as a standard error.
-    const double se = std::max((edge.hi_mrad - edge.lo_mrad) / (2 * 1.96), edge.divergence_mrad * (std::exp2(1.0 / 8) - 1) / 2);
+    // The interval as a standard error: its larger side over 1.96, since a percentile interval
+    // need not be centred on the fit (an RGL golden yellow paint, 2.58 mrad hidden: 2.18 mrad,
+    // interval 2.18-2.59), and at least half the fit's grid step (an eighth of an octave).
+    const double se = std::max(std::max(edge.hi_mrad - edge.divergence_mrad, edge.divergence_mrad - edge.lo_mrad) / 1.96,
+                               edge.divergence_mrad * (std::exp2(1.0 / 8) - 1) / 2);
     Finding fnd;
     fnd.effect = e.name;
     fnd.meaning = e.meaning;
