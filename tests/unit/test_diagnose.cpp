@@ -393,6 +393,10 @@ TEST_CASE("diagnosis finds a wider beam beside a turntable offset", "[diagnose][
     REQUIRE(f);
     CHECK(double((*f)["parameters"]["divergence_mrad"]) == Approx(8).epsilon(0.2));   // as the test above
     check_gain(*f);
+    // The standard error covers the bootstrap interval's larger side at 1.96 of it.
+    const double d = (*f)["parameters"]["divergence_mrad"], u = (*f)["uncertainty"]["divergence_mrad"];
+    const double lo = (*f)["evidence"]["interval_mrad"][0], hi = (*f)["evidence"]["interval_mrad"][1];
+    CHECK(1.96 * u >= std::max(hi - d, d - lo) * (1 - 1e-12));
     const auto *o = finding(r.report, "angle_offset");
     REQUIRE(o);
     CHECK(double((*o)["parameters"]["offset_deg"]) == Approx(2).margin(0.5));   // the offset test's tolerance

@@ -135,6 +135,25 @@ TEST_CASE("a holder tilt on a real shape is named through the free shape", "[dia
     CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 2.0) < std::max(0.3, 3 * u));
 }
 
+TEST_CASE("a raised threshold on a real shape lies within the uncertainty that the free shape widens", "[diagnose][offfamily][slow]") {
+    // An RGL napoli paint with a 1696-digit threshold: the family places it 39 digits high
+    // with a standard error of 7 from its curvature and folds; the free shape places it
+    // 11 digits high, and the difference enters the uncertainty (docs/method.md).
+    const double hidden = 1696.4477;
+    Run r = diagnose_measured("measured:rgl-isotropic/colodur_napoli_4f_rgb", 1, {"detection_threshold=1696.4477"});
+    INFO(r.report["findings"].dump());
+    const auto *f = finding(r.report, "detection_threshold");
+    REQUIRE(f);
+    const auto &search = (*f)["free_shape"];
+    REQUIRE(search.value("search", false));
+    CHECK(search["fold_values"].size() == 5);
+    const double t = (*f)["parameters"]["threshold_digits"], u = (*f)["uncertainty"]["threshold_digits"];
+    const double under_shape = search["threshold_digits"];
+    CHECK(u >= std::abs(t - under_shape) / std::sqrt(2.0));
+    // Three standard errors: the rate studies' rule for a threshold placed right.
+    CHECK(std::abs(t - hidden) <= 3 * u);
+}
+
 TEST_CASE("on a 16-bit linear receiver the diagnosis names synth's threshold in the sensor's own readings", "[diagnose][offfamily][slow]") {
     // The engine models any law by an exponential one through its end readings
     // (Sensor::engine_sensor); the threshold's finding gives both. synth's threshold is the
