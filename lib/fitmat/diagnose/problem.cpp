@@ -645,6 +645,8 @@ constexpr int kShapeRows = 360;
 // on the null scans of the measured shapes (grid 8) the held-out chi^2 changed by under
 // 0.1 % from the fourth round to the sixth.
 constexpr int kShapeRounds = 4;
+// Rounds of a linear receiver's free shape before those beside a threshold (free_shape_fold).
+constexpr int kShapeWarmRounds = 3;
 // A window enters s's update while the model expects to lose less than this share of its
 // beams. Beside a threshold the survivors' mean is not linear in s, but the multiplicative
 // update's fixed point is still model = data; leaving out every window short of all its beams
@@ -736,30 +738,8 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
     const double clip = experiment_.sensor.power(m.ceiling_digits - 3 * std::max(1.0, m.noise_digits));
     std::vector<double> s(kShapeRows, 1.0);
     std::vector<float> a = albedo;
-    for (int round = 0; round <= kShapeRounds; ++round) {
-        SimGrids later;
-        if (round > 0) {
-            const FactorTable t = shape_table(a, n, s);
-            ++simulations_;
-            later = engine_.simulate(*geo.layout, {&p, 1}, &t);
-        }
-        const SimGrids &g = round > 0 ? later : first;
-        const std::vector<double> r = profile(g, 0, m, fit);
-        if (round == kShapeRounds) {
-            if (!nonlinear(m)) {
-                score(g, 0, geo, r, use, true, out);
-                if (train) score(g, 0, geo, r, fit, false, *train);
-                return;
-            }
-            for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
-            const FactorTable t2 = shape_table(a, n, s);
-            ++simulations_;
-            const SimGrids g2 = engine_.simulate(*geo.layout, {&p, 1}, &t2);
-            const std::vector<double> ones(std::size_t(C), 1.0);
-            score(g2, 0, geo, ones, use, true, out);
-            if (train) score(g2, 0, geo, ones, fit, false, *train);
-            return;
-        }
+    // One round's update from the grids g of the current s and albedo, r the albedo's profile.
+    auto update = [&](const SimGrids &g, const std::vector<double> &r) {
         for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
         // Row j's least-squares scale q_j = sum w M S / sum w S^2 over the fitted steps'
         // linear windows, each split between the two rows its mean incidence lies between.
@@ -791,7 +771,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
                 s[std::size_t(j)] *= std::clamp(num[std::size_t(j)] / den[std::size_t(j)], 1e-3, 1e3);
                 known.push_back(j);
             }
-        if (known.empty()) continue;
+        if (known.empty()) return;
         for (int j = 0; j < kShapeRows; ++j) {
             if (den[std::size_t(j)] > 0 && num[std::size_t(j)] > 0) continue;
             auto hi = std::lower_bound(known.begin(), known.end(), j);
@@ -808,6 +788,52 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
         const double norm = std::exp(lm / double(known.size()));
         for (double &x : s) x /= norm;
         for (float &x : a) x = float(double(x) * norm);
+    };
+    // Beside a threshold the first rounds fit a linear receiver's free shape: from the flat
+    // start, where a glossy sample's returns lie far below the Lambertian's unit curve, the
+    // model loses most beams and the rows at the vanishing angle hardly move the survivors'
+    // mean, so that rounds with the threshold drifted there and scored a geometry by where
+    // the drift had got to (an MERL colour-changing paint with a hidden 2.2 deg tilt beside a
+    // 1840-digit threshold: the tilt's chi^2 under the free shape jumped by a factor of 5
+    // between values 0.5 deg apart).
+    const bool warm = m.threshold_digits > -1e29;
+    if (warm) {
+        Model lin = m;
+        lin.threshold_digits = -1e30;
+        lin.noise_digits = 0;
+        const ParamSet pl = shape_params(lin);
+        for (int round = 0; round < kShapeWarmRounds; ++round) {
+            const FactorTable t = shape_table(a, n, s);
+            ++simulations_;
+            const SimGrids g = engine_.simulate(*geo.layout, {&pl, 1}, &t);
+            update(g, profile(g, 0, lin, fit));
+        }
+    }
+    for (int round = 0; round <= kShapeRounds; ++round) {
+        SimGrids later;
+        if (round > 0 || warm) {
+            const FactorTable t = shape_table(a, n, s);
+            ++simulations_;
+            later = engine_.simulate(*geo.layout, {&p, 1}, &t);
+        }
+        const SimGrids &g = round > 0 || warm ? later : first;
+        const std::vector<double> r = profile(g, 0, m, fit);
+        if (round == kShapeRounds) {
+            if (!nonlinear(m)) {
+                score(g, 0, geo, r, use, true, out);
+                if (train) score(g, 0, geo, r, fit, false, *train);
+                return;
+            }
+            for (int c = 0; c < C; ++c) a[std::size_t(c)] *= float(r[std::size_t(c)]);
+            const FactorTable t2 = shape_table(a, n, s);
+            ++simulations_;
+            const SimGrids g2 = engine_.simulate(*geo.layout, {&p, 1}, &t2);
+            const std::vector<double> ones(std::size_t(C), 1.0);
+            score(g2, 0, geo, ones, use, true, out);
+            if (train) score(g2, 0, geo, ones, fit, false, *train);
+            return;
+        }
+        update(g, r);
     }
 }
 
