@@ -723,6 +723,7 @@ FactorTable shape_table(const std::vector<float> &albedo, int n, const std::vect
 } // namespace
 
 SimGrids Problem::free_shape_start(const Model &m, const std::vector<float> &albedo) {
+    if (m.threshold_digits > -1e29) return {};   // each fold starts from a linear receiver's rounds (free_shape_fold)
     const ParamSet p = shape_params(m);
     const FactorTable t = shape_table(albedo, ref_.spec.n, std::vector<double>(kShapeRows, 1.0));
     ++simulations_;

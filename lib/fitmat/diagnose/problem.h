@@ -204,7 +204,8 @@ private:
     // Per (step, cell), the power-weighted mean incidence angle of the window's rays under
     // the model's geometry, deg (NaN where it expects no return).
     std::vector<float> mean_incidence(const Model &m);
-    // The free shape's first simulation (a flat s, the albedo as given), the same for every fold.
+    // The free shape's first simulation (a flat s, the albedo as given), the same for every
+    // fold; none beside a threshold, where each fold starts with a linear receiver's rounds.
     SimGrids free_shape_start(const Model &m, const std::vector<float> &albedo);
     // The free shape's fit on the steps `fit` and its score on `use` (free_shape_heldout),
     // from its first simulation.
