@@ -612,6 +612,7 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         c0 += s0.chi2_terms(), n0 += s0.n_terms();
         c1 += s1.chi2_terms(), n1 += s1.n_terms();
         l0 += s0.chi2(), l1 += s1.chi2();
+        out.range_chi2_before += s0.chi2_range, out.range_chi2_after += s1.chi2_range;
     }
     out.rms_before = n0 > 0 ? std::sqrt(c0 / double(n0)) : 0;
     out.rms_after = n1 > 0 ? std::sqrt(c1 / double(n1)) : 0;
@@ -721,8 +722,13 @@ private:
     // the family fits worse at the true value (a MERL green metallic paint: a hidden
     // +0.69 deg found at 0.72 +- 0.12, z 10.5 and 1.7 % of the likelihood under the free
     // shape, the family's held-out RMS 4 % worse there).
+    // And the returns' ranges, which see the plate's pose directly, must not fit the held-out
+    // steps worse at its value than at 0: under the free shape the power and the missing
+    // fractions of a glossy shape beside a threshold can favour a pose the ranges refute (a
+    // MERL chrome's null scan: a 6.2 deg tilt gaining 28 % under the free shape, its range
+    // chi^2 2239 -> 5400; a hidden 2.2 deg tilt: 19851 -> 15876).
     bool shape_passes(const ShapeSearch &s, double dbic) const {
-        return s.gain_likelihood >= std::max(o.min_shape_gain, o.min_gain) &&
+        return !(s.range_chi2_after > s.range_chi2_before) && s.gain_likelihood >= std::max(o.min_shape_gain, o.min_gain) &&
                ((s.z > o.min_z && (dbic < -o.min_bic_drop || s.gain_likelihood >= o.shape_gain_without_family)) ||
                 s.gain >= o.shape_gain_alone);
     }

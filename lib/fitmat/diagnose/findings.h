@@ -35,6 +35,9 @@ struct ShapeSearch {
     // The same gain in the likelihood's weights (Score::chi2: a range term counts as one
     // independent value, as in the paired z), which the selection and the z are made in.
     double gain_likelihood = 0;
+    // The held-out range terms' chi^2 (Score::chi2_range) at the null value and at the folds'
+    // values: the returns' ranges see the plate's pose directly.
+    double range_chi2_before = 0, range_chi2_after = 0;
     int points = 0;
     double seconds = 0;
 };
