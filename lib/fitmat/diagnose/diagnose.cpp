@@ -581,10 +581,10 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         });
         for (auto &p : got) pts.push_back(std::move(p));
     };
-    // The null value first (it may lie outside the range: no threshold at all).
     auto best_all = [&]() {
         return std::min_element(pts.begin(), pts.end(), [](const Point &a, const Point &b) { return a.train_chi2 < b.train_chi2; })->v;
     };
+    // The null value first (it may lie outside the range: no threshold at all).
     at({grid.null_value}, false);
     at(grid.coarse, true);
     for (double step : grid.finer) {

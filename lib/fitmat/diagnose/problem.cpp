@@ -794,7 +794,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
     // start, where a glossy sample's returns lie far below the Lambertian's unit curve, the
     // model loses most beams and the rows at the vanishing angle hardly move the survivors'
     // mean, so that rounds with the threshold drifted there and scored a geometry by where
-    // the drift had got to (an MERL colour-changing paint with a hidden 2.2 deg tilt beside a
+    // the drift had got to (a MERL colour-changing paint with a hidden 2.2 deg tilt beside a
     // 1840-digit threshold: the tilt's chi^2 under the free shape jumped by a factor of 5
     // between values 0.5 deg apart).
     const bool warm = m.threshold_digits > -1e29;
