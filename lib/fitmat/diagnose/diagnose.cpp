@@ -985,7 +985,7 @@ Trial Selection::try_searched(const Effect &e, const Stage &cur, const std::vect
 // uncertainty as a model-form error of dT / sqrt 2 in each.
 ShapeSearch Selection::threshold_under_shape(const Trial &family) {
     const Effect &e = *family.e;
-    const double unit = std::log(1.00422) / P.evidence().ln_base;   // a digit of the paper's law, in this law's
+    const double unit = P.evidence().paper_digit();   // a digit of the paper's law, in this law's
     const auto [lo, hi] = e.range(P.evidence(), e.parameters[0]);
     const double t = family.fit.model.threshold_digits;
     ShapeGrid grid{e.parameters[0].name, [](Model &m, double v) { m.threshold_digits = v; }, -1e30, {},

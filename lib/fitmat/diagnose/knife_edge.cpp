@@ -852,19 +852,20 @@ void EdgeFit::fit_pose_and_divergence() {
 std::vector<EdgeFit::Table> EdgeFit::make_tables(const std::vector<const std::vector<double> *> &ties_list) {
     std::vector<Table> tb(ties_list.size(), Table(found.size(), std::vector<double>(std::size_t(S) * J * I, 0.0)));
     for (std::size_t f = 0; f < found.size(); ++f) {
-        const Placed p = place(g, sides[found[f].side]);
-        Placed raw = p;
-        raw.tie = nullptr;
+        // Its sums without a tie; each table then applies its own.
+        Placed p = place(g, sides[found[f].side]);
+        const std::vector<double> *own_tie = p.tie;
+        p.tie = nullptr;
         #pragma omp parallel for schedule(dynamic)
         for (int j = 0; j < J; ++j)
             for (int i = 0; i < I; ++i) {
-                const std::vector<Sums> s = step_sums(raw, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S, &found[f].use);
+                const std::vector<Sums> s = step_sums(p, centre[f] - kFineHalf_m + i * kFine_m, grid[std::size_t(j)], S, &found[f].use);
                 for (int k = 0; k < S; ++k) {
                     if (!found[f].use[std::size_t(k)]) continue;
                     const Sums &q = s[std::size_t(k)];
                     const double untied = q.sse();
                     for (std::size_t t = 0; t < ties_list.size(); ++t)
-                        tb[t][f][(std::size_t(k) * J + j) * I + i] = sse_under(q, untied, ties_list[t] ? ties_list[t] : p.tie, k);
+                        tb[t][f][(std::size_t(k) * J + j) * I + i] = sse_under(q, untied, ties_list[t] ? ties_list[t] : own_tie, k);
                 }
             }
         std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);

@@ -11,6 +11,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <cstdint>
 #include <span>
 #include <string>
@@ -67,6 +68,8 @@ struct Evidence {
     // paper's law): ranges and starts that are relative in power are given in ln P and
     // divided by it, so that they hold for any law and bit depth.
     double ln_base = 0.00421;
+    // One digit of the paper's law (eq. 1: ln 1.00422 in ln P) in the engine's digits.
+    double paper_digit() const { return std::log(1.00422) / ln_base; }
     double half_reading = 0.5;               // half a reading at the top one, in engine digits
     double datasheet_divergence_mrad = 1;
     double cell_m = 0.005;                   // grid spacing

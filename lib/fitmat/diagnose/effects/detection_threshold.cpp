@@ -17,7 +17,7 @@ Effect detection_threshold_effect() {
                     {"noise_digits", "digits", 0, 1e9, "1 sigma of the threshold's noise and the speckle"}};
     e.range = [](const Evidence &ev, const Parameter &p) {
         if (p.name == "threshold_digits") return std::pair<double, double>{0.0, ev.datasheet_max_digits};
-        const double unit = std::log(1.00422) / ev.ln_base;
+        const double unit = ev.paper_digit();
         return std::pair<double, double>{1.0 * unit, 80.0 * unit};
     };
     e.set = [](Model &m, std::span<const double> x) {
@@ -34,7 +34,7 @@ Effect detection_threshold_effect() {
     // The dimmest surviving cell means sit just above the threshold.
     e.starts = [](const Evidence &ev, const Model &) {
         std::vector<std::vector<double>> s;
-        const double unit = std::log(1.00422) / ev.ln_base;   // a digit of the paper's law, in this law's
+        const double unit = ev.paper_digit();   // a digit of the paper's law, in this law's
         for (double dt = -250; dt <= 50; dt += 37.5)
             for (double n : {6.0, 15.0, 30.0}) s.push_back({std::max(0.0, ev.min_digits + dt * unit), n * unit});
         return s;

@@ -44,7 +44,7 @@ Effect saturation_effect() {
     e.starts = [](const Evidence &ev, const Model &) {
         std::vector<std::vector<double>> s;
         // Steps of the paper's law's digits (ln 1.00422 in ln P each), in this law's.
-        const double unit = std::log(1.00422) / ev.ln_base;
+        const double unit = ev.paper_digit();
         for (double dc : {-5.0, 0.0, 5.0, 10.0, 20.0, 40.0, 80.0, 160.0, 320.0})
             s.push_back({std::min(ev.datasheet_max_digits, ev.max_digits + dc * unit)});
         return s;
