@@ -135,6 +135,36 @@ TEST_CASE("a holder tilt on a real shape is named through the free shape", "[dia
     CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 2.0) < std::max(0.3, 3 * u));
 }
 
+TEST_CASE("the returns' ranges refute a tilt that the free shape favours beside a threshold on a mirror", "[diagnose][offfamily][slow]") {
+    // A MERL chrome with nothing hidden: its returns vanish a few degrees from normal
+    // incidence, and once synth's threshold is in the model the free shape favours a tilt of
+    // about 6 deg by its power and missing fractions, with a gain that alone would pass; the
+    // returns' ranges, which see the plate's pose directly, fit the held-out steps worse
+    // there, and the tilt is not named (Selection::shape_passes). Three candidates: the
+    // others do not change the stages that matter here, and cost time.
+    synth::Options o;
+    o.material = "measured:merl/chrome";
+    o.seed = 1;
+    synth::Scan scan = synth::synthesize(o);
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 8;
+    opts.candidates = {"detection_threshold", "holder_tilt", "specular_lobe"};
+    const nlohmann::json j = report::diagnosis_json(diagnose::diagnose(d, opts, *engine));
+    INFO(j["candidates"].dump());
+    CHECK(finding(j, "holder_tilt") == nullptr);
+    REQUIRE(finding(j, "detection_threshold"));
+    const nlohmann::json *refuted = nullptr;
+    for (const auto &c : j["candidates"])
+        if (c["effect"] == "holder_tilt" && c.contains("free_shape") && std::abs(double(c["free_shape"]["tilt_deg"])) > 1) refuted = &c;
+    REQUIRE(refuted);
+    const auto &fs = (*refuted)["free_shape"];
+    CHECK(double(fs["gain"]) >= opts.shape_gain_alone);   // passes on its gain alone, but for the ranges
+    CHECK(double(fs["range_chi2_after"]) > double(fs["range_chi2_before"]));
+    CHECK_FALSE(fs["passes"].get<bool>());
+}
+
 TEST_CASE("a raised threshold on a real shape lies within the uncertainty that the free shape widens", "[diagnose][offfamily][slow]") {
     // An RGL napoli paint with a 1696-digit threshold: the family places it 39 digits high
     // with a standard error of 7 from its curvature and folds; the free shape places it
