@@ -714,7 +714,9 @@ TEST_CASE("each candidate effect names its parameters, keeps them in range and c
         e.set(m, x);
         CHECK(e.active(m));
         CHECK(e.get(m) == x);
-        for (const auto &s : e.starts(P.evidence(), base)) CHECK(s.size() == e.parameters.size());
+        if (e.name == "beam_divergence") CHECK(e.starts == nullptr);   // measured on the edges, never fitted to the grids
+        else
+            for (const auto &s : e.starts(P.evidence(), base)) CHECK(s.size() == e.parameters.size());
         CHECK(P.evaluate({&m, 1}, albedo)[0].chi2() != Approx(chi0).epsilon(1e-6));
     }
     CHECK_THROWS_WITH(diagnose::find_effect("glare"), Catch::Contains("detection_threshold"));

@@ -81,7 +81,6 @@ std::optional<double> null_value(const Effect &e, std::size_t i, const Evidence 
     if (e.name == "angle_offset" || e.name == "holder_tilt") return 0.0;
     if (e.name == "detection_threshold" && e.parameters[i].name == "threshold_digits") return ev.lowest_reading_digits;
     if (e.name == "saturation") return ev.datasheet_max_digits;
-    if (e.name == "beam_divergence" && i == 0) return ev.datasheet_divergence_mrad;
     return std::nullopt;
 }
 
@@ -769,19 +768,22 @@ Diagnosis Selection::run() {
     return std::move(out);
 }
 
-// The beam's width, measured on the plate's edges where the scan reaches them: there the
-// beam_divergence candidate is not fitted to the grids, where a wider beam also describes
-// texture at the grid's spacing (docs/limits.md). Where no edge can be measured, the grids'
-// trial runs instead.
+// The beam's width, measured on the plate's edges where the scan reaches them, and only
+// there: it is never fitted to the grids. A wider beam there mixes neighbouring cells, as
+// texture at the grid's spacing does (docs/limits.md), and as a family's misfit of a real shape
+// along the grazing steps does: on the measured shapes' rate studies (grid 8, docs/method.md)
+// the grids' beam was named on 4 scans with no wider beam, each where a raised threshold took
+// the edges' returns, and found none of the 53 hidden ones (the edges measured 49, the grids
+// missed the other 4); on the bench's threshold scan (grid 16) it named 4.6 mrad for synth's 1.
 void Selection::measure_beam() {
     const auto beam = candidate(kBeamDivergence);
     want_beam = beam != candidates.end();
     if (!want_beam) return;
+    candidates.erase(beam);
     say("beam width at the plate's edges", 0);
     const auto t0 = Clock::now();
     edge = measure_knife_edge(P.experiment(), P.returns(), {});
     out.timing.push_back({"beam width at the edges", since(t0)});
-    if (edge.measured) candidates.erase(beam);
 }
 
 // Baseline: every family, roughness by a coarse batch then Nelder-Mead, albedo profiled.

@@ -48,6 +48,7 @@ struct Model {
     Corrections corrections() const;
     // The inverse: what `c` sets (a threshold, a ceiling, the geometry) replaces its own.
     void apply(const Corrections &c);
+    bool has_threshold() const { return threshold_digits > -1e29; }
     bool same_geometry(const Model &o) const {
         return offset_deg == o.offset_deg && tilt_deg == o.tilt_deg && divergence_mrad == o.divergence_mrad;
     }
@@ -87,7 +88,8 @@ struct Effect {
     bool geometric = false;                  // changes the rays (needs its own layout per value)
     void (*set)(Model &, std::span<const double>) = nullptr;
     std::vector<double> (*get)(const Model &) = nullptr;
-    // A coarse grid of starting values, from the data and the current model.
+    // A coarse grid of starting values, from the data and the current model; null for the
+    // beam, which is measured on the plate's edges and never fitted to the grids.
     std::vector<std::vector<double>> (*starts)(const Evidence &, const Model &) = nullptr;
     // Whether the model already carries it.
     bool (*active)(const Model &) = nullptr;

@@ -439,7 +439,7 @@ float albedo_field(const std::vector<float> &albedo, int n, int k, FactorTable &
 }
 
 bool Problem::nonlinear(const Model &m) const {
-    return m.threshold_digits > -1e29 || m.ceiling_digits < experiment_.sensor.max_digits;
+    return m.has_threshold() || m.ceiling_digits < experiment_.sensor.max_digits;
 }
 
 SimGrids Problem::simulate(const Model &m, const std::vector<float> &albedo) {
@@ -723,7 +723,7 @@ FactorTable shape_table(const std::vector<float> &albedo, int n, const std::vect
 } // namespace
 
 SimGrids Problem::free_shape_start(const Model &m, const std::vector<float> &albedo) {
-    if (m.threshold_digits > -1e29) return {};   // each fold starts from a linear receiver's rounds (free_shape_fold)
+    if (m.has_threshold()) return {};   // each fold starts from a linear receiver's rounds (free_shape_fold)
     const ParamSet p = shape_params(m);
     const FactorTable t = shape_table(albedo, ref_.spec.n, std::vector<double>(kShapeRows, 1.0));
     ++simulations_;
@@ -797,7 +797,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
     // the drift had got to (a MERL colour-changing paint with a hidden 2.2 deg tilt beside a
     // 1840-digit threshold: the tilt's chi^2 under the free shape jumped by a factor of 5
     // between values 0.5 deg apart).
-    const bool warm = m.threshold_digits > -1e29;
+    const bool warm = m.has_threshold();
     if (warm) {
         Model lin = m;
         lin.threshold_digits = -1e30;

@@ -196,7 +196,9 @@ void beam_html(std::ostream &h, const nlohmann::json &j, bool beam_plot) {
     const auto &b = j["beam_width"];
     h << "<h2>Beam width at the plate's edges</h2>\n";
     if (!b.value("measured", false))
-        h << "<p>Not measured: " << html(b["reason"].get<std::string>()) << ". The beam, if a candidate, was fitted to the grids.</p>\n";
+        h << "<p>Not measured: " << html(b["reason"].get<std::string>())
+          << ". The grids do not name a beam: there a wider one cannot be told from texture at the grid's spacing or from the"
+             " base's misfit at grazing incidence.</p>\n";
     else {
         h << "<p id=\"beam_width\">" << fmt(double(b["divergence_mrad"])) << " mrad (95% interval " << fmt(double(b["interval_mrad"][0])) << "&ndash;"
           << fmt(double(b["interval_mrad"][1])) << "), datasheet " << fmt(double(b["datasheet_mrad"])) << " mrad: "

@@ -3,7 +3,8 @@
 // sub-rays of sigma = divergence / 4 (lib/fitmat/engine/layout.cpp), each hitting the sample
 // where it lands and taking that cell's albedo. A wider beam mixes neighbouring cells once
 // the footprint, stretched by 1 / cos(theta) along the incidence plane, reaches a grid
-// spacing, and at the ROI's edge mixes in the plate around it.
+// spacing, and at the ROI's edge mixes in the plate around it. It is measured on the plate's
+// edges (knife_edge.h), never fitted to the grids (Selection::measure_beam), so it has no starts.
 #include <fitmat/diagnose/model.h>
 
 namespace fitmat::diagnose {
@@ -19,12 +20,6 @@ Effect beam_divergence_effect() {
     // Recorded, not applied to the factors (model/corrections.h).
     e.correct = [](const Model &m, Corrections &c) { c.measured_divergence_mrad = m.divergence_mrad; };
     e.active = [](const Model &m) { return m.divergence_mrad >= 0; };
-    // Around the datasheet's value and up to eight times it, never past the range.
-    e.starts = [](const Evidence &ev, const Model &) {
-        std::vector<std::vector<double>> s;
-        for (double f : {2.0, 4.0, 8.0}) s.push_back({std::min(16.0, f * ev.datasheet_divergence_mrad)});
-        return s;
-    };
     return e;
 }
 

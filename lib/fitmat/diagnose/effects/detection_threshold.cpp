@@ -30,7 +30,7 @@ Effect detection_threshold_effect() {
         c.noise_digits = m.noise_digits;
         c.speckle_shift_digits = m.speckle_shift_digits;
     };
-    e.active = [](const Model &m) { return m.threshold_digits > -1e29; };
+    e.active = [](const Model &m) { return m.has_threshold(); };
     // The dimmest surviving cell means sit just above the threshold.
     e.starts = [](const Evidence &ev, const Model &) {
         std::vector<std::vector<double>> s;
