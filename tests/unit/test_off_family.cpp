@@ -135,13 +135,36 @@ TEST_CASE("a holder tilt on a real shape is named through the free shape", "[dia
     CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) - 2.0) < std::max(0.3, 3 * u));
 }
 
-TEST_CASE("the returns' ranges refute a tilt that the free shape favours beside a threshold on a mirror", "[diagnose][offfamily][slow]") {
+TEST_CASE("a holder tilt on a glossy real shape is named beside a raised threshold", "[diagnose][offfamily][slow]") {
+    // An RGL golden yellow paint with a -1.11 deg tilt and a 1672-digit threshold: the lobe
+    // and the threshold are named first, and the tilt is searched beside the threshold. With
+    // the threshold in the free shape, the fit near the vanishing angle moved the tilt's score
+    // more than the tilt did (-0.66 +- 0.69, not named); under a linear receiver on the steps
+    // the threshold leaves clear, the tilt is as plain as before the threshold.
+    Run r = diagnose_measured("measured:rgl-isotropic/vch_golden_yellow_rgb", 1, {"holder_tilt=-1.1085", "detection_threshold=1671.9301"});
+    INFO(r.report["findings"].dump());
+    const auto *f = finding(r.report, "holder_tilt");
+    REQUIRE(f);
+    REQUIRE(finding(r.report, "detection_threshold"));
+    CHECK((*f)["free_shape"]["passes"].get<bool>());
+    // Searched beside the threshold, on the steps it leaves clear (more than two per fold).
+    REQUIRE((*f)["free_shape"].contains("steps"));
+    CHECK(int((*f)["free_shape"]["steps"]) >= 10);
+    const double u = (*f)["uncertainty"]["tilt_deg"];
+    CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) + 1.1085) < std::max(0.3, 3 * u));   // as the tilt test above
+    auto others = sensor_or_geometry(r);
+    others.erase("holder_tilt");
+    others.erase("detection_threshold");
+    CHECK(others.empty());
+}
+
+TEST_CASE("on a mirror whose every step the threshold touches, no pose is searched beside it", "[diagnose][offfamily][slow]") {
     // A MERL chrome with nothing hidden: its returns vanish a few degrees from normal
-    // incidence, and once synth's threshold is in the model the free shape favours a tilt of
-    // about 6 deg by its power and missing fractions, with a gain that alone would pass; the
-    // returns' ranges, which see the plate's pose directly, fit the held-out steps worse
-    // there, and the tilt is not named (Selection::shape_passes). Three candidates: the
-    // others do not change the stages that matter here, and cost time.
+    // incidence, so synth's threshold, once in the model, changes windows from the first
+    // step on. A free shape beside it favoured a 6 deg tilt by 28 % (z 22), which the
+    // returns' ranges refuted; with no step clear of the threshold, no pose is searched
+    // beside it, and none is named. Three candidates: the others do not change the stages
+    // that matter here, and cost time.
     synth::Options o;
     o.material = "measured:merl/chrome";
     o.seed = 1;
@@ -155,14 +178,15 @@ TEST_CASE("the returns' ranges refute a tilt that the free shape favours beside 
     INFO(j["candidates"].dump());
     CHECK(finding(j, "holder_tilt") == nullptr);
     REQUIRE(finding(j, "detection_threshold"));
-    const nlohmann::json *refuted = nullptr;
+    bool beside = false;
     for (const auto &c : j["candidates"])
-        if (c["effect"] == "holder_tilt" && c.contains("free_shape") && std::abs(double(c["free_shape"]["tilt_deg"])) > 1) refuted = &c;
-    REQUIRE(refuted);
-    const auto &fs = (*refuted)["free_shape"];
-    CHECK(double(fs["gain"]) >= opts.shape_gain_alone);   // passes on its gain alone, but for the ranges
-    CHECK(double(fs["range_chi2_after"]) > double(fs["range_chi2_before"]));
-    CHECK_FALSE(fs["passes"].get<bool>());
+        if (c["effect"] == "holder_tilt" && c.contains("free_shape") && c["free_shape"].contains("steps")) {
+            beside = true;
+            CHECK(int(c["free_shape"]["steps"]) < 2 * opts.folds);
+            CHECK(int(c["free_shape"]["points"]) == 0);
+            CHECK_FALSE(c["free_shape"]["passes"].get<bool>());
+        }
+    CHECK(beside);
 }
 
 TEST_CASE("a raised threshold on a real shape lies within the uncertainty that the free shape widens", "[diagnose][offfamily][slow]") {

@@ -534,12 +534,18 @@ struct ShapeGrid {
     std::vector<double> coarse;
     std::vector<double> finer;
     double lo = 0, hi = 0, floor = 0;
+    // Searched, beside a threshold, under a linear receiver on the steps the threshold leaves
+    // clear (a pose), or with the threshold itself (the threshold's own search).
+    bool clear_of_threshold = false;
 };
+
+// Fewer steps clear of the threshold than this many per fold: a pose is not searched.
+constexpr int kClearStepsPerFold = 2;
 
 ShapeGrid geometry_grid(const Effect &e) {
     const Parameter &par = e.parameters[0];
     ShapeGrid g{par.name, [&e](Model &m, double v) { e.set(m, std::vector<double>{v}); }, 0.0, {}, {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16},
-                par.lo, par.hi, kShapeCoarseDeg / 32};
+                par.lo, par.hi, kShapeCoarseDeg / 32, true};
     for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) g.coarse.push_back(v);
     return g;
 }
@@ -551,8 +557,38 @@ ShapeGrid geometry_grid(const Effect &e) {
 // The uncertainty is the larger of the folds' jackknife and the profile's: half the span of
 // the values whose chi^2 over all steps lies within 4 phi of the best (one unit of -2 ln L,
 // Score::chi2), the training sums standing for it (each step counted K - 1 times).
+// Beside a threshold, a pose is searched under the free shape of a linear receiver, on the
+// steps before the threshold touches any window at the null value or at either end of the
+// range (Problem::threshold_clear_steps; `steps` in the JSON); the range terms, which see the
+// pose whatever the receiver, over every step. A free shape beside a threshold is fitted to
+// what its survivors' mean makes of s, which a glossy sample's model, losing most beams near
+// the vanishing angle, hardly constrains: there the score of a pose moved with where the fit
+// had drifted, by more than a pose's own signature (a MERL golden yellow paint's hidden
+// -1.11 deg tilt, found at -1.09 +- 0.03 under a linear receiver, came out at 0.5 +- 1.5 and
+// at -0.66 +- 0.69 once synth's threshold was in the model).
 ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, const std::vector<float> &albedo, int K) {
     const auto t0 = Clock::now();
+    Model base = cur;
+    int limit = -1;
+    if (grid.clear_of_threshold && cur.has_threshold()) {
+        limit = P.steps();
+        for (double v : {grid.null_value, grid.lo, grid.hi}) {
+            Model m = cur;
+            grid.set(m, v);
+            limit = std::min(limit, P.threshold_clear_steps(m, albedo));
+        }
+        base.threshold_digits = -1e30;
+        if (limit < kClearStepsPerFold * K) {
+            ShapeSearch none;
+            none.parameter = grid.parameter;
+            none.value = grid.null_value;
+            none.fold_values.assign(std::size_t(K), grid.null_value);
+            none.uncertainty = (grid.hi - grid.lo) / 2;
+            none.steps = limit;
+            none.seconds = since(t0);
+            return none;
+        }
+    }
     struct Point {
         double v;
         std::vector<Problem::ShapeFold> folds;
@@ -572,9 +608,9 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         }
         std::vector<Point> got(todo.size());
         each(P, int(todo.size()), [&](int i) {
-            Model m = cur;
+            Model m = base;
             grid.set(m, todo[std::size_t(i)]);
-            Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
+            Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K, limit)};
             for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
             got[std::size_t(i)] = std::move(p);
         });
@@ -611,8 +647,18 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         c0 += s0.chi2_terms(), n0 += s0.n_terms();
         c1 += s1.chi2_terms(), n1 += s1.n_terms();
         l0 += s0.chi2(), l1 += s1.chi2();
-        out.range_chi2_before += s0.chi2_range, out.range_chi2_after += s1.chi2_range;
+        if (limit < 0) {
+            out.range_chi2_before += s0.chi2_range, out.range_chi2_after += s1.chi2_range;
+            continue;
+        }
+        std::vector<char> test(std::size_t(P.steps()));
+        for (int k = 0; k < P.steps(); ++k) test[std::size_t(k)] = char(k % K == f);
+        Model m0 = base, m1 = base;
+        grid.set(m0, pts[0].v);
+        grid.set(m1, b->v);
+        out.range_chi2_before += P.range_chi2(m0, test), out.range_chi2_after += P.range_chi2(m1, test);
     }
+    out.steps = limit;
     out.rms_before = n0 > 0 ? std::sqrt(c0 / double(n0)) : 0;
     out.rms_after = n1 > 0 ? std::sqrt(c1 / double(n1)) : 0;
     out.gain = out.rms_before > 0 ? 1 - out.rms_after / out.rms_before : 0;
