@@ -21,7 +21,11 @@
 
 #include <catch2/catch.hpp>
 
+#include <glm/glm.hpp>
+#include <glm/gtc/matrix_inverse.hpp>
+
 #include <cmath>
+#include <random>
 #include <set>
 
 using namespace fitmat;
@@ -156,6 +160,51 @@ TEST_CASE("a holder tilt on a glossy real shape is named beside a raised thresho
     others.erase("holder_tilt");
     others.erase("detection_threshold");
     CHECK(others.empty());
+}
+
+TEST_CASE("a tilt that the power favours and the returns' ranges refute is not named", "[diagnose][offfamily][slow]") {
+    // An RGL golden yellow paint with a 2 deg tilt, each of the plate's returns then moved along its ray
+    // onto the nominal plate's plane, with the datasheet's range noise: the readings keep the
+    // tilt's incidence-angle map, the ranges say the plate was never tilted. A receiver whose
+    // range and power disagree so is not one any candidate describes, and the ranges, which
+    // see the pose directly, have the last word (Selection::shape_passes).
+    synth::Options o;
+    o.material = "measured:rgl-isotropic/vch_golden_yellow_rgb";
+    o.seed = 1;
+    synth::add_effect(o, "holder_tilt=2");
+    synth::Scan scan = synth::synthesize(o);
+    std::mt19937_64 rng(11);
+    std::normal_distribution<double> noise(0, scan.experiment.sensor.range_noise_m);
+    for (std::size_t k = 0; k < scan.clouds.size(); ++k) {
+        const glm::dmat4 to_sample = glm::affineInverse(scan.experiment.steps[k].sample_to_sensor);
+        const glm::dvec3 o_s(to_sample * glm::dvec4(0, 0, 0, 1));
+        for (PlyVertex &v : scan.clouds[k]) {
+            const glm::dvec3 x(v.x, v.y, v.z);
+            const glm::dvec3 q(to_sample * glm::dvec4(x, 1));
+            if (std::abs(q.z) > 0.01) continue;   // the holder, the clamps, the wall
+            const glm::dvec3 d = glm::dmat3(to_sample) * glm::normalize(x);
+            if (!(d.z < 0)) continue;
+            const double r = -o_s.z / d.z + noise(rng);   // along the ray to the nominal plane
+            const glm::dvec3 y = glm::normalize(x) * r;
+            v.x = y.x, v.y = y.y, v.z = y.z;
+        }
+    }
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-ranges-nominal");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 8;
+    opts.candidates = {"holder_tilt"};
+    const nlohmann::json j = report::diagnosis_json(diagnose::diagnose(d, opts, *engine));
+    INFO(j["candidates"].dump());
+    CHECK(finding(j, "holder_tilt") == nullptr);
+    REQUIRE(!j["candidates"].empty());
+    const auto &fs = j["candidates"][0]["free_shape"];
+    // The power's own signature: the search finds a tilt of the hidden one's sign (the
+    // returns' positions moved with their ranges, so not its size), and would pass on it.
+    CHECK(double(fs["tilt_deg"]) > 0.5);
+    CHECK(double(fs["z"]) > opts.min_z);
+    CHECK(double(fs["range_chi2_after"]) > double(fs["range_chi2_before"]));
+    CHECK_FALSE(fs["passes"].get<bool>());
 }
 
 TEST_CASE("on a mirror whose every step the threshold touches, no pose is searched beside it", "[diagnose][offfamily][slow]") {
