@@ -143,17 +143,14 @@ TEST_CASE("a holder tilt on a glossy real shape is named beside a raised thresho
     // An RGL golden yellow paint with a -1.11 deg tilt and a 1672-digit threshold: the lobe
     // and the threshold are named first, and the tilt is searched beside the threshold. With
     // the threshold in the free shape, the fit near the vanishing angle moved the tilt's score
-    // more than the tilt did (-0.66 +- 0.69, not named); under a linear receiver on the steps
-    // the threshold leaves clear, the tilt is as plain as before the threshold.
+    // more than the tilt did (-0.66 +- 0.69, not named); under a linear receiver's free shape
+    // the tilt is as plain as before the threshold.
     Run r = diagnose_measured("measured:rgl-isotropic/vch_golden_yellow_rgb", 1, {"holder_tilt=-1.1085", "detection_threshold=1671.9301"});
     INFO(r.report["findings"].dump());
     const auto *f = finding(r.report, "holder_tilt");
     REQUIRE(f);
     REQUIRE(finding(r.report, "detection_threshold"));
     CHECK((*f)["free_shape"]["passes"].get<bool>());
-    // Searched beside the threshold, on the steps it leaves clear (more than two per fold).
-    REQUIRE((*f)["free_shape"].contains("steps"));
-    CHECK(int((*f)["free_shape"]["steps"]) >= 10);
     const double u = (*f)["uncertainty"]["tilt_deg"];
     CHECK(std::abs(double((*f)["parameters"]["tilt_deg"]) + 1.1085) < std::max(0.3, 3 * u));   // as the tilt test above
     auto others = sensor_or_geometry(r);
@@ -207,13 +204,13 @@ TEST_CASE("a tilt that the power favours and the returns' ranges refute is not n
     CHECK_FALSE(fs["passes"].get<bool>());
 }
 
-TEST_CASE("on a mirror whose every step the threshold touches, no pose is searched beside it", "[diagnose][offfamily][slow]") {
+TEST_CASE("beside a threshold a pose is searched as under a linear receiver, on a mirror too", "[diagnose][offfamily][slow]") {
     // A MERL chrome with nothing hidden: its returns vanish a few degrees from normal
-    // incidence, so synth's threshold, once in the model, changes windows from the first
-    // step on. A free shape beside it favoured a 6 deg tilt by 28 % (z 22), which the
-    // returns' ranges refuted; with no step clear of the threshold, no pose is searched
-    // beside it, and none is named. Three candidates: the others do not change the stages
-    // that matter here, and cost time.
+    // incidence. With synth's threshold in the free shape, the tilt's search beside it
+    // favoured 6.2 deg by 28 % (z 22), which only the returns' ranges refuted. The search
+    // sees no threshold: after the threshold's stage it is the first stage's, and names
+    // nothing. Three candidates: the others do not change the stages that matter here, and
+    // cost time.
     synth::Options o;
     o.material = "measured:merl/chrome";
     o.seed = 1;
@@ -226,16 +223,15 @@ TEST_CASE("on a mirror whose every step the threshold touches, no pose is search
     const nlohmann::json j = report::diagnosis_json(diagnose::diagnose(d, opts, *engine));
     INFO(j["candidates"].dump());
     CHECK(finding(j, "holder_tilt") == nullptr);
-    REQUIRE(finding(j, "detection_threshold"));
-    bool beside = false;
+    const auto *thr = finding(j, "detection_threshold");
+    REQUIRE(thr);
+    std::vector<nlohmann::json> searches;
     for (const auto &c : j["candidates"])
-        if (c["effect"] == "holder_tilt" && c.contains("free_shape") && c["free_shape"].contains("steps")) {
-            beside = true;
-            CHECK(int(c["free_shape"]["steps"]) < 2 * opts.folds);
-            CHECK(int(c["free_shape"]["points"]) == 0);
-            CHECK_FALSE(c["free_shape"]["passes"].get<bool>());
-        }
-    CHECK(beside);
+        if (c["effect"] == "holder_tilt") searches.push_back(c["free_shape"]);
+    REQUIRE(searches.size() >= 2);   // before and beside the threshold
+    for (auto &s : searches) s.erase("seconds");
+    CHECK(searches[1] == searches[0]);
+    CHECK(std::abs(double(searches[1]["tilt_deg"])) <= 2 * double(searches[1]["uncertainty"]));
 }
 
 TEST_CASE("a raised threshold on a real shape lies within the uncertainty that the free shape widens", "[diagnose][offfamily][slow]") {

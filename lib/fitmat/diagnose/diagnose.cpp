@@ -534,18 +534,12 @@ struct ShapeGrid {
     std::vector<double> coarse;
     std::vector<double> finer;
     double lo = 0, hi = 0, floor = 0;
-    // Searched, beside a threshold, under a linear receiver on the steps the threshold leaves
-    // clear (a pose), or with the threshold itself (the threshold's own search).
-    bool clear_of_threshold = false;
 };
-
-// Fewer steps clear of the threshold than this many per fold: a pose is not searched.
-constexpr int kClearStepsPerFold = 2;
 
 ShapeGrid geometry_grid(const Effect &e) {
     const Parameter &par = e.parameters[0];
     ShapeGrid g{par.name, [&e](Model &m, double v) { e.set(m, std::vector<double>{v}); }, 0.0, {}, {kShapeCoarseDeg / 4, kShapeCoarseDeg / 16},
-                par.lo, par.hi, kShapeCoarseDeg / 32, true};
+                par.lo, par.hi, kShapeCoarseDeg / 32};
     for (double v = par.lo; v <= par.hi + 1e-9; v += kShapeCoarseDeg) g.coarse.push_back(v);
     return g;
 }
@@ -557,38 +551,8 @@ ShapeGrid geometry_grid(const Effect &e) {
 // The uncertainty is the larger of the folds' jackknife and the profile's: half the span of
 // the values whose chi^2 over all steps lies within 4 phi of the best (one unit of -2 ln L,
 // Score::chi2), the training sums standing for it (each step counted K - 1 times).
-// Beside a threshold, a pose is searched under the free shape of a linear receiver, on the
-// steps before the threshold touches any window at the null value or at either end of the
-// range (Problem::threshold_clear_steps; `steps` in the JSON); the range terms, which see the
-// pose whatever the receiver, over every step. A free shape beside a threshold is fitted to
-// what its survivors' mean makes of s, which a glossy sample's model, losing most beams near
-// the vanishing angle, hardly constrains: there the score of a pose moved with where the fit
-// had drifted, by more than a pose's own signature (a MERL golden yellow paint's hidden
-// -1.11 deg tilt, found at -1.09 +- 0.03 under a linear receiver, came out at 0.5 +- 1.5 and
-// at -0.66 +- 0.69 once synth's threshold was in the model).
 ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, const std::vector<float> &albedo, int K) {
     const auto t0 = Clock::now();
-    Model base = cur;
-    int limit = -1;
-    if (grid.clear_of_threshold && cur.has_threshold()) {
-        limit = P.steps();
-        for (double v : {grid.null_value, grid.lo, grid.hi}) {
-            Model m = cur;
-            grid.set(m, v);
-            limit = std::min(limit, P.threshold_clear_steps(m, albedo));
-        }
-        base.threshold_digits = -1e30;
-        if (limit < kClearStepsPerFold * K) {
-            ShapeSearch none;
-            none.parameter = grid.parameter;
-            none.value = grid.null_value;
-            none.fold_values.assign(std::size_t(K), grid.null_value);
-            none.uncertainty = (grid.hi - grid.lo) / 2;
-            none.steps = limit;
-            none.seconds = since(t0);
-            return none;
-        }
-    }
     struct Point {
         double v;
         std::vector<Problem::ShapeFold> folds;
@@ -608,9 +572,9 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         }
         std::vector<Point> got(todo.size());
         each(P, int(todo.size()), [&](int i) {
-            Model m = base;
+            Model m = cur;
             grid.set(m, todo[std::size_t(i)]);
-            Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K, limit)};
+            Point p{todo[std::size_t(i)], P.free_shape_folds(m, albedo, K)};
             for (const auto &f : p.folds) p.train_chi2 += f.train.chi2(), p.train_n += f.train.n();
             got[std::size_t(i)] = std::move(p);
         });
@@ -647,18 +611,8 @@ ShapeSearch shape_search(Problem &P, const ShapeGrid &grid, const Model &cur, co
         c0 += s0.chi2_terms(), n0 += s0.n_terms();
         c1 += s1.chi2_terms(), n1 += s1.n_terms();
         l0 += s0.chi2(), l1 += s1.chi2();
-        if (limit < 0) {
-            out.range_chi2_before += s0.chi2_range, out.range_chi2_after += s1.chi2_range;
-            continue;
-        }
-        std::vector<char> test(std::size_t(P.steps()));
-        for (int k = 0; k < P.steps(); ++k) test[std::size_t(k)] = char(k % K == f);
-        Model m0 = base, m1 = base;
-        grid.set(m0, pts[0].v);
-        grid.set(m1, b->v);
-        out.range_chi2_before += P.range_chi2(m0, test), out.range_chi2_after += P.range_chi2(m1, test);
+        out.range_chi2_before += s0.chi2_range, out.range_chi2_after += s1.chi2_range;
     }
-    out.steps = limit;
     out.rms_before = n0 > 0 ? std::sqrt(c0 / double(n0)) : 0;
     out.rms_after = n1 > 0 ? std::sqrt(c1 / double(n1)) : 0;
     out.gain = out.rms_before > 0 ? 1 - out.rms_after / out.rms_before : 0;
@@ -794,9 +748,9 @@ private:
     HeldOut h0;
     // Candidates ruled out for the rest of the selection, and why.
     std::map<std::string, std::string> excluded;
-    // Free-shape searches by the model's sensor and geometry: a stage that changed neither
-    // (a lobe) leaves them as they were.
-    std::map<std::tuple<std::string, double, double, double, double, double, double>, ShapeSearch> searched;
+    // Free-shape searches of a pose by what they see of the model (its ceiling and geometry,
+    // try_searched): a stage that changed neither (a lobe, a threshold) leaves them as they were.
+    std::map<std::tuple<std::string, double, double, double, double>, ShapeSearch> searched;
 };
 
 Diagnosis Selection::run() {
@@ -997,13 +951,26 @@ bool Selection::stage(int n) {
 
 // An offset or a tilt: its value from the free shape; the base family's model then refitted
 // at that value (the other sensor and material knobs and the roughness; earlier geometry
-// held), for the stages after it. The search sees only the model's sensor and geometry.
+// held), for the stages after it. The search sees only the model's ceiling and geometry: a
+// pose is searched under a linear receiver's free shape on every step, a detection threshold
+// in the model or not. What a threshold does to the grids (lost returns, the survivors' bias
+// near the vanishing angle) no pose explains, and with the threshold in the free shape a
+// glossy sample's fit there, where the survivors' mean hardly constrains s, moved a pose's
+// score by more than the pose's own signature (an RGL golden yellow paint's hidden -1.11 deg
+// tilt, -1.09 +- 0.03 before synth's threshold was named, came out at 0.5 +- 1.5 and -0.66 +-
+// 0.69 after it and was missed; a tungsten carbide's -2.01 deg offset at -1.31 +- 0.54). On
+// the measured shapes' rate studies (grid 8) the linear receiver's search at the first stage,
+// before any threshold was named, passed none of the 486 poses that a scan did not hide and
+// 147 of the 154 hidden ones (docs/method.md).
 Trial Selection::try_searched(const Effect &e, const Stage &cur, const std::vector<Knob> &knobs) {
     const auto tc = Clock::now();
-    const auto key = std::make_tuple(e.name, cur.model.threshold_digits, cur.model.noise_digits, cur.model.ceiling_digits,
-                                     cur.model.offset_deg, cur.model.tilt_deg, cur.model.divergence_mrad);
+    const auto key = std::make_tuple(e.name, cur.model.ceiling_digits, cur.model.offset_deg, cur.model.tilt_deg, cur.model.divergence_mrad);
     auto seen = searched.find(key);
-    if (seen == searched.end()) seen = searched.emplace(key, shape_search(P, geometry_grid(e), cur.model, cur.albedo, K)).first;
+    if (seen == searched.end()) {
+        Model linear = cur.model;
+        linear.threshold_digits = -1e30;
+        seen = searched.emplace(key, shape_search(P, geometry_grid(e), linear, cur.albedo, K)).first;
+    }
     ShapeSearch ss = seen->second;
     Model start = cur.model;
     e.set(start, std::vector<double>{ss.value});

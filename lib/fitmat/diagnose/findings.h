@@ -38,9 +38,6 @@ struct ShapeSearch {
     // The held-out range terms' chi^2 (Score::chi2_range) at the null value and at the folds'
     // values: the returns' ranges see the plate's pose directly.
     double range_chi2_before = 0, range_chi2_after = 0;
-    // Beside a threshold, the steps a pose was searched on (those before it touches a window),
-    // -1: every step.
-    int steps = -1;
     int points = 0;
     double seconds = 0;
 };

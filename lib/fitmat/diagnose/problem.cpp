@@ -23,10 +23,6 @@ constexpr std::size_t kLayoutCache = 16;
 // hits cross it as the holder turns, and a wider beam, smoothing the staircase's steps,
 // then fits texture as if it were the beam.
 constexpr int kAlbedoSubdivision = 4;
-// A window the threshold touches (threshold_clear_steps): its power, or its missing share,
-// differs from the linear receiver's by more than this: a threshold that changes no window by
-// as much leaves nothing a linear receiver's model could be told from.
-constexpr double kThresholdTouch = 1e-3;
 // Range terms: returns up to this nominal incidence, and a step with at least this many
 // of them. Beyond 70 deg a footprint's depth, R tan(theta) times the divergence (2.7 mm a
 // mrad at 1 m and 70 deg, 5.7 mm at 80 deg), is as large as the datasheet's range noise, and
@@ -864,44 +860,16 @@ Score Problem::free_shape_heldout(std::span<const Model> fold_models, const std:
     return out;
 }
 
-std::vector<Problem::ShapeFold> Problem::free_shape_folds(const Model &m, const std::vector<float> &albedo, int folds, int limit) {
+std::vector<Problem::ShapeFold> Problem::free_shape_folds(const Model &m, const std::vector<float> &albedo, int folds) {
     if (int(albedo.size()) != cells()) throw Error(ErrorKind::internal, "diagnosis: albedo has the wrong size");
     const std::vector<float> theta = mean_incidence(m);
     const SimGrids first = free_shape_start(m, albedo);
     std::vector<ShapeFold> out(static_cast<std::size_t>(folds));
     for (int f = 0; f < folds; ++f) {
-        auto [train, test] = fold_masks(steps(), folds, f);
-        for (int k = std::max(limit, 0); limit >= 0 && k < steps(); ++k) train[std::size_t(k)] = test[std::size_t(k)] = 0;
+        const auto [train, test] = fold_masks(steps(), folds, f);
         free_shape_fold(m, theta, albedo, first, train, test, out[std::size_t(f)].test, &out[std::size_t(f)].train);
     }
     return out;
-}
-
-int Problem::threshold_clear_steps(const Model &m, const std::vector<float> &albedo) {
-    if (!m.has_threshold()) return steps();
-    Model lin = m;
-    lin.threshold_digits = -1e30;
-    const SimGrids a = simulate(m, albedo), b = simulate(lin, albedo);
-    const int C = cells();
-    for (int k = 0; k < steps(); ++k)
-        for (int c = 0; c < C; ++c) {
-            const std::size_t i = a.at(0, k, c);
-            const double pa = a.power[i], pb = b.power[i], ma = a.missing[i], mb = b.missing[i];
-            const bool lit = std::isfinite(pb) && pb > 0;
-            if (lit && !(std::isfinite(pa) && std::abs(pa / pb - 1) <= kThresholdTouch)) return k;
-            if (std::isfinite(mb) && !(std::isfinite(ma) && ma - mb <= kThresholdTouch)) return k;
-        }
-    return steps();
-}
-
-double Problem::range_chi2(const Model &m, const std::vector<char> &use) {
-    const auto held = geometry(m);
-    double chi2 = 0;
-    for (int k = 0; k < steps(); ++k) {
-        if (!used(use, k)) continue;
-        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) chi2 += held->range_z2[i];
-    }
-    return chi2;
 }
 
 } // namespace fitmat::diagnose

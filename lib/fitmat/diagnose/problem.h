@@ -127,15 +127,8 @@ public:
     Score free_shape_heldout(std::span<const Model> fold_models, const std::vector<float> &albedo, int folds);
     // The same for one model, fold by fold: the free shape's score on the steps it was
     // fitted on (train) and on the fold's own (test, with its terms).
-    // With `steps` >= 0, only the steps before it enter (each fold's training steps and its own).
     struct ShapeFold { Score train, test; };
-    std::vector<ShapeFold> free_shape_folds(const Model &model, const std::vector<float> &albedo, int folds, int steps = -1);
-    // The steps before the first at which the model's detection threshold touches a window of
-    // its grids with this albedo: where, against the same model with no threshold, a window's
-    // power or missing share differs by more than kThresholdTouch (all steps without one).
-    int threshold_clear_steps(const Model &model, const std::vector<float> &albedo);
-    // The range terms' chi^2 (Score::chi2_range) under the model's geometry, over the steps of `use`.
-    double range_chi2(const Model &model, const std::vector<char> &use);
+    std::vector<ShapeFold> free_shape_folds(const Model &model, const std::vector<float> &albedo, int folds);
     // The model's expected grids with this albedo.
     SimGrids simulate(const Model &model, const std::vector<float> &albedo);
     // The range terms' returns under the model's geometry: where each ray meets the nominal

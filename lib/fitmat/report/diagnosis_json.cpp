@@ -37,8 +37,6 @@ json free_shape_json(const FreeShape &f) {
              {"heldout_rmse_before", s.rms_before}, {"heldout_rmse_after", s.rms_after}, {"gain", s.gain},
              {"gain_likelihood", s.gain_likelihood}, {"z", s.z}, {"range_chi2_before", s.range_chi2_before},
              {"range_chi2_after", s.range_chi2_after}, {"points", s.points}, {"seconds", s.seconds}};
-        // Beside a threshold, a pose's search ran on the steps before it touches a window.
-        if (s.steps >= 0) j["steps"] = s.steps;
     } else if (f.test) {
         const FreeShapeTest &t = *f.test;
         j = {{"heldout_rmse_before", t.heldout_rmse_before}, {"heldout_rmse_after", t.heldout_rmse_after}, {"gain", t.gain},
