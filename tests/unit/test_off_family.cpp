@@ -36,6 +36,15 @@ struct Run {
     nlohmann::json report, truth;
 };
 
+// synth's scan of `material` with these effects hidden.
+synth::Scan scan_of(const std::string &material, std::uint64_t seed, const std::vector<std::string> &effects) {
+    synth::Options o;
+    o.material = material;
+    o.seed = seed;
+    for (const auto &e : effects) synth::add_effect(o, e);
+    return synth::synthesize(o);
+}
+
 Run diagnose_scan(synth::Options o, const std::vector<std::string> &effects) {
     for (const auto &e : effects) synth::add_effect(o, e);
     synth::Scan scan = synth::synthesize(o);
@@ -165,12 +174,8 @@ TEST_CASE("a tilt that the power favours and the returns' ranges refute is not n
     // tilt's incidence-angle map, the ranges say the plate was never tilted. A receiver whose
     // range and power disagree so is not one any candidate describes, and the ranges, which
     // see the pose directly, have the last word (Selection::shape_passes).
-    synth::Options o;
-    o.material = "measured:rgl-isotropic/vch_golden_yellow_rgb";
-    o.seed = 1;
-    synth::add_effect(o, "holder_tilt=2");
-    synth::Scan scan = synth::synthesize(o);
-    std::mt19937_64 rng(11);
+    synth::Scan scan = scan_of("measured:rgl-isotropic/vch_golden_yellow_rgb", 1, {"holder_tilt=2"});
+    std::mt19937_64 rng(11);   // fixed seed: the same range noise every run
     std::normal_distribution<double> noise(0, scan.experiment.sensor.range_noise_m);
     for (std::size_t k = 0; k < scan.clouds.size(); ++k) {
         const glm::dmat4 to_sample = glm::affineInverse(scan.experiment.steps[k].sample_to_sensor);
@@ -211,10 +216,7 @@ TEST_CASE("beside a threshold a pose is searched as under a linear receiver, on 
     // sees no threshold: after the threshold's stage it is the first stage's, and names
     // nothing. Three candidates: the others do not change the stages that matter here, and
     // cost time.
-    synth::Options o;
-    o.material = "measured:merl/chrome";
-    o.seed = 1;
-    synth::Scan scan = synth::synthesize(o);
+    const synth::Scan scan = scan_of("measured:merl/chrome", 1, {});
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
     auto engine = make_cpu_engine();
     diagnose::Options opts;
