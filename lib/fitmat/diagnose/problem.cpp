@@ -790,13 +790,12 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
         for (double &x : s) x /= norm;
         for (float &x : a) x = float(double(x) * norm);
     };
-    // Beside a threshold the first rounds fit a linear receiver's free shape: from the flat
-    // start, where a glossy sample's returns lie far below the Lambertian's unit curve, the
-    // model loses most beams and the rows at the vanishing angle hardly move the survivors'
-    // mean, so that rounds with the threshold drifted there and scored a geometry by where
-    // the drift had got to (a MERL colour-changing paint with a hidden 2.2 deg tilt beside a
-    // 1840-digit threshold: the tilt's chi^2 under the free shape jumped by a factor of 5
-    // between values 0.5 deg apart).
+    // Beside a threshold (the threshold's own search, a ceiling's test beside one; a pose is
+    // searched without it, Selection::try_searched) the first rounds fit a linear receiver's
+    // free shape: from the flat start, where a glossy sample's returns lie far below the
+    // Lambertian's unit curve, the model loses most beams and the rows at the vanishing angle
+    // hardly move the survivors' mean, so that rounds with the threshold alone drifted there
+    // and a model's score moved with where the drift had got to.
     const bool warm = m.has_threshold();
     if (warm) {
         Model lin = m;
