@@ -347,6 +347,10 @@ private:
                 if (!(det > 0)) break;
                 da = -(h2 * g[0] - h[1] * g[1]) / det, db = -(h0 * g[1] - h[1] * g[0]) / det;
             }
+            // The quadratic model's decrease along the full step, -(g . d) / 2 (the Newton
+            // decrement, Boyd & Vandenberghe 2004, sec. 9.5.1): below the tolerance the step
+            // cannot gain what the test after a step asks, so it is not evaluated.
+            if (-0.5 * (g[0] * da + g[1] * db) <= 1e-10 * (1 + std::abs(q))) break;
             double t = 1, qn = q, an = a, bn = b, gn[2] = {0, 0}, hn[3] = {0, 0, 0};
             for (int back = 0; back < 30; ++back, t *= 0.5) {
                 an = std::max(0.0, a + t * da), bn = dir ? 0.0 : std::max(0.0, b + t * db);
@@ -509,7 +513,7 @@ private:
     struct FineSums {
         std::vector<std::vector<double>> xs;                    // [edge] positions
         std::vector<std::vector<std::vector<Sums>>> sums;       // [edge][position] per step
-        std::vector<std::vector<std::vector<double>>> untied;   // [edge][position] per step
+        std::vector<std::vector<std::vector<double>>> untied;   // [edge][position] per step (NaN where a tie applies)
     };
     FineSums fine_sums(const Geometry &geo, double divergence) const;
     double refine_at(const FineSums &fs, const std::vector<double> *tie) const;
@@ -725,17 +729,19 @@ EdgeFit::FineSums EdgeFit::fine_sums(const Geometry &geo, double div) const {
         auto &untied = fs.untied.emplace_back();
         for (double x : fs.xs.back()) {
             sums.push_back(step_sums(p, x, div, S, &found[f].use));
-            std::vector<double> u(std::size_t(S), 0.0);
+            // Untied sses only where a tie does not apply: refine_at() always has one.
+            std::vector<double> u(std::size_t(S), std::numeric_limits<double>::quiet_NaN());
             for (int k = 0; k < S; ++k)
-                if (found[f].use[std::size_t(k)]) u[std::size_t(k)] = sums.back()[std::size_t(k)].sse();
+                if (found[f].use[std::size_t(k)] && !takes_tie(sums.back()[std::size_t(k)])) u[std::size_t(k)] = sums.back()[std::size_t(k)].sse();
             untied.push_back(std::move(u));
         }
     }
     return fs;
 }
 
-// refine()'s total sse (its `where` not kept) from the sums, under `tie`.
+// refine()'s total sse (its `where` not kept) from the sums, under `tie` (not empty).
 double EdgeFit::refine_at(const FineSums &fs, const std::vector<double> *tie) const {
+    if (!tie || tie->empty()) throw Error(ErrorKind::internal, "knife edge: refine_at without a tie");
     double total = 0;
     for (std::size_t f = 0; f < found.size(); ++f) {
         std::vector<double> sse;
@@ -863,9 +869,14 @@ std::vector<EdgeFit::Table> EdgeFit::make_tables(const std::vector<const std::ve
                 for (int k = 0; k < S; ++k) {
                     if (!found[f].use[std::size_t(k)]) continue;
                     const Sums &q = s[std::size_t(k)];
-                    const double untied = q.sse();
-                    for (std::size_t t = 0; t < ties_list.size(); ++t)
-                        tb[t][f][(std::size_t(k) * J + j) * I + i] = sse_under(q, untied, ties_list[t] ? ties_list[t] : own_tie, k);
+                    // The untied sse only where a table leaves this step's levels free.
+                    double untied = std::numeric_limits<double>::quiet_NaN();
+                    for (std::size_t t = 0; t < ties_list.size(); ++t) {
+                        const std::vector<double> *tie = ties_list[t] ? ties_list[t] : own_tie;
+                        const bool tied = tie && !tie->empty() && takes_tie(q);
+                        if (!tied && std::isnan(untied)) untied = q.sse();
+                        tb[t][f][(std::size_t(k) * J + j) * I + i] = tied ? q.sse_tied((*tie)[std::size_t(k)]) : untied;
+                    }
                 }
             }
         std::vector<Sums> s = step_sums(p, centre[f], grid[std::size_t(j0)], S);
