@@ -364,7 +364,7 @@ Problem::Geometry Problem::build_geometry(const Model &m) const {
     const Layout &L = *g.layout;
     const GridSpec &spec = ref_.spec;
     const glm::dvec2 t = spec.spacing(), lo = spec.roi.lo() - t, hi = spec.roi.hi() + t;
-    g.hit_cell.assign(nominal_beam_.size(), -1);
+    std::vector<int> hit_cell(nominal_beam_.size(), -1);
     const int C = cells();
     for (int k = 0; k < steps(); ++k) {
         glm::dmat4 to_sample(L.sensor_to_sample[std::size_t(k)]);
@@ -377,8 +377,17 @@ Problem::Geometry Problem::build_geometry(const Model &m) const {
             if (r <= 0 || uv.x < lo.x || uv.y < lo.y || uv.x > hi.x || uv.y > hi.y) continue;
             int j = std::clamp(int(std::lround((uv.x - spec.roi.lo().x) / t.x - 0.5)), 0, spec.n - 1);
             int i = std::clamp(int(std::lround((uv.y - spec.roi.lo().y) / t.y - 0.5)), 0, spec.n - 1);
-            g.hit_cell[e] = i * spec.n + j;
+            hit_cell[e] = i * spec.n + j;
         }
+    }
+    const std::size_t windows = nominal_begin_.size() - 1;
+    g.run_begin.assign(windows + 1, 0);
+    for (std::size_t w = 0; w < windows; ++w) {
+        for (std::uint32_t e = nominal_begin_[w]; e < nominal_begin_[w + 1]; ++e) {
+            if (e > nominal_begin_[w] && g.hit_runs.back().cell == hit_cell[e]) ++g.hit_runs.back().beams;
+            else g.hit_runs.push_back({hit_cell[e], 1});
+        }
+        g.run_begin[w + 1] = std::uint32_t(g.hit_runs.size());
     }
     // Range residuals: the measured range of each return against the range at which its
     // ray meets this geometry's plane, less the step's median (a range bias per step, which
@@ -400,10 +409,15 @@ Problem::Geometry Problem::build_geometry(const Model &m) const {
         for (std::uint32_t i = a; i < b; ++i) g.range_residual[i] = float(e[i - a] - bias);
     }
     g.range_z2.assign(range_x_.size(), 0.0f);
+    g.range_chi2_step.assign(std::size_t(steps()), 0.0);
     for (int k = 0; k < steps(); ++k) {
         const double rs = noise_.range_sigma[std::size_t(k)];
-        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i)
+        double sum = 0;
+        for (std::uint32_t i = range_begin_[std::size_t(k)]; i < range_begin_[std::size_t(k) + 1]; ++i) {
             g.range_z2[i] = float(std::min(kRangeMaxZ2, std::pow(g.range_residual[i] / rs, 2)));
+            sum += g.range_z2[i];
+        }
+        g.range_chi2_step[std::size_t(k)] = sum;
     }
     return g;
 }
@@ -538,10 +552,10 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             const std::uint32_t e0 = nominal_begin_[kc], e1 = nominal_begin_[kc + 1];
             if (std::isfinite(missing_[at]) && e1 > e0) {
                 double lost = 0;
-                for (std::uint32_t e = e0; e < e1; ++e) {
-                    const int hc = geo.hit_cell[e];
-                    const double miss = hc < 0 ? 1.0 : double(g.missing[g.at(p, k, hc)]);
-                    lost += std::isfinite(miss) ? miss : 0.0;
+                for (std::uint32_t q = geo.run_begin[kc]; q < geo.run_begin[kc + 1]; ++q) {
+                    const Geometry::HitRun &run = geo.hit_runs[q];
+                    const double miss = run.cell < 0 ? 1.0 : double(g.missing[g.at(p, k, run.cell)]);
+                    lost += std::isfinite(miss) ? run.beams * miss : 0.0;
                 }
                 missing[kc] = lost / double(e1 - e0);
             }
@@ -574,7 +588,7 @@ void Problem::score(const SimGrids &g, int p, const Geometry &geo, const std::ve
             }
         }
         const std::uint32_t r0 = range_begin_[std::size_t(k)], r1 = range_begin_[std::size_t(k) + 1];
-        for (std::uint32_t i = r0; i < r1; ++i) chi2_range += geo.range_z2[i];
+        chi2_range += geo.range_chi2_step[std::size_t(k)];
         n_range += long(r1 - r0);
         if (keep_terms)
             for (std::uint32_t i = r0; i < r1; ++i) terms.insert(terms.end(), std::size_t(kTermsPerIndependentValue), geo.range_z2[i]);

@@ -146,17 +146,23 @@ private:
     NoiseModel noise_;
     Evidence evidence_;
     const std::vector<StepPoints> &returns_;   // the dataset's
-    // Per model geometry: its layout, and for every beam the reader counts in a window
-    // (nominal_beam_), the cell its hit falls in under that geometry (-1: no return
-    // within the ROI grown by a grid spacing, which the reader would count as missing).
+    // Per model geometry: its layout, and for the beams the reader counts in each window
+    // (nominal_beam_), the cells their hits fall in under that geometry (-1: no return
+    // within the ROI grown by a grid spacing, which the reader would count as missing), as
+    // runs of consecutive beams in one cell (CSR over nominal_begin_'s windows): most of a
+    // window's beams hit its own cell.
     struct Geometry {
         std::shared_ptr<Layout> layout;
-        std::vector<int> hit_cell;
+        struct HitRun { std::int32_t cell, beams; };
+        std::vector<HitRun> hit_runs;
+        std::vector<std::uint32_t> run_begin;
         // Per return of range_x_, its range residual under this geometry, m, the step's
         // median residual taken off (a range bias per step).
         std::vector<float> range_residual;
-        // Each one's range term, (residual / its step's range noise)^2 capped (score()).
+        // Each one's range term, (residual / its step's range noise)^2 capped (score()),
+        // and their sum per step, which every score of this geometry adds.
         std::vector<float> range_z2;
+        std::vector<double> range_chi2_step;
     };
     // The returns that carry a range term, in S (from the nominal pose), by step (CSR),
     // and where their rays meet the nominal plane.

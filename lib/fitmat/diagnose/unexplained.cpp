@@ -103,6 +103,31 @@ double between(const std::vector<double> &z, const std::vector<int> &bin, int B,
     return t;
 }
 
+// Shuffles z `permutations` times in turn with rng (each shuffle of the one before) and
+// counts, per test t < tests, the shuffles for which reaches(t, shuffled) holds. The shuffles
+// are made one after another, kChunk of them kept, and those evaluated in parallel: the
+// counts are those of evaluating each shuffle as it is made.
+template <class Reaches>
+std::vector<long> count_reaching(std::vector<double> z, std::mt19937_64 &rng, int permutations, std::size_t tests, const Reaches &reaches) {
+    constexpr int kChunk = 32;
+    std::vector<long> reached(tests, 0);
+    std::vector<std::vector<double>> chunk(std::size_t(std::min(kChunk, std::max(permutations, 0))));
+    std::vector<char> hit(chunk.size() * tests);
+    for (int done = 0; done < permutations;) {
+        const int m = std::min(kChunk, permutations - done);
+        for (int c = 0; c < m; ++c) {
+            std::shuffle(z.begin(), z.end(), rng);
+            chunk[std::size_t(c)] = z;
+        }
+        #pragma omp parallel for schedule(dynamic)
+        for (long ct = 0; ct < long(m) * long(tests); ++ct)
+            hit[std::size_t(ct)] = char(reaches(std::size_t(ct) % tests, chunk[std::size_t(ct) / tests]));
+        for (long ct = 0; ct < long(m) * long(tests); ++ct) reached[std::size_t(ct) % tests] += hit[std::size_t(ct)];
+        done += m;
+    }
+    return reached;
+}
+
 std::string num(double v, const char *f = "%.3g") {
     char b[64];
     std::snprintf(b, sizeof b, f, v);
@@ -312,15 +337,12 @@ private:
 
     // The same shuffles for every covariate, with the add-one rule.
     void permutation_p_values() {
-        std::vector<long> reach(out_.size(), 0);
         std::mt19937_64 rng(o_.seed);
-        std::vector<double> zp = z_;
-        for (int p = 0; p < o_.permutations; ++p) {
-            std::shuffle(zp.begin(), zp.end(), rng);
-            for (std::size_t q : tested_)
-                if (between(zp, prep_[q].bin, prep_[q].B, mean_) / s2_ >= out_[q].statistic) ++reach[q];
-        }
-        for (std::size_t q : tested_) out_[q].p_value = double(1 + reach[q]) / double(1 + o_.permutations);
+        const std::vector<long> reach = count_reaching(z_, rng, o_.permutations, tested_.size(), [&](std::size_t t, const std::vector<double> &zp) {
+            const std::size_t q = tested_[t];
+            return between(zp, prep_[q].bin, prep_[q].B, mean_) / s2_ >= out_[q].statistic;
+        });
+        for (std::size_t t = 0; t < tested_.size(); ++t) out_[tested_[t]].p_value = double(1 + reach[t]) / double(1 + o_.permutations);
     }
 
     // Holm's step-down adjustment over the covariates tested, and the flags.
@@ -422,12 +444,9 @@ private:
             const double obs = between(r, prep_[q].bin, prep_[q].B, rm);
             const double stat = obs / rv / t.design_effect, share = obs / (rv * double(N_));
             std::mt19937_64 rng(o_.seed + 1 + gi);
-            std::vector<double> rp = r;
-            long reached = 0;
-            for (int p = 0; p < o_.permutations; ++p) {
-                std::shuffle(rp.begin(), rp.end(), rng);
-                if (between(rp, prep_[q].bin, prep_[q].B, rm) / rv >= stat) ++reached;
-            }
+            const long reached = count_reaching(r, rng, o_.permutations, 1, [&](std::size_t, const std::vector<double> &rp) {
+                return between(rp, prep_[q].bin, prep_[q].B, rm) / rv >= stat;
+            })[0];
             const double pc = double(1 + reached) / double(1 + o_.permutations);
             holm_running = std::max(holm_running, std::min(1.0, double(remaining - holm_rank) * pc));
             ++holm_rank;
