@@ -357,3 +357,32 @@ TEST_CASE("a ceiling beside a turntable offset on real shapes is named from the 
         CHECK(others.empty());
     }
 }
+
+TEST_CASE("a pose that only reshuffles a family's misfit is not named on the family's quasi-BIC", "[diagnose][offfamily][slow]") {
+    // A MERL green metallic paint under a 3 mrad beam and a 2200-digit ceiling, nothing else
+    // hidden, at the default grid: the family misfits the shape beside the lobe and the
+    // ceiling, and a 0.03 deg offset (z 3.4 under the free shape, the family's quasi-BIC
+    // down by 1060) gained 0.09 % of the free shape's likelihood, under the 0.2 % a pose on
+    // that path needs (shape_gain_with_family).
+    synth::Scan scan = scan_of("measured:merl/green-metallic-paint", 1, {"beam_divergence=3", "saturation=2200"});
+    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
+    auto engine = make_cpu_engine();
+    diagnose::Options opts;
+    opts.grid = 16;
+    Run r{report::diagnosis_json(diagnose::diagnose(d, opts, *engine)), scan.truth};
+    INFO(r.report["findings"].dump());
+    const auto named = sensor_or_geometry(r);
+    CHECK(named.count("beam_divergence") == 1);
+    CHECK(named.count("saturation") == 1);
+    CHECK(named.count("angle_offset") == 0);
+    CHECK(named.count("holder_tilt") == 0);
+    // The offset was searched, and what kept it out is its gain, not its z.
+    bool tested = false;
+    for (const auto &c : r.report["candidates"])
+        if (c["effect"] == "angle_offset" && c.contains("free_shape") && double(c["free_shape"]["z"]) > opts.min_z) {
+            tested = true;
+            CHECK(double(c["free_shape"]["gain_likelihood"]) < opts.shape_gain_with_family);
+            CHECK_FALSE(c["free_shape"]["passes"].get<bool>());
+        }
+    CHECK(tested);
+}

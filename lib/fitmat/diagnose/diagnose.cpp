@@ -715,7 +715,8 @@ private:
     // Its gain in the likelihood's weights must reach min_shape_gain (and --min-gain); and
     // either its paired z under the free shape exceeds min_z and it either pays for itself in
     // the base family's model at its value (the quasi-BIC falls by more than min_bic_drop,
-    // as for every candidate) or gains shape_gain_without_family under the free shape, or
+    // as for every candidate, and it gains shape_gain_with_family under the free shape) or
+    // gains shape_gain_without_family under the free shape, or
     // its free-shape gain alone reaches shape_gain_alone. `dbic`: the family's. A real shape
     // lies in no family, and where the family's misfit took up part of a true offset at 0,
     // the family fits worse at the true value (a MERL green metallic paint: a hidden
@@ -728,7 +729,8 @@ private:
     // chi^2 2239 -> 5400; a hidden 2.2 deg tilt: 19851 -> 15876).
     bool shape_passes(const ShapeSearch &s, double dbic) const {
         return !(s.range_chi2_after > s.range_chi2_before) && s.gain_likelihood >= std::max(o.min_shape_gain, o.min_gain) &&
-               ((s.z > o.min_z && (dbic < -o.min_bic_drop || s.gain_likelihood >= o.shape_gain_without_family)) ||
+               ((s.z > o.min_z && ((dbic < -o.min_bic_drop && s.gain_likelihood >= o.shape_gain_with_family) ||
+                                   s.gain_likelihood >= o.shape_gain_without_family)) ||
                 s.gain >= o.shape_gain_alone);
     }
 

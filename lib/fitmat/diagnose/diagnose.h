@@ -57,6 +57,14 @@ struct Options {
     // gives the false-alarm and detection rates at this value).
     double shape_gain_alone = 0.15;
     double shape_gain_without_family = 0.01;
+    // And one that passes on the family's quasi-BIC must still gain this share of the
+    // likelihood under the free shape: where the family misfits the shape by far more than
+    // a pose moves it, the quasi-BIC falls for any small pose that reshuffles the misfit (a
+    // MERL green metallic paint under a 3 mrad beam and a 2200-digit ceiling, grid 16: a
+    // 0.03 deg offset, z 3.4, the family's quasi-BIC down 1060, 0.09 % of the likelihood).
+    // On the seed-1 rate studies (docs/method.md) 6 of the 11 pose candidates with z > 3 on
+    // scans that did not hide them gained less; every hidden pose found gained 0.34 % or more.
+    double shape_gain_with_family = 0.002;
     double min_bic_drop = 10;
     double max_gain_ratio = 2;
     SimOptions simulation = default_simulation();
