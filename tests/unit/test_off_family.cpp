@@ -386,3 +386,24 @@ TEST_CASE("a pose that only reshuffles a family's misfit is not named on the fam
         }
     CHECK(tested);
 }
+
+TEST_CASE("a threshold ruled out beside an unmodelled offset is tried again once the offset is named", "[diagnose][offfamily][slow]") {
+    // The offset + threshold study's tungsten carbide (seed 1): at the first stage, with the
+    // -2 deg offset not yet in the model, the threshold's fit came out at 0 +- 87 digits and was
+    // ruled out by its interval; beside the named offset it lies near synth's 1656 digits.
+    const double threshold = 1655.8964;
+    Run r = diagnose_measured("measured:merl/tungsten-carbide", 1, {"angle_offset=-2.0071", "detection_threshold=" + std::to_string(threshold)});
+    INFO(r.report["findings"].dump());
+    const auto *o = finding(r.report, "angle_offset");
+    REQUIRE(o);
+    CHECK(std::abs(double((*o)["parameters"]["offset_deg"]) + 2.0071) < std::max(0.2, 3 * double((*o)["uncertainty"]["offset_deg"])));
+    const auto *t = finding(r.report, "detection_threshold");
+    REQUIRE(t);
+    CHECK(std::abs(double((*t)["parameters"]["threshold_digits"]) - threshold) < 3 * double((*t)["uncertainty"]["threshold_digits"]));
+    // It was tried, and ruled out, before the offset was named.
+    bool ruled_out_first = false;
+    for (const auto &c : r.report["candidates"])
+        if (c["effect"] == "detection_threshold" && int(c["stage"]) == 1 && c.contains("why_not"))
+            ruled_out_first = std::string(c["why_not"]).find("interval") != std::string::npos;
+    CHECK(ruled_out_first);
+}

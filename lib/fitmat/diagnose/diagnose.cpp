@@ -748,8 +748,10 @@ private:
     std::vector<const FitOut *> close;
     Diagnosis out;
     HeldOut h0;
-    // Candidates ruled out for the rest of the selection, and why.
+    // Candidates ruled out for the rest of the selection, and why; those ruled out by their
+    // 95 % intervals, tried again after the next sensor or geometry finding (stage()).
     std::map<std::string, std::string> excluded;
+    std::set<std::string> retry;
     // Free-shape searches of a pose by what they see of the model (its ceiling and geometry,
     // try_searched): a stage that changed neither (a lobe, a threshold) leaves them as they were.
     std::map<std::tuple<std::string, double, double, double, double>, ShapeSearch> searched;
@@ -947,6 +949,14 @@ bool Selection::stage(int n) {
     out.stages.push_back(make_stage(p->e->name, p->fit, p->held, 0, ts));
     out.findings.push_back(finding(*p, cur, u, shape_tests));
     if (threshold_search) out.findings.back().free_shape = FreeShape{std::nullopt, *threshold_search, true};
+    // A sensor or geometry finding changes what the candidates ruled out by their intervals
+    // were fitted beside: each is tried again (a tungsten carbide's raised threshold, fitted at
+    // 0 +- 87 digits beside its unmodelled -2 deg offset, lies at 1615 +- 139 beside the
+    // offset; synth's 1656). One the free shape explained stays out.
+    if (sensor_effect(*p->e) || p->e->geometric) {
+        for (const auto &name : retry) excluded.erase(name);
+        retry.clear();
+    }
     if (p->e->geometric) refit_family_under_geometry(*p, n);
     return true;
 }
@@ -1109,8 +1119,8 @@ std::vector<double> Selection::uncertainty(const Trial &t, const Stage &cur) {
 // explains what no curve along the angle can. A real surface never lies in one of the
 // model's families, and an offset or a ceiling soaks up the difference between its shape and
 // the family's; under a free shape there is no difference left to soak up. One the free
-// shape explains is not tried again; nor is one, shape-tested or not, whose 95 % interval
-// holds its null.
+// shape explains is not tried again; one, shape-tested or not, whose 95 % interval holds
+// its null is not tried again before the next sensor or geometry finding.
 const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Stage &cur, int n, std::vector<double> &pick_uncertainty,
                              std::map<const Trial *, FreeShapeTest> &shape_tests) {
     std::optional<Score> shape_before;
@@ -1119,6 +1129,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
             std::vector<double> u = {t->shape->uncertainty};
             if (const auto bad = holds_null(*t->e, {t->shape->value}, u, P.evidence())) {
                 excluded[t->e->name] = *bad;
+                retry.insert(t->e->name);
                 continue;
             }
             pick_uncertainty = std::move(u);
@@ -1128,6 +1139,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
             std::vector<double> u = uncertainty(*t, cur);
             if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
                 excluded[t->e->name] = *bad;
+                retry.insert(t->e->name);
                 continue;
             }
             pick_uncertainty = std::move(u);
@@ -1154,6 +1166,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
         std::vector<double> u = uncertainty(*t, cur);
         if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
             excluded[t->e->name] = *bad;
+            retry.insert(t->e->name);
             continue;
         }
         pick_uncertainty = std::move(u);
