@@ -980,18 +980,21 @@ void EdgeFit::interval() {
     std::mt19937_64 rng(0x6b6e6966ULL);   // fixed: the interval is the same on every run
     const int blocks = (S + kBlock - 1) / kBlock;
     std::uniform_int_distribution<int> pick(0, blocks - 1);
-    std::vector<double> d;
-    for (int b = 0; b < kBootstrap; ++b) {
-        std::vector<double> w(std::size_t(S), 0.0);
+    // The resamples drawn in order, then solved in parallel.
+    std::vector<std::vector<double>> weights(std::size_t(kBootstrap), std::vector<double>(std::size_t(S), 0.0));
+    for (auto &w : weights)
         for (int q = 0; q < blocks; ++q) {
             const int at = pick(rng);
             for (int k = at * kBlock; k < std::min(S, (at + 1) * kBlock); ++k) w[std::size_t(k)] += 1;
         }
+    std::vector<double> d(static_cast<std::size_t>(kBootstrap));
+    #pragma omp parallel for schedule(dynamic)
+    for (int b = 0; b < kBootstrap; ++b) {
         double best = std::numeric_limits<double>::infinity(), sse = 0;
         int at = 0;
         for (const Table &t : tables)
-            if (const int j = solve(t, w, -1, nullptr, &sse); sse < best) best = sse, at = j;
-        d.push_back(grid[std::size_t(at)]);
+            if (const int j = solve(t, weights[std::size_t(b)], -1, nullptr, &sse); sse < best) best = sse, at = j;
+        d[std::size_t(b)] = grid[std::size_t(at)];
     }
     std::sort(d.begin(), d.end());
     out.lo_mrad = d[std::size_t(0.025 * (kBootstrap - 1))];
