@@ -979,9 +979,7 @@ Trial Selection::try_searched(const Effect &e, const Stage &cur, const std::vect
     const auto key = std::make_tuple(e.name, cur.model.ceiling_digits, cur.model.offset_deg, cur.model.tilt_deg, cur.model.divergence_mrad);
     auto seen = searched.find(key);
     if (seen == searched.end()) {
-        Model linear = cur.model;
-        linear.threshold_digits = -1e30;
-        seen = searched.emplace(key, shape_search(P, geometry_grid(e), linear, cur.albedo, K)).first;
+        seen = searched.emplace(key, shape_search(P, geometry_grid(e), cur.model.without_threshold(), cur.albedo, K)).first;
     }
     ShapeSearch ss = seen->second;
     Model start = cur.model;

@@ -49,6 +49,12 @@ struct Model {
     // The inverse: what `c` sets (a threshold, a ceiling, the geometry) replaces its own.
     void apply(const Corrections &c);
     bool has_threshold() const { return threshold_digits > -1e29; }
+    // The same model without its detection threshold (a linear receiver below the ceiling).
+    Model without_threshold() const {
+        Model m = *this;
+        m.threshold_digits = -1e30;
+        return m;
+    }
     bool same_geometry(const Model &o) const {
         return offset_deg == o.offset_deg && tilt_deg == o.tilt_deg && divergence_mrad == o.divergence_mrad;
     }

@@ -812,8 +812,7 @@ void Problem::free_shape_fold(const Model &m, const std::vector<float> &theta, c
     // and a model's score moved with where the drift had got to.
     const bool warm = m.has_threshold();
     if (warm) {
-        Model lin = m;
-        lin.threshold_digits = -1e30;
+        Model lin = m.without_threshold();
         lin.noise_digits = 0;
         const ParamSet pl = shape_params(lin);
         for (int round = 0; round < kShapeWarmRounds; ++round) {
