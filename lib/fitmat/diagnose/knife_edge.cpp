@@ -680,15 +680,24 @@ bool EdgeFit::find_edges() {
         Placed p = place(g, sides[i]);
         const double reach = e.roi.size[sides[i].axis];
         Found best{i, 0, {}, -1};
-        for (double edge = kWindow_m / 3; edge < reach - kWindow_m; edge += kCoarse_m) {
-            std::vector<char> use = usable_steps(p, edge, S);
-            for (double beam : coarse_beams) {
-                EdgeScore sc = score(p, edge, beam, use, true);
+        std::vector<double> edges;
+        for (double edge = kWindow_m / 3; edge < reach - kWindow_m; edge += kCoarse_m) edges.push_back(edge);
+        // Each position's share explained per beam, in parallel; then the first best in order.
+        const std::size_t nb = coarse_beams.size();
+        std::vector<std::vector<char>> uses(edges.size());
+        std::vector<double> explained(edges.size() * nb, -1);
+        #pragma omp parallel for schedule(dynamic)
+        for (int q = 0; q < int(edges.size()); ++q) {
+            uses[std::size_t(q)] = usable_steps(p, edges[std::size_t(q)], S);
+            for (std::size_t b = 0; b < nb; ++b) {
+                EdgeScore sc = score(p, edges[std::size_t(q)], coarse_beams[b], uses[std::size_t(q)], true);
                 if (sc.steps < kMinSteps || !(sc.const_sse > 0)) continue;
-                const double ex = 1 - sc.sse / sc.const_sse;
-                if (ex > best.explained) best = {i, edge, use, ex};
+                explained[std::size_t(q) * nb + b] = 1 - sc.sse / sc.const_sse;
             }
         }
+        for (std::size_t q = 0; q < edges.size(); ++q)
+            for (std::size_t b = 0; b < nb; ++b)
+                if (const double ex = explained[q * nb + b]; ex != -1 && ex > best.explained) best = {i, edges[q], uses[q], ex};
         if (best.explained >= kMinExplained) found.push_back(best);
     }
     if (!found.empty()) return true;
