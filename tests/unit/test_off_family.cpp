@@ -45,13 +45,13 @@ synth::Scan scan_of(const std::string &material, std::uint64_t seed, const std::
     return synth::synthesize(o);
 }
 
-Run diagnose_scan(synth::Options o, const std::vector<std::string> &effects) {
+Run diagnose_scan(synth::Options o, const std::vector<std::string> &effects, int grid = 8) {
     for (const auto &e : effects) synth::add_effect(o, e);
     synth::Scan scan = synth::synthesize(o);
     Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
     auto engine = make_cpu_engine();
     diagnose::Options opts;
-    opts.grid = 8;
+    opts.grid = grid;
     return {report::diagnosis_json(diagnose::diagnose(d, opts, *engine)), scan.truth};
 }
 
@@ -364,12 +364,11 @@ TEST_CASE("a pose that only reshuffles a family's misfit is not named on the fam
     // ceiling, and a 0.03 deg offset (z 3.4 under the free shape, the family's quasi-BIC
     // down by 1060) gained 0.09 % of the free shape's likelihood, under the 0.2 % a pose on
     // that path needs (shape_gain_with_family).
-    synth::Scan scan = scan_of("measured:merl/green-metallic-paint", 1, {"beam_divergence=3", "saturation=2200"});
-    Dataset d = make_dataset(scan.experiment, scan.clouds, "synth-measured");
-    auto engine = make_cpu_engine();
-    diagnose::Options opts;
-    opts.grid = 16;
-    Run r{report::diagnosis_json(diagnose::diagnose(d, opts, *engine)), scan.truth};
+    synth::Options o;
+    o.material = "measured:merl/green-metallic-paint";
+    o.seed = 1;
+    Run r = diagnose_scan(o, {"beam_divergence=3", "saturation=2200"}, 16);
+    const diagnose::Options opts;   // the rule's defaults
     INFO(r.report["findings"].dump());
     const auto named = sensor_or_geometry(r);
     CHECK(named.count("beam_divergence") == 1);

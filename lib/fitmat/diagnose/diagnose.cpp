@@ -752,6 +752,10 @@ private:
     // 95 % intervals, tried again after the next sensor or geometry finding (stage()).
     std::map<std::string, std::string> excluded;
     std::set<std::string> retry;
+    void rule_out_by_interval(const std::string &name, const std::string &why) {
+        excluded[name] = why;
+        retry.insert(name);
+    }
     // Free-shape searches of a pose by what they see of the model (its ceiling and geometry,
     // try_searched): a stage that changed neither (a lobe, a threshold) leaves them as they were.
     std::map<std::tuple<std::string, double, double, double, double>, ShapeSearch> searched;
@@ -1126,8 +1130,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
         if (t->shape) {
             std::vector<double> u = {t->shape->uncertainty};
             if (const auto bad = holds_null(*t->e, {t->shape->value}, u, P.evidence())) {
-                excluded[t->e->name] = *bad;
-                retry.insert(t->e->name);
+                rule_out_by_interval(t->e->name, *bad);
                 continue;
             }
             pick_uncertainty = std::move(u);
@@ -1136,8 +1139,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
         if (!shape_tested(*t->e)) {
             std::vector<double> u = uncertainty(*t, cur);
             if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
-                excluded[t->e->name] = *bad;
-                retry.insert(t->e->name);
+                rule_out_by_interval(t->e->name, *bad);
                 continue;
             }
             pick_uncertainty = std::move(u);
@@ -1163,8 +1165,7 @@ const Trial *Selection::pick(const std::vector<const Trial *> &ranked, const Sta
         // Its 95 % interval must leave out the value at which the effect is absent.
         std::vector<double> u = uncertainty(*t, cur);
         if (const auto bad = holds_null(*t->e, t->e->get(t->fit.model), u, P.evidence())) {
-            excluded[t->e->name] = *bad;
-            retry.insert(t->e->name);
+            rule_out_by_interval(t->e->name, *bad);
             continue;
         }
         pick_uncertainty = std::move(u);

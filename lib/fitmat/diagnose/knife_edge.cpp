@@ -398,9 +398,12 @@ std::vector<Sums> step_sums(const Placed &p, double edge, double divergence, int
     return s;
 }
 
-// A step's sse under `tie` (step_sums' rule), given its sums without one and their sse.
+// Whether `tie` ties this step's levels (step_sums' rule).
+bool tie_applies(const Sums &s, const std::vector<double> *tie) { return tie && !tie->empty() && takes_tie(s); }
+
+// A step's sse under `tie`, given its sums without one and their sse.
 double sse_under(const Sums &s, double untied_sse, const std::vector<double> *tie, int k) {
-    return tie && !tie->empty() && takes_tie(s) ? s.sse_tied((*tie)[std::size_t(k)]) : untied_sse;
+    return tie_applies(s, tie) ? s.sse_tied((*tie)[std::size_t(k)]) : untied_sse;
 }
 
 // The steps a side can use: both sides of its window populated, and the widest candidate
@@ -685,7 +688,7 @@ bool EdgeFit::find_edges() {
         // Each position's share explained per beam, in parallel; then the first best in order.
         const std::size_t nb = coarse_beams.size();
         std::vector<std::vector<char>> uses(edges.size());
-        std::vector<double> explained(edges.size() * nb, -1);
+        std::vector<double> explained(edges.size() * nb, std::numeric_limits<double>::quiet_NaN());   // NaN: too few steps
         #pragma omp parallel for schedule(dynamic)
         for (int q = 0; q < int(edges.size()); ++q) {
             uses[std::size_t(q)] = usable_steps(p, edges[std::size_t(q)], S);
@@ -697,7 +700,7 @@ bool EdgeFit::find_edges() {
         }
         for (std::size_t q = 0; q < edges.size(); ++q)
             for (std::size_t b = 0; b < nb; ++b)
-                if (const double ex = explained[q * nb + b]; ex != -1 && ex > best.explained) best = {i, edges[q], uses[q], ex};
+                if (const double ex = explained[q * nb + b]; !std::isnan(ex) && ex > best.explained) best = {i, edges[q], uses[q], ex};
         if (best.explained >= kMinExplained) found.push_back(best);
     }
     if (!found.empty()) return true;
@@ -882,7 +885,7 @@ std::vector<EdgeFit::Table> EdgeFit::make_tables(const std::vector<const std::ve
                     double untied = std::numeric_limits<double>::quiet_NaN();
                     for (std::size_t t = 0; t < ties_list.size(); ++t) {
                         const std::vector<double> *tie = ties_list[t] ? ties_list[t] : own_tie;
-                        const bool tied = tie && !tie->empty() && takes_tie(q);
+                        const bool tied = tie_applies(q, tie);
                         if (!tied && std::isnan(untied)) untied = q.sse();
                         tb[t][f][(std::size_t(k) * J + j) * I + i] = tied ? q.sse_tied((*tie)[std::size_t(k)]) : untied;
                     }
